@@ -1,0 +1,2 @@
+//! gyrobridge: a hardware-in-the-loop acquisition bridge for MEMS gyro arrays.
+pub mod protocol;

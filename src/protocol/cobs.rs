@@ -1,0 +1,115 @@
+//! Consistent Overhead Byte Stuffing (Cheshire & Baker, 1999): removes every `0x00` from a
+//! frame so that `0x00` can delimit frames on the wire.
+
+/// Appends the COBS encoding of `input` to `out` (no delimiter).
+pub fn encode(input: &[u8], out: &mut Vec<u8>) {
+    let mut code_at = out.len();
+    out.push(0);
+    let mut code: u8 = 1;
+    for &b in input {
+        if b == 0 {
+            out[code_at] = code;
+            code_at = out.len();
+            out.push(0);
+            code = 1;
+        } else {
+            out.push(b);
+            code += 1;
+            if code == 0xFF {
+                out[code_at] = code;
+                code_at = out.len();
+                out.push(0);
+                code = 1;
+            }
+        }
+    }
+    out[code_at] = code;
+}
+
+/// Why a COBS block could not be decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CobsError {
+    /// A code byte of zero (cannot occur between delimiters; kept for completeness).
+    ZeroCode,
+    /// A code byte points past the end of the frame.
+    Truncated,
+    /// The decoded frame would not fit the output buffer.
+    TooLong,
+}
+
+/// Decodes one COBS frame (without its delimiter) into `out`; returns the decoded length.
+pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
+    let mut i = 0;
+    let mut o = 0;
+    while i < input.len() {
+        let code = input[i] as usize;
+        if code == 0 {
+            return Err(CobsError::ZeroCode);
+        }
+        i += 1;
+        let n = code - 1;
+        if i + n > input.len() {
+            return Err(CobsError::Truncated);
+        }
+        if o + n > out.len() {
+            return Err(CobsError::TooLong);
+        }
+        out[o..o + n].copy_from_slice(&input[i..i + n]);
+        o += n;
+        i += n;
+        if code != 0xFF && i < input.len() {
+            if o >= out.len() {
+                return Err(CobsError::TooLong);
+            }
+            out[o] = 0;
+            o += 1;
+        }
+    }
+    Ok(o)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn roundtrip(data: &[u8]) {
+        let mut enc = Vec::new();
+        encode(data, &mut enc);
+        assert!(!enc.contains(&0), "encoded contains zero: {enc:?}");
+        let mut out = vec![0u8; data.len() + 8];
+        let n = decode(&enc, &mut out).unwrap();
+        assert_eq!(&out[..n], data);
+    }
+
+    #[test]
+    fn known_vectors() {
+        // From the COBS paper / Wikipedia examples.
+        let mut e = Vec::new();
+        encode(&[0x00], &mut e);
+        assert_eq!(e, [0x01, 0x01]);
+        e.clear();
+        encode(&[0x11, 0x22, 0x00, 0x33], &mut e);
+        assert_eq!(e, [0x03, 0x11, 0x22, 0x02, 0x33]);
+        e.clear();
+        encode(&[0x11, 0x00, 0x00, 0x00], &mut e);
+        assert_eq!(e, [0x02, 0x11, 0x01, 0x01, 0x01]);
+    }
+
+    #[test]
+    fn roundtrips_including_long_runs() {
+        roundtrip(&[]);
+        roundtrip(&[0]);
+        roundtrip(&[1; 253]);
+        roundtrip(&[1; 254]);
+        roundtrip(&[1; 255]);
+        roundtrip(&[1; 600]);
+        let mixed: Vec<u8> = (0..1000u32).map(|i| (i % 7) as u8).collect();
+        roundtrip(&mixed);
+    }
+
+    #[test]
+    fn truncated_is_an_error() {
+        let mut out = [0u8; 16];
+        assert_eq!(decode(&[0x05, 1, 2], &mut out), Err(CobsError::Truncated));
+    }
+}

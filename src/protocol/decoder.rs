@@ -1,0 +1,345 @@
+//! Sans-IO frame decoder: push bytes in any chunking, poll events out.
+
+use super::message::{Message, MsgType, PayloadError, read_payload};
+use super::{CRC_LEN, HEADER_LEN, MAX_DECODED, MAX_ENCODED, VERSION, cobs, crc16};
+
+/// A frame that decoded cleanly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    /// Sender's sequence counter (header bytes 2..6).
+    pub seq: u32,
+    /// The message.
+    pub message: Message,
+}
+
+/// What went wrong with one discarded run of bytes.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DecodeErrorKind {
+    /// COBS structure broken (a code byte points past the delimiter).
+    Cobs,
+    /// Decoded frame shorter than header + CRC.
+    TooShort {
+        /// Decoded length, bytes.
+        len: usize,
+    },
+    /// More than [`MAX_ENCODED`] bytes without a delimiter; skipped to the next `0x00`.
+    Oversize,
+    /// CRC mismatch.
+    Crc {
+        /// CRC carried by the frame.
+        received: u16,
+        /// CRC computed over the frame.
+        computed: u16,
+    },
+    /// Unsupported protocol version.
+    Version {
+        /// Version byte received.
+        got: u8,
+    },
+    /// Unknown message type (the frame is otherwise valid and is skipped).
+    UnknownType {
+        /// Type byte received.
+        got: u8,
+        /// Its sequence number.
+        seq: u32,
+    },
+    /// Payload refused (length or a field out of range).
+    Payload {
+        /// Message type.
+        msg_type: MsgType,
+        /// Its sequence number.
+        seq: u32,
+        /// Why.
+        error: PayloadError,
+    },
+}
+
+/// A decode error with the stream offset (bytes since the decoder was created) where the
+/// offending frame started.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodeError {
+    /// Offset of the first byte of the discarded frame in the byte stream.
+    pub offset: u64,
+    /// Encoded length of the discarded run, bytes.
+    pub len: usize,
+    /// What was wrong.
+    pub kind: DecodeErrorKind,
+}
+
+impl std::fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "frame at byte offset {} ({} bytes): ", self.offset, self.len)?;
+        match &self.kind {
+            DecodeErrorKind::Cobs => write!(f, "broken COBS encoding"),
+            DecodeErrorKind::TooShort { len } => write!(f, "too short ({len} bytes decoded)"),
+            DecodeErrorKind::Oversize => write!(f, "no delimiter within {MAX_ENCODED} bytes"),
+            DecodeErrorKind::Crc { received, computed } => write!(
+                f,
+                "CRC mismatch (received {received:#06x}, computed {computed:#06x})"
+            ),
+            DecodeErrorKind::Version { got } => write!(f, "unsupported version {got}"),
+            DecodeErrorKind::UnknownType { got, seq } => {
+                write!(f, "unknown message type {got:#04x} (seq {seq})")
+            }
+            DecodeErrorKind::Payload {
+                msg_type,
+                seq,
+                error,
+            } => match error {
+                PayloadError::Length { len, expected } => write!(
+                    f,
+                    "{} (seq {seq}): payload length {len}, expected {expected}",
+                    msg_type.name()
+                ),
+                PayloadError::Field { field, reason } => write!(
+                    f,
+                    "{} (seq {seq}): field {field}: {reason}",
+                    msg_type.name()
+                ),
+            },
+        }
+    }
+}
+
+impl std::error::Error for DecodeError {}
+
+/// What [`Decoder::poll`] hands back.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Event {
+    /// A valid frame.
+    Frame(Frame),
+    /// A discarded run of bytes; the decoder has already resynchronised on the next delimiter.
+    Error(DecodeError),
+}
+
+/// Everything the decoder counted. All counts since creation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct LinkCounters {
+    /// Bytes pushed.
+    pub bytes: u64,
+    /// Valid frames delivered (duplicates excluded).
+    pub frames: u64,
+    /// Frames dropped for a CRC mismatch.
+    pub crc_errors: u64,
+    /// Frames dropped for broken COBS or too short to hold a header and CRC.
+    pub framing_errors: u64,
+    /// Runs longer than the maximum frame without a delimiter.
+    pub oversize: u64,
+    /// Frames with an unsupported version byte.
+    pub version_errors: u64,
+    /// Valid frames of an unknown type (skipped).
+    pub unknown_types: u64,
+    /// Frames whose payload length or fields were refused.
+    pub payload_errors: u64,
+    /// Times the decoder discarded bytes and realigned on the next delimiter (every error).
+    pub resyncs: u64,
+    /// Bytes discarded by those resyncs.
+    pub bytes_discarded: u64,
+    /// Times the sequence counter jumped forward by more than one.
+    pub seq_gaps: u64,
+    /// Frames missing according to the sequence counter (sum of the gaps).
+    pub frames_lost: u64,
+    /// Frames repeating the previous sequence number (dropped).
+    pub duplicates: u64,
+    /// Times the sequence counter went backwards (sender restarted or reordered).
+    pub seq_resets: u64,
+    /// First sequence number seen, if any.
+    pub seq_first: Option<u32>,
+    /// Last sequence number seen, if any.
+    pub seq_last: Option<u32>,
+}
+
+/// The sans-IO decoder. Feed it with [`push`](Decoder::push), drain it with
+/// [`poll`](Decoder::poll) until it returns `None`.
+pub struct Decoder {
+    buf: Vec<u8>,
+    start: usize,
+    /// Stream offset of `buf[0]`.
+    base: u64,
+    /// Inside an oversize run: drop bytes up to the next delimiter.
+    skipping: bool,
+    scratch: Box<[u8; MAX_DECODED]>,
+    counters: LinkCounters,
+}
+
+impl Default for Decoder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Decoder {
+    /// A decoder at stream offset 0.
+    pub fn new() -> Decoder {
+        Decoder {
+            buf: Vec::with_capacity(8192),
+            start: 0,
+            base: 0,
+            skipping: false,
+            scratch: Box::new([0; MAX_DECODED]),
+            counters: LinkCounters::default(),
+        }
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> &LinkCounters {
+        &self.counters
+    }
+
+    /// Bytes buffered that do not yet end in a delimiter.
+    pub fn pending(&self) -> usize {
+        self.buf.len() - self.start
+    }
+
+    /// Appends received bytes. Never fails; call [`poll`](Decoder::poll) afterwards.
+    pub fn push(&mut self, bytes: &[u8]) {
+        self.counters.bytes += bytes.len() as u64;
+        if self.start > 0 && self.start >= self.buf.len() / 2 {
+            self.buf.drain(..self.start);
+            self.base += self.start as u64;
+            self.start = 0;
+        }
+        self.buf.extend_from_slice(bytes);
+    }
+
+    /// The next event, or `None` when more bytes are needed.
+    pub fn poll(&mut self) -> Option<Event> {
+        loop {
+            let hay = &self.buf[self.start..];
+            let Some(end) = memchr::memchr(0, hay) else {
+                if hay.len() > MAX_ENCODED && !self.skipping {
+                    let offset = self.base + self.start as u64;
+                    let len = hay.len();
+                    self.skipping = true;
+                    self.counters.oversize += 1;
+                    self.counters.resyncs += 1;
+                    self.counters.bytes_discarded += len as u64;
+                    self.start = self.buf.len();
+                    return Some(Event::Error(DecodeError {
+                        offset,
+                        len,
+                        kind: DecodeErrorKind::Oversize,
+                    }));
+                }
+                if self.skipping {
+                    self.counters.bytes_discarded += hay.len() as u64;
+                    self.start = self.buf.len();
+                }
+                return None;
+            };
+            let offset = self.base + self.start as u64;
+            let frame_start = self.start;
+            self.start += end + 1;
+            if self.skipping {
+                self.skipping = false;
+                self.counters.bytes_discarded += end as u64;
+                continue;
+            }
+            if end == 0 {
+                continue; // idle delimiter
+            }
+            let encoded = &self.buf[frame_start..frame_start + end];
+            match decode_one(encoded, &mut self.scratch) {
+                Ok(frame) => {
+                    if let Some(ev) = self.account(frame) {
+                        return Some(ev);
+                    }
+                }
+                Err(kind) => {
+                    self.count_error(&kind, end);
+                    return Some(Event::Error(DecodeError {
+                        offset,
+                        len: end,
+                        kind,
+                    }));
+                }
+            }
+        }
+    }
+
+    fn count_error(&mut self, kind: &DecodeErrorKind, len: usize) {
+        let c = &mut self.counters;
+        match kind {
+            DecodeErrorKind::Cobs | DecodeErrorKind::TooShort { .. } => c.framing_errors += 1,
+            DecodeErrorKind::Oversize => c.oversize += 1,
+            DecodeErrorKind::Crc { .. } => c.crc_errors += 1,
+            DecodeErrorKind::Version { .. } => c.version_errors += 1,
+            DecodeErrorKind::UnknownType { .. } => c.unknown_types += 1,
+            DecodeErrorKind::Payload { .. } => c.payload_errors += 1,
+        }
+        // A frame of unknown type or refused payload passed its CRC: its sequence number is
+        // real and counts for gap detection.
+        if let DecodeErrorKind::UnknownType { seq, .. } | DecodeErrorKind::Payload { seq, .. } =
+            kind
+        {
+            self.track_seq(*seq);
+        } else {
+            c.resyncs += 1;
+            c.bytes_discarded += len as u64;
+        }
+    }
+
+    /// Sequence bookkeeping; returns false for a duplicate.
+    fn track_seq(&mut self, seq: u32) -> bool {
+        let c = &mut self.counters;
+        if let Some(last) = c.seq_last {
+            let d = seq.wrapping_sub(last);
+            if d == 0 {
+                c.duplicates += 1;
+                return false;
+            } else if d < 0x8000_0000 {
+                if d > 1 {
+                    c.seq_gaps += 1;
+                    c.frames_lost += u64::from(d - 1);
+                }
+            } else {
+                c.seq_resets += 1;
+            }
+        } else {
+            c.seq_first = Some(seq);
+        }
+        c.seq_last = Some(seq);
+        true
+    }
+
+    fn account(&mut self, frame: Frame) -> Option<Event> {
+        if !self.track_seq(frame.seq) {
+            return None;
+        }
+        self.counters.frames += 1;
+        Some(Event::Frame(frame))
+    }
+}
+
+/// Decodes one COBS-encoded frame (delimiter removed).
+fn decode_one(encoded: &[u8], scratch: &mut [u8; MAX_DECODED]) -> Result<Frame, DecodeErrorKind> {
+    let n = cobs::decode(encoded, &mut scratch[..]).map_err(|e| match e {
+        cobs::CobsError::TooLong => DecodeErrorKind::Oversize,
+        _ => DecodeErrorKind::Cobs,
+    })?;
+    let f = &scratch[..n];
+    if n < HEADER_LEN + CRC_LEN {
+        return Err(DecodeErrorKind::TooShort { len: n });
+    }
+    let body = &f[..n - CRC_LEN];
+    let received = u16::from_le_bytes([f[n - 2], f[n - 1]]);
+    let computed = crc16(body);
+    if received != computed {
+        return Err(DecodeErrorKind::Crc { received, computed });
+    }
+    if body[0] != VERSION {
+        return Err(DecodeErrorKind::Version { got: body[0] });
+    }
+    let seq = u32::from_le_bytes([body[2], body[3], body[4], body[5]]);
+    let Some(msg_type) = MsgType::from_byte(body[1]) else {
+        return Err(DecodeErrorKind::UnknownType { got: body[1], seq });
+    };
+    let message = read_payload(msg_type, &body[HEADER_LEN..]).map_err(|error| {
+        DecodeErrorKind::Payload {
+            msg_type,
+            seq,
+            error,
+        }
+    })?;
+    Ok(Frame { seq, message })
+}

@@ -1,0 +1,57 @@
+//! The UART link protocol, version 1, without I/O (sans-IO).
+//!
+//! `protocol/SPEC.md` at the repository root is the source of truth; this module implements it.
+//! Frames are COBS-encoded and end with a `0x00` delimiter; inside, every frame carries a
+//! version byte, a message type, a `u32` sequence counter, the payload and a CRC-16/IBM-3740.
+//!
+//! - [`Encoder`] turns typed [`Message`]s into bytes.
+//! - [`Decoder`] takes bytes in any chunking ([`Decoder::push`]) and hands back [`Event`]s
+//!   ([`Decoder::poll`]): decoded frames, or errors that name the stream offset. It counts
+//!   everything it sees in [`LinkCounters`].
+//!
+//! This module imports nothing else of the crate.
+
+pub mod cobs;
+mod decoder;
+mod encoder;
+mod message;
+
+pub use decoder::{DecodeError, DecodeErrorKind, Decoder, Event, Frame, LinkCounters};
+pub use encoder::{Encoder, encode_frame};
+pub use message::*;
+
+/// Protocol version carried in byte 0 of every frame.
+pub const VERSION: u8 = 1;
+/// Largest number of gyros a board may carry (channels in one sample).
+pub const MAX_GYROS: usize = 32;
+/// Largest payload of one frame, in bytes.
+pub const MAX_PAYLOAD: usize = 512;
+/// Header length in bytes: version (1), type (1), sequence (4).
+pub const HEADER_LEN: usize = 6;
+/// CRC length in bytes.
+pub const CRC_LEN: usize = 2;
+/// Largest decoded frame (header + payload + CRC), in bytes.
+pub const MAX_DECODED: usize = HEADER_LEN + MAX_PAYLOAD + CRC_LEN;
+/// Largest encoded frame on the wire without its delimiter, in bytes (COBS adds one byte per
+/// 254 bytes, plus one).
+pub const MAX_ENCODED: usize = MAX_DECODED + MAX_DECODED / 254 + 1;
+
+/// The frame check: CRC-16/IBM-3740 (poly 0x1021, init 0xFFFF, no reflection, xorout 0x0000,
+/// check value 0x29B1 over the ASCII bytes "123456789").
+pub const CRC16: crc::Crc<u16, crc::Table<16>> =
+    crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_IBM_3740);
+
+/// CRC-16/IBM-3740 of `bytes`.
+pub fn crc16(bytes: &[u8]) -> u16 {
+    CRC16.checksum(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn crc_check_value_matches_catalogue() {
+        assert_eq!(crc16(b"123456789"), 0x29B1);
+    }
+}
