@@ -1,0 +1,400 @@
+//! The board description: what the board reports ([`BoardInfo`]) merged with a user's
+//! `board.toml`, which overrides it per channel.
+//!
+//! ```toml
+//! [board]                      # optional: overrides the ADC description
+//! adc_bits = 24                # bits
+//! vref_v = 5.0                 # ADC reference, volts
+//! polarity = "unipolar"        # or "bipolar"
+//!
+//! [[channel]]                  # one table per gyro, in board order; every key optional
+//! name = "gyro_a"
+//! scale_factor_mv_per_dps = 4.3759   # mV per deg/s
+//! null_v = 2.500                     # volts at zero rate
+//! sign = 1                           # +1 or -1 (mounting direction)
+//! ```
+
+use crate::protocol::{BoardInfo, Polarity};
+use serde::Deserialize;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+
+/// One gyro channel, ready for calibration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Channel {
+    /// Name used in outputs.
+    pub name: String,
+    /// Scale factor in mV per deg/s.
+    pub scale_factor_mv_per_dps: f64,
+    /// Output voltage at zero rate, volts.
+    pub null_v: f64,
+    /// +1.0 or -1.0: mounting direction.
+    pub sign: f64,
+}
+
+/// ADC description.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Adc {
+    /// Resolution, bits.
+    pub bits: u8,
+    /// Reference voltage, volts.
+    pub vref_v: f64,
+    /// Unipolar or bipolar.
+    pub polarity: Polarity,
+}
+
+impl Adc {
+    /// Volts per count (one LSB).
+    pub fn lsb_v(&self) -> f64 {
+        let span_bits = match self.polarity {
+            Polarity::Unipolar => self.bits,
+            Polarity::Bipolar => self.bits - 1,
+        };
+        self.vref_v / f64::from(1u32 << span_bits)
+    }
+}
+
+/// Everything the bridge knows about the board.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Board {
+    /// Serial number / id.
+    pub serial: String,
+    /// Firmware version (major, minor, patch).
+    pub firmware: [u8; 3],
+    /// Sample rate, Hz.
+    pub sample_rate_hz: u32,
+    /// Tick counter rate, Hz.
+    pub tick_rate_hz: u32,
+    /// ADC.
+    pub adc: Adc,
+    /// Samples carry temperature.
+    pub has_temperature: bool,
+    /// Channels in board order.
+    pub channels: Vec<Channel>,
+}
+
+impl Board {
+    /// The board as it describes itself; channels are named `g0`, `g1`, ...
+    pub fn from_info(info: &BoardInfo) -> Board {
+        Board {
+            serial: info.serial.clone(),
+            firmware: info.firmware,
+            sample_rate_hz: info.sample_rate_hz,
+            tick_rate_hz: info.tick_rate_hz,
+            adc: Adc {
+                bits: info.adc_bits,
+                vref_v: f64::from(info.vref_v),
+                polarity: info.polarity,
+            },
+            has_temperature: info.has_temperature,
+            channels: info
+                .channels
+                .iter()
+                .enumerate()
+                .map(|(i, c)| Channel {
+                    name: format!("g{i}"),
+                    scale_factor_mv_per_dps: f64::from(c.scale_factor_mv_per_dps),
+                    null_v: f64::from(c.null_v),
+                    sign: 1.0,
+                })
+                .collect(),
+        }
+    }
+
+    /// Applies a board file's overrides. Fails when the file's channel count differs from
+    /// the board's.
+    pub fn apply(&mut self, file: &BoardFile) -> Result<(), BoardFileError> {
+        if !file.channels.is_empty() && file.channels.len() != self.channels.len() {
+            return Err(BoardFileError {
+                path: file.path.clone(),
+                line: file.first_channel_line,
+                key: Some("channel".into()),
+                message: format!(
+                    "{} [[channel]] tables, but the board reports {} gyros",
+                    file.channels.len(),
+                    self.channels.len()
+                ),
+            });
+        }
+        if let Some(b) = file.adc_bits {
+            self.adc.bits = b;
+        }
+        if let Some(v) = file.vref_v {
+            self.adc.vref_v = v;
+        }
+        if let Some(p) = file.polarity {
+            self.adc.polarity = p;
+        }
+        for (ch, o) in self.channels.iter_mut().zip(&file.channels) {
+            if let Some(n) = &o.name {
+                ch.name = n.clone();
+            }
+            if let Some(v) = o.scale_factor_mv_per_dps {
+                ch.scale_factor_mv_per_dps = v;
+            }
+            if let Some(v) = o.null_v {
+                ch.null_v = v;
+            }
+            if let Some(v) = o.sign {
+                ch.sign = v;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A parsed and checked `board.toml`.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct BoardFile {
+    /// Where it was read from.
+    pub path: PathBuf,
+    /// ADC bits override.
+    pub adc_bits: Option<u8>,
+    /// ADC reference override, volts.
+    pub vref_v: Option<f64>,
+    /// ADC polarity override.
+    pub polarity: Option<Polarity>,
+    /// Per-channel overrides in board order.
+    pub channels: Vec<ChannelOverride>,
+    /// Line of the first `[[channel]]` table (1-based), for error messages.
+    pub first_channel_line: usize,
+}
+
+/// Overrides for one channel; `None` keeps what the board reports.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ChannelOverride {
+    /// Name.
+    pub name: Option<String>,
+    /// Scale factor, mV per deg/s.
+    pub scale_factor_mv_per_dps: Option<f64>,
+    /// Null voltage, volts.
+    pub null_v: Option<f64>,
+    /// Mounting sign, +1 or -1.
+    pub sign: Option<f64>,
+}
+
+/// An error in a board file, naming file, line and key.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BoardFileError {
+    /// File.
+    pub path: PathBuf,
+    /// 1-based line.
+    pub line: usize,
+    /// Key at fault, when known.
+    pub key: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl std::fmt::Display for BoardFileError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}: ", self.path.display(), self.line)?;
+        if let Some(k) = &self.key {
+            write!(f, "key `{k}`: ")?;
+        }
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for BoardFileError {}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFile {
+    board: Option<RawBoard>,
+    #[serde(default)]
+    channel: Vec<RawChannel>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBoard {
+    name: Option<String>,
+    adc_bits: Option<Spanned<i64>>,
+    vref_v: Option<Spanned<f64>>,
+    polarity: Option<Polarity>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawChannel {
+    name: Option<String>,
+    scale_factor_mv_per_dps: Option<Spanned<f64>>,
+    null_v: Option<Spanned<f64>>,
+    sign: Option<Spanned<i64>>,
+}
+
+fn line_of(text: &str, at: usize) -> usize {
+    text[..at.min(text.len())].matches('\n').count() + 1
+}
+
+/// The key written on the line holding byte `at`, if that line reads `key = ...` or is a key.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let at = at.min(text.len());
+    let start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next().unwrap_or("");
+    let key: String = line
+        .trim_start()
+        .chars()
+        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == '-')
+        .collect();
+    (!key.is_empty()).then_some(key)
+}
+
+impl BoardFile {
+    /// Reads and checks a board file.
+    pub fn load(path: &Path) -> Result<BoardFile, BoardFileError> {
+        let text = std::fs::read_to_string(path).map_err(|e| BoardFileError {
+            path: path.to_path_buf(),
+            line: 0,
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        BoardFile::parse(path, &text)
+    }
+
+    /// Parses and checks board-file text; `path` is only used in errors.
+    pub fn parse(path: &Path, text: &str) -> Result<BoardFile, BoardFileError> {
+        let err = |at: usize, key: Option<String>, message: String| BoardFileError {
+            path: path.to_path_buf(),
+            line: line_of(text, at),
+            key,
+            message,
+        };
+        let raw: RawFile = toml::from_str(text).map_err(|e| {
+            let at = e.span().map_or(0, |s| s.start);
+            let msg = e.message().trim().to_string();
+            // For an unknown field the span covers the key itself; otherwise the value.
+            let key = msg
+                .strip_prefix("unknown field `")
+                .and_then(|r| r.split('`').next())
+                .map(str::to_string)
+                .or_else(|| key_at(text, at));
+            err(at, key, msg)
+        })?;
+        let mut out = BoardFile {
+            path: path.to_path_buf(),
+            first_channel_line: text
+                .find("[[channel]]")
+                .map_or(1, |at| line_of(text, at)),
+            ..BoardFile::default()
+        };
+        if let Some(b) = raw.board {
+            let _ = b.name;
+            if let Some(bits) = b.adc_bits {
+                if !(8..=24).contains(bits.get_ref()) {
+                    return Err(err(
+                        bits.span().start,
+                        Some("adc_bits".into()),
+                        format!("{} is not in 8..=24", bits.get_ref()),
+                    ));
+                }
+                out.adc_bits = Some(*bits.get_ref() as u8);
+            }
+            if let Some(v) = b.vref_v {
+                if !(*v.get_ref() > 0.0 && v.get_ref().is_finite()) {
+                    return Err(err(
+                        v.span().start,
+                        Some("vref_v".into()),
+                        format!("{} is not a positive voltage", v.get_ref()),
+                    ));
+                }
+                out.vref_v = Some(*v.get_ref());
+            }
+            out.polarity = b.polarity;
+        }
+        for c in raw.channel {
+            let mut o = ChannelOverride {
+                name: c.name,
+                ..ChannelOverride::default()
+            };
+            if let Some(sf) = c.scale_factor_mv_per_dps {
+                let v = *sf.get_ref();
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(err(
+                        sf.span().start,
+                        Some("scale_factor_mv_per_dps".into()),
+                        format!("{v} is not a positive scale factor (mV per deg/s)"),
+                    ));
+                }
+                o.scale_factor_mv_per_dps = Some(v);
+            }
+            if let Some(n) = c.null_v {
+                if !n.get_ref().is_finite() {
+                    return Err(err(
+                        n.span().start,
+                        Some("null_v".into()),
+                        "not a finite voltage".into(),
+                    ));
+                }
+                o.null_v = Some(*n.get_ref());
+            }
+            if let Some(s) = c.sign {
+                let v = *s.get_ref();
+                if v != 1 && v != -1 {
+                    return Err(err(
+                        s.span().start,
+                        Some("sign".into()),
+                        format!("{v} is neither 1 nor -1"),
+                    ));
+                }
+                o.sign = Some(v as f64);
+            }
+            out.channels.push(o);
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = "[board]\nadc_bits = 24\n\n[[channel]]\nname = \"a\"\nscale_factor_mv_per_dps = 4.5\nnull_v = 2.5\nsign = -1\n";
+
+    #[test]
+    fn parses_a_good_file() {
+        let f = BoardFile::parse(Path::new("b.toml"), GOOD).unwrap();
+        assert_eq!(f.adc_bits, Some(24));
+        assert_eq!(f.channels.len(), 1);
+        assert_eq!(f.channels[0].sign, Some(-1.0));
+        assert_eq!(f.channels[0].scale_factor_mv_per_dps, Some(4.5));
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_line() {
+        let text = GOOD.replace("null_v", "nul_v");
+        let e = BoardFile::parse(Path::new("b.toml"), &text).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("nul_v"), "{e}");
+        assert_eq!(e.line, 7, "{e}");
+        assert!(e.to_string().starts_with("b.toml:7: key `nul_v`"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_named_with_its_line() {
+        let text = GOOD.replace("4.5", "\"fast\"");
+        let e = BoardFile::parse(Path::new("b.toml"), &text).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("scale_factor_mv_per_dps"), "{e}");
+        assert_eq!(e.line, 6);
+    }
+
+    #[test]
+    fn out_of_range_values_are_named() {
+        let e = BoardFile::parse(Path::new("b.toml"), &GOOD.replace("-1", "2")).unwrap_err();
+        assert_eq!((e.key.as_deref(), e.line), (Some("sign"), 8));
+        let e = BoardFile::parse(Path::new("b.toml"), &GOOD.replace("4.5", "-4.5")).unwrap_err();
+        assert_eq!(e.key.as_deref(), Some("scale_factor_mv_per_dps"));
+        let e = BoardFile::parse(Path::new("b.toml"), &GOOD.replace("= 24", "= 40")).unwrap_err();
+        assert_eq!((e.key.as_deref(), e.line), (Some("adc_bits"), 2));
+    }
+
+    #[test]
+    fn lsb_matches_model_md() {
+        let adc = Adc {
+            bits: 16,
+            vref_v: 5.0,
+            polarity: Polarity::Unipolar,
+        };
+        assert!((adc.lsb_v() - 76.29e-6).abs() < 1e-8);
+    }
+}

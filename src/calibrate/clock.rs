@@ -1,0 +1,208 @@
+//! Board time and its mapping to host time. Pure: times are inputs.
+
+use std::collections::VecDeque;
+
+/// Unwraps a free-running `u32` tick counter into a monotonic `u64` and converts it to
+/// nanoseconds of board time. Any forward step below 2^32 ticks is taken as elapsed time,
+/// so wrap-around is safe as long as two samples are less than one wrap apart
+/// (71.6 minutes at 1 MHz).
+#[derive(Debug, Clone)]
+pub struct TickUnwrapper {
+    tick_rate_hz: u64,
+    last: Option<u32>,
+    total_ticks: u64,
+}
+
+impl TickUnwrapper {
+    /// An unwrapper for a counter running at `tick_rate_hz`.
+    pub fn new(tick_rate_hz: u32) -> TickUnwrapper {
+        TickUnwrapper {
+            tick_rate_hz: u64::from(tick_rate_hz.max(1)),
+            last: None,
+            total_ticks: 0,
+        }
+    }
+
+    /// Unwrapped ticks since the first sample seen.
+    pub fn unwrap_ticks(&mut self, tick: u32) -> u64 {
+        if let Some(last) = self.last {
+            self.total_ticks += u64::from(tick.wrapping_sub(last));
+        }
+        self.last = Some(tick);
+        self.total_ticks
+    }
+
+    /// Board time in ns since the first sample seen.
+    pub fn board_time_ns(&mut self, tick: u32) -> u64 {
+        let t = self.unwrap_ticks(tick);
+        let secs = t / self.tick_rate_hz;
+        let rem = t % self.tick_rate_hz;
+        secs * 1_000_000_000 + rem * 1_000_000_000 / self.tick_rate_hz
+    }
+}
+
+/// Online map from board time to host time, robust to receive jitter.
+///
+/// Receive delays are never negative, so for each window of board time (1 s) the sample
+/// with the smallest `host_rx - board` difference is the one that waited least. A line is
+/// fitted by least squares through the last [`HostClock::WINDOWS`] window minima: its slope is
+/// the board clock's drift against the host clock, its intercept the offset. Until the first
+/// window closes, the running minimum is used with zero drift.
+#[derive(Debug, Clone)]
+pub struct HostClock {
+    base_diff_ns: Option<i64>,
+    window_start_ns: u64,
+    window_min: Option<(u64, i64)>,
+    minima: VecDeque<(u64, i64)>,
+    /// Fitted: host = board + base + intercept + slope * (board - ref).
+    intercept_ns: f64,
+    slope: f64,
+    ref_board_ns: u64,
+}
+
+impl Default for HostClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl HostClock {
+    /// Window length in ns of board time.
+    pub const WINDOW_NS: u64 = 1_000_000_000;
+    /// Windows kept for the fit.
+    pub const WINDOWS: usize = 60;
+
+    /// An empty map.
+    pub fn new() -> HostClock {
+        HostClock {
+            base_diff_ns: None,
+            window_start_ns: 0,
+            window_min: None,
+            minima: VecDeque::with_capacity(Self::WINDOWS + 1),
+            intercept_ns: 0.0,
+            slope: 0.0,
+            ref_board_ns: 0,
+        }
+    }
+
+    /// Feeds one sample: its board time and the host time it was received (both ns).
+    pub fn observe(&mut self, board_ns: u64, host_rx_ns: i64) {
+        let diff = host_rx_ns - board_ns as i64;
+        let base = *self.base_diff_ns.get_or_insert(diff);
+        let rel = diff - base;
+        if board_ns >= self.window_start_ns + Self::WINDOW_NS {
+            if let Some(m) = self.window_min.take() {
+                self.minima.push_back(m);
+                if self.minima.len() > Self::WINDOWS {
+                    self.minima.pop_front();
+                }
+                self.fit();
+            }
+            self.window_start_ns = board_ns - board_ns % Self::WINDOW_NS;
+        }
+        match self.window_min {
+            Some((_, m)) if m <= rel => {}
+            _ => self.window_min = Some((board_ns, rel)),
+        }
+        if self.minima.is_empty() {
+            // Before the first fit: running minimum, no drift.
+            let (b, m) = self.window_min.expect("just set");
+            self.ref_board_ns = b;
+            self.intercept_ns = m as f64;
+            self.slope = 0.0;
+        }
+    }
+
+    fn fit(&mut self) {
+        let n = self.minima.len() as f64;
+        let x0 = self.minima[0].0;
+        self.ref_board_ns = x0;
+        if self.minima.len() < 2 {
+            self.intercept_ns = self.minima[0].1 as f64;
+            self.slope = 0.0;
+            return;
+        }
+        let (mut sx, mut sy, mut sxx, mut sxy) = (0.0, 0.0, 0.0, 0.0);
+        for &(b, m) in &self.minima {
+            let x = (b - x0) as f64;
+            let y = m as f64;
+            sx += x;
+            sy += y;
+            sxx += x * x;
+            sxy += x * y;
+        }
+        let den = n * sxx - sx * sx;
+        if den.abs() < 1e-9 {
+            self.slope = 0.0;
+            self.intercept_ns = sy / n;
+        } else {
+            self.slope = (n * sxy - sx * sy) / den;
+            self.intercept_ns = (sy - self.slope * sx) / n;
+        }
+    }
+
+    /// Host time in ns for a board time in ns; `None` before the first observation.
+    pub fn host_ns(&self, board_ns: u64) -> Option<i64> {
+        let base = self.base_diff_ns?;
+        let dx = board_ns as f64 - self.ref_board_ns as f64;
+        let rel = self.intercept_ns + self.slope * dx;
+        Some(board_ns as i64 + base + rel.round() as i64)
+    }
+
+    /// Estimated drift of the board clock against the host clock, parts per million
+    /// (positive: the host clock runs faster than the board's).
+    pub fn drift_ppm(&self) -> f64 {
+        self.slope * 1e6
+    }
+
+    /// Estimated offset host - board at the latest fit point, ns.
+    pub fn offset_ns(&self) -> Option<i64> {
+        Some(self.base_diff_ns? + self.intercept_ns.round() as i64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn ticks_unwrap_across_wrap() {
+        let mut u = TickUnwrapper::new(1_000_000);
+        assert_eq!(u.board_time_ns(u32::MAX - 499), 0);
+        assert_eq!(u.board_time_ns(u32::MAX), 499_000);
+        assert_eq!(u.board_time_ns(500), 1_000_000);
+        assert_eq!(u.board_time_ns(1500), 2_000_000);
+    }
+
+    #[test]
+    fn odd_tick_rates_convert_exactly() {
+        let mut u = TickUnwrapper::new(32_768);
+        u.board_time_ns(0);
+        assert_eq!(u.board_time_ns(32_768 * 3 + 16_384), 3_500_000_000);
+    }
+
+    #[test]
+    fn host_map_finds_offset_and_drift_under_jitter() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut m = HostClock::new();
+        let offset = 1_700_000_000_000_000_000i64;
+        let drift = 50e-6; // host runs 50 ppm fast
+        for k in 0..120_000u64 {
+            let board = k * 1_000_000; // 1 kHz
+            let true_host = offset + (board as f64 * (1.0 + drift)) as i64;
+            // Jitter: 0..2 ms of delay, sometimes 20 ms.
+            let mut delay = rng.random_range(20_000..2_000_000i64);
+            if rng.random_bool(0.01) {
+                delay += 20_000_000;
+            }
+            m.observe(board, true_host + delay);
+        }
+        assert!((m.drift_ppm() - 50.0).abs() < 1.0, "drift {}", m.drift_ppm());
+        let board = 119_999 * 1_000_000u64;
+        let true_host = offset + (board as f64 * (1.0 + drift)) as i64;
+        let err = m.host_ns(board).unwrap() - true_host;
+        // The minimum delay in a window of 1000 uniform draws is about 2 us above 20 us.
+        assert!((0..200_000).contains(&err), "error {err} ns");
+    }
+}

@@ -1,0 +1,116 @@
+//! Calibration: ADC counts -> volts -> deg/s per channel, and board ticks -> board time ->
+//! host time.
+
+mod clock;
+
+pub use clock::{HostClock, TickUnwrapper};
+
+use crate::board::Board;
+
+/// Per-channel linear map from counts to deg/s, folded from the board description:
+/// `rate_dps = sign * (counts * lsb_v - null_v) / (scale_factor_mv_per_dps / 1000)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibration {
+    gain_dps_per_count: Vec<f64>,
+    offset_dps: Vec<f64>,
+}
+
+impl Calibration {
+    /// The calibration for `board`.
+    pub fn new(board: &Board) -> Calibration {
+        let lsb_v = board.adc.lsb_v();
+        let (gain_dps_per_count, offset_dps) = board
+            .channels
+            .iter()
+            .map(|c| {
+                let v_per_dps = c.scale_factor_mv_per_dps / 1000.0;
+                (
+                    c.sign * lsb_v / v_per_dps,
+                    -c.sign * c.null_v / v_per_dps,
+                )
+            })
+            .unzip();
+        Calibration {
+            gain_dps_per_count,
+            offset_dps,
+        }
+    }
+
+    /// Number of channels.
+    pub fn len(&self) -> usize {
+        self.gain_dps_per_count.len()
+    }
+
+    /// True when there are no channels.
+    pub fn is_empty(&self) -> bool {
+        self.gain_dps_per_count.is_empty()
+    }
+
+    /// Writes the rate of each channel, deg/s, into `out` (which must be as long as
+    /// `counts`; both as long as the board has channels).
+    #[inline]
+    pub fn rates_dps(&self, counts: &[i32], out: &mut [f64]) {
+        for (((o, &c), g), k) in out
+            .iter_mut()
+            .zip(counts)
+            .zip(&self.gain_dps_per_count)
+            .zip(&self.offset_dps)
+        {
+            *o = f64::from(c) * g + k;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::board::{Adc, Channel};
+    use crate::protocol::Polarity;
+
+    fn board(polarity: Polarity, sign: f64) -> Board {
+        Board {
+            serial: "t".into(),
+            firmware: [1, 0, 0],
+            sample_rate_hz: 1000,
+            tick_rate_hz: 1_000_000,
+            adc: Adc {
+                bits: 24,
+                vref_v: 5.0,
+                polarity,
+            },
+            has_temperature: false,
+            channels: vec![Channel {
+                name: "g0".into(),
+                scale_factor_mv_per_dps: 4.3759,
+                null_v: 2.5,
+                sign,
+            }],
+        }
+    }
+
+    #[test]
+    fn null_voltage_gives_zero_and_one_sf_gives_one_dps() {
+        let cal = Calibration::new(&board(Polarity::Unipolar, 1.0));
+        let lsb = 5.0 / f64::from(1u32 << 24);
+        let mut out = [0.0];
+        let null_counts = (2.5 / lsb).round() as i32;
+        cal.rates_dps(&[null_counts], &mut out);
+        assert!(out[0].abs() < 1e-9, "{}", out[0]);
+        // 100 deg/s above null: V = 2.5 + 0.43759 V.
+        let c = ((2.5 + 0.43759) / lsb).round() as i32;
+        cal.rates_dps(&[c], &mut out);
+        assert!((out[0] - 100.0).abs() < 1e-3, "{}", out[0]);
+        let cal = Calibration::new(&board(Polarity::Unipolar, -1.0));
+        cal.rates_dps(&[c], &mut out);
+        assert!((out[0] + 100.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn bipolar_uses_half_span() {
+        let cal = Calibration::new(&board(Polarity::Bipolar, 1.0));
+        let lsb = 5.0 / f64::from(1u32 << 23);
+        let mut out = [0.0];
+        cal.rates_dps(&[(2.5 / lsb) as i32], &mut out);
+        assert!(out[0].abs() < 1e-3);
+    }
+}
