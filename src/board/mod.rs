@@ -274,9 +274,7 @@ impl BoardFile {
         })?;
         let mut out = BoardFile {
             path: path.to_path_buf(),
-            first_channel_line: text
-                .find("[[channel]]")
-                .map_or(1, |at| line_of(text, at)),
+            first_channel_line: text.find("[[channel]]").map_or(1, |at| line_of(text, at)),
             ..BoardFile::default()
         };
         if let Some(b) = raw.board {

@@ -198,7 +198,11 @@ mod tests {
             }
             m.observe(board, true_host + delay);
         }
-        assert!((m.drift_ppm() - 50.0).abs() < 1.0, "drift {}", m.drift_ppm());
+        assert!(
+            (m.drift_ppm() - 50.0).abs() < 1.0,
+            "drift {}",
+            m.drift_ppm()
+        );
         let board = 119_999 * 1_000_000u64;
         let true_host = offset + (board as f64 * (1.0 + drift)) as i64;
         let err = m.host_ns(board).unwrap() - true_host;

@@ -24,10 +24,7 @@ impl Calibration {
             .iter()
             .map(|c| {
                 let v_per_dps = c.scale_factor_mv_per_dps / 1000.0;
-                (
-                    c.sign * lsb_v / v_per_dps,
-                    -c.sign * c.null_v / v_per_dps,
-                )
+                (c.sign * lsb_v / v_per_dps, -c.sign * c.null_v / v_per_dps)
             })
             .unzip();
         Calibration {

@@ -68,7 +68,11 @@ pub struct DecodeError {
 
 impl std::fmt::Display for DecodeError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "frame at byte offset {} ({} bytes): ", self.offset, self.len)?;
+        write!(
+            f,
+            "frame at byte offset {} ({} bytes): ",
+            self.offset, self.len
+        )?;
         match &self.kind {
             DecodeErrorKind::Cobs => write!(f, "broken COBS encoding"),
             DecodeErrorKind::TooShort { len } => write!(f, "too short ({len} bytes decoded)"),
@@ -334,12 +338,11 @@ fn decode_one(encoded: &[u8], scratch: &mut [u8; MAX_DECODED]) -> Result<Frame, 
     let Some(msg_type) = MsgType::from_byte(body[1]) else {
         return Err(DecodeErrorKind::UnknownType { got: body[1], seq });
     };
-    let message = read_payload(msg_type, &body[HEADER_LEN..]).map_err(|error| {
-        DecodeErrorKind::Payload {
+    let message =
+        read_payload(msg_type, &body[HEADER_LEN..]).map_err(|error| DecodeErrorKind::Payload {
             msg_type,
             seq,
             error,
-        }
-    })?;
+        })?;
     Ok(Frame { seq, message })
 }

@@ -479,7 +479,10 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
             }
             let vref_v = le_f32(p, 32);
             if !(vref_v.is_finite() && vref_v > 0.0) {
-                return Err(field("vref_v", format!("{vref_v} is not a positive voltage")));
+                return Err(field(
+                    "vref_v",
+                    format!("{vref_v} is not a positive voltage"),
+                ));
             }
             let mut channels = Vec::with_capacity(n);
             for i in 0..n {
@@ -487,7 +490,10 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
                 let sf = le_f32(p, at);
                 let null_v = le_f32(p, at + 4);
                 if !(sf.is_finite() && sf != 0.0) {
-                    return Err(field("scale_factor_mv_per_dps", format!("channel {i}: {sf}")));
+                    return Err(field(
+                        "scale_factor_mv_per_dps",
+                        format!("channel {i}: {sf}"),
+                    ));
                 }
                 if !null_v.is_finite() {
                     return Err(field("null_v", format!("channel {i}: {null_v}")));

@@ -1,0 +1,198 @@
+//! `gyrobridge demo`: the simulator on a real pty in-process, the bridge on its path.
+
+use super::sim::BoardArgs;
+use crate::pipeline::{CalibratedSample, RunOptions, SampleSink, run};
+use crate::sim::SimBoard;
+use crate::sim::serve::{ServeOptions, serve_pty};
+use crate::transport::{pty::Pty, uart};
+use anyhow::Context;
+use clap::Args;
+use std::io::IsTerminal;
+
+/// `demo` arguments.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Length of the run, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// The simulated board (default profile: a constant 10 deg/s).
+    #[command(flatten)]
+    pub board: BoardArgs,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Per-channel running mean and variance (Welford), deg/s.
+#[derive(Default)]
+struct Moments {
+    names: Vec<String>,
+    n: u64,
+    mean: Vec<f64>,
+    m2: Vec<f64>,
+}
+
+impl SampleSink for Moments {
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
+        if self.mean.len() != s.rates_dps.len() {
+            self.mean = vec![0.0; s.rates_dps.len()];
+            self.m2 = vec![0.0; s.rates_dps.len()];
+        }
+        self.n += 1;
+        for (i, &x) in s.rates_dps.iter().enumerate() {
+            let d = x - self.mean[i];
+            self.mean[i] += d / self.n as f64;
+            self.m2[i] += d * (x - self.mean[i]);
+        }
+        Ok(())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+    fn board(&mut self, b: &crate::board::Board) {
+        self.names = b.channels.iter().map(|c| c.name.clone()).collect();
+    }
+}
+
+/// Runs the demo.
+pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
+    if a.board.profile == crate::sim::Profile::Static(0.0) {
+        a.board.profile = crate::sim::Profile::Static(10.0);
+    }
+    let cfg = a.board.config()?;
+    let model_sigma: Vec<f64> = cfg
+        .noise
+        .gyros
+        .iter()
+        .map(|g| g.arw_dpsh / 60.0 * f64::from(cfg.rate_hz).sqrt())
+        .collect();
+    let board = SimBoard::new(cfg).map_err(anyhow::Error::msg)?;
+    let pty = Pty::open().context("cannot open a pseudo-tty")?;
+    let path = pty.path().to_path_buf();
+    let (stop_sim, sim_shutdown) = tokio::sync::watch::channel(false);
+    let sim =
+        tokio::spawn(
+            async move { serve_pty(board, &pty, ServeOptions::default(), sim_shutdown).await },
+        );
+    eprintln!(
+        "gyrobridge demo: simulated board ({} gyros, {} Hz, {:?}, profile {:?}) on {}; bridging for {} s",
+        a.board.gyros,
+        a.board.rate,
+        a.board.preset,
+        a.board.profile,
+        path.display(),
+        a.seconds
+    );
+    let link = uart::open(&uart::UartSpec {
+        path: path.clone(),
+        baud: uart::DEFAULT_BAUD,
+    })?;
+    let mut sink = Moments::default();
+    let tty = std::io::stderr().is_terminal();
+    let mut on_stats = |s: &crate::pipeline::RunStats| {
+        if tty {
+            eprint!("\r{}", super::stats_line(s));
+        } else {
+            eprintln!("{}", super::stats_line(s));
+        }
+    };
+    let opts = RunOptions {
+        seconds: Some(a.seconds),
+        ..RunOptions::default()
+    };
+    let shutdown = super::shutdown_on_signals();
+    let stats = run(
+        link,
+        opts,
+        &mut sink,
+        &mut on_stats,
+        &mut super::print_notice,
+        shutdown,
+    )
+    .await;
+    if tty {
+        eprintln!();
+    }
+    let _ = stop_sim.send(true);
+    let board = sim.await??;
+    let truth = board.truth().mean_dps();
+    let sim_stats = board.stats();
+    let n = sink.n.max(1) as f64;
+    let rows: Vec<serde_json::Value> = (0..sink.mean.len())
+        .map(|i| {
+            let spread = (sink.m2[i] / (n - 1.0).max(1.0)).sqrt();
+            let std_err = spread / n.sqrt();
+            let error = sink.mean[i] - truth[i];
+            serde_json::json!({
+                "name": sink.names.get(i).cloned().unwrap_or(format!("g{i}")),
+                "mean_dps": sink.mean[i],
+                "true_mean_dps": truth[i],
+                "error_dps": error,
+                "std_err_dps": std_err,
+                "spread_dps": spread,
+                "model_spread_dps": model_sigma[i],
+                "within_3_std_err": error.abs() <= 3.0 * std_err + 1e-9,
+            })
+        })
+        .collect();
+    let all_ok = rows.iter().all(|r| r["within_3_std_err"] == true);
+    if a.json {
+        let v = serde_json::json!({
+            "seconds": a.seconds,
+            "channels": rows,
+            "link": stats,
+            "sim": sim_stats,
+            "all_within_3_std_err": all_ok,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "\ngyrobridge demo: {} samples from {} gyros in {:.1} s ({:.1} Hz)",
+            stats.samples, a.board.gyros, stats.elapsed_s, stats.rate_hz
+        );
+        println!(
+            "\n{:<8} {:>12} {:>12} {:>11} {:>11} {:>11} {:>11}",
+            "gyro", "mean_dps", "truth_dps", "error_dps", "std_err", "spread_dps", "model_dps"
+        );
+        for r in &rows {
+            println!(
+                "{:<8} {:>12.6} {:>12.6} {:>11.6} {:>11.6} {:>11.5} {:>11.5}",
+                r["name"].as_str().unwrap_or(""),
+                r["mean_dps"].as_f64().unwrap_or(f64::NAN),
+                r["true_mean_dps"].as_f64().unwrap_or(f64::NAN),
+                r["error_dps"].as_f64().unwrap_or(f64::NAN),
+                r["std_err_dps"].as_f64().unwrap_or(f64::NAN),
+                r["spread_dps"].as_f64().unwrap_or(f64::NAN),
+                r["model_spread_dps"].as_f64().unwrap_or(f64::NAN),
+            );
+        }
+        let l = &stats.link;
+        println!(
+            "\nlink: {} frames of {} sent, {} bytes, {} CRC errors, {} gaps ({} frames lost), {} resyncs, {} duplicates",
+            l.frames,
+            sim_stats.frames_sent,
+            l.bytes,
+            l.crc_errors,
+            l.seq_gaps,
+            l.frames_lost,
+            l.resyncs,
+            l.duplicates
+        );
+        println!(
+            "clock: board drift {:+.2} ppm against the host",
+            stats.clock_drift_ppm
+        );
+        println!(
+            "truth: {}",
+            if all_ok {
+                "every channel's mean is within 3 standard errors of the simulated truth"
+            } else {
+                "SOME CHANNEL'S MEAN IS OFF THE SIMULATED TRUTH by more than 3 standard errors"
+            }
+        );
+    }
+    if let Some(e) = stats.error {
+        anyhow::bail!("{}: {e}", path.display());
+    }
+    Ok(())
+}

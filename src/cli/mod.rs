@@ -1,0 +1,92 @@
+//! The command line: one file per subcommand. `anyhow` lives only here and in `main`.
+
+pub mod demo;
+pub mod ports;
+pub mod run;
+pub mod sim;
+
+use clap::{Parser, Subcommand};
+use tokio::sync::watch;
+
+/// gyrobridge: hardware-in-the-loop acquisition bridge for MEMS gyro arrays.
+#[derive(Parser, Debug)]
+#[command(name = "gyrobridge", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Cmd,
+}
+
+/// Subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Cmd {
+    /// The main job on its embedded default: a simulated board on a real pseudo-tty, the
+    /// bridge on it, a live line and a summary against the simulated truth.
+    Demo(demo::DemoArgs),
+    /// Serve a simulated board (prints the device path on stdout).
+    #[command(subcommand)]
+    Sim(sim::SimCmd),
+    /// Bridge a board: read, calibrate, timestamp and stream its samples.
+    Run(run::RunArgs),
+    /// List serial ports.
+    Ports,
+}
+
+/// Runs the parsed command.
+pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Cmd::Demo(a) => demo::main(a).await,
+        Cmd::Sim(c) => sim::main(c).await,
+        Cmd::Run(a) => run::main(a).await,
+        Cmd::Ports => ports::main(),
+    }
+}
+
+/// A shutdown flag that turns true on Ctrl-C or SIGTERM.
+pub fn shutdown_on_signals() -> watch::Receiver<bool> {
+    let (tx, rx) = watch::channel(false);
+    tokio::spawn(async move {
+        let mut term =
+            tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+        }
+        let _ = tx.send(true);
+        // Keep the sender alive so receivers do not see a closed channel.
+        std::future::pending::<()>().await;
+    });
+    rx
+}
+
+/// One-line live statistics.
+pub fn stats_line(s: &crate::pipeline::RunStats) -> String {
+    let l = &s.link;
+    format!(
+        "[{:6.1} s] {:7.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {}",
+        s.elapsed_s,
+        s.rate_hz,
+        s.samples,
+        l.crc_errors,
+        l.seq_gaps,
+        l.frames_lost,
+        l.resyncs,
+        l.duplicates
+    )
+}
+
+/// Prints a notice from the bridge on stderr, except per-frame decode errors (counted).
+pub fn print_notice(n: &crate::pipeline::Notice) {
+    use crate::pipeline::Notice;
+    match n {
+        Notice::Decode(_) | Notice::Board => {}
+        Notice::Status(s) => eprintln!(
+            "gyrobridge: board status {:?} {}: {}",
+            s.level, s.code, s.text
+        ),
+        Notice::Nack(c, st) => eprintln!("gyrobridge: board refused command {c}: {st:?}"),
+        Notice::NoAnswer(what) => {
+            eprintln!("gyrobridge: board did not answer {what} after every retry")
+        }
+    }
+}

@@ -1,0 +1,167 @@
+//! `gyrobridge sim uart`: a simulated board on a pseudo-tty.
+
+use crate::sim::noise::{NoiseModel, equicorrelation};
+use crate::sim::serve::{ServeOptions, serve_pty};
+use crate::sim::{Preset, Profile, SimBoard, SimConfig};
+use crate::transport::pty::{Link, Pty};
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
+
+/// Simulator transports.
+#[derive(Subcommand, Debug)]
+pub enum SimCmd {
+    /// Serve the board on a pseudo-tty (the UART protocol v1).
+    Uart(SimUartArgs),
+}
+
+/// What the simulated board is.
+#[derive(Args, Debug, Clone)]
+pub struct BoardArgs {
+    /// Number of gyros (1..=32).
+    #[arg(long, default_value_t = 3)]
+    pub gyros: usize,
+    /// Sample rate, Hz.
+    #[arg(long, default_value_t = 1000)]
+    pub rate: u32,
+    /// Seed of the noise and fault injection (same seed, same data).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Gyro grade (noise parameters; see MODEL.md).
+    #[arg(long, value_enum, default_value_t = Preset::Mpu6000)]
+    pub preset: Preset,
+    /// True-rate profile: static[:RATE_DPS], sine:AMP_DPS,FREQ_HZ,
+    /// steps:PERIOD_S:R1_DPS,R2_DPS,..., ramp:SLOPE_DPS_PER_S, csv:FILE (time_s,rate_dps).
+    #[arg(long, default_value = "static", value_parser = Profile::parse)]
+    pub profile: Profile,
+    /// Correlation of the gyros' white noise (equal for every pair).
+    #[arg(long, default_value_t = 0.0)]
+    pub rho_white: f64,
+    /// Correlation of the gyros' drift (equal for every pair).
+    #[arg(long, default_value_t = 0.0)]
+    pub rho_drift: f64,
+    /// ADC resolution, bits (8..=24).
+    #[arg(long, default_value_t = 24)]
+    pub adc_bits: u8,
+    /// Board oscillator error, ppm.
+    #[arg(long, default_value_t = 0.0)]
+    pub clock_ppm: f64,
+    /// Scale factor of every gyro, mV per deg/s.
+    #[arg(long, default_value_t = crate::sim::board::DEFAULT_SCALE_FACTOR_MV_PER_DPS)]
+    pub scale_factor: f64,
+}
+
+impl BoardArgs {
+    /// The simulator configuration these arguments describe.
+    pub fn config(&self) -> anyhow::Result<SimConfig> {
+        let n = self.gyros;
+        let mut noise = NoiseModel::uniform(n, self.preset.noise(f64::from(self.rate)));
+        noise.white_correlation = equicorrelation(n, self.rho_white);
+        noise.drift_correlation = equicorrelation(n, self.rho_drift);
+        let mut c = SimConfig::new(noise);
+        c.rate_hz = self.rate;
+        c.seed = self.seed;
+        c.profile = self.profile.clone();
+        c.adc_bits = self.adc_bits;
+        c.clock_ppm = self.clock_ppm;
+        c.scale_factor_mv_per_dps = vec![self.scale_factor; n];
+        Ok(c)
+    }
+}
+
+/// `sim uart` arguments.
+#[derive(Args, Debug)]
+pub struct SimUartArgs {
+    /// The simulated board.
+    #[command(flatten)]
+    pub board: BoardArgs,
+    /// Also make this symlink to the pty (replaced if it is a symlink; removed at exit).
+    #[arg(long)]
+    pub link: Option<PathBuf>,
+    /// Line speed, bit/s (10 bits per byte): samples are paced within this byte budget.
+    #[arg(long, default_value_t = crate::transport::uart::DEFAULT_BAUD)]
+    pub baud: u32,
+    /// Probability per byte of flipping one bit.
+    #[arg(long, default_value_t = 0.0)]
+    pub corrupt: f64,
+    /// Probability per frame of dropping it (its sequence number is used).
+    #[arg(long, default_value_t = 0.0)]
+    pub drop: f64,
+    /// Exit after the first streaming session ends (the bridge sent stop).
+    #[arg(long)]
+    pub once: bool,
+    /// Exit after this many seconds.
+    #[arg(long)]
+    pub seconds: Option<f64>,
+    /// Stream from power-up without waiting for a start command.
+    #[arg(long)]
+    pub autostart: bool,
+    /// Print the final counters as one JSON object on stderr.
+    #[arg(long)]
+    pub json_stats: bool,
+}
+
+/// Runs the simulator command.
+pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
+    let SimCmd::Uart(a) = cmd;
+    for (name, p) in [("--corrupt", a.corrupt), ("--drop", a.drop)] {
+        anyhow::ensure!((0.0..=1.0).contains(&p), "{name} {p} is not a probability");
+    }
+    let mut cfg = a.board.config()?;
+    cfg.baud = a.baud;
+    cfg.corrupt_per_byte = a.corrupt;
+    cfg.drop_per_frame = a.drop;
+    cfg.autostart = a.autostart;
+    let (need, have) = cfg.byte_budget(cfg.rate_hz);
+    if need > have {
+        eprintln!(
+            "gyrobridge sim: warning: {} Hz x {} bytes = {need:.0} B/s does not fit {} baud ({have:.0} B/s): samples beyond the budget are dropped as tx overruns",
+            cfg.rate_hz,
+            cfg.sample_frame_bytes(),
+            a.baud
+        );
+    }
+    let board = SimBoard::new(cfg).map_err(anyhow::Error::msg)?;
+    let pty = Pty::open().context("cannot open a pseudo-tty")?;
+    let _link = match &a.link {
+        Some(l) => Some(
+            Link::create(l, pty.path())
+                .with_context(|| format!("cannot create link {}", l.display()))?,
+        ),
+        None => None,
+    };
+    println!("{}", pty.path().display());
+    eprintln!(
+        "gyrobridge sim: {} gyros at {} Hz on {}{}",
+        a.board.gyros,
+        a.board.rate,
+        pty.path().display(),
+        a.link
+            .as_ref()
+            .map(|l| format!(" (link {})", l.display()))
+            .unwrap_or_default()
+    );
+    let shutdown = super::shutdown_on_signals();
+    let opts = ServeOptions {
+        once: a.once,
+        seconds: a.seconds,
+    };
+    let board = serve_pty(board, &pty, opts, shutdown).await?;
+    let s = board.stats();
+    eprintln!(
+        "gyrobridge sim: sent {} frames ({} samples, {} bytes); injected: {} frames dropped, {} frames corrupted ({} bytes); tx overruns {}; received {} commands, {} results",
+        s.frames_sent,
+        s.samples_sent,
+        s.bytes_written,
+        s.frames_dropped,
+        s.frames_corrupted,
+        s.bytes_corrupted,
+        s.tx_overruns,
+        s.commands,
+        s.results_received
+    );
+    if a.json_stats {
+        eprintln!("{}", serde_json::to_string(&s)?);
+    }
+    Ok(())
+}

@@ -1,0 +1,344 @@
+//! The bridge's link logic without I/O: handshake, calibration, time mapping, stop.
+//! Bytes and times go in; frames to send and calibrated samples come out.
+
+use crate::board::{Board, BoardFile, BoardFileError};
+use crate::calibrate::{Calibration, HostClock, TickUnwrapper};
+use crate::protocol::{
+    AckStatus, Command, Counts, DecodeError, Decoder, Encoder, Event, LinkCounters, Message, Sample,
+};
+
+/// A calibrated, timestamped sample: what every sink receives.
+#[derive(Debug, Clone)]
+pub struct CalibratedSample {
+    /// Sequence number of the sample frame.
+    pub seq: u32,
+    /// Board time since the first sample, ns (from the unwrapped tick counter).
+    pub board_time_ns: u64,
+    /// Board time mapped to host time (UNIX epoch), ns.
+    pub host_time_ns: i64,
+    /// Host time when the bytes were read (UNIX epoch), ns.
+    pub rx_time_ns: i64,
+    /// Rate of each gyro, deg/s.
+    pub rates_dps: Vec<f64>,
+    /// Raw ADC counts as received.
+    pub counts: Counts,
+    /// Board temperature, degrees Celsius.
+    pub temperature_c: Option<f64>,
+}
+
+/// What the bridge delivers downstream, in order.
+#[derive(Debug, Clone, Copy)]
+pub enum Output<'a> {
+    /// The board description (first, and again whenever it changes).
+    Board(&'a Board),
+    /// A calibrated sample.
+    Sample(&'a CalibratedSample),
+}
+
+/// Where the bridge is in its conversation with the board.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Asking for board info.
+    Info,
+    /// Board known; waiting for the start acknowledgement (samples already accepted).
+    Start,
+    /// Streaming.
+    Stream,
+    /// Stop sent; draining until its acknowledgement.
+    Stop,
+    /// Finished.
+    Done,
+}
+
+/// Something the bridge wants the caller to know about.
+#[derive(Debug, Clone)]
+pub enum Notice {
+    /// A decode error (already counted).
+    Decode(DecodeError),
+    /// The board reported a status.
+    Status(crate::protocol::Status),
+    /// The board refused a command.
+    Nack(u8, AckStatus),
+    /// The board did not answer a command after every retry.
+    NoAnswer(&'static str),
+    /// Board info received (or changed).
+    Board,
+}
+
+/// Retry period for commands, s.
+pub const RETRY_S: f64 = 0.3;
+/// Attempts before giving up on board info.
+pub const INFO_ATTEMPTS: u32 = 10;
+/// Attempts for start and stop.
+pub const CMD_ATTEMPTS: u32 = 5;
+/// Samples kept while board info is not yet known.
+pub const MAX_EARLY_SAMPLES: usize = 100_000;
+
+/// The sans-IO bridge.
+pub struct Bridge {
+    dec: Decoder,
+    enc: Encoder,
+    out: Vec<u8>,
+    phase: Phase,
+    attempts: u32,
+    retry_at_s: f64,
+    pending_cmd: Vec<u32>,
+    board_file: Option<BoardFile>,
+    board: Option<Board>,
+    cal: Option<Calibration>,
+    ticks: TickUnwrapper,
+    clock: HostClock,
+    early: Vec<(u32, Sample, i64)>,
+    samples: u64,
+    samples_dropped_early: u64,
+    channel_mismatch: u64,
+    set_rate_hz: Option<u32>,
+}
+
+impl Bridge {
+    /// A bridge that will override the board's description with `board_file`, and ask for
+    /// `set_rate_hz` before starting when given.
+    pub fn new(board_file: Option<BoardFile>, set_rate_hz: Option<u32>) -> Bridge {
+        Bridge {
+            dec: Decoder::new(),
+            enc: Encoder::new(),
+            out: Vec::new(),
+            phase: Phase::Info,
+            attempts: 0,
+            retry_at_s: 0.0,
+            pending_cmd: Vec::new(),
+            board_file,
+            board: None,
+            cal: None,
+            ticks: TickUnwrapper::new(1),
+            clock: HostClock::new(),
+            early: Vec::new(),
+            samples: 0,
+            samples_dropped_early: 0,
+            channel_mismatch: 0,
+            set_rate_hz,
+        }
+    }
+
+    /// Current phase.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The board, once known.
+    pub fn board(&self) -> Option<&Board> {
+        self.board.as_ref()
+    }
+
+    /// Link counters.
+    pub fn counters(&self) -> &LinkCounters {
+        self.dec.counters()
+    }
+
+    /// Samples delivered so far.
+    pub fn samples(&self) -> u64 {
+        self.samples
+    }
+
+    /// Samples discarded because board info never came in time.
+    pub fn samples_dropped_early(&self) -> u64 {
+        self.samples_dropped_early
+    }
+
+    /// Samples refused because their channel count differs from the board's.
+    pub fn channel_mismatch(&self) -> u64 {
+        self.channel_mismatch
+    }
+
+    /// The host clock map.
+    pub fn clock(&self) -> &HostClock {
+        &self.clock
+    }
+
+    /// Bytes to send; the caller writes and clears them.
+    pub fn output(&mut self) -> &mut Vec<u8> {
+        &mut self.out
+    }
+
+    /// When [`Bridge::tick`] next needs calling (monotonic s), if at all.
+    pub fn next_timer_s(&self) -> Option<f64> {
+        matches!(self.phase, Phase::Info | Phase::Start | Phase::Stop).then_some(self.retry_at_s)
+    }
+
+    fn command(&mut self, c: Command, now_s: f64) {
+        let seq = self.enc.encode(&Message::Command(c), &mut self.out);
+        self.pending_cmd.push(seq);
+        self.retry_at_s = now_s + RETRY_S;
+    }
+
+    /// Begins: asks for board info. `now_s` is a monotonic time in seconds.
+    pub fn begin(&mut self, now_s: f64) {
+        self.phase = Phase::Info;
+        self.attempts = 1;
+        self.command(Command::RequestInfo, now_s);
+    }
+
+    /// Requests the end: sends stop and drains until it is acknowledged.
+    pub fn finish(&mut self, now_s: f64) {
+        if matches!(self.phase, Phase::Stop | Phase::Done) {
+            return;
+        }
+        if self.phase == Phase::Info {
+            self.phase = Phase::Done;
+            return;
+        }
+        self.phase = Phase::Stop;
+        self.pending_cmd.clear();
+        self.attempts = 1;
+        self.command(Command::Stop, now_s);
+    }
+
+    /// Retries due at `now_s`; returns a notice when a command went unanswered.
+    pub fn tick(&mut self, now_s: f64) -> Option<Notice> {
+        if now_s < self.retry_at_s {
+            return None;
+        }
+        let (cmd, max, what) = match self.phase {
+            Phase::Info => (Command::RequestInfo, INFO_ATTEMPTS, "request-info"),
+            Phase::Start => (self.start_command(), CMD_ATTEMPTS, "start"),
+            Phase::Stop => (Command::Stop, CMD_ATTEMPTS, "stop"),
+            _ => return None,
+        };
+        if self.attempts >= max {
+            let was = self.phase;
+            self.phase = match was {
+                // Streaming may work even if the ack was lost: go on, but say so.
+                Phase::Start => Phase::Stream,
+                _ => Phase::Done,
+            };
+            return Some(Notice::NoAnswer(what));
+        }
+        self.attempts += 1;
+        self.command(cmd, now_s);
+        None
+    }
+
+    fn start_command(&self) -> Command {
+        match self.set_rate_hz {
+            Some(hz) if self.board.as_ref().is_some_and(|b| b.sample_rate_hz != hz) => {
+                Command::SetRate { hz }
+            }
+            _ => Command::Start,
+        }
+    }
+
+    fn set_board(&mut self, info: &crate::protocol::BoardInfo) -> Result<(), BoardFileError> {
+        let mut board = Board::from_info(info);
+        if let Some(f) = &self.board_file {
+            board.apply(f)?;
+        }
+        self.cal = Some(Calibration::new(&board));
+        if self.board.as_ref().map(|b| b.tick_rate_hz) != Some(board.tick_rate_hz) {
+            self.ticks = TickUnwrapper::new(board.tick_rate_hz);
+        }
+        self.board = Some(board);
+        Ok(())
+    }
+
+    /// Bytes received at host time `rx_ns` (UNIX ns) and monotonic time `now_s`. Calibrated
+    /// samples go to `emit`; notices to `notify`. Fails only on a board file that does not
+    /// fit the board.
+    pub fn receive(
+        &mut self,
+        bytes: &[u8],
+        rx_ns: i64,
+        now_s: f64,
+        emit: &mut dyn FnMut(Output<'_>),
+        notify: &mut dyn FnMut(Notice),
+    ) -> Result<(), BoardFileError> {
+        self.dec.push(bytes);
+        while let Some(ev) = self.dec.poll() {
+            let f = match ev {
+                Event::Frame(f) => f,
+                Event::Error(e) => {
+                    notify(Notice::Decode(e));
+                    continue;
+                }
+            };
+            match f.message {
+                Message::BoardInfo(info) => {
+                    self.set_board(&info)?;
+                    notify(Notice::Board);
+                    emit(Output::Board(self.board.as_ref().expect("just set")));
+                    if self.phase == Phase::Info {
+                        self.phase = Phase::Start;
+                        self.attempts = 1;
+                        self.pending_cmd.clear();
+                        let c = self.start_command();
+                        self.command(c, now_s);
+                        for (seq, s, rx) in std::mem::take(&mut self.early) {
+                            self.deliver(seq, &s, rx, emit);
+                        }
+                    }
+                }
+                Message::Sample(s) => {
+                    if self.cal.is_some() {
+                        self.deliver(f.seq, &s, rx_ns, emit);
+                    } else if self.early.len() < MAX_EARLY_SAMPLES {
+                        self.early.push((f.seq, s, rx_ns));
+                    } else {
+                        self.samples_dropped_early += 1;
+                    }
+                }
+                Message::Ack(a) => {
+                    if !self.pending_cmd.contains(&a.command_seq) {
+                        continue;
+                    }
+                    if a.status != AckStatus::Ok {
+                        notify(Notice::Nack(a.command, a.status));
+                    }
+                    match (self.phase, a.command) {
+                        (Phase::Start, 3) => {
+                            // Rate set; now start.
+                            self.set_rate_hz = None;
+                            self.pending_cmd.clear();
+                            self.command(Command::Start, now_s);
+                            // Board info changes with the rate.
+                            self.command(Command::RequestInfo, now_s);
+                        }
+                        (Phase::Start, 1) => {
+                            self.phase = Phase::Stream;
+                            self.pending_cmd.clear();
+                        }
+                        (Phase::Stop, 2) => {
+                            self.phase = Phase::Done;
+                            self.pending_cmd.clear();
+                        }
+                        _ => {}
+                    }
+                }
+                Message::Status(s) => notify(Notice::Status(s)),
+                Message::Result(_) | Message::Command(_) => {}
+            }
+        }
+        Ok(())
+    }
+
+    fn deliver(&mut self, seq: u32, s: &Sample, rx_ns: i64, emit: &mut dyn FnMut(Output<'_>)) {
+        let cal = self.cal.as_ref().expect("calibration known");
+        if s.counts.len() != cal.len() {
+            // The board changed its channel count without new board info: counted.
+            self.channel_mismatch += 1;
+            return;
+        }
+        let board_time_ns = self.ticks.board_time_ns(s.tick);
+        self.clock.observe(board_time_ns, rx_ns);
+        let mut rates_dps = vec![0.0; cal.len()];
+        cal.rates_dps(s.counts.as_slice(), &mut rates_dps);
+        self.samples += 1;
+        emit(Output::Sample(&CalibratedSample {
+            seq,
+            board_time_ns,
+            host_time_ns: self.clock.host_ns(board_time_ns).unwrap_or(rx_ns),
+            rx_time_ns: rx_ns,
+            rates_dps,
+            counts: s.counts,
+            temperature_c: s.temperature_centi_c.map(|t| f64::from(t) / 100.0),
+        }));
+    }
+}

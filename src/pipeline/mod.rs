@@ -1,0 +1,200 @@
+//! Orchestration: a link (any async byte stream) in, sinks out, stats and shutdown.
+//!
+//! [`run`] drives a [`Bridge`] (the sans-IO link logic) over a transport, hands every
+//! calibrated sample to a [`SampleSink`], reports [`RunStats`] once a second, and on the
+//! deadline or on shutdown stops the board and drains the link before returning.
+
+pub mod bridge;
+
+pub use bridge::{Bridge, CalibratedSample, Notice, Output, Phase};
+
+use crate::board::BoardFile;
+use crate::protocol::LinkCounters;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+/// Where calibrated samples go.
+pub trait SampleSink {
+    /// One calibrated sample.
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()>;
+    /// Called about once a second and at the end: push buffered output out.
+    fn flush(&mut self) -> std::io::Result<()>;
+    /// The board description, whenever it becomes known or changes (before its samples).
+    fn board(&mut self, _board: &crate::board::Board) {}
+}
+
+/// What a run is told.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Stop after this many seconds of streaming (host time).
+    pub seconds: Option<f64>,
+    /// Overrides of the board description.
+    pub board_file: Option<BoardFile>,
+    /// Sample rate to ask the board for, Hz.
+    pub set_rate_hz: Option<u32>,
+}
+
+/// Counters and rates of a run.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RunStats {
+    /// Calibrated samples delivered.
+    pub samples: u64,
+    /// Link counters (frames, bytes, CRC errors, gaps, ...).
+    #[serde(flatten)]
+    pub link: LinkCounters,
+    /// Samples refused for a channel count that differs from the board's.
+    pub channel_mismatch: u64,
+    /// Samples lost because board info never arrived.
+    pub samples_dropped_early: u64,
+    /// Time since the run began, s.
+    pub elapsed_s: f64,
+    /// Sample rate over the last report interval, Hz.
+    pub rate_hz: f64,
+    /// Estimated board-clock drift against the host, ppm.
+    pub clock_drift_ppm: f64,
+    /// Board serial, once known.
+    pub board_serial: Option<String>,
+    /// Board sample rate, Hz, once known.
+    pub board_rate_hz: Option<u32>,
+    /// Why the run ended early, if it did.
+    pub error: Option<String>,
+}
+
+/// Host time now, ns since the UNIX epoch.
+pub fn host_now_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+fn stats_of(b: &Bridge, t0: Instant, rate_hz: f64) -> RunStats {
+    RunStats {
+        samples: b.samples(),
+        link: *b.counters(),
+        channel_mismatch: b.channel_mismatch(),
+        samples_dropped_early: b.samples_dropped_early(),
+        elapsed_s: t0.elapsed().as_secs_f64(),
+        rate_hz,
+        clock_drift_ppm: b.clock().drift_ppm(),
+        board_serial: b.board().map(|x| x.serial.clone()),
+        board_rate_hz: b.board().map(|x| x.sample_rate_hz),
+        error: None,
+    }
+}
+
+/// Runs the bridge over `link` until the deadline, `shutdown`, or a link failure. Returns
+/// the final statistics in every case; `error` says why a run ended early. Sink errors end
+/// the run too (e.g. a closed stdout).
+pub async fn run<L>(
+    mut link: L,
+    opts: RunOptions,
+    sink: &mut dyn SampleSink,
+    on_stats: &mut dyn FnMut(&RunStats),
+    on_notice: &mut dyn FnMut(&Notice),
+    mut shutdown: watch::Receiver<bool>,
+) -> RunStats
+where
+    L: AsyncRead + AsyncWrite + Unpin,
+{
+    let t0 = Instant::now();
+    let mono = |t: Instant| t.duration_since(t0).as_secs_f64();
+    let mut bridge = Bridge::new(opts.board_file.clone(), opts.set_rate_hz);
+    bridge.begin(0.0);
+    let mut buf = vec![0u8; 64 * 1024];
+    let mut stream_start: Option<Instant> = None;
+    let mut next_stats = t0 + Duration::from_secs(1);
+    let (mut last_samples, mut last_stats_t) = (0u64, t0);
+    let mut error: Option<String> = None;
+    let mut sink_error: Option<std::io::Error> = None;
+    let mut fatal: Option<String> = None;
+    let mut shutdown_seen = false;
+    loop {
+        if !bridge.output().is_empty() {
+            if let Err(e) = link.write_all(bridge.output()).await {
+                error = Some(format!("link write failed: {e}"));
+                break;
+            }
+            bridge.output().clear();
+        }
+        if bridge.phase() == Phase::Done {
+            break;
+        }
+        if stream_start.is_none() && matches!(bridge.phase(), Phase::Start | Phase::Stream) {
+            stream_start = Some(Instant::now());
+        }
+        let deadline = match (opts.seconds, stream_start) {
+            (Some(s), Some(st)) if bridge.phase() != Phase::Stop => {
+                Some(st + Duration::from_secs_f64(s))
+            }
+            _ => None,
+        };
+        let timer = bridge
+            .next_timer_s()
+            .map(|s| t0 + Duration::from_secs_f64(s.max(0.0)));
+        let wake = [Some(next_stats), deadline, timer]
+            .into_iter()
+            .flatten()
+            .min()
+            .expect("stats tick always set");
+        tokio::select! {
+            r = link.read(&mut buf) => {
+                let n = match r {
+                    Ok(0) => { error = Some("link closed (end of file)".into()); break; }
+                    Ok(n) => n,
+                    Err(e) => { error = Some(format!("link read failed: {e}")); break; }
+                };
+                let rx_ns = host_now_ns();
+                let now = mono(Instant::now());
+                let mut emit = |o: Output<'_>| match o {
+                    Output::Board(b) => sink.board(b),
+                    Output::Sample(s) => {
+                        if sink_error.is_none() {
+                            if let Err(e) = sink.sample(s) { sink_error = Some(e); }
+                        }
+                    }
+                };
+                if let Err(e) = bridge.receive(&buf[..n], rx_ns, now, &mut emit, &mut |n| on_notice(&n)) {
+                    fatal = Some(e.to_string());
+                }
+                if let Some(e) = sink_error.take() {
+                    error = Some(format!("output failed: {e}"));
+                    bridge.finish(now);
+                }
+                if fatal.is_some() {
+                    break;
+                }
+            }
+            _ = tokio::time::sleep_until(wake) => {
+                let now_i = Instant::now();
+                let now = mono(now_i);
+                if let Some(n) = bridge.tick(now) {
+                    on_notice(&n);
+                }
+                if deadline.is_some_and(|d| now_i >= d) {
+                    bridge.finish(now);
+                }
+                if now_i >= next_stats {
+                    let dt = now_i.duration_since(last_stats_t).as_secs_f64();
+                    let rate = (bridge.samples() - last_samples) as f64 / dt.max(1e-9);
+                    last_samples = bridge.samples();
+                    last_stats_t = now_i;
+                    next_stats = now_i + Duration::from_secs(1);
+                    let _ = sink.flush();
+                    on_stats(&stats_of(&bridge, t0, rate));
+                }
+            }
+            _ = shutdown.changed(), if !shutdown_seen => {
+                shutdown_seen = true;
+                bridge.finish(mono(Instant::now()));
+            }
+        }
+    }
+    let _ = sink.flush();
+    let total = t0.elapsed().as_secs_f64();
+    let streamed = stream_start.map_or(total, |s| s.elapsed().as_secs_f64());
+    let mut stats = stats_of(&bridge, t0, bridge.samples() as f64 / streamed.max(1e-9));
+    stats.error = fatal.or(error);
+    stats
+}

@@ -1,0 +1,503 @@
+//! The simulated board as a sans-IO state machine: bytes in ([`SimBoard::receive`]), time
+//! in ([`SimBoard::advance`]), bytes out ([`SimBoard::take_output`]). Servers (pty, ...)
+//! only move bytes and read the clock.
+
+use super::noise::{NoiseModel, NoiseState};
+use super::profile::Profile;
+use crate::protocol::{
+    Ack, AckStatus, BoardInfo, ChannelInfo, Command, Counts, Decoder, Encoder, Event, LinkCounters,
+    Message, Polarity, Sample,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Everything that defines a simulated board. [`SimConfig::new`] gives the defaults.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Serial number reported in board info.
+    pub serial: String,
+    /// Sample rate at power-up, Hz.
+    pub rate_hz: u32,
+    /// Tick counter rate, Hz.
+    pub tick_rate_hz: u32,
+    /// Tick counter value at power-up (default: 2 s before the 32-bit wrap, so every run
+    /// exercises the wrap).
+    pub initial_tick: u32,
+    /// Board oscillator error, parts per million (positive: board clock fast).
+    pub clock_ppm: f64,
+    /// ADC bits (8..=24).
+    pub adc_bits: u8,
+    /// ADC reference, volts.
+    pub vref_v: f64,
+    /// ADC polarity.
+    pub polarity: Polarity,
+    /// True scale factor per gyro, mV per deg/s (also reported as factory value).
+    pub scale_factor_mv_per_dps: Vec<f64>,
+    /// True null voltage per gyro, volts (also reported as factory value).
+    pub null_v: Vec<f64>,
+    /// Noise model (its gyro count is the array size).
+    pub noise: NoiseModel,
+    /// True rate profile.
+    pub profile: Profile,
+    /// Seed of the noise and of the fault injection.
+    pub seed: u64,
+    /// Samples carry a temperature.
+    pub temperature: bool,
+    /// Serial line speed in bit/s (10 bits per byte): the byte budget.
+    pub baud: u32,
+    /// Probability per byte of flipping one bit on the wire.
+    pub corrupt_per_byte: f64,
+    /// Probability per frame of dropping it before the wire (its sequence number is used).
+    pub drop_per_frame: f64,
+    /// Stream from power-up without waiting for a start command.
+    pub autostart: bool,
+    /// Keep every sent sample with its truth (tests).
+    pub record: bool,
+}
+
+/// The paper's scale factor, mV per deg/s.
+pub const DEFAULT_SCALE_FACTOR_MV_PER_DPS: f64 = 4.3759;
+/// UART FIFO of the simulated board, bytes: bursts beyond it overrun.
+pub const TX_FIFO_BYTES: f64 = 4096.0;
+/// Highest rate accepted by a set-rate command, Hz.
+pub const MAX_RATE_HZ: u32 = 100_000;
+
+impl SimConfig {
+    /// Defaults for `noise.gyros.len()` gyros: 1000 Hz, 1 MHz ticks, 24-bit unipolar ADC over
+    /// 5 V, 4.3759 mV/(deg/s), nulls near 2.5 V, static profile, 921600 baud, no faults.
+    pub fn new(noise: NoiseModel) -> SimConfig {
+        let n = noise.gyros.len();
+        SimConfig {
+            serial: "SIM-0001".into(),
+            rate_hz: 1000,
+            tick_rate_hz: 1_000_000,
+            initial_tick: u32::MAX - 2_000_000 + 1,
+            clock_ppm: 0.0,
+            adc_bits: 24,
+            vref_v: 5.0,
+            polarity: Polarity::Unipolar,
+            scale_factor_mv_per_dps: vec![DEFAULT_SCALE_FACTOR_MV_PER_DPS; n],
+            null_v: (0..n).map(|i| 2.5 + 0.012 * i as f64).collect(),
+            noise,
+            profile: Profile::Static(0.0),
+            seed: 1,
+            temperature: true,
+            baud: 921_600,
+            corrupt_per_byte: 0.0,
+            drop_per_frame: 0.0,
+            autostart: false,
+            record: false,
+        }
+    }
+
+    /// Number of gyros.
+    pub fn gyros(&self) -> usize {
+        self.noise.gyros.len()
+    }
+
+    /// Encoded length of one sample frame on the wire, bytes (COBS and delimiter included).
+    pub fn sample_frame_bytes(&self) -> usize {
+        let decoded = crate::protocol::HEADER_LEN
+            + crate::protocol::SAMPLE_FIXED
+            + 3 * self.gyros()
+            + if self.temperature { 2 } else { 0 }
+            + crate::protocol::CRC_LEN;
+        decoded + decoded / 254 + 2
+    }
+
+    /// Bytes per second the samples need at `rate_hz`, and what the baud allows.
+    pub fn byte_budget(&self, rate_hz: u32) -> (f64, f64) {
+        (
+            self.sample_frame_bytes() as f64 * f64::from(rate_hz),
+            f64::from(self.baud) / 10.0,
+        )
+    }
+
+    fn board_info(&self) -> BoardInfo {
+        BoardInfo {
+            serial: self.serial.clone(),
+            firmware: [1, 0, 0],
+            sample_rate_hz: self.rate_hz,
+            tick_rate_hz: self.tick_rate_hz,
+            adc_bits: self.adc_bits,
+            polarity: self.polarity,
+            has_temperature: self.temperature,
+            vref_v: self.vref_v as f32,
+            channels: self
+                .scale_factor_mv_per_dps
+                .iter()
+                .zip(&self.null_v)
+                .map(|(&sf, &nv)| ChannelInfo {
+                    scale_factor_mv_per_dps: sf as f32,
+                    null_v: nv as f32,
+                })
+                .collect(),
+        }
+    }
+}
+
+/// What the simulator did, for its exit report. Frame accounting: every sequence number
+/// used is in `frames_sent`, whether it reached the wire or was dropped.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct SimStats {
+    /// Sequence numbers used (frames written plus frames dropped).
+    pub frames_sent: u64,
+    /// Sample frames among them.
+    pub samples_sent: u64,
+    /// Frames dropped by fault injection.
+    pub frames_dropped: u64,
+    /// Frames with at least one corrupted byte.
+    pub frames_corrupted: u64,
+    /// Bytes corrupted (one bit flipped in each).
+    pub bytes_corrupted: u64,
+    /// Samples not sent because the UART byte budget was exhausted.
+    pub tx_overruns: u64,
+    /// Bytes written to the wire.
+    pub bytes_written: u64,
+    /// Commands received.
+    pub commands: u64,
+    /// Result frames received.
+    pub results_received: u64,
+    /// The simulator's own receive counters (host -> board).
+    pub rx: LinkCounters,
+}
+
+/// One sent sample with its truth (kept when [`SimConfig::record`] is set).
+#[derive(Debug, Clone)]
+pub struct SentSample {
+    /// Sequence number of its frame.
+    pub seq: u32,
+    /// Counts as sent (before any corruption).
+    pub counts: Counts,
+    /// Board time since power-up, s.
+    pub board_time_s: f64,
+    /// True table rate, deg/s.
+    pub true_rate_dps: f64,
+    /// Each gyro's true drift (bias), deg/s.
+    pub bias_dps: Vec<f64>,
+    /// True frame corruption: the frame was dropped or had a byte flipped.
+    pub damaged: bool,
+}
+
+/// Running sums of the truth per gyro.
+#[derive(Debug, Clone, Default)]
+pub struct TruthSums {
+    /// Samples summed.
+    pub count: u64,
+    /// Sum of the true rate each gyro sensed (table rate + its drift), deg/s.
+    pub sensed_dps: Vec<f64>,
+}
+
+impl TruthSums {
+    /// Mean true rate sensed by each gyro (table rate + drift), deg/s.
+    pub fn mean_dps(&self) -> Vec<f64> {
+        self.sensed_dps
+            .iter()
+            .map(|s| s / self.count.max(1) as f64)
+            .collect()
+    }
+}
+
+/// The simulated board.
+pub struct SimBoard {
+    cfg: SimConfig,
+    noise_rng: ChaCha8Rng,
+    fault_rng: ChaCha8Rng,
+    noise: NoiseState,
+    enc: Encoder,
+    dec: Decoder,
+    frame: Vec<u8>,
+    out: Vec<u8>,
+    streaming: bool,
+    rate_hz: u32,
+    seg_real_s: f64,
+    seg_ticks: u64,
+    seg_j: u64,
+    tx_credit: f64,
+    credit_at_s: f64,
+    temperature_c: f64,
+    bias: Vec<f64>,
+    white: Vec<f64>,
+    stats: SimStats,
+    truth: TruthSums,
+    record: Vec<SentSample>,
+    results: Vec<(u32, f64)>,
+}
+
+impl SimBoard {
+    /// Powers the board up at time 0.
+    pub fn new(cfg: SimConfig) -> Result<SimBoard, String> {
+        let n = cfg.gyros();
+        if n == 0 || n > crate::protocol::MAX_GYROS {
+            return Err(format!(
+                "{n} gyros: the protocol carries 1..={}",
+                crate::protocol::MAX_GYROS
+            ));
+        }
+        if cfg.scale_factor_mv_per_dps.len() != n || cfg.null_v.len() != n {
+            return Err(format!(
+                "{n} gyros but {} scale factors and {} null voltages",
+                cfg.scale_factor_mv_per_dps.len(),
+                cfg.null_v.len()
+            ));
+        }
+        if !(8..=24).contains(&cfg.adc_bits) {
+            return Err(format!("ADC bits {} not in 8..=24", cfg.adc_bits));
+        }
+        if cfg.rate_hz == 0 || cfg.rate_hz > MAX_RATE_HZ {
+            return Err(format!("rate {} Hz not in 1..={MAX_RATE_HZ}", cfg.rate_hz));
+        }
+        let mut noise_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let fault_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED_FA17);
+        let noise = NoiseState::new(cfg.noise.clone(), &mut noise_rng)?;
+        let mut b = SimBoard {
+            noise_rng,
+            fault_rng,
+            noise,
+            enc: Encoder::new(),
+            dec: Decoder::new(),
+            frame: Vec::with_capacity(128),
+            out: Vec::with_capacity(64 * 1024),
+            streaming: false,
+            rate_hz: cfg.rate_hz,
+            seg_real_s: 0.0,
+            seg_ticks: 0,
+            seg_j: 0,
+            tx_credit: TX_FIFO_BYTES,
+            credit_at_s: 0.0,
+            temperature_c: 25.0,
+            bias: vec![0.0; n],
+            white: vec![0.0; n],
+            stats: SimStats::default(),
+            truth: TruthSums {
+                count: 0,
+                sensed_dps: vec![0.0; n],
+            },
+            record: Vec::new(),
+            results: Vec::new(),
+            cfg,
+        };
+        if b.cfg.autostart {
+            b.start(0.0);
+        }
+        Ok(b)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> SimStats {
+        let mut s = self.stats.clone();
+        s.rx = *self.dec.counters();
+        s
+    }
+
+    /// Truth sums of the samples sent.
+    pub fn truth(&self) -> &TruthSums {
+        &self.truth
+    }
+
+    /// Sent samples with truth (only with [`SimConfig::record`]).
+    pub fn recorded(&self) -> &[SentSample] {
+        &self.record
+    }
+
+    /// Result frames received: (answered sample seq, receive time s).
+    pub fn results(&self) -> &[(u32, f64)] {
+        &self.results
+    }
+
+    /// True while streaming samples.
+    pub fn streaming(&self) -> bool {
+        self.streaming
+    }
+
+    /// Current sample rate, Hz.
+    pub fn rate_hz(&self) -> u32 {
+        self.rate_hz
+    }
+
+    /// Bytes waiting to be written; the caller writes them and clears the vector.
+    pub fn output(&mut self) -> &mut Vec<u8> {
+        &mut self.out
+    }
+
+    /// Board tick counter (unwrapped) at real time `now_s`.
+    fn ticks_at(&self, now_s: f64) -> u64 {
+        let t = now_s * (1.0 + self.cfg.clock_ppm * 1e-6) * f64::from(self.cfg.tick_rate_hz);
+        u64::from(self.cfg.initial_tick) + t as u64
+    }
+
+    fn start(&mut self, now_s: f64) {
+        if !self.streaming {
+            self.streaming = true;
+            self.seg_real_s = now_s;
+            self.seg_ticks = self.ticks_at(now_s);
+            self.seg_j = 0;
+        }
+    }
+
+    /// Real time at which the next sample is due, s; `None` when not streaming.
+    pub fn next_due_s(&self) -> Option<f64> {
+        self.streaming.then(|| {
+            self.seg_real_s
+                + self.seg_j as f64 / f64::from(self.rate_hz) / (1.0 + self.cfg.clock_ppm * 1e-6)
+        })
+    }
+
+    /// Bytes from the host at real time `now_s`.
+    pub fn receive(&mut self, bytes: &[u8], now_s: f64) {
+        self.dec.push(bytes);
+        while let Some(ev) = self.dec.poll() {
+            let Event::Frame(f) = ev else { continue };
+            match f.message {
+                Message::Command(c) => {
+                    self.stats.commands += 1;
+                    let status = match c {
+                        Command::Start => {
+                            self.start(now_s);
+                            AckStatus::Ok
+                        }
+                        Command::Stop => {
+                            self.streaming = false;
+                            AckStatus::Ok
+                        }
+                        Command::SetRate { hz } if (1..=MAX_RATE_HZ).contains(&hz) => {
+                            let was = self.streaming;
+                            self.streaming = false;
+                            self.rate_hz = hz;
+                            self.cfg.rate_hz = hz;
+                            if was {
+                                self.start(now_s);
+                            }
+                            AckStatus::Ok
+                        }
+                        Command::SetRate { .. } => AckStatus::BadArgument,
+                        Command::RequestInfo => AckStatus::Ok,
+                    };
+                    self.send(&Message::Ack(Ack {
+                        command_seq: f.seq,
+                        command: c.code(),
+                        status,
+                    }));
+                    if c == Command::RequestInfo {
+                        let info = self.cfg.board_info();
+                        self.send(&Message::BoardInfo(info));
+                    }
+                }
+                Message::Result(r) => {
+                    self.stats.results_received += 1;
+                    self.results.push((r.sample_seq, now_s));
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// Generates and frames every sample due by real time `now_s`.
+    pub fn advance(&mut self, now_s: f64) {
+        let dt = now_s - self.credit_at_s;
+        if dt > 0.0 {
+            self.tx_credit =
+                (self.tx_credit + dt * f64::from(self.cfg.baud) / 10.0).min(TX_FIFO_BYTES);
+            self.credit_at_s = now_s;
+        }
+        while let Some(due) = self.next_due_s() {
+            if due > now_s {
+                break;
+            }
+            self.sample();
+        }
+    }
+
+    fn sample(&mut self) {
+        let n = self.cfg.gyros();
+        let rate = u64::from(self.rate_hz);
+        let ticks = self.seg_ticks + self.seg_j * u64::from(self.cfg.tick_rate_hz) / rate;
+        self.seg_j += 1;
+        let board_time_s =
+            (ticks - u64::from(self.cfg.initial_tick)) as f64 / f64::from(self.cfg.tick_rate_hz);
+        let dt = 1.0 / rate as f64;
+        self.noise
+            .step(dt, &mut self.noise_rng, &mut self.bias, &mut self.white);
+        let omega = self.cfg.profile.rate_dps(board_time_s);
+        let lsb = match self.cfg.polarity {
+            Polarity::Unipolar => self.cfg.vref_v / f64::from(1u32 << self.cfg.adc_bits),
+            Polarity::Bipolar => self.cfg.vref_v / f64::from(1u32 << (self.cfg.adc_bits - 1)),
+        };
+        let (lo, hi) = match self.cfg.polarity {
+            Polarity::Unipolar => (0i64, (1i64 << self.cfg.adc_bits) - 1),
+            Polarity::Bipolar => (
+                -(1i64 << (self.cfg.adc_bits - 1)),
+                (1i64 << (self.cfg.adc_bits - 1)) - 1,
+            ),
+        };
+        let mut counts = [0i32; crate::protocol::MAX_GYROS];
+        for i in 0..n {
+            let sensed = omega + self.bias[i] + self.white[i];
+            let v = self.cfg.null_v[i] + self.cfg.scale_factor_mv_per_dps[i] / 1000.0 * sensed;
+            counts[i] = ((v / lsb).round() as i64).clamp(lo, hi) as i32;
+        }
+        self.temperature_c += 0.001 * self.noise_rng.sample::<f64, _>(rand_distr::StandardNormal);
+        let sample = Sample {
+            tick: ticks as u32,
+            counts: Counts::from_slice(&counts[..n]).expect("n checked"),
+            temperature_centi_c: self
+                .cfg
+                .temperature
+                .then(|| (self.temperature_c * 100.0).round() as i16),
+        };
+        let len = self.cfg.sample_frame_bytes() as f64;
+        if self.tx_credit < len {
+            self.stats.tx_overruns += 1;
+            return;
+        }
+        self.tx_credit -= len;
+        self.truth.count += 1;
+        for i in 0..n {
+            self.truth.sensed_dps[i] += omega + self.bias[i];
+        }
+        self.stats.samples_sent += 1;
+        let (seq, damaged) = self.send(&Message::Sample(sample));
+        if self.cfg.record {
+            self.record.push(SentSample {
+                seq,
+                counts: sample.counts,
+                board_time_s,
+                true_rate_dps: omega,
+                bias_dps: self.bias.clone(),
+                damaged,
+            });
+        }
+    }
+
+    /// Frames `msg`, applies the faults, queues it; returns (seq, damaged).
+    fn send(&mut self, msg: &Message) -> (u32, bool) {
+        self.stats.frames_sent += 1;
+        if self.cfg.drop_per_frame > 0.0 && self.fault_rng.random_bool(self.cfg.drop_per_frame) {
+            self.stats.frames_dropped += 1;
+            return (self.enc.skip(), true);
+        }
+        self.frame.clear();
+        let seq = self.enc.encode(msg, &mut self.frame);
+        let mut damaged = false;
+        if self.cfg.corrupt_per_byte > 0.0 {
+            for b in self.frame.iter_mut() {
+                if self.fault_rng.random_bool(self.cfg.corrupt_per_byte) {
+                    *b ^= 1 << self.fault_rng.random_range(0..8);
+                    self.stats.bytes_corrupted += 1;
+                    damaged = true;
+                }
+            }
+            if damaged {
+                self.stats.frames_corrupted += 1;
+            }
+        }
+        self.stats.bytes_written += self.frame.len() as u64;
+        self.out.extend_from_slice(&self.frame);
+        (seq, damaged)
+    }
+}

@@ -1,0 +1,18 @@
+//! The simulated gyro-array board: a library that tests embed, and its servers.
+//!
+//! - [`noise`]: the noise model of MODEL.md section 2 in simulated time;
+//! - [`profile`]: true-rate profiles;
+//! - [`preset`]: gyro grades;
+//! - [`board`]: the board itself, sans-IO (bytes and time in, bytes out);
+//! - [`serve`]: the board on a pseudo-tty (`gyrobridge sim uart`).
+
+pub mod board;
+pub mod noise;
+pub mod preset;
+pub mod profile;
+pub mod serve;
+
+pub use board::{SentSample, SimBoard, SimConfig, SimStats};
+pub use noise::{GyroNoise, NoiseModel};
+pub use preset::Preset;
+pub use profile::Profile;

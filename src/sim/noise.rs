@@ -1,0 +1,270 @@
+//! The gyro noise model of MODEL.md section 2, in simulated time.
+//!
+//! Per gyro i and sample period T (seconds):
+//! - white rate noise (ARW, `N`): `n_i ~ N(0, (N/60)^2 / T)` deg/s, correlated across gyros
+//!   through the white-noise correlation matrix;
+//! - bias instability (`B`): a sum of first-order Gauss-Markov processes with half-decade
+//!   spaced correlation times, scaled so that their summed Allan deviation averages
+//!   `0.664 B` over the span of those times;
+//! - rate random walk (`K`): `b_i += (K / 216000) sqrt(T) w_i` deg/s;
+//!
+//! the drift terms (GM and RRW) are correlated across gyros through the drift correlation
+//! matrix. Quantisation comes from the ADC (see `sim::board`).
+
+use nalgebra::{DMatrix, DVector};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+/// Noise of one gyro, IEEE 952 parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct GyroNoise {
+    /// Angle random walk N, deg/sqrt(h).
+    pub arw_dpsh: f64,
+    /// Bias instability B, deg/h (flicker floor of the Allan deviation is 0.664 B).
+    pub bias_instability_dph: f64,
+    /// Rate random walk K, deg/h/sqrt(h).
+    pub rrw_dphsh: f64,
+    /// Constant turn-on bias, deg/s.
+    #[serde(default)]
+    pub turn_on_bias_dps: f64,
+}
+
+/// Noise of the whole array.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NoiseModel {
+    /// One entry per gyro.
+    pub gyros: Vec<GyroNoise>,
+    /// Correlation of the white noises (N x N, unit diagonal).
+    pub white_correlation: DMatrix<f64>,
+    /// Correlation of the drift processes (N x N, unit diagonal).
+    pub drift_correlation: DMatrix<f64>,
+    /// Correlation times of the Gauss-Markov terms that make the bias instability, seconds.
+    pub gm_tau_s: Vec<f64>,
+}
+
+/// Default Gauss-Markov correlation times, s (half-decade spaced, 0.3 s .. 300 s).
+pub const DEFAULT_GM_TAU_S: [f64; 7] = [0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0];
+
+/// An equicorrelation matrix: 1 on the diagonal, `rho` elsewhere.
+pub fn equicorrelation(n: usize, rho: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho })
+}
+
+impl NoiseModel {
+    /// The same noise for every gyro, independent gyros.
+    pub fn uniform(n: usize, g: GyroNoise) -> NoiseModel {
+        NoiseModel {
+            gyros: vec![g; n],
+            white_correlation: DMatrix::identity(n, n),
+            drift_correlation: DMatrix::identity(n, n),
+            gm_tau_s: DEFAULT_GM_TAU_S.to_vec(),
+        }
+    }
+}
+
+/// Allan variance of a unit-variance first-order Gauss-Markov process at `x = tau / Tc`.
+/// From `sigma^2(tau) = (q Tc^2 / tau) [1 - Tc/(2 tau) (3 - 4 e^{-x} + e^{-2x})]`, `q = 2 / Tc`.
+pub fn gm_avar_unit(x: f64) -> f64 {
+    if x < 1e-4 {
+        // Series: 2x/3 (random-walk-like) for small x.
+        return 2.0 * x / 3.0;
+    }
+    (2.0 / x) * (1.0 - (3.0 - 4.0 * (-x).exp() + (-2.0 * x).exp()) / (2.0 * x))
+}
+
+/// Variance (deg/s)^2 to give each Gauss-Markov term so that the sum's Allan variance
+/// averages `(0.664 B)^2` (log-uniform mean over `[2 Tc_min, Tc_max]`).
+pub fn gm_term_variance(bias_instability_dps: f64, taus: &[f64]) -> f64 {
+    if taus.is_empty() || bias_instability_dps == 0.0 {
+        return 0.0;
+    }
+    let lo = (taus.iter().cloned().fold(f64::INFINITY, f64::min) * 2.0).ln();
+    let hi = taus.iter().cloned().fold(0.0, f64::max).ln().max(lo + 1e-9);
+    let m = 200;
+    let mean: f64 = (0..m)
+        .map(|k| {
+            let tau = (lo + (hi - lo) * (k as f64 + 0.5) / m as f64).exp();
+            taus.iter().map(|tc| gm_avar_unit(tau / tc)).sum::<f64>()
+        })
+        .sum::<f64>()
+        / m as f64;
+    (0.664 * bias_instability_dps).powi(2) / mean
+}
+
+/// Lower Cholesky factor of a correlation matrix, or an error naming it.
+fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, String> {
+    c.clone()
+        .cholesky()
+        .map(|ch| ch.l())
+        .ok_or_else(|| format!("{what} correlation matrix is not positive definite"))
+}
+
+/// Running state of the array's noise.
+pub struct NoiseState {
+    model: NoiseModel,
+    white_l: DMatrix<f64>,
+    drift_l: DMatrix<f64>,
+    /// GM states, deg/s: gm[term * n + gyro].
+    gm: Vec<f64>,
+    gm_sigma: Vec<f64>,
+    rrw: Vec<f64>,
+    z: DVector<f64>,
+    w: DVector<f64>,
+}
+
+impl NoiseState {
+    /// Starts the noise, GM terms drawn from their stationary distribution.
+    pub fn new<R: Rng>(model: NoiseModel, rng: &mut R) -> Result<NoiseState, String> {
+        let n = model.gyros.len();
+        for (name, m) in [
+            ("white", &model.white_correlation),
+            ("drift", &model.drift_correlation),
+        ] {
+            if m.nrows() != n || m.ncols() != n {
+                return Err(format!("{name} correlation matrix is not {n} x {n}"));
+            }
+        }
+        let white_l = cholesky(&model.white_correlation, "white")?;
+        let drift_l = cholesky(&model.drift_correlation, "drift")?;
+        let gm_sigma: Vec<f64> = model
+            .gyros
+            .iter()
+            .map(|g| gm_term_variance(g.bias_instability_dph / 3600.0, &model.gm_tau_s).sqrt())
+            .collect();
+        let terms = model.gm_tau_s.len();
+        let mut state = NoiseState {
+            white_l,
+            drift_l,
+            gm: vec![0.0; terms * n],
+            gm_sigma,
+            rrw: vec![0.0; n],
+            z: DVector::zeros(n),
+            w: DVector::zeros(n),
+            model,
+        };
+        for t in 0..terms {
+            state.correlated_drift(rng);
+            for i in 0..n {
+                state.gm[t * n + i] = state.gm_sigma[i] * state.w[i];
+            }
+        }
+        Ok(state)
+    }
+
+    /// Number of gyros.
+    pub fn len(&self) -> usize {
+        self.model.gyros.len()
+    }
+
+    /// True for an empty array.
+    pub fn is_empty(&self) -> bool {
+        self.model.gyros.is_empty()
+    }
+
+    fn correlated_drift<R: Rng>(&mut self, rng: &mut R) {
+        for v in self.z.iter_mut() {
+            *v = rng.sample(StandardNormal);
+        }
+        self.drift_l.mul_to(&self.z, &mut self.w);
+    }
+
+    /// Advances by `dt_s` seconds; writes each gyro's drift (bias) in deg/s into `bias` and
+    /// its white noise in deg/s into `white`.
+    pub fn step<R: Rng>(&mut self, dt_s: f64, rng: &mut R, bias: &mut [f64], white: &mut [f64]) {
+        let n = self.len();
+        // Drift: Gauss-Markov terms.
+        for t in 0..self.model.gm_tau_s.len() {
+            let tc = self.model.gm_tau_s[t];
+            let phi = (-dt_s / tc).exp();
+            let drive = (1.0 - phi * phi).sqrt();
+            self.correlated_drift(rng);
+            for i in 0..n {
+                let x = &mut self.gm[t * n + i];
+                *x = phi * *x + self.gm_sigma[i] * drive * self.w[i];
+            }
+        }
+        // Drift: rate random walk.
+        if self.model.gyros.iter().any(|g| g.rrw_dphsh != 0.0) {
+            self.correlated_drift(rng);
+            for i in 0..n {
+                let k_dps_per_sqrts = self.model.gyros[i].rrw_dphsh / 216_000.0;
+                self.rrw[i] += k_dps_per_sqrts * dt_s.sqrt() * self.w[i];
+            }
+        }
+        for (i, b) in bias.iter_mut().enumerate().take(n) {
+            let gm: f64 = (0..self.model.gm_tau_s.len())
+                .map(|t| self.gm[t * n + i])
+                .sum();
+            *b = self.model.gyros[i].turn_on_bias_dps + gm + self.rrw[i];
+        }
+        // White noise.
+        for v in self.z.iter_mut() {
+            *v = rng.sample(StandardNormal);
+        }
+        self.white_l.mul_to(&self.z, &mut self.w);
+        for (i, o) in white.iter_mut().enumerate().take(n) {
+            let n_dps_per_sqrts = self.model.gyros[i].arw_dpsh / 60.0;
+            *o = n_dps_per_sqrts / dt_s.sqrt() * self.w[i];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn gm_avar_limits() {
+        // tau << Tc: random walk K^2 tau / 3 with K^2 = 2 / Tc -> 2x/3.
+        assert!((gm_avar_unit(1e-3) / (2e-3 / 3.0) - 1.0).abs() < 1e-2);
+        // tau >> Tc: white 2 Tc / tau -> 2 / x.
+        assert!((gm_avar_unit(1e3) / (2.0 / 1e3) - 1.0).abs() < 1e-2);
+        // Peak near x = 1.89 with ADEV about 0.618 sigma.
+        let peak = (1..400)
+            .map(|k| gm_avar_unit(k as f64 * 0.01))
+            .fold(0.0, f64::max);
+        assert!((peak.sqrt() - 0.618).abs() < 0.01, "{}", peak.sqrt());
+    }
+
+    #[test]
+    fn white_noise_has_the_arw_sigma_and_correlation() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut model = NoiseModel::uniform(
+            2,
+            GyroNoise {
+                arw_dpsh: 6.0,
+                ..GyroNoise::default()
+            },
+        );
+        model.white_correlation = equicorrelation(2, 0.5);
+        let mut s = NoiseState::new(model, &mut rng).unwrap();
+        let (mut b, mut w) = ([0.0; 2], [0.0; 2]);
+        let dt = 1e-3;
+        let m = 200_000;
+        let (mut s0, mut s1, mut s01) = (0.0, 0.0, 0.0);
+        for _ in 0..m {
+            s.step(dt, &mut rng, &mut b, &mut w);
+            s0 += w[0] * w[0];
+            s1 += w[1] * w[1];
+            s01 += w[0] * w[1];
+        }
+        let sigma = (s0 / m as f64).sqrt();
+        let want = 0.1 / dt.sqrt(); // 6 deg/sqrt(h) = 0.1 deg/sqrt(s)
+        assert!((sigma / want - 1.0).abs() < 0.01, "{sigma} vs {want}");
+        let rho = s01 / (s0 * s1).sqrt();
+        assert!((rho - 0.5).abs() < 0.01, "{rho}");
+        assert_eq!(b, [0.0, 0.0]);
+    }
+
+    #[test]
+    fn non_positive_definite_correlation_is_refused() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut model = NoiseModel::uniform(3, GyroNoise::default());
+        model.drift_correlation = equicorrelation(3, -0.9);
+        let e = NoiseState::new(model, &mut rng).err().unwrap();
+        assert!(e.contains("drift"), "{e}");
+    }
+}

@@ -1,0 +1,54 @@
+//! Gyro grades from MODEL.md section 2, as simulator presets.
+
+use super::noise::GyroNoise;
+
+/// A named gyro grade.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// No noise at all (quantisation only).
+    Ideal,
+    /// InvenSense MPU-6000: ARW 0.30 deg/sqrt(h), BI 4.6 deg/h; RRW 10 deg/h/sqrt(h) assumed.
+    Mpu6000,
+    /// Sensonor STIM300: ARW 0.15 deg/sqrt(h), BI 0.5 deg/h; RRW 0.3 deg/h/sqrt(h) assumed.
+    Stim300,
+    /// ADIS16448: 0.0135 deg/s/sqrt(Hz) = 0.81 deg/sqrt(h), BI 14.5 deg/h; RRW 5 assumed.
+    Adis16448,
+    /// gnss-ins-sim low grade: ARW 0.75 deg/sqrt(h), BI 10 deg/h, no RRW.
+    Low,
+    /// gnss-ins-sim mid grade: ARW 0.25 deg/sqrt(h), BI 3.5 deg/h, no RRW.
+    Mid,
+    /// gnss-ins-sim high grade: ARW 0.002 deg/sqrt(h), BI 0.1 deg/h, no RRW.
+    High,
+    /// Single gyros of array papers: ARW 6 deg/sqrt(h), BI 60 deg/h; RRW 60 assumed.
+    Array,
+    /// The paper's gyros: white noise scaled so that the per-sample standard deviation is
+    /// 22.1 deg/h at the simulated sample rate (the paper's "drift").
+    Paper,
+}
+
+/// The paper's per-gyro drift (standard deviation of a static output), deg/h.
+pub const PAPER_DRIFT_DPH: f64 = 22.1;
+
+impl Preset {
+    /// The noise of one gyro of this grade at sample rate `rate_hz`.
+    pub fn noise(self, rate_hz: f64) -> GyroNoise {
+        let g = |arw_dpsh, bias_instability_dph, rrw_dphsh| GyroNoise {
+            arw_dpsh,
+            bias_instability_dph,
+            rrw_dphsh,
+            turn_on_bias_dps: 0.0,
+        };
+        match self {
+            Preset::Ideal => g(0.0, 0.0, 0.0),
+            Preset::Mpu6000 => g(0.30, 4.6, 10.0),
+            Preset::Stim300 => g(0.15, 0.5, 0.3),
+            Preset::Adis16448 => g(0.0135 * 60.0, 14.5, 5.0),
+            Preset::Low => g(0.75, 10.0, 0.0),
+            Preset::Mid => g(0.25, 3.5, 0.0),
+            Preset::High => g(0.002, 0.1, 0.0),
+            Preset::Array => g(6.0, 60.0, 60.0),
+            // sigma_dph = N_dpsh / sqrt(T_h)  =>  N = sigma * sqrt(T / 3600 s).
+            Preset::Paper => g(PAPER_DRIFT_DPH * (1.0 / rate_hz / 3600.0).sqrt(), 0.0, 0.0),
+        }
+    }
+}

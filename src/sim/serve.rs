@@ -1,0 +1,75 @@
+//! Serving the simulated board on a pseudo-tty in real time.
+
+use super::board::SimBoard;
+use crate::transport::pty::Pty;
+use std::time::Duration;
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+/// When to stop serving.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct ServeOptions {
+    /// Stop after the first streaming session ends with a stop command.
+    pub once: bool,
+    /// Stop after this many seconds.
+    pub seconds: Option<f64>,
+}
+
+/// Output queued beyond this many bytes while nobody reads is dropped (the board's FIFO
+/// would have overflowed long before).
+const MAX_PENDING: usize = 1 << 20;
+
+/// Serves `board` on `pty` until `shutdown` turns true or the options say stop; returns the
+/// board for its final statistics.
+pub async fn serve_pty(
+    mut board: SimBoard,
+    pty: &Pty,
+    opts: ServeOptions,
+    mut shutdown: watch::Receiver<bool>,
+) -> std::io::Result<SimBoard> {
+    let t0 = Instant::now();
+    let mut rx = vec![0u8; 4096];
+    let mut ended = false;
+    loop {
+        let now = t0.elapsed().as_secs_f64();
+        board.advance(now);
+        let out = board.output();
+        while !out.is_empty() {
+            let n = pty.try_write(out)?;
+            if n == 0 {
+                break;
+            }
+            out.drain(..n);
+        }
+        if out.len() > MAX_PENDING {
+            out.clear();
+        }
+        let pending = !out.is_empty();
+        if ended && !pending {
+            break;
+        }
+        if opts.seconds.is_some_and(|s| now >= s) || *shutdown.borrow() {
+            break;
+        }
+        let wake = board.next_due_s().map_or(now + 0.05, |d| d.min(now + 0.05));
+        let wake = t0 + Duration::from_secs_f64(wake.max(now));
+        tokio::select! {
+            r = pty.readable() => {
+                r?;
+                loop {
+                    let n = pty.try_read(&mut rx)?;
+                    if n == 0 { break; }
+                    let was = board.streaming();
+                    board.receive(&rx[..n], t0.elapsed().as_secs_f64());
+                    if opts.once && was && !board.streaming() {
+                        ended = true;
+                    }
+                }
+            }
+            r = pty.writable(), if pending => { r?; }
+            _ = tokio::time::sleep_until(wake) => {}
+            _ = shutdown.changed() => {}
+        }
+    }
+    Ok(board)
+}
