@@ -144,7 +144,7 @@ add("garbage_then_frame", b"\x13\x37\xff\xfe\x00" + s1, [{"error": "framing"}, o
     "bytes before a delimiter are a frame that fails; the next frame decodes")
 add("bad_crc", frame(T_SAMPLE, 20, sample_payload(1000, [1, 2, 3]), crc_xor=0x0001), [{"error": "crc"}])
 bad = bytearray(s1)
-bad[5] ^= 0x10
+bad[2] ^= 0x10  # the type byte: still a COBS data byte, so only the CRC can catch it
 add("flipped_bit_then_good", bytes(bad) + s2, [{"error": "crc"}, ok2])
 add("unknown_version", frame(T_SAMPLE, 20, sample_payload(1000, [1, 2, 3]), version=2), [{"error": "version"}])
 add("unknown_type", frame(0x7E, 30, b"\x01\x02"), [{"error": "unknown_type"}])
