@@ -1,0 +1,183 @@
+//! T1: the simulated board and the bridge over a real pseudo-tty, through the real
+//! tokio-serial code path.
+
+use gyrobridge::board::BoardFile;
+use gyrobridge::pipeline::{CalibratedSample, RunOptions, RunStats, SampleSink, run};
+use gyrobridge::sim::noise::NoiseModel;
+use gyrobridge::sim::serve::{ServeOptions, serve_pty};
+use gyrobridge::sim::{Preset, Profile, SimBoard, SimConfig};
+use gyrobridge::transport::{pty::Pty, uart};
+use std::path::Path;
+
+#[derive(Default)]
+struct Collect(Vec<CalibratedSample>);
+
+impl SampleSink for Collect {
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
+        self.0.push(s.clone());
+        Ok(())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+fn config(preset: Preset, profile: Profile) -> SimConfig {
+    let mut c = SimConfig::new(NoiseModel::uniform(3, preset.noise(1000.0)));
+    c.profile = profile;
+    c.record = true;
+    c.seed = 11;
+    c
+}
+
+async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSample>, SimBoard) {
+    let board = SimBoard::new(cfg).unwrap();
+    let pty = Pty::open().unwrap();
+    let path = pty.path().to_path_buf();
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let sim =
+        tokio::spawn(async move { serve_pty(board, &pty, ServeOptions::default(), rx).await });
+    let link = uart::open(&uart::UartSpec {
+        path,
+        baud: 921_600,
+    })
+    .unwrap();
+    let mut sink = Collect::default();
+    let (_keep, shutdown) = tokio::sync::watch::channel(false);
+    let stats = run(link, opts, &mut sink, &mut |_| {}, &mut |_| {}, shutdown).await;
+    stop.send(true).unwrap();
+    let board = sim.await.unwrap().unwrap();
+    (stats, sink.0, board)
+}
+
+fn secs(s: f64) -> RunOptions {
+    RunOptions {
+        seconds: Some(s),
+        ..RunOptions::default()
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clean_link_delivers_every_sample_calibrated_against_the_truth() {
+    let (stats, samples, board) =
+        bridge(config(Preset::Mpu6000, Profile::Static(10.0)), secs(2.0)).await;
+    assert_eq!(stats.error, None);
+    let sent = board.stats();
+    assert_eq!(
+        stats.link.crc_errors + stats.link.seq_gaps + stats.link.resyncs,
+        0
+    );
+    assert_eq!(
+        stats.samples, sent.samples_sent,
+        "every sample sent arrives"
+    );
+    assert!(
+        (1960..=2040).contains(&samples.len()),
+        "{} samples",
+        samples.len()
+    );
+    // Counts arrive exactly as sent, and the calibrated means match the truth.
+    let rec = board.recorded();
+    let mut err_sum = [0.0f64; 3];
+    let mut err_sq = [0.0f64; 3];
+    for s in &samples {
+        let r = rec.iter().find(|r| r.seq == s.seq).expect("sent");
+        assert_eq!(r.counts, s.counts);
+        for i in 0..3 {
+            let e = s.rates_dps[i] - (r.true_rate_dps + r.bias_dps[i]);
+            err_sum[i] += e;
+            err_sq[i] += e * e;
+        }
+    }
+    let n = samples.len() as f64;
+    let sigma = 0.30 / 60.0 * 1000f64.sqrt(); // ARW per sample, deg/s
+    for i in 0..3 {
+        let mean = err_sum[i] / n;
+        let sd = (err_sq[i] / n - mean * mean).sqrt();
+        assert!(
+            (sd / sigma - 1.0).abs() < 0.1,
+            "gyro {i}: spread {sd} vs {sigma}"
+        );
+        assert!(
+            mean.abs() < 4.0 * sigma / n.sqrt(),
+            "gyro {i}: mean error {mean}"
+        );
+    }
+    // Board time starts at 0, steps by 1 ms across the tick wrap (at 2 s) and maps to host time.
+    assert_eq!(samples[0].board_time_ns, 0);
+    for w in samples.windows(2) {
+        assert_eq!(w[1].board_time_ns - w[0].board_time_ns, 1_000_000);
+        assert_eq!(w[1].seq, w[0].seq + 1);
+    }
+    let last = samples.last().unwrap();
+    assert!((last.rx_time_ns - last.host_time_ns).abs() < 50_000_000);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_frame_is_accounted_for_under_faults_and_none_corrupted_is_accepted() {
+    let mut cfg = config(Preset::Mpu6000, Profile::parse("sine:50,2").unwrap());
+    cfg.corrupt_per_byte = 2e-3;
+    cfg.drop_per_frame = 2e-3;
+    let (stats, samples, board) = bridge(cfg, secs(2.0)).await;
+    let sent = board.stats();
+    let l = &stats.link;
+    assert!(
+        sent.frames_corrupted > 20 && sent.frames_dropped > 0,
+        "{sent:?}"
+    );
+    assert!(l.crc_errors + l.framing_errors > 0);
+    assert_eq!(
+        l.frames + l.frames_lost + u64::from(l.seq_first.unwrap()),
+        sent.frames_sent,
+        "received + lost = sent: {l:?} {sent:?}"
+    );
+    let rec = board.recorded();
+    for s in &samples {
+        let r = rec.iter().find(|r| r.seq == s.seq).expect("sent");
+        assert!(
+            !r.damaged,
+            "seq {} was damaged on the wire but accepted",
+            s.seq
+        );
+        assert_eq!(r.counts, s.counts);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn board_file_overrides_what_the_board_reports() {
+    let text = "[[channel]]\nname = \"roll\"\nnull_v = 2.51\n\n[[channel]]\nsign = -1\n\n[[channel]]\nscale_factor_mv_per_dps = 8.7518\n";
+    let file = BoardFile::parse(Path::new("board.toml"), text).unwrap();
+    let opts = RunOptions {
+        seconds: Some(1.0),
+        board_file: Some(file),
+        ..RunOptions::default()
+    };
+    let (stats, samples, board) = bridge(config(Preset::Ideal, Profile::Static(20.0)), opts).await;
+    assert_eq!(stats.error, None);
+    let mean =
+        |i: usize| samples.iter().map(|s| s.rates_dps[i]).sum::<f64>() / samples.len() as f64;
+    let null0 = board.config().null_v[0];
+    // g0: null 2.51 V instead of the true null: 20 + (true - 2.51) / 4.3759 mV.
+    let want0 = 20.0 + (null0 - 2.51) / 0.0043759;
+    assert!((mean(0) - want0).abs() < 1e-3, "{} vs {want0}", mean(0));
+    assert!((mean(1) + 20.0).abs() < 1e-3, "sign: {}", mean(1));
+    assert!(
+        (mean(2) - 10.0).abs() < 1e-3,
+        "scale factor doubled: {}",
+        mean(2)
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn board_file_with_the_wrong_channel_count_fails_naming_the_file() {
+    let file = BoardFile::parse(Path::new("two.toml"), "[[channel]]\n[[channel]]\n").unwrap();
+    let opts = RunOptions {
+        seconds: Some(1.0),
+        board_file: Some(file),
+        ..RunOptions::default()
+    };
+    let (stats, samples, _) = bridge(config(Preset::Ideal, Profile::Static(0.0)), opts).await;
+    let e = stats.error.expect("fails");
+    assert!(e.starts_with("two.toml:1:") && e.contains("3 gyros"), "{e}");
+    assert!(samples.is_empty());
+}
