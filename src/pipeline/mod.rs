@@ -141,6 +141,9 @@ where
         tokio::select! {
             r = link.read(&mut buf) => {
                 let n = match r {
+                    // After a stop, the board going away is the end of the run, not a fault.
+                    Ok(0) if bridge.phase() == Phase::Stop => break,
+                    Err(_) if bridge.phase() == Phase::Stop => break,
                     Ok(0) => { error = Some("link closed (end of file)".into()); break; }
                     Ok(n) => n,
                     Err(e) => { error = Some(format!("link read failed: {e}")); break; }

@@ -18,6 +18,8 @@ pub struct ServeOptions {
 /// Output queued beyond this many bytes while nobody reads is dropped (the board's FIFO
 /// would have overflowed long before).
 const MAX_PENDING: usize = 1 << 20;
+/// Time the board stays up after a `once` session ended, s.
+const LINGER_S: f64 = 0.5;
 
 /// Serves `board` on `pty` until `shutdown` turns true or the options say stop; returns the
 /// board for its final statistics.
@@ -29,7 +31,9 @@ pub async fn serve_pty(
 ) -> std::io::Result<SimBoard> {
     let t0 = Instant::now();
     let mut rx = vec![0u8; 4096];
-    let mut ended = false;
+    // When the session ended (with `once`): the board lingers a moment so the bridge reads
+    // everything before the pty hangs up (a hang-up discards unread input).
+    let mut ended_at: Option<f64> = None;
     loop {
         let now = t0.elapsed().as_secs_f64();
         board.advance(now);
@@ -45,7 +49,7 @@ pub async fn serve_pty(
             out.clear();
         }
         let pending = !out.is_empty();
-        if ended && !pending {
+        if ended_at.is_some_and(|t| now >= t + LINGER_S) && !pending {
             break;
         }
         if opts.seconds.is_some_and(|s| now >= s) || *shutdown.borrow() {
@@ -61,8 +65,8 @@ pub async fn serve_pty(
                     if n == 0 { break; }
                     let was = board.streaming();
                     board.receive(&rx[..n], t0.elapsed().as_secs_f64());
-                    if opts.once && was && !board.streaming() {
-                        ended = true;
+                    if opts.once && was && !board.streaming() && ended_at.is_none() {
+                        ended_at = Some(t0.elapsed().as_secs_f64());
                     }
                 }
             }

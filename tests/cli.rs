@@ -1,0 +1,153 @@
+//! CLI tests on the built binary: the commands as a user types them.
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
+}
+
+/// Starts `sim uart` on a fresh link path; returns the child and the path.
+fn start_sim(extra: &[&str]) -> (std::process::Child, std::path::PathBuf, tempfile::TempDir) {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("gyro0");
+    let mut child = bin()
+        .args(["sim", "uart", "--once", "--json-stats", "--link"])
+        .arg(&link)
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(child.stdout.as_mut().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with("/dev/pts/"), "sim printed {first:?}");
+    assert!(link.exists());
+    (child, link, dir)
+}
+
+fn last_json(stderr: &[u8]) -> serde_json::Value {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text.lines().last().unwrap_or_default();
+    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {text}"))
+}
+
+#[test]
+fn sim_and_run_stream_calibrated_jsonl_with_exact_accounting() {
+    let (sim, link, _dir) = start_sim(&["--rate", "1000", "--seed", "1"]);
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "3", "--out", "jsonl", "--json-stats"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stats = last_json(&out.stderr);
+    let samples = stats["samples"].as_u64().unwrap();
+    assert!((2970..=3030).contains(&samples), "{samples}");
+    assert_eq!(stats["crc_errors"], 0);
+    assert_eq!(stats["seq_gaps"], 0);
+    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len() as u64, samples);
+    for k in ["seq", "board_time_ns", "host_time_ns", "rx_time_ns", "rate_dps"] {
+        assert!(lines[0].get(k).is_some(), "missing {k}: {}", lines[0]);
+    }
+    assert_eq!(lines[0]["rate_dps"].as_array().unwrap().len(), 3);
+    let sim_out = sim.wait_with_output().unwrap();
+    assert!(sim_out.status.success());
+    let sim_stats = last_json(&sim_out.stderr);
+    assert_eq!(sim_stats["samples_sent"].as_u64().unwrap(), samples);
+    assert_eq!(
+        sim_stats["frames_sent"].as_u64().unwrap(),
+        stats["frames"].as_u64().unwrap()
+    );
+}
+
+#[test]
+fn faults_are_counted_and_every_frame_accounted_for() {
+    let (sim, link, _dir) = start_sim(&["--corrupt", "1e-3", "--drop", "1e-3", "--seed", "4"]);
+    let out = bin()
+        .args(["run", "--quiet", "--json-stats", "--seconds", "3", "--uart"])
+        .arg(&link)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let s = last_json(&out.stderr);
+    let sim_stats = last_json(&sim.wait_with_output().unwrap().stderr);
+    let received = s["frames"].as_u64().unwrap();
+    let lost = s["frames_lost"].as_u64().unwrap();
+    let first = s["seq_first"].as_u64().unwrap();
+    assert_eq!(received + lost + first, sim_stats["frames_sent"].as_u64().unwrap());
+    assert!(s["crc_errors"].as_u64().unwrap() + s["framing_errors"].as_u64().unwrap() > 0);
+    assert!(sim_stats["frames_corrupted"].as_u64().unwrap() > 0);
+}
+
+#[test]
+fn csv_output_to_a_file_has_a_header_with_channel_names() {
+    let (sim, link, dir) = start_sim(&["--gyros", "2"]);
+    let board = dir.path().join("board.toml");
+    std::fs::write(&board, "[[channel]]\nname = \"left\"\n[[channel]]\nname = \"right\"\n").unwrap();
+    let csv = dir.path().join("out.csv");
+    let out = bin()
+        .args(["run", "--quiet", "--seconds", "1", "--out", "csv", "--uart"])
+        .arg(&link)
+        .arg("--board")
+        .arg(&board)
+        .arg("--output")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    sim.wait_with_output().unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "seq,board_time_ns,host_time_ns,rx_time_ns,left_dps,right_dps,temperature_c"
+    );
+    assert!(lines.count() > 900);
+}
+
+#[test]
+fn a_wrong_key_in_board_toml_is_named_with_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let board = dir.path().join("board.toml");
+    std::fs::write(&board, "[[channel]]\nname = \"a\"\nscale_factr = 4.4\n").unwrap();
+    let out = bin()
+        .args(["run", "--uart", "/dev/null-no-such", "--board"])
+        .arg(&board)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!("{}:3: key `scale_factr`", board.display())),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_usage_exits_2_and_a_missing_port_exits_1_with_one_line() {
+    let out = bin().args(["run", "--seconds", "x"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let out = bin().args(["run", "--uart", "/dev/no-such-port"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.contains("/dev/no-such-port"), "{err}");
+}
+
+#[test]
+fn demo_prints_its_summary() {
+    let out = bin().args(["demo", "--seconds", "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("truth: every channel's mean is within 3 standard errors"), "{text}");
+    assert!(text.contains("0 CRC errors, 0 gaps"), "{text}");
+}
