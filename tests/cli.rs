@@ -43,7 +43,11 @@ fn sim_and_run_stream_calibrated_jsonl_with_exact_accounting() {
         .args(["--seconds", "3", "--out", "jsonl", "--json-stats"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stats = last_json(&out.stderr);
     let samples = stats["samples"].as_u64().unwrap();
     assert!((2970..=3030).contains(&samples), "{samples}");
@@ -55,7 +59,13 @@ fn sim_and_run_stream_calibrated_jsonl_with_exact_accounting() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     assert_eq!(lines.len() as u64, samples);
-    for k in ["seq", "board_time_ns", "host_time_ns", "rx_time_ns", "rate_dps"] {
+    for k in [
+        "seq",
+        "board_time_ns",
+        "host_time_ns",
+        "rx_time_ns",
+        "rate_dps",
+    ] {
         assert!(lines[0].get(k).is_some(), "missing {k}: {}", lines[0]);
     }
     assert_eq!(lines[0]["rate_dps"].as_array().unwrap().len(), 3);
@@ -77,13 +87,20 @@ fn faults_are_counted_and_every_frame_accounted_for() {
         .arg(&link)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let s = last_json(&out.stderr);
     let sim_stats = last_json(&sim.wait_with_output().unwrap().stderr);
     let received = s["frames"].as_u64().unwrap();
     let lost = s["frames_lost"].as_u64().unwrap();
     let first = s["seq_first"].as_u64().unwrap();
-    assert_eq!(received + lost + first, sim_stats["frames_sent"].as_u64().unwrap());
+    assert_eq!(
+        received + lost + first,
+        sim_stats["frames_sent"].as_u64().unwrap()
+    );
     assert!(s["crc_errors"].as_u64().unwrap() + s["framing_errors"].as_u64().unwrap() > 0);
     assert!(sim_stats["frames_corrupted"].as_u64().unwrap() > 0);
 }
@@ -92,7 +109,11 @@ fn faults_are_counted_and_every_frame_accounted_for() {
 fn csv_output_to_a_file_has_a_header_with_channel_names() {
     let (sim, link, dir) = start_sim(&["--gyros", "2"]);
     let board = dir.path().join("board.toml");
-    std::fs::write(&board, "[[channel]]\nname = \"left\"\n[[channel]]\nname = \"right\"\n").unwrap();
+    std::fs::write(
+        &board,
+        "[[channel]]\nname = \"left\"\n[[channel]]\nname = \"right\"\n",
+    )
+    .unwrap();
     let csv = dir.path().join("out.csv");
     let out = bin()
         .args(["run", "--quiet", "--seconds", "1", "--out", "csv", "--uart"])
@@ -103,7 +124,11 @@ fn csv_output_to_a_file_has_a_header_with_channel_names() {
         .arg(&csv)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     sim.wait_with_output().unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
@@ -136,7 +161,10 @@ fn a_wrong_key_in_board_toml_is_named_with_file_and_line() {
 fn bad_usage_exits_2_and_a_missing_port_exits_1_with_one_line() {
     let out = bin().args(["run", "--seconds", "x"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
-    let out = bin().args(["run", "--uart", "/dev/no-such-port"]).output().unwrap();
+    let out = bin()
+        .args(["run", "--uart", "/dev/no-such-port"])
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(1));
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(err.lines().count(), 1, "{err}");
@@ -146,8 +174,15 @@ fn bad_usage_exits_2_and_a_missing_port_exits_1_with_one_line() {
 #[test]
 fn demo_prints_its_summary() {
     let out = bin().args(["demo", "--seconds", "1"]).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("truth: every channel's mean is within 3 standard errors"), "{text}");
+    assert!(
+        text.contains("truth: every channel's mean is within 3 standard errors"),
+        "{text}"
+    );
     assert!(text.contains("0 CRC errors, 0 gaps"), "{text}");
 }

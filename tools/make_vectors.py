@@ -9,6 +9,7 @@ import binascii
 import json
 import os
 import struct
+import sys
 
 VERSION = 1
 T_INFO, T_SAMPLE, T_RESULT, T_COMMAND, T_ACK, T_STATUS = 1, 2, 3, 4, 5, 6
@@ -160,8 +161,14 @@ add("duplicate_dropped", s1 + s1 + s2, [ok1, ok2], "a repeated sequence number i
 
 here = os.path.dirname(os.path.abspath(__file__))
 out = os.path.join(here, "..", "protocol", "vectors", "uart-v1.json")
-with open(out, "w") as f:
-    json.dump({"protocol": "gyrobridge UART v1", "generator": "tools/make_vectors.py",
-               "vectors": vectors}, f, indent=1)
-    f.write("\n")
-print(f"wrote {len(vectors)} vectors to {os.path.relpath(out)}")
+text = json.dumps({"protocol": "gyrobridge UART v1", "generator": "tools/make_vectors.py",
+                   "vectors": vectors}, indent=1) + "\n"
+if "--check" in sys.argv:
+    with open(out) as f:
+        if f.read() != text:
+            sys.exit(f"{os.path.relpath(out)} is stale: run python3 tools/make_vectors.py")
+    print(f"{len(vectors)} vectors in {os.path.relpath(out)} are up to date")
+else:
+    with open(out, "w") as f:
+        f.write(text)
+    print(f"wrote {len(vectors)} vectors to {os.path.relpath(out)}")

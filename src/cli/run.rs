@@ -12,7 +12,7 @@ use std::path::PathBuf;
 /// `run` arguments.
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// Serial port and optional line speed in bit/s: PATH[@BAUD] (default 921600).
+    /// Serial port and optional line speed in bit/s (default 921600).
     #[arg(long, value_name = "PATH[@BAUD]")]
     pub uart: UartSpec,
     /// Board description overriding what the board reports (scale factors, nulls, signs).

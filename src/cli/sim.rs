@@ -30,9 +30,10 @@ pub struct BoardArgs {
     /// Gyro grade (noise parameters; see MODEL.md).
     #[arg(long, value_enum, default_value_t = Preset::Mpu6000)]
     pub preset: Preset,
-    /// True-rate profile: static[:RATE_DPS], sine:AMP_DPS,FREQ_HZ,
-    /// steps:PERIOD_S:R1_DPS,R2_DPS,..., ramp:SLOPE_DPS_PER_S, csv:FILE (time_s,rate_dps).
-    #[arg(long, default_value = "static", value_parser = Profile::parse)]
+    /// True-rate profile (rates in deg/s).
+    #[arg(long, default_value = "static", value_parser = Profile::parse,
+          long_help = "True-rate profile: static[:RATE_DPS], sine:AMP_DPS,FREQ_HZ, \
+steps:PERIOD_S:R1_DPS,R2_DPS,..., ramp:SLOPE_DPS_PER_S, csv:FILE (columns time_s,rate_dps)")]
     pub profile: Profile,
     /// Correlation of the gyros' white noise (equal for every pair).
     #[arg(long, default_value_t = 0.0)]

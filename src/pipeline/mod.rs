@@ -153,8 +153,8 @@ where
                 let mut emit = |o: Output<'_>| match o {
                     Output::Board(b) => sink.board(b),
                     Output::Sample(s) => {
-                        if sink_error.is_none() {
-                            if let Err(e) = sink.sample(s) { sink_error = Some(e); }
+                        if sink_error.is_none() && let Err(e) = sink.sample(s) {
+                            sink_error = Some(e);
                         }
                     }
                 };

@@ -38,6 +38,7 @@ pub enum CobsError {
 }
 
 /// Decodes one COBS frame (without its delimiter) into `out`; returns the decoded length.
+#[inline]
 pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
     let mut i = 0;
     let mut o = 0;
@@ -54,7 +55,10 @@ pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
         if o + n > out.len() {
             return Err(CobsError::TooLong);
         }
-        out[o..o + n].copy_from_slice(&input[i..i + n]);
+        // A byte loop: blocks are short (a few bytes), where a memcpy call costs more.
+        for (d, s) in out[o..o + n].iter_mut().zip(&input[i..i + n]) {
+            *d = *s;
+        }
         o += n;
         i += n;
         if code != 0xFF && i < input.len() {

@@ -1,5 +1,5 @@
 //! The simulated board as a sans-IO state machine: bytes in ([`SimBoard::receive`]), time
-//! in ([`SimBoard::advance`]), bytes out ([`SimBoard::take_output`]). Servers (pty, ...)
+//! in ([`SimBoard::advance`]), bytes out ([`SimBoard::output`]). Servers (pty, ...)
 //! only move bytes and read the clock.
 
 use super::noise::{NoiseModel, NoiseState};
@@ -436,10 +436,10 @@ impl SimBoard {
             ),
         };
         let mut counts = [0i32; crate::protocol::MAX_GYROS];
-        for i in 0..n {
+        for (i, c) in counts.iter_mut().enumerate().take(n) {
             let sensed = omega + self.bias[i] + self.white[i];
             let v = self.cfg.null_v[i] + self.cfg.scale_factor_mv_per_dps[i] / 1000.0 * sensed;
-            counts[i] = ((v / lsb).round() as i64).clamp(lo, hi) as i32;
+            *c = ((v / lsb).round() as i64).clamp(lo, hi) as i32;
         }
         self.temperature_c += 0.001 * self.noise_rng.sample::<f64, _>(rand_distr::StandardNormal);
         let sample = Sample {

@@ -121,14 +121,14 @@ impl Profile {
             };
             let t = num(1, "time_s")?;
             let r = num(2, "rate_dps")?;
-            if let Some(&(t0, _)) = points.last() {
-                if t <= t0 {
-                    return Err(format!(
-                        "{}:{}: column 1 (time_s): {t} does not increase",
-                        path.display(),
-                        i + 1
-                    ));
-                }
+            if let Some(&(t0, _)) = points.last()
+                && t <= t0
+            {
+                return Err(format!(
+                    "{}:{}: column 1 (time_s): {t} does not increase",
+                    path.display(),
+                    i + 1
+                ));
             }
             points.push((t, r));
         }
