@@ -181,3 +181,27 @@ async fn board_file_with_the_wrong_channel_count_fails_naming_the_file() {
     assert!(e.starts_with("two.toml:1:") && e.contains("3 gyros"), "{e}");
     assert!(samples.is_empty());
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_silent_port_is_an_error_not_an_empty_success() {
+    // A pty with nobody on the other end: the bridge asks, nobody answers.
+    let pty = Pty::open().unwrap();
+    let link = uart::open(&uart::UartSpec {
+        path: pty.path().to_path_buf(),
+        baud: 921_600,
+    })
+    .unwrap();
+    let mut sink = Collect::default();
+    let (_keep, shutdown) = tokio::sync::watch::channel(false);
+    let stats = run(
+        link,
+        secs(1.0),
+        &mut sink,
+        &mut |_| {},
+        &mut |_| {},
+        shutdown,
+    )
+    .await;
+    let e = stats.error.expect("an error");
+    assert!(e.contains("no board answered"), "{e}");
+}

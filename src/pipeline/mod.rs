@@ -119,6 +119,13 @@ where
             bridge.output().clear();
         }
         if bridge.phase() == Phase::Done {
+            if bridge.board().is_none() && error.is_none() {
+                error = Some(format!(
+                    "no board answered: no board info after {} requests over {:.1} s (is a board connected, at this line speed?)",
+                    bridge::INFO_ATTEMPTS,
+                    f64::from(bridge::INFO_ATTEMPTS) * bridge::RETRY_S
+                ));
+            }
             break;
         }
         if stream_start.is_none() && matches!(bridge.phase(), Phase::Start | Phase::Stream) {
