@@ -284,6 +284,7 @@ impl Decoder {
     }
 
     /// Sequence bookkeeping; returns false for a duplicate.
+    #[inline(always)]
     fn track_seq(&mut self, seq: u32) -> bool {
         let c = &mut self.counters;
         if let Some(last) = c.seq_last {
@@ -306,6 +307,7 @@ impl Decoder {
         true
     }
 
+    #[inline(always)]
     fn account(&mut self, frame: Frame) -> Option<Event> {
         if !self.track_seq(frame.seq) {
             return None;
@@ -316,6 +318,7 @@ impl Decoder {
 }
 
 /// Decodes one COBS-encoded frame (delimiter removed).
+#[inline(always)]
 fn decode_one(encoded: &[u8], scratch: &mut [u8; MAX_DECODED]) -> Result<Frame, DecodeErrorKind> {
     let n = cobs::decode(encoded, &mut scratch[..]).map_err(|e| match e {
         cobs::CobsError::TooLong => DecodeErrorKind::Oversize,

@@ -439,6 +439,7 @@ pub fn write_payload(msg: &Message, out: &mut Vec<u8>) {
 }
 
 /// Decodes the payload `p` of a frame of type `t`.
+#[inline]
 pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
     match t {
         MsgType::BoardInfo => {
