@@ -1,13 +1,12 @@
 //! `gyrobridge demo`: the simulator on a real pty in-process, the bridge on its path.
 
 use super::sim::BoardArgs;
-use crate::pipeline::{CalibratedSample, RunOptions, SampleSink, run};
+use crate::pipeline::{CalibratedSample, RunOptions, SampleSink};
 use crate::sim::SimBoard;
 use crate::sim::serve::{ServeOptions, serve_pty};
 use crate::transport::{pty::Pty, uart};
 use anyhow::Context;
 use clap::Args;
-use std::io::IsTerminal;
 
 /// `demo` arguments.
 #[derive(Args, Debug)]
@@ -88,31 +87,11 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
         baud: uart::DEFAULT_BAUD,
     })?;
     let mut sink = Moments::default();
-    let tty = std::io::stderr().is_terminal();
-    let mut on_stats = |s: &crate::pipeline::RunStats| {
-        if tty {
-            eprint!("\r{}", super::stats_line(s));
-        } else {
-            eprintln!("{}", super::stats_line(s));
-        }
-    };
     let opts = RunOptions {
         seconds: Some(a.seconds),
         ..RunOptions::default()
     };
-    let shutdown = super::shutdown_on_signals();
-    let stats = run(
-        link,
-        opts,
-        &mut sink,
-        &mut on_stats,
-        &mut super::print_notice,
-        shutdown,
-    )
-    .await;
-    if tty {
-        eprintln!();
-    }
+    let stats = super::run_live(link, opts, &mut sink, false).await;
     let _ = stop_sim.send(true);
     let board = sim.await??;
     let truth = board.truth().mean_dps();

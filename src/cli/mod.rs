@@ -90,3 +90,39 @@ pub fn print_notice(n: &crate::pipeline::Notice) {
         }
     }
 }
+
+/// Runs the pipeline on `link` with live statistics on stderr (one updating line on a
+/// terminal, a line a second otherwise; none when `quiet`) and Ctrl-C / SIGTERM handling.
+pub async fn run_live<L>(
+    link: L,
+    opts: crate::pipeline::RunOptions,
+    sink: &mut dyn crate::pipeline::SampleSink,
+    quiet: bool,
+) -> crate::pipeline::RunStats
+where
+    L: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    use std::io::IsTerminal;
+    let tty = std::io::stderr().is_terminal();
+    let mut on_stats = |s: &crate::pipeline::RunStats| {
+        if quiet {
+        } else if tty {
+            eprint!("\r{}", stats_line(s));
+        } else {
+            eprintln!("{}", stats_line(s));
+        }
+    };
+    let stats = crate::pipeline::run(
+        link,
+        opts,
+        sink,
+        &mut on_stats,
+        &mut print_notice,
+        shutdown_on_signals(),
+    )
+    .await;
+    if tty && !quiet {
+        eprintln!();
+    }
+    stats
+}

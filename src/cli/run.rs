@@ -1,12 +1,12 @@
 //! `gyrobridge run`: bridge a board over a serial line.
 
 use crate::board::BoardFile;
-use crate::pipeline::{RunOptions, run};
+use crate::pipeline::RunOptions;
 use crate::sink::{Format, TextSink};
 use crate::transport::uart::{self, UartSpec};
 use anyhow::Context;
 use clap::Args;
-use std::io::{IsTerminal, Write};
+use std::io::Write;
 use std::path::PathBuf;
 
 /// `run` arguments.
@@ -61,35 +61,12 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         a.out,
         a.raw,
     );
-    let tty = std::io::stderr().is_terminal();
-    let quiet = a.quiet;
-    let mut on_stats = |s: &crate::pipeline::RunStats| {
-        if !quiet {
-            if tty {
-                eprint!("\r{}", super::stats_line(s));
-            } else {
-                eprintln!("{}", super::stats_line(s));
-            }
-        }
-    };
     let opts = RunOptions {
         seconds: a.seconds,
         board_file,
         set_rate_hz: a.set_rate,
     };
-    let shutdown = super::shutdown_on_signals();
-    let stats = run(
-        link,
-        opts,
-        &mut sink,
-        &mut on_stats,
-        &mut super::print_notice,
-        shutdown,
-    )
-    .await;
-    if tty && !quiet {
-        eprintln!();
-    }
+    let stats = super::run_live(link, opts, &mut sink, a.quiet).await;
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));
     if a.json_stats {
         eprintln!("{}", serde_json::to_string(&stats)?);
