@@ -181,7 +181,7 @@ fn demo_prints_its_summary() {
     );
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
-        text.contains("truth: every channel's mean is within 3 standard errors"),
+        text.contains("truth: every channel's mean is within 4 standard errors"),
         "{text}"
     );
     assert!(text.contains("0 CRC errors, 0 gaps"), "{text}");

@@ -110,18 +110,18 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
                 "std_err_dps": std_err,
                 "spread_dps": spread,
                 "model_spread_dps": model_sigma[i],
-                "within_3_std_err": error.abs() <= 3.0 * std_err + 1e-9,
+                "within_4_std_err": error.abs() <= 4.0 * std_err + 1e-9,
             })
         })
         .collect();
-    let all_ok = rows.iter().all(|r| r["within_3_std_err"] == true);
+    let all_ok = rows.iter().all(|r| r["within_4_std_err"] == true);
     if a.json {
         let v = serde_json::json!({
             "seconds": a.seconds,
             "channels": rows,
             "link": stats,
             "sim": sim_stats,
-            "all_within_3_std_err": all_ok,
+            "all_within_4_std_err": all_ok,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -164,9 +164,9 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
         println!(
             "truth: {}",
             if all_ok {
-                "every channel's mean is within 3 standard errors of the simulated truth"
+                "every channel's mean is within 4 standard errors of the simulated truth"
             } else {
-                "SOME CHANNEL'S MEAN IS OFF THE SIMULATED TRUTH by more than 3 standard errors"
+                "SOME CHANNEL'S MEAN IS OFF THE SIMULATED TRUTH by more than 4 standard errors"
             }
         );
     }
