@@ -534,19 +534,23 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
                 return Err(length(p.len(), format!("{want} for n = {n}")));
             }
             let signed = flags & SAMPLE_FLAG_SIGNED != 0;
-            let mut counts = Counts {
-                n: n as u8,
-                values: [0; MAX_GYROS],
-            };
+            let mut values = [0i32; MAX_GYROS];
             let raw = &p[SAMPLE_FIXED..SAMPLE_FIXED + 3 * n];
-            for (v, b) in counts.values.iter_mut().zip(raw.chunks_exact(3)) {
-                let u = u32::from(b[0]) | u32::from(b[1]) << 8 | u32::from(b[2]) << 16;
-                *v = if signed {
-                    ((u << 8) as i32) >> 8
-                } else {
-                    u as i32
-                };
+            // Two loops rather than a branch per value; the sign extension shifts the 24 bits
+            // to the top of an i32 and back.
+            if signed {
+                for (v, b) in values.iter_mut().zip(raw.chunks_exact(3)) {
+                    *v = (i32::from(b[0]) << 8 | i32::from(b[1]) << 16 | i32::from(b[2]) << 24) >> 8;
+                }
+            } else {
+                for (v, b) in values.iter_mut().zip(raw.chunks_exact(3)) {
+                    *v = i32::from(b[0]) | i32::from(b[1]) << 8 | i32::from(b[2]) << 16;
+                }
             }
+            let counts = Counts {
+                n: n as u8,
+                values,
+            };
             let temperature_centi_c = if temp {
                 let at = SAMPLE_FIXED + 3 * n;
                 Some(i16::from_le_bytes([p[at], p[at + 1]]))
