@@ -32,6 +32,7 @@
 pub mod board;
 pub mod calibrate;
 pub mod cli;
+pub mod estimate;
 pub mod pipeline;
 pub mod protocol;
 pub mod sim;

@@ -540,17 +540,15 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
             // to the top of an i32 and back.
             if signed {
                 for (v, b) in values.iter_mut().zip(raw.chunks_exact(3)) {
-                    *v = (i32::from(b[0]) << 8 | i32::from(b[1]) << 16 | i32::from(b[2]) << 24) >> 8;
+                    *v =
+                        (i32::from(b[0]) << 8 | i32::from(b[1]) << 16 | i32::from(b[2]) << 24) >> 8;
                 }
             } else {
                 for (v, b) in values.iter_mut().zip(raw.chunks_exact(3)) {
                     *v = i32::from(b[0]) | i32::from(b[1]) << 8 | i32::from(b[2]) << 16;
                 }
             }
-            let counts = Counts {
-                n: n as u8,
-                values,
-            };
+            let counts = Counts { n: n as u8, values };
             let temperature_centi_c = if temp {
                 let at = SAMPLE_FIXED + 3 * n;
                 Some(i16::from_le_bytes([p[at], p[at + 1]]))

@@ -1,0 +1,240 @@
+//! Array estimators: pure math on nalgebra. No async, no clock, no protocol types; time is
+//! an input (`t_s`, seconds of board time).
+//!
+//! Every estimator takes one calibrated sample of N rates (deg/s) at a time and gives an
+//! [`Estimate`]: the fused rate, per-gyro drift estimates and their one-sigma uncertainties,
+//! and the normalised innovation squared where the estimator has one.
+//!
+//! | name | what | notes |
+//! |---|---|---|
+//! | `mean` | plain average | baseline |
+//! | `blue` | best linear unbiased combination, weights `R^-1 1 / (1' R^-1 1)` | white-noise bound |
+//! | `paper-static` | the paper's eq 8-11, 20: state `[b_1..b_N, omega]`, `H = [I | 1]` | as written |
+//! | `paper-dynamic` | eq 12-16 difference drift identifier, then eq 17-19 smoother | as written |
+//! | `optimal` | joint filter `[phi, omega, alpha, b_1..b_N]`, correlated R and Q | steady-state gain once converged |
+
+mod kalman;
+mod optimal;
+mod paper;
+
+pub use optimal::{Optimal, OptimalConfig, rts_smooth};
+pub use paper::{PaperDynamic, PaperStatic};
+
+use nalgebra::{DMatrix, DVector};
+
+/// What an estimator says after one sample.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Estimate {
+    /// Fused angular rate, deg/s.
+    pub rate_dps: f64,
+    /// One-sigma uncertainty of the fused rate as the estimator sees it, deg/s.
+    pub rate_sigma_dps: f64,
+    /// Each gyro's estimated drift (bias), deg/s.
+    pub drift_dps: Vec<f64>,
+    /// One-sigma uncertainty of each drift estimate, deg/s.
+    pub drift_sigma_dps: Vec<f64>,
+    /// Normalised innovation squared of this update (dimensionless; mean = measurement
+    /// dimension when the filter's covariance is honest), if the estimator has innovations.
+    pub nis: Option<f64>,
+}
+
+/// An array estimator.
+pub trait Estimator: Send {
+    /// Its name as on the command line.
+    fn name(&self) -> &'static str;
+    /// Feeds one sample: `t_s` board time in seconds, `rates_dps` one rate per gyro.
+    fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate;
+}
+
+/// The noise the estimators assume, per sample at period `dt_s`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ArrayNoise {
+    /// Sample period, s.
+    pub dt_s: f64,
+    /// Covariance of the gyros' white noise per sample, (deg/s)^2 (N x N).
+    pub white_cov_dps2: DMatrix<f64>,
+    /// Drift rate-random-walk intensity: covariance of the drift increment per second,
+    /// (deg/s)^2 / s (N x N): `K^2 C_b` with K in deg/s/sqrt(s).
+    pub drift_rw_dps2_per_s: DMatrix<f64>,
+}
+
+impl ArrayNoise {
+    /// Number of gyros.
+    pub fn n(&self) -> usize {
+        self.white_cov_dps2.nrows()
+    }
+
+    /// From per-gyro ARW N (deg/sqrt(h)), RRW K (deg/h/sqrt(h)) and the correlation matrices
+    /// of the white noise and of the drift, at sample rate `rate_hz`.
+    pub fn from_ieee952(
+        arw_dpsh: &[f64],
+        rrw_dphsh: &[f64],
+        white_corr: &DMatrix<f64>,
+        drift_corr: &DMatrix<f64>,
+        rate_hz: f64,
+    ) -> ArrayNoise {
+        let n = arw_dpsh.len();
+        let dt_s = 1.0 / rate_hz;
+        let sigma: Vec<f64> = arw_dpsh.iter().map(|a| a / 60.0 / dt_s.sqrt()).collect();
+        let k: Vec<f64> = rrw_dphsh.iter().map(|k| k / 216_000.0).collect();
+        ArrayNoise {
+            dt_s,
+            white_cov_dps2: DMatrix::from_fn(n, n, |i, j| white_corr[(i, j)] * sigma[i] * sigma[j]),
+            drift_rw_dps2_per_s: DMatrix::from_fn(n, n, |i, j| drift_corr[(i, j)] * k[i] * k[j]),
+        }
+    }
+
+    /// Variance of the best linear unbiased combination of one sample, (deg/s)^2:
+    /// `1 / (1' R^-1 1)`.
+    pub fn blue_variance_dps2(&self) -> f64 {
+        let n = self.n();
+        let ones = DVector::from_element(n, 1.0);
+        let rinv = self
+            .white_cov_dps2
+            .clone()
+            .try_inverse()
+            .unwrap_or_else(|| DMatrix::identity(n, n) * f64::INFINITY);
+        1.0 / (ones.transpose() * rinv * ones)[(0, 0)]
+    }
+}
+
+/// The plain average.
+pub struct Mean {
+    out: Estimate,
+    sigma_dps: f64,
+}
+
+impl Mean {
+    /// A mean over the array; its sigma is `sqrt(1' R 1) / N`.
+    pub fn new(noise: &ArrayNoise) -> Mean {
+        let n = noise.n();
+        let sigma_dps = (noise.white_cov_dps2.sum()).sqrt() / n as f64;
+        Mean {
+            out: Estimate {
+                drift_dps: vec![0.0; n],
+                drift_sigma_dps: vec![0.0; n],
+                ..Estimate::default()
+            },
+            sigma_dps,
+        }
+    }
+}
+
+impl Estimator for Mean {
+    fn name(&self) -> &'static str {
+        "mean"
+    }
+    fn update(&mut self, _t_s: f64, rates_dps: &[f64]) -> &Estimate {
+        self.out.rate_dps = rates_dps.iter().sum::<f64>() / rates_dps.len() as f64;
+        self.out.rate_sigma_dps = self.sigma_dps;
+        &self.out
+    }
+}
+
+/// The best linear unbiased combination of one sample under the white-noise covariance.
+pub struct Blue {
+    weights: Vec<f64>,
+    out: Estimate,
+}
+
+impl Blue {
+    /// Weights `R^-1 1 / (1' R^-1 1)`; fails when R is singular.
+    pub fn new(noise: &ArrayNoise) -> Result<Blue, String> {
+        let n = noise.n();
+        let rinv = noise
+            .white_cov_dps2
+            .clone()
+            .try_inverse()
+            .ok_or("white-noise covariance is singular: BLUE is undefined")?;
+        let w = &rinv * DVector::from_element(n, 1.0);
+        let total = w.sum();
+        Ok(Blue {
+            weights: w.iter().map(|x| x / total).collect(),
+            out: Estimate {
+                rate_sigma_dps: (1.0 / total).sqrt(),
+                drift_dps: vec![0.0; n],
+                drift_sigma_dps: vec![0.0; n],
+                ..Estimate::default()
+            },
+        })
+    }
+
+    /// The weights, summing to 1.
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
+    }
+}
+
+impl Estimator for Blue {
+    fn name(&self) -> &'static str {
+        "blue"
+    }
+    fn update(&mut self, _t_s: f64, rates_dps: &[f64]) -> &Estimate {
+        self.out.rate_dps = self.weights.iter().zip(rates_dps).map(|(w, x)| w * x).sum();
+        &self.out
+    }
+}
+
+/// Names of the live estimators.
+pub const LIVE: [&str; 5] = ["mean", "blue", "paper-static", "paper-dynamic", "optimal"];
+
+/// Tuning shared by the estimators that need it beyond the noise model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tuning {
+    /// The paper's assumed correlation rho between gyros (eq 20).
+    pub paper_rho: f64,
+    /// White-jerk PSD of the motion model, (deg/s^3)^2 / Hz (= deg^2/s^5): how fast the
+    /// true rate may change.
+    pub jerk_psd: f64,
+    /// Zero-rate update until this board time, s (the board is known to be at rest).
+    pub static_until_s: Option<f64>,
+}
+
+impl Default for Tuning {
+    fn default() -> Self {
+        Tuning {
+            paper_rho: 0.5,
+            jerk_psd: 1e4,
+            static_until_s: None,
+        }
+    }
+}
+
+/// Builds a live estimator by name.
+pub fn build(
+    name: &str,
+    noise: &ArrayNoise,
+    tuning: &Tuning,
+) -> Result<Box<dyn Estimator>, String> {
+    Ok(match name {
+        "mean" => Box::new(Mean::new(noise)),
+        "blue" => Box::new(Blue::new(noise)?),
+        "paper-static" => Box::new(PaperStatic::new(noise, tuning.paper_rho)),
+        "paper-dynamic" => Box::new(PaperDynamic::new(noise, tuning.paper_rho, tuning.jerk_psd)?),
+        "optimal" => Box::new(Optimal::new(noise, &OptimalConfig::from_tuning(tuning))?),
+        _ => {
+            return Err(format!(
+                "unknown estimator {name:?} (live: {})",
+                LIVE.join(", ")
+            ));
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blue_bound_matches_the_closed_form_for_equicorrelation() {
+        let n = 3;
+        let rho = 0.3;
+        let corr = DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho });
+        let noise = ArrayNoise::from_ieee952(&[6.0; 3], &[0.0; 3], &corr, &corr, 1000.0);
+        let s2 = noise.white_cov_dps2[(0, 0)];
+        let want = s2 * (1.0 + (n as f64 - 1.0) * rho) / n as f64;
+        assert!((noise.blue_variance_dps2() / want - 1.0).abs() < 1e-12);
+        let b = Blue::new(&noise).unwrap();
+        assert!((b.weights().iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    }
+}

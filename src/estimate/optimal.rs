@@ -1,0 +1,358 @@
+//! The statistically optimal joint filter under the model (MODEL.md section 4).
+//!
+//! State `x = [phi, omega, alpha, b_1 .. b_N]` (angle deg, rate deg/s, angular acceleration
+//! deg/s^2, drifts deg/s). Motion: white jerk with PSD `q_j`, the standard discretisation
+//! `Q_m = q_j [[T^5/20, T^4/8, T^3/6], [T^4/8, T^3/3, T^2/2], [T^3/6, T^2/2, T]]`; drifts:
+//! random walks with `Q_b = K^2 C_b T`. Measurements `y_i = omega + b_i + n_i`,
+//! `R = sigma^2 C_a` (correlated). Joseph-form updates while the covariance is time-varying;
+//! once the gain has converged (largest relative change below 1e-9 for 200 steps, and no
+//! zero-rate update pending) the gain is frozen: each sample then costs one small
+//! matrix-vector product. `phi` integrates the rate and is never observed, so its variance
+//! grows without bound; it is reported but does not take part in the convergence test.
+//!
+//! Zero-rate update: while `t < static_until_s` a pseudo-measurement `omega = 0` with
+//! standard deviation `zupt_sigma_dps` joins every update (bias calibration at rest; it makes
+//! the common-mode drift observable).
+
+use super::kalman::{Kf, Model};
+use super::{ArrayNoise, Estimate, Estimator, Tuning};
+use nalgebra::{DMatrix, DVector};
+
+/// Configuration of [`Optimal`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct OptimalConfig {
+    /// White-jerk PSD of the motion, (deg/s^3)^2 / Hz.
+    pub jerk_psd: f64,
+    /// Zero-rate updates until this board time, s.
+    pub static_until_s: Option<f64>,
+    /// Standard deviation of the zero-rate pseudo-measurement, deg/s.
+    pub zupt_sigma_dps: f64,
+    /// Prior standard deviation of each drift, deg/s.
+    pub drift_prior_dps: f64,
+    /// Prior standard deviation of the rate, deg/s.
+    pub rate_prior_dps: f64,
+    /// Freeze the gain once converged.
+    pub steady_state: bool,
+}
+
+impl OptimalConfig {
+    /// From the shared tuning.
+    pub fn from_tuning(t: &Tuning) -> OptimalConfig {
+        OptimalConfig {
+            jerk_psd: t.jerk_psd,
+            static_until_s: t.static_until_s,
+            zupt_sigma_dps: 1e-4,
+            drift_prior_dps: 1.0,
+            rate_prior_dps: 100.0,
+            steady_state: true,
+        }
+    }
+}
+
+/// The joint filter.
+pub struct Optimal {
+    kf: Kf,
+    n: usize,
+    cfg: OptimalConfig,
+    y: DVector<f64>,
+    h_zupt: DMatrix<f64>,
+    r_zupt: DMatrix<f64>,
+    y_zupt: DVector<f64>,
+    last_gain: Option<DMatrix<f64>>,
+    last_p: Option<DMatrix<f64>>,
+    last_dp: Option<DMatrix<f64>>,
+    calm_steps: u32,
+    steady: Option<Steady>,
+    out: Estimate,
+}
+
+/// The frozen steady state. The covariance keeps growing linearly in the unobservable
+/// direction: `P(k) = p0 + k dp` after `k` steps, which is what sigma reports.
+struct Steady {
+    k: DMatrix<f64>,
+    s_inv: DMatrix<f64>,
+    x: Vec<f64>,
+    nu: Vec<f64>,
+    p0: DMatrix<f64>,
+    dp: DMatrix<f64>,
+    steps: u64,
+}
+
+/// The model matrices of the joint filter.
+pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
+    let n = noise.n();
+    let t = noise.dt_s;
+    let dim = n + 3;
+    let mut f = DMatrix::identity(dim, dim);
+    f[(0, 1)] = t;
+    f[(0, 2)] = t * t / 2.0;
+    f[(1, 2)] = t;
+    let mut q = DMatrix::zeros(dim, dim);
+    let qm = [
+        [t.powi(5) / 20.0, t.powi(4) / 8.0, t.powi(3) / 6.0],
+        [t.powi(4) / 8.0, t.powi(3) / 3.0, t * t / 2.0],
+        [t.powi(3) / 6.0, t * t / 2.0, t],
+    ];
+    for i in 0..3 {
+        for j in 0..3 {
+            q[(i, j)] = jerk_psd * qm[i][j];
+        }
+    }
+    for i in 0..n {
+        for j in 0..n {
+            q[(3 + i, 3 + j)] = noise.drift_rw_dps2_per_s[(i, j)] * t;
+        }
+        // A floor keeps the drift covariance positive when the model has no RRW.
+        q[(3 + i, 3 + i)] += 1e-18;
+    }
+    let mut h = DMatrix::zeros(n, dim);
+    for i in 0..n {
+        h[(i, 1)] = 1.0;
+        h[(i, 3 + i)] = 1.0;
+    }
+    Model {
+        f,
+        q,
+        h,
+        r: noise.white_cov_dps2.clone(),
+    }
+}
+
+impl Optimal {
+    /// The joint filter for `noise`.
+    pub fn new(noise: &ArrayNoise, cfg: &OptimalConfig) -> Result<Optimal, String> {
+        let n = noise.n();
+        if noise.white_cov_dps2.clone().cholesky().is_none() {
+            return Err("white-noise covariance is not positive definite".into());
+        }
+        let dim = n + 3;
+        let model = joint_model(noise, cfg.jerk_psd);
+        let mut p0 = DMatrix::zeros(dim, dim);
+        p0[(0, 0)] = 1.0;
+        p0[(1, 1)] = cfg.rate_prior_dps.powi(2);
+        p0[(2, 2)] = (cfg.rate_prior_dps * 10.0).powi(2);
+        for i in 0..n {
+            p0[(3 + i, 3 + i)] = cfg.drift_prior_dps.powi(2);
+        }
+        let mut h_zupt = DMatrix::zeros(n + 1, dim);
+        h_zupt.view_mut((0, 0), (n, dim)).copy_from(&model.h);
+        h_zupt[(n, 1)] = 1.0;
+        let mut r_zupt = DMatrix::zeros(n + 1, n + 1);
+        r_zupt.view_mut((0, 0), (n, n)).copy_from(&model.r);
+        r_zupt[(n, n)] = cfg.zupt_sigma_dps.powi(2);
+        Ok(Optimal {
+            kf: Kf::new(model, DVector::zeros(dim), p0),
+            n,
+            cfg: cfg.clone(),
+            y: DVector::zeros(n),
+            h_zupt,
+            r_zupt,
+            y_zupt: DVector::zeros(n + 1),
+            last_gain: None,
+            last_p: None,
+            last_dp: None,
+            calm_steps: 0,
+            steady: None,
+            out: Estimate {
+                drift_dps: vec![0.0; n],
+                drift_sigma_dps: vec![0.0; n],
+                ..Estimate::default()
+            },
+        })
+    }
+
+    /// True once the gain is frozen.
+    pub fn is_steady(&self) -> bool {
+        self.steady.is_some()
+    }
+
+    /// Current covariance, state order `[phi, omega, alpha, b..]` (in steady state
+    /// `p0 + k dp`).
+    pub fn covariance(&self) -> DMatrix<f64> {
+        match &self.steady {
+            Some(s) => &s.p0 + &s.dp * s.steps as f64,
+            None => self.kf.p.clone(),
+        }
+    }
+
+    /// Current state.
+    pub fn state(&self) -> Vec<f64> {
+        match &self.steady {
+            Some(s) => s.x.clone(),
+            None => self.kf.x.iter().copied().collect(),
+        }
+    }
+
+    /// Freezes the gain once every row of it has stopped moving (relative to that row's
+    /// largest entry, below 1e-9 per step for 200 steps) and the covariance grows by the same
+    /// step every time (the common mode of rate and drift is not observable, so its variance
+    /// grows linearly forever: MODEL.md s4).
+    fn check_convergence(&mut self, gain: DMatrix<f64>) {
+        let p = self.kf.p.clone();
+        if let (Some(last_k), Some(last_p), Some(last_dp)) =
+            (&self.last_gain, &self.last_p, &self.last_dp)
+        {
+            let mut change: f64 = 0.0;
+            for r in 0..gain.nrows() {
+                let row_scale = gain.row(r).amax().max(1e-300);
+                change = change.max((gain.row(r) - last_k.row(r)).amax() / row_scale);
+            }
+            let dp = &p - last_p;
+            let dim = p.nrows();
+            for i in 1..dim {
+                for j in 1..dim {
+                    let scale = (p[(i, i)] * p[(j, j)]).sqrt().max(1e-300);
+                    change = change.max((dp[(i, j)] - last_dp[(i, j)]).abs() / scale);
+                }
+            }
+            self.calm_steps = if change < 1e-9 {
+                self.calm_steps + 1
+            } else {
+                0
+            };
+        }
+        if let Some(last_p) = &self.last_p {
+            self.last_dp = Some(&p - last_p);
+        }
+        if self.calm_steps >= 200 {
+            self.steady = Some(Steady {
+                k: gain.clone(),
+                s_inv: self.kf.s_inv.clone(),
+                x: self.kf.x.iter().copied().collect(),
+                nu: vec![0.0; self.n],
+                p0: p.clone(),
+                dp: self.last_dp.clone().expect("set above"),
+                steps: 0,
+            });
+        }
+        self.last_gain = Some(gain);
+        self.last_p = Some(p);
+    }
+
+    fn update_steady(&mut self, rates_dps: &[f64]) {
+        let t = self.kf.m.f[(0, 1)];
+        let s = self.steady.as_mut().expect("steady");
+        let n = self.n;
+        let x = &mut s.x;
+        // Predict: phi += T omega + T^2/2 alpha; omega += T alpha; drifts unchanged.
+        x[0] += t * x[1] + t * t / 2.0 * x[2];
+        x[1] += t * x[2];
+        for i in 0..n {
+            s.nu[i] = rates_dps[i] - x[1] - x[3 + i];
+        }
+        for (r, xr) in x.iter_mut().enumerate() {
+            let mut acc = 0.0;
+            for i in 0..n {
+                acc += s.k[(r, i)] * s.nu[i];
+            }
+            *xr += acc;
+        }
+        let mut nis = 0.0;
+        for i in 0..n {
+            let mut acc = 0.0;
+            for j in 0..n {
+                acc += s.s_inv[(i, j)] * s.nu[j];
+            }
+            nis += s.nu[i] * acc;
+        }
+        s.steps += 1;
+        let k = s.steps as f64;
+        self.out.rate_dps = x[1];
+        self.out.rate_sigma_dps = (s.p0[(1, 1)] + k * s.dp[(1, 1)]).max(0.0).sqrt();
+        for i in 0..n {
+            self.out.drift_dps[i] = x[3 + i];
+            let d = 3 + i;
+            self.out.drift_sigma_dps[i] = (s.p0[(d, d)] + k * s.dp[(d, d)]).max(0.0).sqrt();
+        }
+        self.out.nis = Some(nis);
+    }
+}
+
+impl Estimator for Optimal {
+    fn name(&self) -> &'static str {
+        "optimal"
+    }
+
+    fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
+        if self.steady.is_some() {
+            self.update_steady(rates_dps);
+            return &self.out;
+        }
+        let n = self.n;
+        self.kf.predict();
+        let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
+        let res = if zupt {
+            self.y_zupt.rows_mut(0, n).copy_from_slice(rates_dps);
+            self.y_zupt[n] = 0.0;
+            let (h, r, y) = (
+                self.h_zupt.clone(),
+                self.r_zupt.clone(),
+                self.y_zupt.clone(),
+            );
+            self.kf.update_with(&y, &h, &r)
+        } else {
+            self.y.copy_from_slice(rates_dps);
+            let y = self.y.clone();
+            self.kf.update(&y)
+        };
+        let Ok((gain, nis)) = res else {
+            self.out.rate_dps = f64::NAN;
+            self.out.nis = None;
+            return &self.out;
+        };
+        self.out.rate_dps = self.kf.x[1];
+        self.out.rate_sigma_dps = self.kf.p[(1, 1)].max(0.0).sqrt();
+        for i in 0..n {
+            self.out.drift_dps[i] = self.kf.x[3 + i];
+            self.out.drift_sigma_dps[i] = self.kf.p[(3 + i, 3 + i)].max(0.0).sqrt();
+        }
+        self.out.nis = Some(nis);
+        if !zupt && self.cfg.steady_state {
+            self.check_convergence(gain);
+        }
+        &self.out
+    }
+}
+
+/// Rauch-Tung-Striebel smoothing of the joint filter over a recorded sequence: returns the
+/// smoothed rate (deg/s) and its one-sigma (deg/s) for every sample. Offline.
+pub fn rts_smooth(
+    noise: &ArrayNoise,
+    cfg: &OptimalConfig,
+    times_s: &[f64],
+    rates_dps: &[Vec<f64>],
+) -> Result<Vec<(f64, f64)>, String> {
+    let mut c = cfg.clone();
+    c.steady_state = false;
+    let mut f = Optimal::new(noise, &c)?;
+    let steps = rates_dps.len();
+    let mut xp = Vec::with_capacity(steps);
+    let mut pp = Vec::with_capacity(steps);
+    let mut xf = Vec::with_capacity(steps);
+    let mut pf = Vec::with_capacity(steps);
+    for (t, y) in times_s.iter().zip(rates_dps) {
+        // Record the prediction the filter will make, then let it update.
+        let fm = &f.kf.m.f;
+        xp.push(fm * &f.kf.x);
+        pp.push(fm * &f.kf.p * fm.transpose() + &f.kf.m.q);
+        f.update(*t, y);
+        xf.push(f.kf.x.clone());
+        pf.push(f.kf.p.clone());
+    }
+    let fm = f.kf.m.f.clone();
+    let mut xs = xf[steps - 1].clone();
+    let mut ps = pf[steps - 1].clone();
+    let mut out = vec![(0.0, 0.0); steps];
+    out[steps - 1] = (xs[1], ps[(1, 1)].max(0.0).sqrt());
+    for k in (0..steps - 1).rev() {
+        let pinv = pp[k + 1]
+            .clone()
+            .try_inverse()
+            .ok_or("predicted covariance is singular")?;
+        let c = &pf[k] * fm.transpose() * pinv;
+        xs = &xf[k] + &c * (&xs - &xp[k + 1]);
+        ps = &pf[k] + &c * (&ps - &pp[k + 1]) * c.transpose();
+        out[k] = (xs[1], ps[(1, 1)].max(0.0).sqrt());
+    }
+    Ok(out)
+}

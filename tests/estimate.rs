@@ -1,0 +1,350 @@
+//! T0: the estimators against truth drawn from their own models (Monte-Carlo, seeded).
+
+use gyrobridge::estimate::*;
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+
+fn equi(n: usize, rho: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho })
+}
+
+fn normals(rng: &mut rand_chacha::ChaCha8Rng, n: usize) -> DVector<f64> {
+    DVector::from_fn(n, |_, _| StandardNormal.sample(rng))
+}
+
+/// Truth from the joint model: white-jerk rate, random-walk drifts, correlated white noise.
+struct Truth {
+    rate: Vec<f64>,
+    x: Vec<DVector<f64>>,
+    y: Vec<Vec<f64>>,
+}
+
+fn simulate(noise: &ArrayNoise, jerk_psd: f64, steps: usize, seed: u64, drift0: f64) -> Truth {
+    simulate_from(noise, jerk_psd, steps, seed, drift0, 0.0, 0.0)
+}
+
+/// As `simulate`, with the initial rate, acceleration and drifts drawn from the filter's
+/// prior (`rate_prior`, 10 x `rate_prior`, `drift_prior`), so that the prior is honest.
+fn simulate_from(
+    noise: &ArrayNoise,
+    jerk_psd: f64,
+    steps: usize,
+    seed: u64,
+    drift0: f64,
+    rate_prior: f64,
+    drift_prior: f64,
+) -> Truth {
+    let n = noise.n();
+    let t = noise.dt_s;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let qm = DMatrix::from_row_slice(
+        3,
+        3,
+        &[
+            t.powi(5) / 20.0,
+            t.powi(4) / 8.0,
+            t.powi(3) / 6.0,
+            t.powi(4) / 8.0,
+            t.powi(3) / 3.0,
+            t * t / 2.0,
+            t.powi(3) / 6.0,
+            t * t / 2.0,
+            t,
+        ],
+    ) * jerk_psd;
+    let lm = qm.cholesky().map(|c| c.l()).unwrap_or(DMatrix::zeros(3, 3));
+    let lr = noise.white_cov_dps2.clone().cholesky().unwrap().l();
+    let lb = (noise.drift_rw_dps2_per_s.clone() * t)
+        .cholesky()
+        .map(|c| c.l())
+        .unwrap_or(DMatrix::zeros(n, n));
+    let mut x = DVector::zeros(n + 3);
+    let z = normals(&mut rng, n + 3);
+    x[1] = rate_prior * z[1];
+    x[2] = 10.0 * rate_prior * z[2];
+    for i in 0..n {
+        x[3 + i] = drift0 * (i as f64 - 1.0) + drift_prior * z[3 + i];
+    }
+    let mut out = Truth {
+        rate: vec![],
+        x: vec![],
+        y: vec![],
+    };
+    for _ in 0..steps {
+        let (p, w, a) = (x[0], x[1], x[2]);
+        x[0] = p + t * w + t * t / 2.0 * a;
+        x[1] = w + t * a;
+        let dm = &lm * normals(&mut rng, 3);
+        for k in 0..3 {
+            x[k] += dm[k];
+        }
+        let db = &lb * normals(&mut rng, n);
+        for i in 0..n {
+            x[3 + i] += db[i];
+        }
+        let v = &lr * normals(&mut rng, n);
+        out.y.push((0..n).map(|i| x[1] + x[3 + i] + v[i]).collect());
+        out.rate.push(x[1]);
+        out.x.push(x.clone());
+    }
+    out
+}
+
+fn noise3(rho_white: f64, rrw: f64) -> ArrayNoise {
+    ArrayNoise::from_ieee952(
+        &[6.0; 3],
+        &[rrw; 3],
+        &equi(3, rho_white),
+        &equi(3, 0.2),
+        1000.0,
+    )
+}
+
+#[test]
+fn optimal_error_matches_its_own_sigma_and_nees_is_honest() {
+    // Monte-Carlo over seeds: drift errors vary slowly, so one run holds few independent
+    // draws of them; NEES is a statement about the ensemble.
+    let noise = noise3(0.3, 60.0);
+    let jerk = 1e3;
+    let cfg = OptimalConfig {
+        jerk_psd: jerk,
+        static_until_s: None,
+        zupt_sigma_dps: 1e-4,
+        drift_prior_dps: 1e-3,
+        rate_prior_dps: 1e-3,
+        steady_state: true,
+    };
+    let (mut se, mut sig2, mut nis, mut count) = (0.0, 0.0, 0.0, 0.0);
+    let (mut nees, mut nees_count) = (0.0, 0.0);
+    for seed in 0..24 {
+        let truth = simulate_from(&noise, jerk, 6_000, 100 + seed, 0.0, 1e-3, 1e-3);
+        let mut f = Optimal::new(&noise, &cfg).unwrap();
+        for (k, y) in truth.y.iter().enumerate() {
+            let e = f.update(k as f64 * noise.dt_s, y).clone();
+            if k < 3_000 {
+                continue;
+            }
+            se += (e.rate_dps - truth.rate[k]).powi(2);
+            sig2 += e.rate_sigma_dps.powi(2);
+            nis += e.nis.unwrap();
+            count += 1.0;
+            if k % 500 == 0 {
+                // NEES over [omega, alpha, b_1..b_N] (phi is never observed).
+                let x = f.state();
+                let p = f.covariance();
+                let err = DVector::from_fn(5, |a, _| x[a + 1] - truth.x[k][a + 1]);
+                let ps = DMatrix::from_fn(5, 5, |a, b| p[(a + 1, b + 1)]);
+                nees += (err.transpose() * ps.try_inverse().unwrap() * &err)[(0, 0)];
+                nees_count += 1.0;
+            }
+        }
+    }
+    let rms = (se / count).sqrt();
+    let sigma = (sig2 / count).sqrt();
+    assert!(
+        (rms / sigma - 1.0).abs() < 0.05,
+        "rms {rms} vs predicted {sigma}"
+    );
+    assert!(
+        (nis / count / 3.0 - 1.0).abs() < 0.05,
+        "mean NIS {}",
+        nis / count
+    );
+    let mean_nees = nees / nees_count;
+    assert!(
+        (mean_nees / 5.0 - 1.0).abs() < 0.2,
+        "mean NEES {mean_nees} over {nees_count} draws"
+    );
+}
+
+#[test]
+fn optimal_equals_the_blue_bound_when_it_cannot_average_over_time() {
+    // Static white case with drifts known to be zero and a motion model that lets the rate
+    // jump every sample: nothing to average over time, so the filter is the BLUE.
+    let noise = noise3(0.4, 0.0);
+    let truth = simulate(&noise, 0.0, 20_000, 9, 0.0);
+    let cfg = OptimalConfig {
+        jerk_psd: 1e15,
+        static_until_s: None,
+        zupt_sigma_dps: 1e-4,
+        drift_prior_dps: 1e-9,
+        rate_prior_dps: 100.0,
+        steady_state: true,
+    };
+    let mut f = Optimal::new(&noise, &cfg).unwrap();
+    let mut se = 0.0;
+    for (k, y) in truth.y.iter().enumerate() {
+        let e = f.update(k as f64 * noise.dt_s, y);
+        se += (e.rate_dps - truth.rate[k]).powi(2);
+    }
+    let rms = (se / truth.y.len() as f64).sqrt();
+    let bound = noise.blue_variance_dps2().sqrt();
+    assert!(
+        (rms / bound - 1.0).abs() < 0.05,
+        "rms {rms} vs BLUE {bound}"
+    );
+    let mut b = Blue::new(&noise).unwrap();
+    let se_b: f64 = truth
+        .y
+        .iter()
+        .zip(&truth.rate)
+        .map(|(y, r)| (b.update(0.0, y).rate_dps - r).powi(2))
+        .sum();
+    let rms_b = (se_b / truth.y.len() as f64).sqrt();
+    assert!(
+        (rms / rms_b - 1.0).abs() < 0.05,
+        "optimal {rms} vs blue {rms_b}"
+    );
+    // The plain mean is worse than BLUE only when the noise is unequal; here equal: same.
+    let mut m = Mean::new(&noise);
+    let se_m: f64 = truth
+        .y
+        .iter()
+        .zip(&truth.rate)
+        .map(|(y, r)| (m.update(0.0, y).rate_dps - r).powi(2))
+        .sum();
+    assert!(((se_m / se_b).sqrt() - 1.0).abs() < 0.02);
+}
+
+#[test]
+fn dc_gain_is_one_for_every_live_estimator() {
+    let noise = noise3(0.0, 0.0);
+    let tuning = Tuning {
+        static_until_s: None,
+        ..Tuning::default()
+    };
+    let rate = 10.0;
+    for name in LIVE {
+        let mut e = build(name, &noise, &tuning).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let sigma = noise.white_cov_dps2[(0, 0)].sqrt();
+        let mut sum = 0.0;
+        let steps = 30_000;
+        let mut count = 0.0;
+        for k in 0..steps {
+            let y: Vec<f64> = (0..3)
+                .map(|_| {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    rate + sigma * z
+                })
+                .collect::<Vec<f64>>();
+            let out = e.update(k as f64 * noise.dt_s, &y).rate_dps;
+            if k >= steps / 2 {
+                sum += out;
+                count += 1.0;
+            }
+        }
+        let gain = sum / count / rate;
+        if name == "paper-static" {
+            // As written, the paper's static filter barely moves (q_w = 1e-4 var): its dc
+            // gain after 30 s is far from 1. This is the honest finding of MODEL.md s4.
+            assert!(gain < 0.99, "{name}: dc gain {gain}");
+        } else {
+            assert!((gain - 1.0).abs() < 0.01, "{name}: dc gain {gain}");
+        }
+    }
+}
+
+#[test]
+fn zero_rate_update_makes_the_common_mode_drift_observable() {
+    let c = equi(3, 0.0);
+    let noise = ArrayNoise::from_ieee952(&[0.6; 3], &[0.0; 3], &c, &c, 1000.0);
+    let truth = simulate(&noise, 0.0, 10_000, 3, 0.05);
+    let mut y = truth.y.clone();
+    for row in &mut y {
+        for v in row.iter_mut() {
+            *v += 0.2; // common-mode drift 0.2 deg/s on every gyro
+        }
+    }
+    let run = |static_until_s| {
+        let cfg = OptimalConfig {
+            jerk_psd: 1e2,
+            static_until_s,
+            zupt_sigma_dps: 1e-4,
+            drift_prior_dps: 1.0,
+            rate_prior_dps: 100.0,
+            steady_state: true,
+        };
+        let mut f = Optimal::new(&noise, &cfg).unwrap();
+        let mut tail = 0.0;
+        for (k, row) in y.iter().enumerate() {
+            let r = f.update(k as f64 * noise.dt_s, row).rate_dps;
+            if k >= 8_000 {
+                tail += r / 2_000.0;
+            }
+        }
+        tail
+    };
+    let with = run(Some(5.0));
+    let without = run(None);
+    assert!(with.abs() < 0.02, "with ZUPT: {with}");
+    assert!(
+        without > 0.1,
+        "without ZUPT the common mode stays in the rate: {without}"
+    );
+}
+
+#[test]
+fn rts_is_at_least_as_good_as_the_filter() {
+    let noise = noise3(0.2, 60.0);
+    let jerk = 1e3;
+    let truth = simulate(&noise, jerk, 4_000, 8, 0.0);
+    let cfg = OptimalConfig {
+        jerk_psd: jerk,
+        static_until_s: None,
+        zupt_sigma_dps: 1e-4,
+        drift_prior_dps: 1e-3,
+        rate_prior_dps: 1e-3,
+        steady_state: false,
+    };
+    let times: Vec<f64> = (0..truth.y.len()).map(|k| k as f64 * noise.dt_s).collect();
+    let smooth = rts_smooth(&noise, &cfg, &times, &truth.y).unwrap();
+    let mut f = Optimal::new(&noise, &cfg).unwrap();
+    let (mut se_f, mut se_s) = (0.0, 0.0);
+    for (k, y) in truth.y.iter().enumerate() {
+        let e = f.update(times[k], y);
+        if k > 1000 {
+            se_f += (e.rate_dps - truth.rate[k]).powi(2);
+            se_s += (smooth[k].0 - truth.rate[k]).powi(2);
+        }
+    }
+    assert!(se_s < se_f * 0.9, "smoother {se_s} vs filter {se_f}");
+}
+
+#[test]
+fn the_frozen_gain_gives_what_the_time_varying_filter_gives() {
+    // Fast-converging drifts (large RRW) so that the steady state is reached quickly.
+    let noise =
+        ArrayNoise::from_ieee952(&[0.3; 3], &[5e4; 3], &equi(3, 0.2), &equi(3, 0.1), 1000.0);
+    let truth = simulate(&noise, 1e3, 20_000, 12, 0.0);
+    let mut cfg = OptimalConfig {
+        jerk_psd: 1e3,
+        static_until_s: None,
+        zupt_sigma_dps: 1e-4,
+        drift_prior_dps: 1e-2,
+        rate_prior_dps: 1e-2,
+        steady_state: true,
+    };
+    let mut fast = Optimal::new(&noise, &cfg).unwrap();
+    cfg.steady_state = false;
+    let mut exact = Optimal::new(&noise, &cfg).unwrap();
+    let (mut worst, mut worst_sigma): (f64, f64) = (0.0, 0.0);
+    let mut froze_at = None;
+    for (k, y) in truth.y.iter().enumerate() {
+        let a = fast.update(k as f64 * noise.dt_s, y).clone();
+        let b = exact.update(k as f64 * noise.dt_s, y).clone();
+        if fast.is_steady() {
+            froze_at.get_or_insert(k);
+            worst = worst.max((a.rate_dps - b.rate_dps).abs());
+            worst_sigma = worst_sigma.max((a.rate_sigma_dps / b.rate_sigma_dps - 1.0).abs());
+        }
+    }
+    let froze_at = froze_at.expect("steady state reached");
+    assert!(froze_at < 15_000, "froze at {froze_at}");
+    assert!(worst < 1e-6, "steady-state output differs by {worst} deg/s");
+    assert!(
+        worst_sigma < 1e-6,
+        "steady-state sigma differs by {worst_sigma} (relative)"
+    );
+}
