@@ -205,3 +205,34 @@ async fn a_silent_port_is_an_error_not_an_empty_success() {
     let e = stats.error.expect("an error");
     assert!(e.contains("no board answered"), "{e}");
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn results_go_back_to_the_board_for_every_sample() {
+    let opts = RunOptions {
+        seconds: Some(1.0),
+        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
+            name: "optimal".into(),
+            arw_dpsh: 0.30,
+            rrw_dphsh: 10.0,
+            rho_white: 0.0,
+            rho_drift: 0.0,
+            tuning: gyrobridge::estimate::Tuning::default(),
+        }),
+        ..RunOptions::default()
+    };
+    let (stats, samples, board) = bridge(config(Preset::Mpu6000, Profile::Static(5.0)), opts).await;
+    assert_eq!(stats.error, None);
+    let sim = board.stats();
+    assert_eq!(sim.results_received, samples.len() as u64);
+    let rt = sim.round_trip_us.expect("round trips measured");
+    assert_eq!(rt.count, samples.len());
+    assert!(rt.p50 > 0.0 && rt.p50 <= rt.p99 && rt.p99 <= rt.max);
+    // The fused rate follows the table rate.
+    let tail = &samples[samples.len() / 2..];
+    let fused: f64 = tail
+        .iter()
+        .map(|s| s.estimate.as_ref().unwrap().rate_dps)
+        .sum::<f64>()
+        / tail.len() as f64;
+    assert!((fused - 5.0).abs() < 0.05, "fused {fused}");
+}

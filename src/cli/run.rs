@@ -39,6 +39,66 @@ pub struct RunArgs {
     /// No live statistics on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// The live array estimator.
+    #[command(flatten)]
+    pub estimator: EstimatorArgs,
+}
+
+/// The live estimator and the noise model it assumes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct EstimatorArgs {
+    /// Array estimator: mean, blue, paper-static, paper-dynamic, optimal, or none.
+    #[arg(long, default_value = "optimal")]
+    pub estimator: String,
+    /// Gyro grade whose noise the estimator assumes (see `sim --preset`).
+    #[arg(long, value_enum, default_value_t = crate::sim::Preset::Mpu6000)]
+    pub noise_preset: crate::sim::Preset,
+    /// Assumed correlation of the gyros' white noise.
+    #[arg(long, default_value_t = 0.0)]
+    pub assume_rho_white: f64,
+    /// Assumed correlation of the gyros' drift.
+    #[arg(long, default_value_t = 0.0)]
+    pub assume_rho_drift: f64,
+    /// The paper's filter correlation rho (eq 20) for paper-static and paper-dynamic.
+    #[arg(long, default_value_t = 0.5)]
+    pub paper_rho: f64,
+    /// White-jerk PSD of the motion model, (deg/s^3)^2/Hz: how fast the true rate may change.
+    #[arg(long, default_value_t = 1e4)]
+    pub jerk_psd: f64,
+    /// The board is at rest for this many seconds from the start: zero-rate updates
+    /// calibrate the common-mode drift (optimal).
+    #[arg(long, value_name = "SECONDS")]
+    pub static_start: Option<f64>,
+    /// Result frames back to the board at most this often, Hz (0: never; default: every
+    /// sample).
+    #[arg(long, value_name = "HZ")]
+    pub send_results: Option<f64>,
+}
+
+impl EstimatorArgs {
+    /// The pipeline's estimator configuration (`None` for `--estimator none`) and the result
+    /// rate.
+    pub fn config(&self, rate_hz: f64) -> (Option<crate::pipeline::EstimatorConfig>, Option<f64>) {
+        if self.estimator == "none" {
+            return (None, Some(0.0));
+        }
+        let g = self.noise_preset.noise(rate_hz);
+        (
+            Some(crate::pipeline::EstimatorConfig {
+                name: self.estimator.clone(),
+                arw_dpsh: g.arw_dpsh,
+                rrw_dphsh: g.rrw_dphsh,
+                rho_white: self.assume_rho_white,
+                rho_drift: self.assume_rho_drift,
+                tuning: crate::estimate::Tuning {
+                    paper_rho: self.paper_rho,
+                    jerk_psd: self.jerk_psd,
+                    static_until_s: self.static_start,
+                },
+            }),
+            self.send_results,
+        )
+    }
 }
 
 /// Runs the bridge.
@@ -61,10 +121,24 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         a.out,
         a.raw,
     );
+    if a.estimator.estimator != "none"
+        && !crate::estimate::LIVE.contains(&a.estimator.estimator.as_str())
+    {
+        anyhow::bail!(
+            "unknown estimator {:?} (live: {}, or none)",
+            a.estimator.estimator,
+            crate::estimate::LIVE.join(", ")
+        );
+    }
+    // The paper preset's noise depends on the rate; the board's rate is the one asked for
+    // or, until the board says, 1000 Hz.
+    let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)));
     let opts = RunOptions {
         seconds: a.seconds,
         board_file,
         set_rate_hz: a.set_rate,
+        estimator,
+        send_results_hz,
     };
     let stats = super::run_live(link, opts, &mut sink, a.quiet).await;
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));

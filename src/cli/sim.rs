@@ -161,6 +161,13 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         s.commands,
         s.results_received
     );
+    match &s.round_trip_us {
+        Some(p) => eprintln!(
+            "gyrobridge sim: round trip sample -> result over {} results: p50 {:.0} us, p99 {:.0} us, max {:.0} us",
+            p.count, p.p50, p.p99, p.max
+        ),
+        None => eprintln!("gyrobridge sim: round trip: no results received"),
+    }
     if a.json_stats {
         eprintln!("{}", serde_json::to_string(&s)?);
     }

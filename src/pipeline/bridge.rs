@@ -24,6 +24,8 @@ pub struct CalibratedSample {
     pub counts: Counts,
     /// Board temperature, degrees Celsius.
     pub temperature_c: Option<f64>,
+    /// The array estimator's output for this sample, when one runs.
+    pub estimate: Option<crate::estimate::Estimate>,
 }
 
 /// What the bridge delivers downstream, in order.
@@ -153,6 +155,11 @@ impl Bridge {
     /// The host clock map.
     pub fn clock(&self) -> &HostClock {
         &self.clock
+    }
+
+    /// Queues a result frame for the board.
+    pub fn send_result(&mut self, r: crate::protocol::ResultMsg) {
+        self.enc.encode(&Message::Result(r), &mut self.out);
     }
 
     /// Bytes to send; the caller writes and clears them.
@@ -339,6 +346,7 @@ impl Bridge {
             rates_dps,
             counts: s.counts,
             temperature_c: s.temperature_centi_c.map(|t| f64::from(t) / 100.0),
+            estimate: None,
         }));
     }
 }

@@ -25,9 +25,51 @@ pub trait SampleSink {
     fn board(&mut self, _board: &crate::board::Board) {}
 }
 
+/// Which array estimator runs live, and the noise model it assumes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimatorConfig {
+    /// Estimator name (see [`crate::estimate::LIVE`]).
+    pub name: String,
+    /// Assumed angle random walk of every gyro, deg/sqrt(h).
+    pub arw_dpsh: f64,
+    /// Assumed rate random walk of every gyro, deg/h/sqrt(h).
+    pub rrw_dphsh: f64,
+    /// Assumed correlation of the gyros' white noise.
+    pub rho_white: f64,
+    /// Assumed correlation of the gyros' drift.
+    pub rho_drift: f64,
+    /// Tuning (paper rho, jerk PSD, zero-rate period).
+    pub tuning: crate::estimate::Tuning,
+}
+
+impl EstimatorConfig {
+    /// The estimator for `board` (its gyro count and sample rate).
+    pub fn build(
+        &self,
+        board: &crate::board::Board,
+    ) -> Result<Box<dyn crate::estimate::Estimator>, String> {
+        let n = board.channels.len();
+        let corr =
+            |rho: f64| nalgebra::DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho });
+        let noise = crate::estimate::ArrayNoise::from_ieee952(
+            &vec![self.arw_dpsh; n],
+            &vec![self.rrw_dphsh; n],
+            &corr(self.rho_white),
+            &corr(self.rho_drift),
+            f64::from(board.sample_rate_hz),
+        );
+        crate::estimate::build(&self.name, &noise, &self.tuning)
+    }
+}
+
 /// What a run is told.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
+    /// The live estimator, if any.
+    pub estimator: Option<EstimatorConfig>,
+    /// Result frames back to the board: `None` every sample, `Some(0.0)` never, else at most
+    /// this many per second (Hz of board time).
+    pub send_results_hz: Option<f64>,
     /// Stop after this many seconds of streaming (host time).
     pub seconds: Option<f64>,
     /// Overrides of the board description.
@@ -60,6 +102,24 @@ pub struct RunStats {
     pub board_rate_hz: Option<u32>,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
+}
+
+fn result_msg(seq: u32, e: &crate::estimate::Estimate) -> crate::protocol::ResultMsg {
+    crate::protocol::ResultMsg {
+        sample_seq: seq,
+        fused_rate_dps: e.rate_dps as f32,
+        fused_sigma_dps: e.rate_sigma_dps as f32,
+        gyros: e
+            .drift_dps
+            .iter()
+            .zip(&e.drift_sigma_dps)
+            .take(crate::protocol::MAX_GYROS)
+            .map(|(&d, &s)| crate::protocol::GyroEstimate {
+                drift_dps: d as f32,
+                drift_sigma_dps: s as f32,
+            })
+            .collect(),
+    }
 }
 
 /// Host time now, ns since the UNIX epoch.
@@ -110,6 +170,14 @@ where
     let mut sink_error: Option<std::io::Error> = None;
     let mut fatal: Option<String> = None;
     let mut shutdown_seen = false;
+    let mut estimator: Option<Box<dyn crate::estimate::Estimator>> = None;
+    let mut results: Vec<crate::protocol::ResultMsg> = Vec::new();
+    let mut last_result_ns: Option<u64> = None;
+    let result_period_ns = match opts.send_results_hz {
+        None => Some(0u64),
+        Some(hz) if hz > 0.0 => Some((1e9 / hz) as u64),
+        Some(_) => None,
+    };
     loop {
         if !bridge.output().is_empty() {
             if let Err(e) = link.write_all(bridge.output()).await {
@@ -158,15 +226,44 @@ where
                 let rx_ns = host_now_ns();
                 let now = mono(Instant::now());
                 let mut emit = |o: Output<'_>| match o {
-                    Output::Board(b) => sink.board(b),
+                    Output::Board(b) => {
+                        sink.board(b);
+                        if let Some(cfg) = &opts.estimator {
+                            match cfg.build(b) {
+                                Ok(e) => estimator = Some(e),
+                                Err(e) => fatal = Some(format!("estimator {}: {e}", cfg.name)),
+                            }
+                        }
+                    }
                     Output::Sample(s) => {
+                        let mut owned;
+                        let s = match estimator.as_mut() {
+                            Some(est) => {
+                                owned = s.clone();
+                                let e = est.update(s.board_time_ns as f64 * 1e-9, &s.rates_dps);
+                                let due = result_period_ns.is_some_and(|p| {
+                                    last_result_ns.is_none_or(|l| s.board_time_ns >= l + p)
+                                });
+                                if due {
+                                    last_result_ns = Some(s.board_time_ns);
+                                    results.push(result_msg(s.seq, e));
+                                }
+                                owned.estimate = Some(e.clone());
+                                &owned
+                            }
+                            None => s,
+                        };
                         if sink_error.is_none() && let Err(e) = sink.sample(s) {
                             sink_error = Some(e);
                         }
                     }
                 };
-                if let Err(e) = bridge.receive(&buf[..n], rx_ns, now, &mut emit, &mut |n| on_notice(&n)) {
+                let r = bridge.receive(&buf[..n], rx_ns, now, &mut emit, &mut |n| on_notice(&n));
+                if let Err(e) = r {
                     fatal = Some(e.to_string());
+                }
+                for r in results.drain(..) {
+                    bridge.send_result(r);
                 }
                 if let Some(e) = sink_error.take() {
                     error = Some(format!("output failed: {e}"));

@@ -158,8 +158,41 @@ pub struct SimStats {
     pub commands: u64,
     /// Result frames received.
     pub results_received: u64,
+    /// Round trip from writing a sample to receiving its result (by sequence number), us.
+    pub round_trip_us: Option<Percentiles>,
     /// The simulator's own receive counters (host -> board).
     pub rx: LinkCounters,
+}
+
+/// Percentiles of a set of values.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Percentiles {
+    /// Values.
+    pub count: usize,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Percentiles {
+    /// Of `values` (any order); `None` when empty.
+    pub fn of(values: &[f64]) -> Option<Percentiles> {
+        if values.is_empty() {
+            return None;
+        }
+        let mut v = values.to_vec();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Some(Percentiles {
+            count: v.len(),
+            p50: at(0.5),
+            p99: at(0.99),
+            max: v[v.len() - 1],
+        })
+    }
 }
 
 /// One sent sample with its truth (kept when [`SimConfig::record`] is set).
@@ -221,7 +254,8 @@ pub struct SimBoard {
     stats: SimStats,
     truth: TruthSums,
     record: Vec<SentSample>,
-    results: Vec<(u32, f64)>,
+    sent_at: std::collections::VecDeque<(u32, f64)>,
+    round_trip_us: Vec<f64>,
 }
 
 impl SimBoard {
@@ -274,7 +308,8 @@ impl SimBoard {
                 sensed_dps: vec![0.0; n],
             },
             record: Vec::new(),
-            results: Vec::new(),
+            sent_at: std::collections::VecDeque::new(),
+            round_trip_us: Vec::new(),
             cfg,
         };
         if b.cfg.autostart {
@@ -292,6 +327,7 @@ impl SimBoard {
     pub fn stats(&self) -> SimStats {
         let mut s = self.stats.clone();
         s.rx = *self.dec.counters();
+        s.round_trip_us = Percentiles::of(&self.round_trip_us);
         s
     }
 
@@ -305,9 +341,9 @@ impl SimBoard {
         &self.record
     }
 
-    /// Result frames received: (answered sample seq, receive time s).
-    pub fn results(&self) -> &[(u32, f64)] {
-        &self.results
+    /// Round trips measured so far, us (sample written -> its result received).
+    pub fn round_trips_us(&self) -> &[f64] {
+        &self.round_trip_us
     }
 
     /// True while streaming samples.
@@ -390,7 +426,14 @@ impl SimBoard {
                 }
                 Message::Result(r) => {
                     self.stats.results_received += 1;
-                    self.results.push((r.sample_seq, now_s));
+                    if let Some(&(_, t)) = self
+                        .sent_at
+                        .iter()
+                        .rev()
+                        .find(|(seq, _)| *seq == r.sample_seq)
+                    {
+                        self.round_trip_us.push((now_s - t) * 1e6);
+                    }
                 }
                 _ => {}
             }
@@ -409,11 +452,15 @@ impl SimBoard {
             if due > now_s {
                 break;
             }
-            self.sample();
+            self.sample(now_s);
+        }
+        // Keep 2 s of send times for the round-trip lookup.
+        while self.sent_at.front().is_some_and(|&(_, t)| t < now_s - 2.0) {
+            self.sent_at.pop_front();
         }
     }
 
-    fn sample(&mut self) {
+    fn sample(&mut self, now_s: f64) {
         let n = self.cfg.gyros();
         let rate = u64::from(self.rate_hz);
         let ticks = self.seg_ticks + self.seg_j * u64::from(self.cfg.tick_rate_hz) / rate;
@@ -462,6 +509,7 @@ impl SimBoard {
         }
         self.stats.samples_sent += 1;
         let (seq, damaged) = self.send(&Message::Sample(sample));
+        self.sent_at.push_back((seq, now_s));
         if self.cfg.record {
             self.record.push(SentSample {
                 seq,

@@ -15,7 +15,9 @@ pub enum Format {
 /// Writes samples as JSON lines or CSV to any writer.
 ///
 /// JSON line keys: `seq`, `board_time_ns`, `host_time_ns`, `rx_time_ns`, `rate_dps` (array,
-/// one per gyro, deg/s), `temperature_c` (when present), `counts` (with `raw`).
+/// one per gyro, deg/s), `temperature_c` (when present); with an estimator `fused_dps`,
+/// `fused_sigma_dps`, `drift_dps`, `drift_sigma_dps` (arrays, deg/s) and `nis`; `counts`
+/// (with `raw`).
 /// CSV columns: `seq,board_time_ns,host_time_ns,rx_time_ns,<name>_dps...[,temperature_c]`.
 pub struct TextSink<W: Write> {
     out: W,
@@ -59,6 +61,25 @@ impl<W: Write> SampleSink for TextSink<W> {
                 if let Some(t) = s.temperature_c {
                     let _ = write!(l, ",\"temperature_c\":{t}");
                 }
+                if let Some(e) = &s.estimate {
+                    let _ = write!(
+                        l,
+                        ",\"fused_dps\":{},\"fused_sigma_dps\":{},\"drift_dps\":[",
+                        json_num(e.rate_dps),
+                        json_num(e.rate_sigma_dps)
+                    );
+                    for (i, d) in e.drift_dps.iter().enumerate() {
+                        let _ = write!(l, "{}{}", if i > 0 { "," } else { "" }, json_num(*d));
+                    }
+                    l.push_str("],\"drift_sigma_dps\":[");
+                    for (i, d) in e.drift_sigma_dps.iter().enumerate() {
+                        let _ = write!(l, "{}{}", if i > 0 { "," } else { "" }, json_num(*d));
+                    }
+                    l.push(']');
+                    if let Some(nis) = e.nis {
+                        let _ = write!(l, ",\"nis\":{}", json_num(nis));
+                    }
+                }
                 if self.raw {
                     l.push_str(",\"counts\":[");
                     for (i, c) in s.counts.as_slice().iter().enumerate() {
@@ -78,6 +99,14 @@ impl<W: Write> SampleSink for TextSink<W> {
                     }
                     if s.temperature_c.is_some() {
                         h.push_str(",temperature_c");
+                    }
+                    if s.estimate.is_some() {
+                        h.push_str(",fused_dps,fused_sigma_dps");
+                        for i in 0..s.rates_dps.len() {
+                            let name = self.names.get(i).cloned().unwrap_or(format!("g{i}"));
+                            let _ = write!(h, ",{name}_drift_dps");
+                        }
+                        h.push_str(",nis");
                     }
                     if self.raw {
                         for i in 0..s.rates_dps.len() {
@@ -99,6 +128,18 @@ impl<W: Write> SampleSink for TextSink<W> {
                 if let Some(t) = s.temperature_c {
                     let _ = write!(l, ",{t}");
                 }
+                if let Some(e) = &s.estimate {
+                    let _ = write!(l, ",{},{}", e.rate_dps, e.rate_sigma_dps);
+                    for d in &e.drift_dps {
+                        let _ = write!(l, ",{d}");
+                    }
+                    match e.nis {
+                        Some(n) => {
+                            let _ = write!(l, ",{n}");
+                        }
+                        None => l.push(','),
+                    }
+                }
                 if self.raw {
                     for c in s.counts.as_slice() {
                         let _ = write!(l, ",{c}");
@@ -116,6 +157,15 @@ impl<W: Write> SampleSink for TextSink<W> {
 
     fn board(&mut self, board: &crate::board::Board) {
         self.names = board.channels.iter().map(|c| c.name.clone()).collect();
+    }
+}
+
+/// A finite number as JSON, `null` otherwise (a diverged filter says so, not `NaN`).
+fn json_num(x: f64) -> String {
+    if x.is_finite() {
+        x.to_string()
+    } else {
+        "null".into()
     }
 }
 
