@@ -161,6 +161,12 @@ impl Optimal {
         })
     }
 
+    /// The model matrices `(F, Q, H, R)` (for cross-checks against other implementations).
+    pub fn model(&self) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let m = &self.kf.m;
+        (m.f.clone(), m.q.clone(), m.h.clone(), m.r.clone())
+    }
+
     /// True once the gain is frozen.
     pub fn is_steady(&self) -> bool {
         self.steady.is_some()
