@@ -33,6 +33,8 @@ pub mod board;
 pub mod calibrate;
 pub mod cli;
 pub mod estimate;
+pub mod eval;
+pub mod noise;
 pub mod pipeline;
 pub mod protocol;
 pub mod sim;

@@ -1,6 +1,7 @@
 //! The command line: one file per subcommand. `anyhow` lives only here and in `main`.
 
 pub mod demo;
+pub mod eval;
 pub mod ports;
 pub mod run;
 pub mod sim;
@@ -28,6 +29,8 @@ pub enum Cmd {
     Sim(sim::SimCmd),
     /// Bridge a board: read, calibrate, timestamp and stream its samples.
     Run(run::RunArgs),
+    /// The paper's experiments and every estimator against the simulated truth.
+    Eval(eval::EvalArgs),
     /// List serial ports.
     Ports,
 }
@@ -38,6 +41,7 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Demo(a) => demo::main(a).await,
         Cmd::Sim(c) => sim::main(c).await,
         Cmd::Run(a) => run::main(a).await,
+        Cmd::Eval(a) => eval::main(a).await,
         Cmd::Ports => ports::main(),
     }
 }

@@ -16,6 +16,7 @@
 mod kalman;
 mod optimal;
 mod paper;
+pub mod wavelet;
 
 pub use optimal::{Optimal, OptimalConfig, rts_smooth};
 pub use paper::{PaperDynamic, PaperStatic};

@@ -1,0 +1,339 @@
+//! `gyrobridge eval`: the paper's experiments, every estimator, honest metrics.
+
+use crate::estimate::Tuning;
+use crate::eval::{self, RhoPoint, ScenarioResult};
+use anyhow::Context;
+use clap::Args;
+use std::fmt::Write as _;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+/// `eval` arguments.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Scenario: paper-static, sine, step, ramp, or all.
+    #[arg(long, default_value = "all")]
+    pub scenario: String,
+    /// Sample rate of the simulated gyros, Hz.
+    #[arg(long, default_value_t = 1000.0)]
+    pub rate: f64,
+    /// Length of each trial, s.
+    #[arg(long, default_value_t = 30.0)]
+    pub seconds: f64,
+    /// Monte-Carlo trials (seeds 1 ..= N).
+    #[arg(long, default_value_t = 3)]
+    pub trials: u64,
+    /// True correlation of the gyros' white noise (the paper's gyros were separate devices: 0).
+    #[arg(long, default_value_t = 0.0)]
+    pub true_rho: f64,
+    /// The paper's assumed rho for paper-static and paper-dynamic (its best: 0.5).
+    #[arg(long, default_value_t = 0.5)]
+    pub paper_rho: f64,
+    /// Print everything as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write CSV files and SVG plots into this folder.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+fn opt(v: Option<f64>, digits: usize) -> String {
+    match v {
+        Some(x) if x.is_finite() => format!("{x:.digits$}"),
+        Some(_) => "nan".into(),
+        None => "-".into(),
+    }
+}
+
+fn table(r: &ScenarioResult) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n== {} ({} trials of {} s): {}",
+        r.scenario.name, r.trials, r.scenario.seconds, r.scenario.description
+    );
+    let _ = writeln!(
+        s,
+        "{:<14} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+        "estimator",
+        "rms_error_dph",
+        "paper_drift_dph",
+        "bias_stab_1s",
+        "bias_stab_10s",
+        "arw_dpsh",
+        "bi_dph",
+        "rrw_dphsh",
+        "bandwidth_hz",
+        "step_lag_s",
+        "dc_gain",
+        "mean_nees"
+    );
+    for row in &r.rows {
+        let m = &row.metrics;
+        let _ = writeln!(
+            s,
+            "{:<14} {:>13.3} {:>15.3} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+            row.estimator,
+            m.rms_error_dph,
+            m.paper_drift_dph,
+            opt(m.bias_stability_1s_dph, 3),
+            opt(m.bias_stability_10s_dph, 3),
+            opt(m.arw_dpsh, 4),
+            opt(m.bias_instability_dph, 3),
+            opt(m.rrw_dphsh, 2),
+            m.bandwidth_hz.map_or("<0.01".into(), |b| format!("{b:.3}")),
+            opt(m.step_lag_s, 3),
+            opt(m.dc_gain, 4),
+            opt(m.mean_nees, 2)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "bounds: one-sample BLUE sigma {:.3} deg/h; optimal filter's own sigma at the end {:.3} deg/h",
+        r.bounds.blue_sigma_dph, r.bounds.optimal_sigma_dph
+    );
+    s
+}
+
+fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
+    let mut s = String::from("\n== what the paper's numbers mean here\n");
+    let row = |sc: &str, est: &str| {
+        results
+            .iter()
+            .find(|r| r.scenario.name == sc)
+            .and_then(|r| r.rows.iter().find(|x| x.estimator == est))
+    };
+    if let Some(r) = row("paper-static", "paper-static") {
+        let m = &r.metrics;
+        let _ = writeln!(
+            s,
+            "paper-static, as written (rho = 0.5): output spread (paper_drift_dph) {:.4} deg/h \
+             (paper: 0.184). Against the truth its rms_error_dph is {:.3} deg/h and its bandwidth \
+             {} Hz, dc gain {}: the small spread is a very slow low-pass filter, not accuracy.",
+            m.paper_drift_dph,
+            m.rms_error_dph,
+            m.bandwidth_hz.map_or("<0.01".into(), |b| format!("{b:.4}")),
+            opt(m.dc_gain, 4)
+        );
+    }
+    if let Some(best) = sweep
+        .iter()
+        .filter(|p| p.paper_drift_dph.is_finite())
+        .min_by(|a, b| a.paper_drift_dph.total_cmp(&b.paper_drift_dph))
+    {
+        let _ = writeln!(
+            s,
+            "Figure 1 sweep: smallest output spread {:.4} deg/h at rho = {:.2} (rms error there {:.3} deg/h).",
+            best.paper_drift_dph, best.rho, best.rms_error_dph
+        );
+    }
+    if let Some(r) = row("sine", "paper-dynamic") {
+        let _ = writeln!(
+            s,
+            "paper-dynamic on the 120 Hz sinusoid: paper_drift_dph {:.3} deg/h (paper: 8.89), \
+             rms_error_dph {:.3}, bandwidth {} Hz.",
+            r.metrics.paper_drift_dph,
+            r.metrics.rms_error_dph,
+            opt(r.metrics.bandwidth_hz, 2)
+        );
+    }
+    for (sc, est, paper) in [("paper-static", "wavelet", 5.1), ("sine", "wavelet", 15.1)] {
+        if let Some(r) = row(sc, est) {
+            let _ = writeln!(
+                s,
+                "wavelet (db4, 6 levels) in {sc}: paper_drift_dph {:.3} deg/h (paper: {paper}).",
+                r.metrics.paper_drift_dph
+            );
+        }
+    }
+    if let (Some(o), Some(m)) = (row("sine", "optimal"), row("sine", "mean")) {
+        let _ = writeln!(
+            s,
+            "optimal vs mean on the sinusoid: rms_error_dph {:.3} vs {:.3}.",
+            o.metrics.rms_error_dph, m.metrics.rms_error_dph
+        );
+    }
+    s
+}
+
+fn svg_line(title: &str, xs: &[f64], series: &[(&str, Vec<f64>)], xlabel: &str, ylabel: &str) -> String {
+    let (w, h, l, b) = (640.0, 400.0, 70.0, 50.0);
+    let ys: Vec<f64> = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite() && *v > 0.0)
+        .collect();
+    let (ymin, ymax) = (
+        ys.iter().cloned().fold(f64::INFINITY, f64::min).log10().floor(),
+        ys.iter().cloned().fold(0.0, f64::max).log10().ceil(),
+    );
+    let (xmin, xmax) = (xs[0], xs[xs.len() - 1]);
+    let px = |x: f64| l + (x - xmin) / (xmax - xmin) * (w - l - 20.0);
+    let py = |y: f64| h - b - (y.log10() - ymin) / (ymax - ymin).max(1e-9) * (h - b - 30.0);
+    let colors = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"];
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
+        w / 2.0
+    );
+    let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>", h - b, w - 20.0, h - b);
+    let _ = writeln!(s, "<line x1=\"{l}\" y1=\"30\" x2=\"{l}\" y2=\"{}\" stroke=\"black\"/>", h - b);
+    for e in ymin as i32..=ymax as i32 {
+        let y = py(10f64.powi(e));
+        let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>", l - 5.0, y + 4.0);
+        let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/>", w - 20.0);
+    }
+    for i in 0..=4 {
+        let x = xmin + (xmax - xmin) * i as f64 / 4.0;
+        let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{x:.2}</text>", px(x), h - b + 18.0);
+    }
+    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{xlabel}</text>", w / 2.0, h - 8.0);
+    let _ = writeln!(s, "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>", h / 2.0, h / 2.0);
+    for (k, (name, v)) in series.iter().enumerate() {
+        let pts: Vec<String> = xs
+            .iter()
+            .zip(v)
+            .filter(|(_, y)| y.is_finite() && **y > 0.0)
+            .map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y)))
+            .collect();
+        let c = colors[k % colors.len()];
+        let _ = writeln!(s, "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"2\" points=\"{}\"/>", pts.join(" "));
+        let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" fill=\"{c}\">{name}</text>", w - 200.0, 45.0 + 16.0 * k as f64);
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
+fn svg_bars(title: &str, labels: &[String], values: &[f64], ylabel: &str) -> String {
+    let xs: Vec<f64> = (0..labels.len()).map(|i| i as f64).collect();
+    let (w, h, l, b) = (640.0, 400.0, 70.0, 80.0);
+    let vmax = values.iter().cloned().filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-12);
+    let bw = (w - l - 20.0) / labels.len() as f64;
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
+        w / 2.0
+    );
+    for (i, (lab, v)) in labels.iter().zip(values).enumerate() {
+        let v = if v.is_finite() { *v } else { 0.0 };
+        let bh = v / vmax * (h - b - 40.0);
+        let x = l + xs[i] * bw + 4.0;
+        let _ = writeln!(s, "<rect x=\"{x:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{bh:.1}\" fill=\"#1f77b4\"/>", h - b - bh, bw - 8.0);
+        let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{v:.3}</text>", x + bw / 2.0 - 4.0, h - b - bh - 4.0);
+        let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" transform=\"rotate(-35 {:.1} {:.1})\">{lab}</text>", x + bw / 2.0, h - b + 14.0, x + bw / 2.0, h - b + 14.0);
+    }
+    let _ = writeln!(s, "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>", h / 2.0, h / 2.0);
+    s.push_str("</svg>\n");
+    s
+}
+
+fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut csv = String::from("scenario,estimator,jerk_psd,rms_error_dph,paper_drift_dph,bias_stability_1s_dph,bias_stability_10s_dph,arw_dpsh,bias_instability_dph,rrw_dphsh,bandwidth_hz,step_lag_s,dc_gain,mean_nees\n");
+    let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+    for r in results {
+        for row in &r.rows {
+            let m = &row.metrics;
+            let _ = writeln!(
+                csv,
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                r.scenario.name, row.estimator, o(row.jerk_psd), m.rms_error_dph, m.paper_drift_dph,
+                o(m.bias_stability_1s_dph), o(m.bias_stability_10s_dph), o(m.arw_dpsh),
+                o(m.bias_instability_dph), o(m.rrw_dphsh), o(m.bandwidth_hz), o(m.step_lag_s),
+                o(m.dc_gain), o(m.mean_nees)
+            );
+        }
+        let labels: Vec<String> = r.rows.iter().map(|x| x.estimator.clone()).collect();
+        let values: Vec<f64> = r.rows.iter().map(|x| x.metrics.rms_error_dph).collect();
+        std::fs::write(
+            dir.join(format!("rms-{}.svg", r.scenario.name)),
+            svg_bars(&format!("rms_error_dph, {}", r.scenario.name), &labels, &values, "rms error, deg/h"),
+        )?;
+    }
+    std::fs::write(dir.join("metrics.csv"), csv)?;
+    if !sweep.is_empty() {
+        let mut c = String::from("rho,paper_drift_dph,rms_error_dph,reduction\n");
+        for p in sweep {
+            let _ = writeln!(c, "{},{},{},{}", p.rho, p.paper_drift_dph, p.rms_error_dph, p.reduction);
+        }
+        std::fs::write(dir.join("rho-sweep.csv"), c)?;
+        let xs: Vec<f64> = sweep.iter().map(|p| p.rho).collect();
+        std::fs::write(
+            dir.join("rho-sweep.svg"),
+            svg_line(
+                "paper-static over its assumed rho (the paper's Figure 1)",
+                &xs,
+                &[
+                    ("paper_drift_dph (output spread)", sweep.iter().map(|p| p.paper_drift_dph).collect()),
+                    ("rms_error_dph (against truth)", sweep.iter().map(|p| p.rms_error_dph).collect()),
+                ],
+                "assumed rho",
+                "deg/h",
+            ),
+        )?;
+    }
+    Ok(())
+}
+
+/// Runs the evaluation.
+pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
+    let all = eval::scenarios(a.rate, a.seconds, a.true_rho);
+    let chosen: Vec<_> = all
+        .into_iter()
+        .filter(|s| a.scenario == "all" || s.name == a.scenario)
+        .collect();
+    anyhow::ensure!(
+        !chosen.is_empty(),
+        "unknown scenario {:?} (paper-static, sine, step, ramp, all)",
+        a.scenario
+    );
+    anyhow::ensure!(a.trials >= 1, "--trials must be at least 1");
+    let base = Tuning {
+        paper_rho: a.paper_rho,
+        ..Tuning::default()
+    };
+    let tty = std::io::stderr().is_terminal();
+    let mut progress = |what: &str| {
+        if tty {
+            eprint!("\r\x1b[2Keval: {what}");
+        }
+    };
+    let (results, sweep) = tokio::task::block_in_place(|| -> anyhow::Result<_> {
+        let mut results = Vec::new();
+        for sc in &chosen {
+            results.push(eval::evaluate(sc, a.trials, &base, &mut progress).map_err(anyhow::Error::msg)?);
+        }
+        let sweep = match chosen.iter().find(|s| s.name == "paper-static") {
+            Some(sc) => {
+                progress("paper-static: rho sweep");
+                eval::rho_sweep(sc, &base)
+            }
+            None => Vec::new(),
+        };
+        Ok((results, sweep))
+    })?;
+    if tty {
+        eprint!("\r\x1b[2K");
+    }
+    if let Some(dir) = &a.out {
+        write_files(dir, &results, &sweep)?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&serde_json::json!({
+                "rate_hz": a.rate,
+                "seconds": a.seconds,
+                "trials": a.trials,
+                "true_rho": a.true_rho,
+                "paper_rho": a.paper_rho,
+                "scenarios": results,
+                "rho_sweep": sweep,
+            }))?
+        );
+    } else {
+        for r in &results {
+            print!("{}", table(r));
+        }
+        print!("{}", verdict(&results, &sweep));
+    }
+    Ok(())
+}

@@ -1,0 +1,578 @@
+//! Seeded Monte-Carlo experiments: the simulator's noise model in-process, every
+//! estimator, the metrics of MODEL.md section 5 under its names, and the bounds.
+//!
+//! Each scenario is simulated from the noise model of `sim::noise` (quantised like a 24-bit,
+//! 5 V ADC at 4.3759 mV/(deg/s)), the estimators assume that same model, and every metric
+//! is computed against the simulated truth. Tunable knobs (the motion model's jerk PSD of
+//! `optimal` and of the paper's smoother) are chosen on a separate tuning seed, never on the
+//! evaluation seeds.
+
+use crate::estimate::{
+    self, ArrayNoise, Estimator, OptimalConfig, Tuning, rts_smooth, wavelet::wavelet_mean,
+};
+use crate::noise::allan;
+use crate::sim::noise::{GyroNoise, NoiseModel, NoiseState, equicorrelation};
+use crate::sim::preset::PAPER_DRIFT_DPH;
+use crate::sim::Profile;
+use rand::SeedableRng;
+use serde::Serialize;
+
+/// Every estimator the evaluation runs (live ones first, then the offline ones).
+pub const ESTIMATORS: [&str; 7] = [
+    "mean",
+    "blue",
+    "paper-static",
+    "paper-dynamic",
+    "optimal",
+    "rts",
+    "wavelet",
+];
+
+/// LSB of the simulated ADC in deg/s: 5 V / 2^24 at 4.3759 mV/(deg/s).
+pub const LSB_DPS: f64 = 5.0 / 16_777_216.0 / 0.004_375_9;
+
+/// One experiment.
+#[derive(Debug, Clone, Serialize)]
+pub struct Scenario {
+    /// Name (`paper-static`, `sine`, `step`, `ramp`).
+    pub name: String,
+    /// What it is, in words.
+    pub description: String,
+    /// Number of gyros.
+    pub gyros: usize,
+    /// Sample rate, Hz.
+    pub rate_hz: f64,
+    /// Length of each trial, s.
+    pub seconds: f64,
+    /// Warm-up excluded from the error metrics, s.
+    pub warmup_s: f64,
+    /// True correlation of the gyros' white noise.
+    pub true_rho: f64,
+    /// Static: the true rate is constant (paper_drift_dph is the output's spread).
+    pub is_static: bool,
+    /// True rate profile.
+    #[serde(skip)]
+    pub profile: Profile,
+    /// True noise model.
+    #[serde(skip)]
+    pub noise: NoiseModel,
+}
+
+impl Scenario {
+    /// The noise every estimator assumes: the true model.
+    pub fn assumed_noise(&self) -> ArrayNoise {
+        let g = &self.noise.gyros;
+        ArrayNoise::from_ieee952(
+            &g.iter().map(|g| g.arw_dpsh).collect::<Vec<_>>(),
+            &g.iter().map(|g| g.rrw_dphsh).collect::<Vec<_>>(),
+            &self.noise.white_correlation,
+            &self.noise.drift_correlation,
+            self.rate_hz,
+        )
+    }
+}
+
+/// The paper's gyros: white noise with a per-sample standard deviation of 22.1 deg/h at
+/// `rate_hz` (ARW N = 22.1 deg/h x sqrt(T / 3600 s)), no drift process, true white-noise
+/// correlation `true_rho` between the three gyros.
+pub fn paper_noise(rate_hz: f64, true_rho: f64) -> NoiseModel {
+    let g = GyroNoise {
+        arw_dpsh: PAPER_DRIFT_DPH * (1.0 / rate_hz / 3600.0).sqrt(),
+        ..GyroNoise::default()
+    };
+    let mut m = NoiseModel::uniform(3, g);
+    m.white_correlation = equicorrelation(3, true_rho);
+    m.gm_tau_s.clear();
+    m
+}
+
+/// The four scenarios: the paper's static run, its 120 Hz sinusoid (0.5 V at the scale
+/// factor = 114.3 deg/s), a 10 deg/s step and a 1 deg/s^2 ramp.
+pub fn scenarios(rate_hz: f64, seconds: f64, true_rho: f64) -> Vec<Scenario> {
+    let noise = paper_noise(rate_hz, true_rho);
+    let amp = 0.5 / 0.004_375_9;
+    let sc = |name: &str, description: String, profile: Profile, is_static: bool| Scenario {
+        name: name.into(),
+        description,
+        gyros: 3,
+        rate_hz,
+        seconds,
+        warmup_s: (seconds * 0.1).min(5.0),
+        true_rho,
+        is_static,
+        profile,
+        noise: noise.clone(),
+    };
+    vec![
+        sc(
+            "paper-static",
+            format!("N = 3 at rest, each gyro 22.1 deg/h white (per sample at {rate_hz} Hz), true rho {true_rho}"),
+            Profile::Static(0.0),
+            true,
+        ),
+        sc(
+            "sine",
+            format!("the paper's dynamic signal: {amp:.1} deg/s (0.5 V at 4.3759 mV/(deg/s)) at 120 Hz, sampled at {rate_hz} Hz"),
+            Profile::Sine {
+                amp_dps: amp,
+                freq_hz: 120.0,
+            },
+            false,
+        ),
+        sc(
+            "step",
+            "a 10 deg/s step every half of the run".into(),
+            Profile::Steps {
+                period_s: seconds / 2.0,
+                rates_dps: vec![0.0, 10.0],
+            },
+            false,
+        ),
+        sc("ramp", "a 1 deg/s^2 ramp".into(), Profile::Ramp(1.0), false),
+    ]
+}
+
+/// One simulated trial: truth and each gyro's calibrated rate.
+pub struct Record {
+    /// Sample period, s.
+    pub dt_s: f64,
+    /// True rate per sample, deg/s.
+    pub truth_dps: Vec<f64>,
+    /// `channels[i][k]`: gyro i at sample k, deg/s.
+    pub channels: Vec<Vec<f64>>,
+}
+
+/// Simulates `sc` with `seed`; `signal` false leaves the true rate at zero (noise only).
+pub fn simulate(sc: &Scenario, seed: u64, signal: bool, profile: Option<&Profile>) -> Record {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut noise = NoiseState::new(sc.noise.clone(), &mut rng).expect("valid noise model");
+    let dt = 1.0 / sc.rate_hz;
+    let steps = (sc.seconds * sc.rate_hz).round() as usize;
+    let n = sc.gyros;
+    let (mut bias, mut white) = (vec![0.0; n], vec![0.0; n]);
+    let mut rec = Record {
+        dt_s: dt,
+        truth_dps: Vec::with_capacity(steps),
+        channels: vec![Vec::with_capacity(steps); n],
+    };
+    let profile = profile.unwrap_or(&sc.profile);
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        let omega = if signal { profile.rate_dps(t) } else { 0.0 };
+        noise.step(dt, &mut rng, &mut bias, &mut white);
+        rec.truth_dps.push(omega);
+        for i in 0..n {
+            let y = omega + bias[i] + white[i];
+            rec.channels[i].push((y / LSB_DPS).round() * LSB_DPS);
+        }
+    }
+    rec
+}
+
+/// An estimator's output over a record.
+pub struct Output {
+    /// Fused rate, deg/s.
+    pub rate_dps: Vec<f64>,
+    /// Its one-sigma, deg/s (NaN where the estimator has none).
+    pub sigma_dps: Vec<f64>,
+}
+
+/// Runs estimator `name` over `rec`.
+pub fn run(name: &str, noise: &ArrayNoise, tuning: &Tuning, rec: &Record) -> Result<Output, String> {
+    let steps = rec.truth_dps.len();
+    let n = rec.channels.len();
+    match name {
+        "wavelet" => Ok(Output {
+            rate_dps: wavelet_mean(&rec.channels),
+            sigma_dps: vec![f64::NAN; steps],
+        }),
+        "rts" => {
+            let times: Vec<f64> = (0..steps).map(|k| k as f64 * rec.dt_s).collect();
+            let rows: Vec<Vec<f64>> = (0..steps)
+                .map(|k| (0..n).map(|i| rec.channels[i][k]).collect())
+                .collect();
+            let s = rts_smooth(noise, &OptimalConfig::from_tuning(tuning), &times, &rows)?;
+            Ok(Output {
+                rate_dps: s.iter().map(|p| p.0).collect(),
+                sigma_dps: s.iter().map(|p| p.1).collect(),
+            })
+        }
+        _ => {
+            let mut e: Box<dyn Estimator> = estimate::build(name, noise, tuning)?;
+            let mut row = vec![0.0; n];
+            let mut out = Output {
+                rate_dps: Vec::with_capacity(steps),
+                sigma_dps: Vec::with_capacity(steps),
+            };
+            for k in 0..steps {
+                for i in 0..n {
+                    row[i] = rec.channels[i][k];
+                }
+                let est = e.update(k as f64 * rec.dt_s, &row);
+                out.rate_dps.push(est.rate_dps);
+                out.sigma_dps.push(est.rate_sigma_dps);
+            }
+            Ok(out)
+        }
+    }
+}
+
+/// The metrics of MODEL.md section 5 (all against the truth; deg/h unless named otherwise).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Metrics {
+    /// RMS of (estimate - truth) after the warm-up, deg/h.
+    pub rms_error_dph: f64,
+    /// Standard deviation of non-overlapping 1 s means of the error, deg/h.
+    pub bias_stability_1s_dph: Option<f64>,
+    /// Standard deviation of non-overlapping 10 s means of the error, deg/h.
+    pub bias_stability_10s_dph: Option<f64>,
+    /// The paper's figure: standard deviation of the output (static) or of output - truth
+    /// (dynamic), deg/h.
+    pub paper_drift_dph: f64,
+    /// ARW of the error from its Allan deviation at 1 s, deg/sqrt(h).
+    pub arw_dpsh: Option<f64>,
+    /// Bias instability of the error (min ADEV / 0.664), deg/h.
+    pub bias_instability_dph: Option<f64>,
+    /// RRW of the error from its Allan deviation at 3 s, deg/h/sqrt(h).
+    pub rrw_dphsh: Option<f64>,
+    /// Mean NEES of the rate (dimension 1: honest filters give 1), where the estimator has
+    /// a sigma.
+    pub mean_nees: Option<f64>,
+    /// -3 dB frequency of the response to a true rate, Hz (`None`: below the lowest tested).
+    pub bandwidth_hz: Option<f64>,
+    /// Time to 63 % of a 1 deg/s step, s (`None`: not reached).
+    pub step_lag_s: Option<f64>,
+    /// Steady response to a constant 1 deg/s (must be 1).
+    pub dc_gain: Option<f64>,
+}
+
+fn std(v: &[f64]) -> f64 {
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() as f64 - 1.0).max(1.0)).sqrt()
+}
+
+/// Error metrics of `out` against `rec` after `warmup_s`.
+pub fn error_metrics(out: &Output, rec: &Record, warmup_s: f64, is_static: bool) -> Metrics {
+    let start = ((warmup_s / rec.dt_s) as usize).min(rec.truth_dps.len().saturating_sub(2));
+    let err: Vec<f64> = out.rate_dps[start..]
+        .iter()
+        .zip(&rec.truth_dps[start..])
+        .map(|(e, t)| (e - t) * 3600.0)
+        .collect();
+    let rms_error_dph = (err.iter().map(|e| e * e).sum::<f64>() / err.len() as f64).sqrt();
+    let block_std = |tau: f64| {
+        let m = (tau / rec.dt_s).round() as usize;
+        let means: Vec<f64> = err
+            .chunks_exact(m.max(1))
+            .map(|c| c.iter().sum::<f64>() / c.len() as f64)
+            .collect();
+        (means.len() >= 3).then(|| std(&means))
+    };
+    let paper_drift_dph = if is_static {
+        std(&out.rate_dps[start..].iter().map(|v| v * 3600.0).collect::<Vec<_>>())
+    } else {
+        std(&err)
+    };
+    let finite = err.iter().all(|e| e.is_finite());
+    let curve = if finite { allan::oadev_octave(&err, rec.dt_s) } else { vec![] };
+    let (arw_dpsh, bias_instability_dph, rrw_dphsh) = allan::readoffs_dph(&curve);
+    let nees: Vec<f64> = out.rate_dps[start..]
+        .iter()
+        .zip(&out.sigma_dps[start..])
+        .zip(&rec.truth_dps[start..])
+        .filter(|((_, s), _)| s.is_finite() && **s > 0.0)
+        .map(|((e, s), t)| ((e - t) / s).powi(2))
+        .collect();
+    Metrics {
+        rms_error_dph,
+        bias_stability_1s_dph: block_std(1.0),
+        bias_stability_10s_dph: block_std(10.0),
+        paper_drift_dph,
+        arw_dpsh,
+        bias_instability_dph,
+        rrw_dphsh,
+        mean_nees: (!nees.is_empty()).then(|| nees.iter().sum::<f64>() / nees.len() as f64),
+        ..Metrics::default()
+    }
+}
+
+/// Response of an estimator to a true-rate profile: the output with the profile minus the
+/// output without it, same noise (exactly the noiseless response for linear estimators;
+/// the response in the presence of noise for the wavelet).
+fn response(
+    name: &str,
+    noise: &ArrayNoise,
+    tuning: &Tuning,
+    sc: &Scenario,
+    profile: &Profile,
+    seconds: f64,
+) -> Result<(Vec<f64>, Vec<f64>), String> {
+    let mut s = sc.clone();
+    s.seconds = seconds;
+    let with = simulate(&s, 77, true, Some(profile));
+    let without = simulate(&s, 77, false, None);
+    let a = run(name, noise, tuning, &with)?;
+    let b = run(name, noise, tuning, &without)?;
+    let resp = a.rate_dps.iter().zip(&b.rate_dps).map(|(x, y)| x - y).collect();
+    Ok((resp, with.truth_dps))
+}
+
+/// dc gain, step lag and bandwidth of `name`.
+pub fn response_metrics(
+    name: &str,
+    noise: &ArrayNoise,
+    tuning: &Tuning,
+    sc: &Scenario,
+) -> Result<(Option<f64>, Option<f64>, Option<f64>), String> {
+    let dt = 1.0 / sc.rate_hz;
+    // dc gain: constant 1 deg/s, mean of the last 10 %.
+    let (r, _) = response(name, noise, tuning, sc, &Profile::Static(1.0), sc.seconds)?;
+    let tail = &r[r.len() * 9 / 10..];
+    let dc_gain = Some(tail.iter().sum::<f64>() / tail.len() as f64);
+    // Step at half the run.
+    let half = sc.seconds / 2.0;
+    let (r, _) = response(
+        name,
+        noise,
+        tuning,
+        sc,
+        &Profile::Steps {
+            period_s: half,
+            rates_dps: vec![0.0, 1.0],
+        },
+        sc.seconds,
+    )?;
+    let k0 = (half / dt) as usize;
+    let step_lag_s = r[k0..]
+        .iter()
+        .position(|&v| v >= 0.632)
+        .map(|k| k as f64 * dt);
+    // Bandwidth: sine gain on a log grid, the first -3 dB crossing interpolated.
+    let nyq = sc.rate_hz / 2.0;
+    let freqs: Vec<f64> = (0..12)
+        .map(|i| 0.01 * (nyq * 0.8 / 0.01f64).powf(i as f64 / 11.0))
+        .collect();
+    let mut prev: Option<(f64, f64)> = None;
+    let mut bandwidth = None;
+    for &f in &freqs {
+        let secs = (6.0 / f).clamp(1.0, sc.seconds.max(10.0));
+        let (r, truth) = response(
+            name,
+            noise,
+            tuning,
+            sc,
+            &Profile::Sine {
+                amp_dps: 1.0,
+                freq_hz: f,
+            },
+            secs,
+        )?;
+        let g = sine_gain(&r, &truth, f, dt);
+        if g < std::f64::consts::FRAC_1_SQRT_2 {
+            bandwidth = prev.map(|(f0, g0)| {
+                let target = std::f64::consts::FRAC_1_SQRT_2;
+                let a = (target.ln() - g0.ln()) / (g.ln() - g0.ln());
+                (f0.ln() + a * (f.ln() - f0.ln())).exp()
+            });
+            break;
+        }
+        prev = Some((f, g));
+        if f == *freqs.last().expect("grid") {
+            bandwidth = Some(f);
+        }
+    }
+    Ok((dc_gain, step_lag_s, bandwidth))
+}
+
+/// Amplitude ratio of `out` to a unit sine at `f`, least squares over the second half.
+fn sine_gain(out: &[f64], _truth: &[f64], f: f64, dt: f64) -> f64 {
+    let start = out.len() / 2;
+    let (mut ss, mut cc, mut sc, mut ys, mut yc) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for (k, &y) in out.iter().enumerate().skip(start) {
+        let ph = 2.0 * std::f64::consts::PI * f * k as f64 * dt;
+        let (s, c) = ph.sin_cos();
+        ss += s * s;
+        cc += c * c;
+        sc += s * c;
+        ys += y * s;
+        yc += y * c;
+    }
+    let det = ss * cc - sc * sc;
+    if det.abs() < 1e-12 {
+        return f64::NAN;
+    }
+    let a = (ys * cc - yc * sc) / det;
+    let b = (yc * ss - ys * sc) / det;
+    (a * a + b * b).sqrt()
+}
+
+/// Picks the jerk PSD (10^0 .. 10^16) that minimises the rms error of `name` on a tuning
+/// seed of `sc` (never an evaluation seed).
+pub fn tune_jerk(name: &str, sc: &Scenario, base: &Tuning) -> f64 {
+    let noise = sc.assumed_noise();
+    let mut s = sc.clone();
+    s.seconds = sc.seconds.min(20.0);
+    s.warmup_s = sc.warmup_s.min(2.0);
+    let rec = simulate(&s, 999_999, true, None);
+    let mut best = (f64::INFINITY, base.jerk_psd);
+    for e in (0..=16).step_by(2) {
+        let q = 10f64.powi(e);
+        let t = Tuning {
+            jerk_psd: q,
+            ..base.clone()
+        };
+        if let Ok(out) = run(name, &noise, &t, &rec) {
+            let m = error_metrics(&out, &rec, s.warmup_s, s.is_static);
+            if m.rms_error_dph.is_finite() && m.rms_error_dph < best.0 {
+                best = (m.rms_error_dph, q);
+            }
+        }
+    }
+    best.1
+}
+
+/// One estimator's result in one scenario.
+#[derive(Debug, Clone, Serialize)]
+pub struct Row {
+    /// Estimator.
+    pub estimator: String,
+    /// Jerk PSD used, (deg/s^3)^2/Hz, where the estimator has one.
+    pub jerk_psd: Option<f64>,
+    /// Metrics, averaged over the trials (response metrics from one noise seed).
+    pub metrics: Metrics,
+}
+
+/// Bounds of a scenario.
+#[derive(Debug, Clone, Serialize)]
+pub struct Bounds {
+    /// One-sample BLUE standard deviation, deg/h: no combination of one sample does better.
+    pub blue_sigma_dph: f64,
+    /// The optimal filter's own predicted sigma at the end of the first trial, deg/h.
+    pub optimal_sigma_dph: f64,
+}
+
+/// Everything about one scenario.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScenarioResult {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Trials (seeds 1 ..= trials).
+    pub trials: u64,
+    /// One row per estimator.
+    pub rows: Vec<Row>,
+    /// Bounds.
+    pub bounds: Bounds,
+}
+
+/// Runs every estimator on `sc` over `trials` seeds.
+pub fn evaluate(
+    sc: &Scenario,
+    trials: u64,
+    base: &Tuning,
+    progress: &mut dyn FnMut(&str),
+) -> Result<ScenarioResult, String> {
+    let noise = sc.assumed_noise();
+    let records: Vec<Record> = (1..=trials).map(|s| simulate(sc, s, true, None)).collect();
+    let mut rows = Vec::new();
+    let mut optimal_sigma_dph = f64::NAN;
+    for name in ESTIMATORS {
+        progress(&format!("{}: {name}", sc.name));
+        let jerk = matches!(name, "optimal" | "rts" | "paper-dynamic").then(|| {
+            let who = if name == "rts" { "optimal" } else { name };
+            tune_jerk(who, sc, base)
+        });
+        let tuning = Tuning {
+            jerk_psd: jerk.unwrap_or(base.jerk_psd),
+            ..base.clone()
+        };
+        let mut all = Vec::new();
+        for rec in &records {
+            let out = run(name, &noise, &tuning, rec)?;
+            if name == "optimal" && all.is_empty() {
+                optimal_sigma_dph = out.sigma_dps.last().copied().unwrap_or(f64::NAN) * 3600.0;
+            }
+            all.push(error_metrics(&out, rec, sc.warmup_s, sc.is_static));
+        }
+        let mut m = average(&all);
+        let (dc, lag, bw) = response_metrics(name, &noise, &tuning, sc)?;
+        m.dc_gain = dc;
+        m.step_lag_s = lag;
+        m.bandwidth_hz = bw;
+        rows.push(Row {
+            estimator: name.into(),
+            jerk_psd: jerk,
+            metrics: m,
+        });
+    }
+    Ok(ScenarioResult {
+        scenario: sc.clone(),
+        trials,
+        rows,
+        bounds: Bounds {
+            blue_sigma_dph: noise.blue_variance_dps2().sqrt() * 3600.0,
+            optimal_sigma_dph,
+        },
+    })
+}
+
+fn average(ms: &[Metrics]) -> Metrics {
+    let n = ms.len() as f64;
+    let avg = |f: &dyn Fn(&Metrics) -> f64| ms.iter().map(f).sum::<f64>() / n;
+    let avg_opt = |f: &dyn Fn(&Metrics) -> Option<f64>| {
+        let v: Vec<f64> = ms.iter().filter_map(f).collect();
+        (v.len() == ms.len()).then(|| v.iter().sum::<f64>() / n)
+    };
+    Metrics {
+        rms_error_dph: avg(&|m| m.rms_error_dph),
+        bias_stability_1s_dph: avg_opt(&|m| m.bias_stability_1s_dph),
+        bias_stability_10s_dph: avg_opt(&|m| m.bias_stability_10s_dph),
+        paper_drift_dph: avg(&|m| m.paper_drift_dph),
+        arw_dpsh: avg_opt(&|m| m.arw_dpsh),
+        bias_instability_dph: avg_opt(&|m| m.bias_instability_dph),
+        rrw_dphsh: avg_opt(&|m| m.rrw_dphsh),
+        mean_nees: avg_opt(&|m| m.mean_nees),
+        ..Metrics::default()
+    }
+}
+
+/// One point of the paper's Figure 1.
+#[derive(Debug, Clone, Serialize)]
+pub struct RhoPoint {
+    /// The filter's assumed rho.
+    pub rho: f64,
+    /// Standard deviation of paper-static's output, deg/h.
+    pub paper_drift_dph: f64,
+    /// Its rms error against the truth, deg/h.
+    pub rms_error_dph: f64,
+    /// The paper's "times of drift reduction": 22.1 / paper_drift_dph.
+    pub reduction: f64,
+}
+
+/// The paper's Figure 1: paper-static over its assumed rho from -1 to 1 in steps of 0.05,
+/// on the first trial of `sc`.
+pub fn rho_sweep(sc: &Scenario, base: &Tuning) -> Vec<RhoPoint> {
+    let noise = sc.assumed_noise();
+    let rec = simulate(sc, 1, true, None);
+    (0..=40)
+        .map(|i| {
+            let rho = -1.0 + 0.05 * i as f64;
+            let t = Tuning {
+                paper_rho: rho,
+                ..base.clone()
+            };
+            let (drift, rms) = match run("paper-static", &noise, &t, &rec) {
+                Ok(out) => {
+                    let m = error_metrics(&out, &rec, sc.warmup_s, true);
+                    (m.paper_drift_dph, m.rms_error_dph)
+                }
+                Err(_) => (f64::NAN, f64::NAN),
+            };
+            RhoPoint {
+                rho,
+                paper_drift_dph: drift,
+                rms_error_dph: rms,
+                reduction: PAPER_DRIFT_DPH / drift,
+            }
+        })
+        .collect()
+}

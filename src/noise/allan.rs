@@ -1,0 +1,135 @@
+//! Overlapping Allan deviation from cumulative sums, O(n) per cluster size.
+//!
+//! For rate samples `y_k` at period `T`, cluster size `m` (tau = m T) and the cumulative
+//! sum `S_k = sum_{j<k} y_j` (so that `x_k = T S_k` is the angle), the overlapping Allan
+//! variance is `AVAR(tau) = sum_{k=0}^{n-2m} (S_{k+2m} - 2 S_{k+m} + S_k)^2 / (2 m^2 (n - 2m + 1))`
+//! (IEEE 1139 / 952, the same estimator as allantools' `oadev` with rate data).
+
+/// One point of an Allan deviation curve.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct AdevPoint {
+    /// Averaging time, s.
+    pub tau_s: f64,
+    /// Cluster size in samples.
+    pub m: usize,
+    /// Overlapping Allan deviation, in the unit of the data.
+    pub adev: f64,
+    /// Number of overlapping second differences used.
+    pub terms: usize,
+}
+
+/// Cumulative sums `S_0 = 0, S_{k+1} = S_k + y_k` with compensated (Neumaier) summation.
+pub fn cumsum(y: &[f64]) -> Vec<f64> {
+    let mut s = Vec::with_capacity(y.len() + 1);
+    s.push(0.0);
+    let (mut sum, mut c) = (0.0f64, 0.0f64);
+    for &v in y {
+        let t = sum + v;
+        if sum.abs() >= v.abs() {
+            c += (sum - t) + v;
+        } else {
+            c += (v - t) + sum;
+        }
+        sum = t;
+        s.push(sum + c);
+    }
+    s
+}
+
+/// Overlapping ADEV at cluster size `m` from cumulative sums `s` (length n + 1); `None` when
+/// `2 m > n`.
+pub fn oadev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
+    let n = s.len() - 1;
+    if m == 0 || 2 * m > n {
+        return None;
+    }
+    let terms = n - 2 * m + 1;
+    let mut acc = 0.0;
+    for k in 0..terms {
+        let d = s[k + 2 * m] - 2.0 * s[k + m] + s[k];
+        acc += d * d;
+    }
+    let avar = acc / (2.0 * (m * m) as f64 * terms as f64);
+    Some(AdevPoint {
+        tau_s: m as f64 * dt_s,
+        m,
+        adev: avar.sqrt(),
+        terms,
+    })
+}
+
+/// Overlapping ADEV at octave-spaced cluster sizes 1, 2, 4, ... up to n / 2.
+pub fn oadev_octave(y: &[f64], dt_s: f64) -> Vec<AdevPoint> {
+    let s = cumsum(y);
+    let mut out = Vec::new();
+    let mut m = 1;
+    while let Some(p) = oadev_at(&s, m, dt_s) {
+        out.push(p);
+        m *= 2;
+    }
+    out
+}
+
+/// The classic IEEE 952 read-offs from an ADEV curve of data in deg/h, returned as
+/// (N deg/sqrt(h), B deg/h, K deg/h/sqrt(h)): N = ADEV(1 s) / 60, B = min ADEV / 0.664,
+/// K = 60 ADEV(3 s). Interpolated log-log between curve points; `None` where the curve does
+/// not reach. (Read-offs assume one term dominates at that tau; the weighted fit of all terms
+/// is the better estimate.)
+pub fn readoffs_dph(curve: &[AdevPoint]) -> (Option<f64>, Option<f64>, Option<f64>) {
+    let at = |tau: f64| -> Option<f64> {
+        let i = curve.iter().position(|p| p.tau_s >= tau)?;
+        if i == 0 {
+            return (curve[0].tau_s == tau).then_some(curve[0].adev);
+        }
+        let (a, b) = (curve[i - 1], curve[i]);
+        let f = (tau.ln() - a.tau_s.ln()) / (b.tau_s.ln() - a.tau_s.ln());
+        Some((a.adev.ln() + f * (b.adev.ln() - a.adev.ln())).exp())
+    };
+    // ARW: sigma(tau) = N / sqrt(tau); N[deg/sqrt(h)] = sigma_dph(1 s) * sqrt(1 s in h) =
+    // sigma_dph(1 s) / 60.
+    let arw = at(1.0).map(|s| s / 60.0);
+    let bi = curve
+        .iter()
+        .map(|p| p.adev)
+        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.min(v))))
+        .map(|m| m / 0.664);
+    // RRW: sigma(tau) = K sqrt(tau / 3); at tau = 3 s sigma = K [deg/h/sqrt(s)] ->
+    // K[deg/h/sqrt(h)] = sigma_dph(3 s) * 60.
+    let rrw = at(3.0).map(|s| s * 60.0);
+    (arw, bi, rrw)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    #[test]
+    fn white_noise_falls_as_one_over_sqrt_tau() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let y: Vec<f64> = (0..200_000)
+            .map(|_| {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                z
+            })
+            .collect();
+        let c = oadev_octave(&y, 0.01);
+        assert!((c[0].adev - 1.0).abs() < 0.01);
+        let p = c.iter().find(|p| p.m == 64).unwrap();
+        assert!((p.adev * 8.0 - 1.0).abs() < 0.05, "{}", p.adev * 8.0);
+    }
+
+    #[test]
+    fn matches_the_direct_definition() {
+        let y: Vec<f64> = (0..50).map(|k| ((k * 37) % 11) as f64 - 5.0).collect();
+        let m = 3;
+        let avg = |k: usize| y[k..k + m].iter().sum::<f64>() / m as f64;
+        let terms = y.len() - 2 * m + 1;
+        let direct = ((0..terms).map(|k| (avg(k + m) - avg(k)).powi(2)).sum::<f64>()
+            / (2.0 * terms as f64))
+            .sqrt();
+        let fast = oadev_at(&cumsum(&y), m, 1.0).unwrap().adev;
+        assert!((direct - fast).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,3 @@
+//! Noise identification: Allan deviation. Pure; imports nothing else of the crate.
+
+pub mod allan;
