@@ -29,10 +29,8 @@ fn main() {
         jerk_psd: 1e3,
         static_until_s: None,
         zupt_sigma_dps: 1e-4,
-        // A prior of the size of the signal: with a prior of 100 deg/s the first innovation
-        // covariance is ill-conditioned and two correct implementations differ by ~1e-8.
-        drift_prior_dps: 0.1,
-        rate_prior_dps: 10.0,
+        drift_prior_dps: 1.0,
+        rate_prior_dps: 100.0,
         steady_state: false,
     };
     let mut f = Optimal::new(&noise, &cfg).unwrap();

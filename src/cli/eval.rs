@@ -37,9 +37,17 @@ pub struct EvalArgs {
     pub out: Option<PathBuf>,
 }
 
+fn num(x: f64, digits: usize) -> String {
+    if x != 0.0 && x.abs() < 0.5 * 10f64.powi(-(digits as i32)) {
+        format!("{x:.2e}")
+    } else {
+        format!("{x:.digits$}")
+    }
+}
+
 fn opt(v: Option<f64>, digits: usize) -> String {
     match v {
-        Some(x) if x.is_finite() => format!("{x:.digits$}"),
+        Some(x) if x.is_finite() => num(x, digits),
         Some(_) => "nan".into(),
         None => "-".into(),
     }
@@ -72,10 +80,10 @@ fn table(r: &ScenarioResult) -> String {
         let m = &row.metrics;
         let _ = writeln!(
             s,
-            "{:<14} {:>13.3} {:>15.3} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+            "{:<14} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
             row.estimator,
-            m.rms_error_dph,
-            m.paper_drift_dph,
+            num(m.rms_error_dph, 3),
+            num(m.paper_drift_dph, 3),
             opt(m.bias_stability_1s_dph, 3),
             opt(m.bias_stability_10s_dph, 3),
             opt(m.arw_dpsh, 4),
@@ -107,11 +115,11 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
         let m = &r.metrics;
         let _ = writeln!(
             s,
-            "paper-static, as written (rho = 0.5): output spread (paper_drift_dph) {:.4} deg/h \
-             (paper: 0.184). Against the truth its rms_error_dph is {:.3} deg/h and its bandwidth \
+            "paper-static, as written (rho = 0.5): output spread (paper_drift_dph) {} deg/h \
+             (paper: 0.184). Against the truth its rms_error_dph is {} deg/h and its bandwidth \
              {} Hz, dc gain {}: the small spread is a very slow low-pass filter, not accuracy.",
-            m.paper_drift_dph,
-            m.rms_error_dph,
+            num(m.paper_drift_dph, 4),
+            num(m.rms_error_dph, 3),
             m.bandwidth_hz.map_or("<0.01".into(), |b| format!("{b:.4}")),
             opt(m.dc_gain, 4)
         );
@@ -123,8 +131,10 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
     {
         let _ = writeln!(
             s,
-            "Figure 1 sweep: smallest output spread {:.4} deg/h at rho = {:.2} (rms error there {:.3} deg/h).",
-            best.paper_drift_dph, best.rho, best.rms_error_dph
+            "Figure 1 sweep: smallest output spread {} deg/h at rho = {:.2} (rms error there {} deg/h).",
+            num(best.paper_drift_dph, 4),
+            best.rho,
+            num(best.rms_error_dph, 3)
         );
     }
     if let Some(r) = row("sine", "paper-dynamic") {
@@ -156,7 +166,13 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
     s
 }
 
-fn svg_line(title: &str, xs: &[f64], series: &[(&str, Vec<f64>)], xlabel: &str, ylabel: &str) -> String {
+fn svg_line(
+    title: &str,
+    xs: &[f64],
+    series: &[(&str, Vec<f64>)],
+    xlabel: &str,
+    ylabel: &str,
+) -> String {
     let (w, h, l, b) = (640.0, 400.0, 70.0, 50.0);
     let ys: Vec<f64> = series
         .iter()
@@ -164,7 +180,11 @@ fn svg_line(title: &str, xs: &[f64], series: &[(&str, Vec<f64>)], xlabel: &str, 
         .filter(|v| v.is_finite() && *v > 0.0)
         .collect();
     let (ymin, ymax) = (
-        ys.iter().cloned().fold(f64::INFINITY, f64::min).log10().floor(),
+        ys.iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
+            .log10()
+            .floor(),
         ys.iter().cloned().fold(0.0, f64::max).log10().ceil(),
     );
     let (xmin, xmax) = (xs[0], xs[xs.len() - 1]);
@@ -175,19 +195,53 @@ fn svg_line(title: &str, xs: &[f64], series: &[(&str, Vec<f64>)], xlabel: &str, 
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
         w / 2.0
     );
-    let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>", h - b, w - 20.0, h - b);
-    let _ = writeln!(s, "<line x1=\"{l}\" y1=\"30\" x2=\"{l}\" y2=\"{}\" stroke=\"black\"/>", h - b);
+    let _ = writeln!(
+        s,
+        "<line x1=\"{l}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>",
+        h - b,
+        w - 20.0,
+        h - b
+    );
+    let _ = writeln!(
+        s,
+        "<line x1=\"{l}\" y1=\"30\" x2=\"{l}\" y2=\"{}\" stroke=\"black\"/>",
+        h - b
+    );
     for e in ymin as i32..=ymax as i32 {
         let y = py(10f64.powi(e));
-        let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>", l - 5.0, y + 4.0);
-        let _ = writeln!(s, "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/>", w - 20.0);
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>",
+            l - 5.0,
+            y + 4.0
+        );
+        let _ = writeln!(
+            s,
+            "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/>",
+            w - 20.0
+        );
     }
     for i in 0..=4 {
         let x = xmin + (xmax - xmin) * i as f64 / 4.0;
-        let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{x:.2}</text>", px(x), h - b + 18.0);
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{x:.2}</text>",
+            px(x),
+            h - b + 18.0
+        );
     }
-    let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{xlabel}</text>", w / 2.0, h - 8.0);
-    let _ = writeln!(s, "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>", h / 2.0, h / 2.0);
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{xlabel}</text>",
+        w / 2.0,
+        h - 8.0
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>",
+        h / 2.0,
+        h / 2.0
+    );
     for (k, (name, v)) in series.iter().enumerate() {
         let pts: Vec<String> = xs
             .iter()
@@ -196,8 +250,17 @@ fn svg_line(title: &str, xs: &[f64], series: &[(&str, Vec<f64>)], xlabel: &str, 
             .map(|(x, y)| format!("{:.1},{:.1}", px(*x), py(*y)))
             .collect();
         let c = colors[k % colors.len()];
-        let _ = writeln!(s, "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"2\" points=\"{}\"/>", pts.join(" "));
-        let _ = writeln!(s, "<text x=\"{}\" y=\"{}\" fill=\"{c}\">{name}</text>", w - 200.0, 45.0 + 16.0 * k as f64);
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"2\" points=\"{}\"/>",
+            pts.join(" ")
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{}\" fill=\"{c}\">{name}</text>",
+            w - 200.0,
+            45.0 + 16.0 * k as f64
+        );
     }
     s.push_str("</svg>\n");
     s
@@ -206,7 +269,12 @@ fn svg_line(title: &str, xs: &[f64], series: &[(&str, Vec<f64>)], xlabel: &str, 
 fn svg_bars(title: &str, labels: &[String], values: &[f64], ylabel: &str) -> String {
     let xs: Vec<f64> = (0..labels.len()).map(|i| i as f64).collect();
     let (w, h, l, b) = (640.0, 400.0, 70.0, 80.0);
-    let vmax = values.iter().cloned().filter(|v| v.is_finite()).fold(0.0, f64::max).max(1e-12);
+    let vmax = values
+        .iter()
+        .cloned()
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max)
+        .max(1e-12);
     let bw = (w - l - 20.0) / labels.len() as f64;
     let mut s = format!(
         "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
@@ -216,18 +284,42 @@ fn svg_bars(title: &str, labels: &[String], values: &[f64], ylabel: &str) -> Str
         let v = if v.is_finite() { *v } else { 0.0 };
         let bh = v / vmax * (h - b - 40.0);
         let x = l + xs[i] * bw + 4.0;
-        let _ = writeln!(s, "<rect x=\"{x:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{bh:.1}\" fill=\"#1f77b4\"/>", h - b - bh, bw - 8.0);
-        let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{v:.3}</text>", x + bw / 2.0 - 4.0, h - b - bh - 4.0);
-        let _ = writeln!(s, "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" transform=\"rotate(-35 {:.1} {:.1})\">{lab}</text>", x + bw / 2.0, h - b + 14.0, x + bw / 2.0, h - b + 14.0);
+        let _ = writeln!(
+            s,
+            "<rect x=\"{x:.1}\" y=\"{:.1}\" width=\"{:.1}\" height=\"{bh:.1}\" fill=\"#1f77b4\"/>",
+            h - b - bh,
+            bw - 8.0
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"middle\">{v:.3}</text>",
+            x + bw / 2.0 - 4.0,
+            h - b - bh - 4.0
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{:.1}\" y=\"{:.1}\" text-anchor=\"end\" transform=\"rotate(-35 {:.1} {:.1})\">{lab}</text>",
+            x + bw / 2.0,
+            h - b + 14.0,
+            x + bw / 2.0,
+            h - b + 14.0
+        );
     }
-    let _ = writeln!(s, "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>", h / 2.0, h / 2.0);
+    let _ = writeln!(
+        s,
+        "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>",
+        h / 2.0,
+        h / 2.0
+    );
     s.push_str("</svg>\n");
     s
 }
 
 fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let mut csv = String::from("scenario,estimator,jerk_psd,rms_error_dph,paper_drift_dph,bias_stability_1s_dph,bias_stability_10s_dph,arw_dpsh,bias_instability_dph,rrw_dphsh,bandwidth_hz,step_lag_s,dc_gain,mean_nees\n");
+    let mut csv = String::from(
+        "scenario,estimator,jerk_psd,rms_error_dph,paper_drift_dph,bias_stability_1s_dph,bias_stability_10s_dph,arw_dpsh,bias_instability_dph,rrw_dphsh,bandwidth_hz,step_lag_s,dc_gain,mean_nees\n",
+    );
     let o = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
     for r in results {
         for row in &r.rows {
@@ -235,24 +327,43 @@ fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> an
             let _ = writeln!(
                 csv,
                 "{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-                r.scenario.name, row.estimator, o(row.jerk_psd), m.rms_error_dph, m.paper_drift_dph,
-                o(m.bias_stability_1s_dph), o(m.bias_stability_10s_dph), o(m.arw_dpsh),
-                o(m.bias_instability_dph), o(m.rrw_dphsh), o(m.bandwidth_hz), o(m.step_lag_s),
-                o(m.dc_gain), o(m.mean_nees)
+                r.scenario.name,
+                row.estimator,
+                o(row.jerk_psd),
+                m.rms_error_dph,
+                m.paper_drift_dph,
+                o(m.bias_stability_1s_dph),
+                o(m.bias_stability_10s_dph),
+                o(m.arw_dpsh),
+                o(m.bias_instability_dph),
+                o(m.rrw_dphsh),
+                o(m.bandwidth_hz),
+                o(m.step_lag_s),
+                o(m.dc_gain),
+                o(m.mean_nees)
             );
         }
         let labels: Vec<String> = r.rows.iter().map(|x| x.estimator.clone()).collect();
         let values: Vec<f64> = r.rows.iter().map(|x| x.metrics.rms_error_dph).collect();
         std::fs::write(
             dir.join(format!("rms-{}.svg", r.scenario.name)),
-            svg_bars(&format!("rms_error_dph, {}", r.scenario.name), &labels, &values, "rms error, deg/h"),
+            svg_bars(
+                &format!("rms_error_dph, {}", r.scenario.name),
+                &labels,
+                &values,
+                "rms error, deg/h",
+            ),
         )?;
     }
     std::fs::write(dir.join("metrics.csv"), csv)?;
     if !sweep.is_empty() {
         let mut c = String::from("rho,paper_drift_dph,rms_error_dph,reduction\n");
         for p in sweep {
-            let _ = writeln!(c, "{},{},{},{}", p.rho, p.paper_drift_dph, p.rms_error_dph, p.reduction);
+            let _ = writeln!(
+                c,
+                "{},{},{},{}",
+                p.rho, p.paper_drift_dph, p.rms_error_dph, p.reduction
+            );
         }
         std::fs::write(dir.join("rho-sweep.csv"), c)?;
         let xs: Vec<f64> = sweep.iter().map(|p| p.rho).collect();
@@ -262,8 +373,14 @@ fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> an
                 "paper-static over its assumed rho (the paper's Figure 1)",
                 &xs,
                 &[
-                    ("paper_drift_dph (output spread)", sweep.iter().map(|p| p.paper_drift_dph).collect()),
-                    ("rms_error_dph (against truth)", sweep.iter().map(|p| p.rms_error_dph).collect()),
+                    (
+                        "paper_drift_dph (output spread)",
+                        sweep.iter().map(|p| p.paper_drift_dph).collect(),
+                    ),
+                    (
+                        "rms_error_dph (against truth)",
+                        sweep.iter().map(|p| p.rms_error_dph).collect(),
+                    ),
                 ],
                 "assumed rho",
                 "deg/h",
@@ -299,7 +416,9 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
     let (results, sweep) = tokio::task::block_in_place(|| -> anyhow::Result<_> {
         let mut results = Vec::new();
         for sc in &chosen {
-            results.push(eval::evaluate(sc, a.trials, &base, &mut progress).map_err(anyhow::Error::msg)?);
+            results.push(
+                eval::evaluate(sc, a.trials, &base, &mut progress).map_err(anyhow::Error::msg)?,
+            );
         }
         let sweep = match chosen.iter().find(|s| s.name == "paper-static") {
             Some(sc) => {

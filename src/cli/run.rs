@@ -69,6 +69,9 @@ pub struct EstimatorArgs {
     /// calibrate the common-mode drift (optimal).
     #[arg(long, value_name = "SECONDS")]
     pub static_start: Option<f64>,
+    /// Prior one-sigma of each gyro's turn-on drift, deg/s (optimal).
+    #[arg(long, default_value_t = 1.0)]
+    pub drift_prior: f64,
     /// Result frames back to the board at most this often, Hz (0: never; default: every
     /// sample).
     #[arg(long, value_name = "HZ")]
@@ -94,6 +97,7 @@ impl EstimatorArgs {
                     paper_rho: self.paper_rho,
                     jerk_psd: self.jerk_psd,
                     static_until_s: self.static_start,
+                    drift_prior_dps: self.drift_prior,
                 },
             }),
             self.send_results,

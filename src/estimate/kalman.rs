@@ -51,6 +51,7 @@ impl Kf {
     pub fn predict(&mut self) {
         self.x = &self.m.f * &self.x;
         self.p = &self.m.f * &self.p * self.m.f.transpose() + &self.m.q;
+        symmetrize(&mut self.p);
     }
 
     /// Measurement update with `y` and the given H and R; returns the gain and the NIS.
@@ -87,18 +88,68 @@ fn update(
     h: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<(DMatrix<f64>, f64), String> {
+    // The innovation and its covariance from the prediction (for the NIS and the caller).
     let nu = y - h * &*x;
     let s = h * &*p * h.transpose() + r;
-    // LU, not Cholesky: the paper's sweep includes rho where its Q is indefinite, and the
-    // filter is run as written; a singular S is an error.
-    let s_inv = s.try_inverse().ok_or("innovation covariance is singular")?;
-    let k = &*p * h.transpose() * &s_inv;
-    *x += &k * &nu;
-    let n = x.len();
-    let ikh = DMatrix::identity(n, n) - &k * h;
-    *p = &ikh * &*p * ikh.transpose() + &k * r * k.transpose();
+    let s_inv = match s.clone().cholesky() {
+        Some(c) => c.inverse(),
+        None => s.try_inverse().ok_or("innovation covariance is singular")?,
+    };
     let nis = (nu.transpose() * &s_inv * &nu)[(0, 0)];
+    // The update itself: whiten the measurement with the Cholesky factor of R, then one
+    // scalar Joseph-form update per row. Mathematically the same as the batch update; far
+    // better conditioned when the prior is much wider than the noise (a batch update there
+    // loses the covariance to cancellation and diverges).
+    let l = r
+        .clone()
+        .cholesky()
+        .ok_or("measurement noise covariance is not positive definite")?
+        .l();
+    let hw = l
+        .solve_lower_triangular(h)
+        .ok_or("measurement noise covariance is singular")?;
+    let yw = l
+        .solve_lower_triangular(y)
+        .ok_or("measurement noise covariance is singular")?;
+    let n = x.len();
+    let mut ph = DVector::zeros(n);
+    for row in 0..hw.nrows() {
+        let hr = hw.row(row);
+        ph.gemv(1.0, &*p, &hr.transpose(), 0.0);
+        let sr = (hr * &ph)[(0, 0)] + 1.0;
+        if !(sr > 0.0 && sr.is_finite()) {
+            return Err(
+                "innovation variance is not positive (the covariance is indefinite)".into(),
+            );
+        }
+        let k = &ph / sr;
+        let innov = yw[row] - (hr * &*x)[(0, 0)];
+        *x += &k * innov;
+        // Joseph form for a scalar: (I - k h) P (I - k h)' + k k'.
+        let a = DMatrix::identity(n, n) - &k * hr;
+        *p = &a * &*p * a.transpose() + &k * k.transpose();
+        symmetrize(p);
+    }
+    // The equivalent batch gain K = P+ H' R^-1 (an identity of the optimal gain).
+    let rinv_h = l
+        .transpose()
+        .solve_upper_triangular(&hw)
+        .ok_or("measurement noise covariance is singular")?;
+    let k = &*p * rinv_h.transpose();
     *nu_out = nu;
     *s_inv_out = s_inv;
     Ok((k, nis))
+}
+
+/// Makes `p` exactly symmetric (round-off makes it drift apart, and an asymmetric
+/// covariance is how a filter starts to diverge).
+fn symmetrize(p: &mut DMatrix<f64>) {
+    let n = p.nrows();
+    for i in 0..n {
+        for j in 0..i {
+            let v = 0.5 * (p[(i, j)] + p[(j, i)]);
+            p[(i, j)] = v;
+            p[(j, i)] = v;
+        }
+    }
 }

@@ -189,6 +189,9 @@ pub struct Tuning {
     pub jerk_psd: f64,
     /// Zero-rate update until this board time, s (the board is known to be at rest).
     pub static_until_s: Option<f64>,
+    /// Prior one-sigma of each gyro's drift at the start, deg/s (what is known of the
+    /// turn-on bias).
+    pub drift_prior_dps: f64,
 }
 
 impl Default for Tuning {
@@ -197,6 +200,7 @@ impl Default for Tuning {
             paper_rho: 0.5,
             jerk_psd: 1e4,
             static_until_s: None,
+            drift_prior_dps: 1.0,
         }
     }
 }

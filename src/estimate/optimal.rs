@@ -42,7 +42,7 @@ impl OptimalConfig {
             jerk_psd: t.jerk_psd,
             static_until_s: t.static_until_s,
             zupt_sigma_dps: 1e-4,
-            drift_prior_dps: 1.0,
+            drift_prior_dps: t.drift_prior_dps,
             rate_prior_dps: 100.0,
             steady_state: true,
         }
@@ -351,10 +351,18 @@ pub fn rts_smooth(
     let mut out = vec![(0.0, 0.0); steps];
     out[steps - 1] = (xs[1], ps[(1, 1)].max(0.0).sqrt());
     for k in (0..steps - 1).rev() {
-        let pinv = pp[k + 1]
-            .clone()
-            .try_inverse()
-            .ok_or("predicted covariance is singular")?;
+        // Invert the predicted covariance in correlation form (D^-1 P D^-1, D = sqrt of its
+        // diagonal): the angle's variance and the drifts' differ by many orders of magnitude.
+        let p1 = &pp[k + 1];
+        let d = DVector::from_fn(p1.nrows(), |i, _| 1.0 / p1[(i, i)].max(1e-300).sqrt());
+        let corr = DMatrix::from_fn(p1.nrows(), p1.ncols(), |i, j| p1[(i, j)] * d[i] * d[j]);
+        let cinv = match corr.clone().cholesky() {
+            Some(c) => c.inverse(),
+            None => corr
+                .try_inverse()
+                .ok_or("predicted covariance is singular")?,
+        };
+        let pinv = DMatrix::from_fn(p1.nrows(), p1.ncols(), |i, j| cinv[(i, j)] * d[i] * d[j]);
         let c = &pf[k] * fm.transpose() * pinv;
         xs = &xf[k] + &c * (&xs - &xp[k + 1]);
         ps = &pf[k] + &c * (&ps - &pp[k + 1]) * c.transpose();

@@ -107,9 +107,15 @@ mod tests {
 
     #[test]
     fn reconstructs_perfectly_without_threshold() {
-        let x: Vec<f64> = (0..1000).map(|k| (k as f64 * 0.37).sin() + 0.01 * k as f64).collect();
+        let x: Vec<f64> = (0..1000)
+            .map(|k| (k as f64 * 0.37).sin() + 0.01 * k as f64)
+            .collect();
         let y = denoise(&x, 6, false);
-        let worst = x.iter().zip(&y).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let worst = x
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-9, "{worst}");
     }
 

@@ -11,9 +11,9 @@ use crate::estimate::{
     self, ArrayNoise, Estimator, OptimalConfig, Tuning, rts_smooth, wavelet::wavelet_mean,
 };
 use crate::noise::allan;
+use crate::sim::Profile;
 use crate::sim::noise::{GyroNoise, NoiseModel, NoiseState, equicorrelation};
 use crate::sim::preset::PAPER_DRIFT_DPH;
-use crate::sim::Profile;
 use rand::SeedableRng;
 use serde::Serialize;
 
@@ -106,13 +106,17 @@ pub fn scenarios(rate_hz: f64, seconds: f64, true_rho: f64) -> Vec<Scenario> {
     vec![
         sc(
             "paper-static",
-            format!("N = 3 at rest, each gyro 22.1 deg/h white (per sample at {rate_hz} Hz), true rho {true_rho}"),
+            format!(
+                "N = 3 at rest, each gyro 22.1 deg/h white (per sample at {rate_hz} Hz), true rho {true_rho}"
+            ),
             Profile::Static(0.0),
             true,
         ),
         sc(
             "sine",
-            format!("the paper's dynamic signal: {amp:.1} deg/s (0.5 V at 4.3759 mV/(deg/s)) at 120 Hz, sampled at {rate_hz} Hz"),
+            format!(
+                "the paper's dynamic signal: {amp:.1} deg/s (0.5 V at 4.3759 mV/(deg/s)) at 120 Hz, sampled at {rate_hz} Hz"
+            ),
             Profile::Sine {
                 amp_dps: amp,
                 freq_hz: 120.0,
@@ -178,7 +182,12 @@ pub struct Output {
 }
 
 /// Runs estimator `name` over `rec`.
-pub fn run(name: &str, noise: &ArrayNoise, tuning: &Tuning, rec: &Record) -> Result<Output, String> {
+pub fn run(
+    name: &str,
+    noise: &ArrayNoise,
+    tuning: &Tuning,
+    rec: &Record,
+) -> Result<Output, String> {
     let steps = rec.truth_dps.len();
     let n = rec.channels.len();
     match name {
@@ -269,12 +278,19 @@ pub fn error_metrics(out: &Output, rec: &Record, warmup_s: f64, is_static: bool)
         (means.len() >= 3).then(|| std(&means))
     };
     let paper_drift_dph = if is_static {
-        std(&out.rate_dps[start..].iter().map(|v| v * 3600.0).collect::<Vec<_>>())
+        std(&out.rate_dps[start..]
+            .iter()
+            .map(|v| v * 3600.0)
+            .collect::<Vec<_>>())
     } else {
         std(&err)
     };
     let finite = err.iter().all(|e| e.is_finite());
-    let curve = if finite { allan::oadev_octave(&err, rec.dt_s) } else { vec![] };
+    let curve = if finite {
+        allan::oadev_octave(&err, rec.dt_s)
+    } else {
+        vec![]
+    };
     let (arw_dpsh, bias_instability_dph, rrw_dphsh) = allan::readoffs_dph(&curve);
     let nees: Vec<f64> = out.rate_dps[start..]
         .iter()
@@ -313,7 +329,12 @@ fn response(
     let without = simulate(&s, 77, false, None);
     let a = run(name, noise, tuning, &with)?;
     let b = run(name, noise, tuning, &without)?;
-    let resp = a.rate_dps.iter().zip(&b.rate_dps).map(|(x, y)| x - y).collect();
+    let resp = a
+        .rate_dps
+        .iter()
+        .zip(&b.rate_dps)
+        .map(|(x, y)| x - y)
+        .collect();
     Ok((resp, with.truth_dps))
 }
 
@@ -431,6 +452,22 @@ pub fn tune_jerk(name: &str, sc: &Scenario, base: &Tuning) -> f64 {
     best.1
 }
 
+/// The tuning every estimator gets in `sc`: the base tuning with the drift prior the
+/// scenario's truth warrants (its largest turn-on bias, at least 1e-6 deg/s: the paper's gyros
+/// have none), so that a filter's sigma can be honest.
+pub fn scenario_tuning(sc: &Scenario, base: &Tuning) -> Tuning {
+    let b = sc
+        .noise
+        .gyros
+        .iter()
+        .map(|g| g.turn_on_bias_dps.abs())
+        .fold(1e-6, f64::max);
+    Tuning {
+        drift_prior_dps: b,
+        ..base.clone()
+    }
+}
+
 /// One estimator's result in one scenario.
 #[derive(Debug, Clone, Serialize)]
 pub struct Row {
@@ -472,6 +509,7 @@ pub fn evaluate(
     progress: &mut dyn FnMut(&str),
 ) -> Result<ScenarioResult, String> {
     let noise = sc.assumed_noise();
+    let base = &scenario_tuning(sc, base);
     let records: Vec<Record> = (1..=trials).map(|s| simulate(sc, s, true, None)).collect();
     let mut rows = Vec::new();
     let mut optimal_sigma_dph = f64::NAN;
@@ -552,6 +590,7 @@ pub struct RhoPoint {
 /// on the first trial of `sc`.
 pub fn rho_sweep(sc: &Scenario, base: &Tuning) -> Vec<RhoPoint> {
     let noise = sc.assumed_noise();
+    let base = &scenario_tuning(sc, base);
     let rec = simulate(sc, 1, true, None);
     (0..=40)
         .map(|i| {

@@ -126,7 +126,9 @@ mod tests {
         let m = 3;
         let avg = |k: usize| y[k..k + m].iter().sum::<f64>() / m as f64;
         let terms = y.len() - 2 * m + 1;
-        let direct = ((0..terms).map(|k| (avg(k + m) - avg(k)).powi(2)).sum::<f64>()
+        let direct = ((0..terms)
+            .map(|k| (avg(k + m) - avg(k)).powi(2))
+            .sum::<f64>()
             / (2.0 * terms as f64))
             .sqrt();
         let fast = oadev_at(&cumsum(&y), m, 1.0).unwrap().adev;
