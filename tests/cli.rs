@@ -116,7 +116,17 @@ fn csv_output_to_a_file_has_a_header_with_channel_names() {
     .unwrap();
     let csv = dir.path().join("out.csv");
     let out = bin()
-        .args(["run", "--quiet", "--seconds", "1", "--out", "csv", "--uart"])
+        .args([
+            "run",
+            "--quiet",
+            "--seconds",
+            "1",
+            "--out",
+            "csv",
+            "--estimator",
+            "none",
+            "--uart",
+        ])
         .arg(&link)
         .arg("--board")
         .arg(&board)

@@ -15,7 +15,7 @@ const H: [f64; 8] = [
 ];
 
 fn g(k: usize) -> f64 {
-    let s = if k % 2 == 0 { 1.0 } else { -1.0 };
+    let s = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
     s * H[7 - k]
 }
 

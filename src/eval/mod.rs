@@ -214,8 +214,8 @@ pub fn run(
                 sigma_dps: Vec::with_capacity(steps),
             };
             for k in 0..steps {
-                for i in 0..n {
-                    row[i] = rec.channels[i][k];
+                for (i, r) in row.iter_mut().enumerate() {
+                    *r = rec.channels[i][k];
                 }
                 let est = e.update(k as f64 * rec.dt_s, &row);
                 out.rate_dps.push(est.rate_dps);
@@ -338,13 +338,16 @@ fn response(
     Ok((resp, with.truth_dps))
 }
 
+/// (dc gain, step lag s, bandwidth Hz) of an estimator.
+pub type ResponseMetrics = (Option<f64>, Option<f64>, Option<f64>);
+
 /// dc gain, step lag and bandwidth of `name`.
 pub fn response_metrics(
     name: &str,
     noise: &ArrayNoise,
     tuning: &Tuning,
     sc: &Scenario,
-) -> Result<(Option<f64>, Option<f64>, Option<f64>), String> {
+) -> Result<ResponseMetrics, String> {
     let dt = 1.0 / sc.rate_hz;
     // dc gain: constant 1 deg/s, mean of the last 10 %.
     let (r, _) = response(name, noise, tuning, sc, &Profile::Static(1.0), sc.seconds)?;
