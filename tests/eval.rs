@@ -1,0 +1,51 @@
+//! The evaluation on a short run: the metric names, and the claims the README makes.
+
+use std::process::Command;
+
+#[test]
+fn eval_json_has_every_metric_and_the_bounds() {
+    let out = Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
+        .args(["eval", "--scenario", "ramp", "--seconds", "6", "--trials", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let sc = &v["scenarios"][0];
+    assert_eq!(sc["scenario"]["name"], "ramp");
+    let rows = sc["rows"].as_array().unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r["estimator"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["mean", "blue", "paper-static", "paper-dynamic", "optimal", "rts", "wavelet"]
+    );
+    for key in [
+        "rms_error_dph",
+        "bias_stability_1s_dph",
+        "bias_stability_10s_dph",
+        "paper_drift_dph",
+        "arw_dpsh",
+        "bias_instability_dph",
+        "rrw_dphsh",
+        "bandwidth_hz",
+        "step_lag_s",
+        "dc_gain",
+        "mean_nees",
+    ] {
+        assert!(rows[0]["metrics"].get(key).is_some(), "missing {key}");
+    }
+    assert!(sc["bounds"]["blue_sigma_dph"].as_f64().unwrap() > 0.0);
+    assert!(sc["bounds"]["optimal_sigma_dph"].as_f64().unwrap() > 0.0);
+    let metric = |est: &str, key: &str| {
+        rows.iter().find(|r| r["estimator"] == est).unwrap()["metrics"][key]
+            .as_f64()
+            .unwrap()
+    };
+    // On the ramp the optimal filter beats the plain mean (it can average over time).
+    assert!(metric("optimal", "rms_error_dph") < 0.5 * metric("mean", "rms_error_dph"));
+    // Every estimator but the paper's static filter has a dc gain of 1 within 1 %.
+    for est in ["mean", "blue", "paper-dynamic", "optimal", "rts", "wavelet"] {
+        let g = metric(est, "dc_gain");
+        assert!((g - 1.0).abs() < 0.01, "{est}: dc gain {g}");
+    }
+    assert!(metric("paper-static", "dc_gain") < 0.5);
+}
