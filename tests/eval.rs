@@ -5,18 +5,42 @@ use std::process::Command;
 #[test]
 fn eval_json_has_every_metric_and_the_bounds() {
     let out = Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
-        .args(["eval", "--scenario", "ramp", "--seconds", "6", "--trials", "1", "--json"])
+        .args([
+            "eval",
+            "--scenario",
+            "ramp",
+            "--seconds",
+            "6",
+            "--trials",
+            "1",
+            "--json",
+        ])
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let sc = &v["scenarios"][0];
     assert_eq!(sc["scenario"]["name"], "ramp");
     let rows = sc["rows"].as_array().unwrap();
-    let names: Vec<&str> = rows.iter().map(|r| r["estimator"].as_str().unwrap()).collect();
+    let names: Vec<&str> = rows
+        .iter()
+        .map(|r| r["estimator"].as_str().unwrap())
+        .collect();
     assert_eq!(
         names,
-        ["mean", "blue", "paper-static", "paper-dynamic", "optimal", "rts", "wavelet"]
+        [
+            "mean",
+            "blue",
+            "paper-static",
+            "paper-dynamic",
+            "optimal",
+            "rts",
+            "wavelet"
+        ]
     );
     for key in [
         "rms_error_dph",

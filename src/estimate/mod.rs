@@ -214,7 +214,7 @@ pub fn build(
     Ok(match name {
         "mean" => Box::new(Mean::new(noise)),
         "blue" => Box::new(Blue::new(noise)?),
-        "paper-static" => Box::new(PaperStatic::new(noise, tuning.paper_rho)),
+        "paper-static" => Box::new(PaperStatic::new(noise, tuning.paper_rho)?),
         "paper-dynamic" => Box::new(PaperDynamic::new(noise, tuning.paper_rho, tuning.jerk_psd)?),
         "optimal" => Box::new(Optimal::new(noise, &OptimalConfig::from_tuning(tuning))?),
         _ => {

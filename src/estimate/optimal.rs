@@ -14,7 +14,7 @@
 //! standard deviation `zupt_sigma_dps` joins every update (bias calibration at rest; it makes
 //! the common-mode drift observable).
 
-use super::kalman::{Kf, Model};
+use super::kalman::{Kf, Meas, Model};
 use super::{ArrayNoise, Estimate, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
 
@@ -54,10 +54,7 @@ pub struct Optimal {
     kf: Kf,
     n: usize,
     cfg: OptimalConfig,
-    y: DVector<f64>,
-    h_zupt: DMatrix<f64>,
-    r_zupt: DMatrix<f64>,
-    y_zupt: DVector<f64>,
+    y_zupt: Vec<f64>,
     last_gain: Option<DMatrix<f64>>,
     last_p: Option<DMatrix<f64>>,
     last_dp: Option<DMatrix<f64>>,
@@ -136,18 +133,18 @@ impl Optimal {
         }
         let mut h_zupt = DMatrix::zeros(n + 1, dim);
         h_zupt.view_mut((0, 0), (n, dim)).copy_from(&model.h);
+        let model_r = model.r.clone();
         h_zupt[(n, 1)] = 1.0;
         let mut r_zupt = DMatrix::zeros(n + 1, n + 1);
-        r_zupt.view_mut((0, 0), (n, n)).copy_from(&model.r);
+        r_zupt.view_mut((0, 0), (n, n)).copy_from(&model_r);
         r_zupt[(n, n)] = cfg.zupt_sigma_dps.powi(2);
+        let mut kf = Kf::new(model, DVector::zeros(dim), p0)?;
+        kf.alt = Some(Meas::new(h_zupt, r_zupt)?);
         Ok(Optimal {
-            kf: Kf::new(model, DVector::zeros(dim), p0),
+            kf,
             n,
             cfg: cfg.clone(),
-            y: DVector::zeros(n),
-            h_zupt,
-            r_zupt,
-            y_zupt: DVector::zeros(n + 1),
+            y_zupt: vec![0.0; n + 1],
             last_gain: None,
             last_p: None,
             last_dp: None,
@@ -163,8 +160,8 @@ impl Optimal {
 
     /// The model matrices `(F, Q, H, R)` (for cross-checks against other implementations).
     pub fn model(&self) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-        let m = &self.kf.m;
-        (m.f.clone(), m.q.clone(), m.h.clone(), m.r.clone())
+        let k = &self.kf;
+        (k.f.clone(), k.q.clone(), k.meas.h.clone(), k.meas.r.clone())
     }
 
     /// True once the gain is frozen.
@@ -193,7 +190,8 @@ impl Optimal {
     /// largest entry, below 1e-9 per step for 200 steps) and the covariance grows by the same
     /// step every time (the common mode of rate and drift is not observable, so its variance
     /// grows linearly forever: MODEL.md s4).
-    fn check_convergence(&mut self, gain: DMatrix<f64>) {
+    fn check_convergence(&mut self) {
+        let gain = self.kf.gain();
         let p = self.kf.p.clone();
         if let (Some(last_k), Some(last_p), Some(last_dp)) =
             (&self.last_gain, &self.last_p, &self.last_dp)
@@ -223,7 +221,10 @@ impl Optimal {
         if self.calm_steps >= 200 {
             self.steady = Some(Steady {
                 k: gain.clone(),
-                s_inv: self.kf.s_inv.clone(),
+                s_inv: match self.kf.next_innovation_cov_inv() {
+                    Some(s) => s,
+                    None => return,
+                },
                 x: self.kf.x.iter().copied().collect(),
                 nu: vec![0.0; self.n],
                 p0: p.clone(),
@@ -236,7 +237,7 @@ impl Optimal {
     }
 
     fn update_steady(&mut self, rates_dps: &[f64]) {
-        let t = self.kf.m.f[(0, 1)];
+        let t = self.kf.f[(0, 1)];
         let s = self.steady.as_mut().expect("steady");
         let n = self.n;
         let x = &mut s.x;
@@ -288,20 +289,16 @@ impl Estimator for Optimal {
         self.kf.predict();
         let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
         let res = if zupt {
-            self.y_zupt.rows_mut(0, n).copy_from_slice(rates_dps);
+            self.y_zupt[..n].copy_from_slice(rates_dps);
             self.y_zupt[n] = 0.0;
-            let (h, r, y) = (
-                self.h_zupt.clone(),
-                self.r_zupt.clone(),
-                self.y_zupt.clone(),
-            );
-            self.kf.update_with(&y, &h, &r)
+            let y = std::mem::take(&mut self.y_zupt);
+            let r = self.kf.update_alt(&y);
+            self.y_zupt = y;
+            r
         } else {
-            self.y.copy_from_slice(rates_dps);
-            let y = self.y.clone();
-            self.kf.update(&y)
+            self.kf.update(rates_dps)
         };
-        let Ok((gain, nis)) = res else {
+        let Ok(nis) = res else {
             self.out.rate_dps = f64::NAN;
             self.out.nis = None;
             return &self.out;
@@ -314,7 +311,7 @@ impl Estimator for Optimal {
         }
         self.out.nis = Some(nis);
         if !zupt && self.cfg.steady_state {
-            self.check_convergence(gain);
+            self.check_convergence();
         }
         &self.out
     }
@@ -338,14 +335,14 @@ pub fn rts_smooth(
     let mut pf = Vec::with_capacity(steps);
     for (t, y) in times_s.iter().zip(rates_dps) {
         // Record the prediction the filter will make, then let it update.
-        let fm = &f.kf.m.f;
+        let fm = &f.kf.f;
         xp.push(fm * &f.kf.x);
-        pp.push(fm * &f.kf.p * fm.transpose() + &f.kf.m.q);
+        pp.push(fm * &f.kf.p * fm.transpose() + &f.kf.q);
         f.update(*t, y);
         xf.push(f.kf.x.clone());
         pf.push(f.kf.p.clone());
     }
-    let fm = f.kf.m.f.clone();
+    let fm = f.kf.f.clone();
     let mut xs = xf[steps - 1].clone();
     let mut ps = pf[steps - 1].clone();
     let mut out = vec![(0.0, 0.0); steps];

@@ -31,16 +31,17 @@ fn variances(noise: &ArrayNoise) -> (Vec<f64>, f64) {
 /// `Gamma = T I` (so the process noise per step is `T^2 Q`), `H = [I_N | 1]`,
 /// `Q = blockdiag(Q_b, q_w)` with `Q_b` of eq 20 and `q_w = 1e-4 var(mean)`,
 /// `R = diag(var(x_i))`, `X_0 = 0`. The paper gives no `P_0`; here `P_0 = Q` (unscaled).
+/// Standard (not Joseph) covariance update, as the paper writes its filter.
 pub struct PaperStatic {
     kf: Kf,
-    y: DVector<f64>,
     out: Estimate,
     failed: bool,
 }
 
 impl PaperStatic {
-    /// The filter with assumed correlation `rho` (eq 20).
-    pub fn new(noise: &ArrayNoise, rho: f64) -> PaperStatic {
+    /// The filter with assumed correlation `rho` (eq 20); fails when a gyro has no noise
+    /// (R must be positive definite).
+    pub fn new(noise: &ArrayNoise, rho: f64) -> Result<PaperStatic, String> {
         let n = noise.n();
         let t = noise.dt_s;
         let (v, var_mean) = variances(noise);
@@ -58,16 +59,17 @@ impl PaperStatic {
             h,
             r: DMatrix::from_diagonal(&DVector::from_vec(v)),
         };
-        PaperStatic {
-            kf: Kf::new(model, DVector::zeros(n + 1), q),
-            y: DVector::zeros(n),
+        let mut kf = Kf::new(model, DVector::zeros(n + 1), q)?;
+        kf.joseph = false;
+        Ok(PaperStatic {
+            kf,
             out: Estimate {
                 drift_dps: vec![0.0; n],
                 drift_sigma_dps: vec![0.0; n],
                 ..Estimate::default()
             },
             failed: false,
-        }
+        })
     }
 }
 
@@ -88,11 +90,10 @@ impl Estimator for PaperStatic {
         if self.failed {
             return &self.out;
         }
-        self.y.copy_from_slice(rates_dps);
         self.kf.predict();
-        match self.kf.update(&self.y) {
-            Ok((_, nis)) => {
-                let n = self.y.len();
+        match self.kf.update(rates_dps) {
+            Ok(nis) => {
+                let n = rates_dps.len();
                 fill(&mut self.out, &self.kf.x, &self.kf.p, n, 0);
                 self.out.nis = Some(nis);
             }
@@ -126,8 +127,7 @@ impl Estimator for PaperStatic {
 pub struct PaperDynamic {
     diff: Kf,
     smooth: Kf,
-    z: DVector<f64>,
-    y1: DVector<f64>,
+    z: Vec<f64>,
     out: Estimate,
 }
 
@@ -157,7 +157,7 @@ impl PaperDynamic {
             },
             DVector::zeros(n),
             qb,
-        );
+        )?;
         let f = DMatrix::from_row_slice(3, 3, &[1.0, t, t * t / 2.0, 0.0, 1.0, t, 0.0, 0.0, 1.0]);
         let mut q = DMatrix::zeros(3, 3);
         q[(2, 2)] = t * t * jerk_psd / t;
@@ -170,12 +170,14 @@ impl PaperDynamic {
             },
             DVector::zeros(3),
             DMatrix::from_diagonal(&DVector::from_vec(vec![1.0, 1e4, 1e6])),
-        );
+        )?;
+        let (mut diff, mut smooth) = (diff, smooth);
+        diff.joseph = false;
+        smooth.joseph = false;
         Ok(PaperDynamic {
             diff,
             smooth,
-            z: DVector::zeros(n - 1),
-            y1: DVector::zeros(1),
+            z: vec![0.0; n - 1],
             out: Estimate {
                 drift_dps: vec![0.0; n],
                 drift_sigma_dps: vec![0.0; n],
@@ -195,11 +197,10 @@ impl Estimator for PaperDynamic {
             self.z[i] = rates_dps[i + 1] - rates_dps[i];
         }
         self.diff.predict();
-        let nis_d = self.diff.update(&self.z).map(|(_, nis)| nis).ok();
+        let nis_d = self.diff.update(&self.z).ok();
         let recovered: f64 = (0..n).map(|i| rates_dps[i] - self.diff.x[i]).sum::<f64>() / n as f64;
-        self.y1[0] = recovered;
         self.smooth.predict();
-        let nis_s = self.smooth.update(&self.y1).map(|(_, nis)| nis).ok();
+        let nis_s = self.smooth.update(&[recovered]).ok();
         self.out.rate_dps = self.smooth.x[1];
         self.out.rate_sigma_dps = self.smooth.p[(1, 1)].max(0.0).sqrt();
         for i in 0..n {
