@@ -150,8 +150,8 @@ impl Kf {
             self.yw = DVector::zeros(m);
         }
         // yw = L^-1 y (forward substitution; a division for diagonal R).
-        for i in 0..m {
-            let mut v = y[i];
+        for (i, &yi) in y.iter().enumerate().take(m) {
+            let mut v = yi;
             if !meas.diagonal {
                 for j in 0..i {
                     v -= meas.l[(i, j)] * self.yw[j];
