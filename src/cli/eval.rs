@@ -116,13 +116,23 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
         let _ = writeln!(
             s,
             "paper-static, as written (rho = 0.5): output spread (paper_drift_dph) {} deg/h \
-             (paper: 0.184). Against the truth its rms_error_dph is {} deg/h and its bandwidth \
-             {} Hz, dc gain {}: the small spread is a very slow low-pass filter, not accuracy.",
+             (paper: 0.184), rms_error_dph {} deg/h at rest; but its bandwidth is {} Hz and its \
+             dc gain {}: a very slow low-pass filter that barely leaves its initial value, which \
+             at rest happens to be the truth.",
             num(m.paper_drift_dph, 4),
             num(m.rms_error_dph, 3),
             m.bandwidth_hz.map_or("<0.01".into(), |b| format!("{b:.4}")),
             opt(m.dc_gain, 4)
         );
+        for sc in ["sine", "step", "ramp"] {
+            if let Some(r) = row(sc, "paper-static") {
+                let _ = writeln!(
+                    s,
+                    "  the same filter when the rate moves ({sc}): rms_error_dph {} deg/h.",
+                    num(r.metrics.rms_error_dph, 1)
+                );
+            }
+        }
     }
     if let Some(best) = sweep
         .iter()
@@ -156,12 +166,20 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             );
         }
     }
-    if let (Some(o), Some(m)) = (row("sine", "optimal"), row("sine", "mean")) {
-        let _ = writeln!(
-            s,
-            "optimal vs mean on the sinusoid: rms_error_dph {:.3} vs {:.3}.",
-            o.metrics.rms_error_dph, m.metrics.rms_error_dph
-        );
+    for sc in ["paper-static", "sine", "step", "ramp"] {
+        if let (Some(o), Some(m)) = (row(sc, "optimal"), row(sc, "mean")) {
+            let _ = writeln!(
+                s,
+                "optimal vs mean in {sc}: rms_error_dph {:.3} vs {:.3}{}.",
+                o.metrics.rms_error_dph,
+                m.metrics.rms_error_dph,
+                if o.metrics.rms_error_dph < 0.95 * m.metrics.rms_error_dph {
+                    ""
+                } else {
+                    " (the best white-jerk tuning here is no smoothing at all)"
+                }
+            );
+        }
     }
     s
 }
