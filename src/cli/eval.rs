@@ -431,7 +431,8 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
             eprint!("\r\x1b[2Keval: {what}");
         }
     };
-    let (results, sweep) = tokio::task::block_in_place(|| -> anyhow::Result<_> {
+    // Pure computation on the (single-threaded) runtime's only thread: nothing else runs.
+    let (results, sweep) = (|| -> anyhow::Result<_> {
         let mut results = Vec::new();
         for sc in &chosen {
             results.push(
@@ -446,7 +447,7 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
             None => Vec::new(),
         };
         Ok((results, sweep))
-    })?;
+    })()?;
     if tty {
         eprint!("\r\x1b[2K");
     }
