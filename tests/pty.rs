@@ -212,10 +212,13 @@ async fn results_go_back_to_the_board_for_every_sample() {
         seconds: Some(1.0),
         estimator: Some(gyrobridge::pipeline::EstimatorConfig {
             name: "optimal".into(),
-            arw_dpsh: 0.30,
-            rrw_dphsh: 10.0,
-            rho_white: 0.0,
-            rho_drift: 0.0,
+            model: None,
+            default_gyro: gyrobridge::noise::model::GyroParams {
+                name: None,
+                arw_dpsh: 0.30,
+                bias_instability_dph: 4.6,
+                rrw_dphsh: 10.0,
+            },
             tuning: gyrobridge::estimate::Tuning::default(),
         }),
         ..RunOptions::default()

@@ -29,6 +29,10 @@ pub struct EvalArgs {
     /// The paper's assumed rho for paper-static and paper-dynamic (its best: 0.5).
     #[arg(long, default_value_t = 0.5)]
     pub paper_rho: f64,
+    /// Noise-model file (as `allan --model` writes it) for every scenario instead of the
+    /// paper's gyros.
+    #[arg(long, value_name = "FILE")]
+    pub noise_model: Option<PathBuf>,
     /// Print everything as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -410,7 +414,14 @@ fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> an
 
 /// Runs the evaluation.
 pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
-    let all = eval::scenarios(a.rate, a.seconds, a.true_rho);
+    let model = a
+        .noise_model
+        .as_deref()
+        .map(crate::noise::model::NoiseModelFile::load)
+        .transpose()
+        .map_err(anyhow::Error::msg)?
+        .map(|f| crate::sim::NoiseModel::from_file(&f));
+    let all = eval::scenarios(a.rate, a.seconds, a.true_rho, model.as_ref());
     let chosen: Vec<_> = all
         .into_iter()
         .filter(|s| a.scenario == "all" || s.name == a.scenario)

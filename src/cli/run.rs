@@ -53,12 +53,9 @@ pub struct EstimatorArgs {
     /// Gyro grade whose noise the estimator assumes (see `sim --preset`).
     #[arg(long, value_enum, default_value_t = crate::sim::Preset::Mpu6000)]
     pub noise_preset: crate::sim::Preset,
-    /// Assumed correlation of the gyros' white noise.
-    #[arg(long, default_value_t = 0.0)]
-    pub assume_rho_white: f64,
-    /// Assumed correlation of the gyros' drift.
-    #[arg(long, default_value_t = 0.0)]
-    pub assume_rho_drift: f64,
+    /// Noise-model file (as `allan --model` writes it): overrides --noise-preset.
+    #[arg(long, value_name = "FILE")]
+    pub noise_model: Option<std::path::PathBuf>,
     /// The paper's filter correlation rho (eq 20) for paper-static and paper-dynamic.
     #[arg(long, default_value_t = 0.5)]
     pub paper_rho: f64,
@@ -81,18 +78,30 @@ pub struct EstimatorArgs {
 impl EstimatorArgs {
     /// The pipeline's estimator configuration (`None` for `--estimator none`) and the result
     /// rate.
-    pub fn config(&self, rate_hz: f64) -> (Option<crate::pipeline::EstimatorConfig>, Option<f64>) {
+    pub fn config(
+        &self,
+        rate_hz: f64,
+    ) -> anyhow::Result<(Option<crate::pipeline::EstimatorConfig>, Option<f64>)> {
         if self.estimator == "none" {
-            return (None, Some(0.0));
+            return Ok((None, Some(0.0)));
         }
         let g = self.noise_preset.noise(rate_hz);
-        (
+        let model = self
+            .noise_model
+            .as_deref()
+            .map(crate::noise::model::NoiseModelFile::load)
+            .transpose()
+            .map_err(anyhow::Error::msg)?;
+        Ok((
             Some(crate::pipeline::EstimatorConfig {
                 name: self.estimator.clone(),
-                arw_dpsh: g.arw_dpsh,
-                rrw_dphsh: g.rrw_dphsh,
-                rho_white: self.assume_rho_white,
-                rho_drift: self.assume_rho_drift,
+                model,
+                default_gyro: crate::noise::model::GyroParams {
+                    name: None,
+                    arw_dpsh: g.arw_dpsh,
+                    bias_instability_dph: g.bias_instability_dph,
+                    rrw_dphsh: g.rrw_dphsh,
+                },
                 tuning: crate::estimate::Tuning {
                     paper_rho: self.paper_rho,
                     jerk_psd: self.jerk_psd,
@@ -101,7 +110,7 @@ impl EstimatorArgs {
                 },
             }),
             self.send_results,
-        )
+        ))
     }
 }
 
@@ -136,7 +145,7 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
     }
     // The paper preset's noise depends on the rate; the board's rate is the one asked for
     // or, until the board says, 1000 Hz.
-    let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)));
+    let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;
     let opts = RunOptions {
         seconds: a.seconds,
         board_file,

@@ -47,6 +47,10 @@ steps:PERIOD_S:R1_DPS,R2_DPS,..., ramp:SLOPE_DPS_PER_S, csv:FILE (columns time_s
     /// Board oscillator error, ppm.
     #[arg(long, default_value_t = 0.0)]
     pub clock_ppm: f64,
+    /// Noise-model file (as `allan --model` writes it): overrides --preset and the rhos;
+    /// its gyro count is the array size.
+    #[arg(long, value_name = "FILE")]
+    pub noise_model: Option<PathBuf>,
     /// Scale factor of every gyro, mV per deg/s.
     #[arg(long, default_value_t = crate::sim::board::DEFAULT_SCALE_FACTOR_MV_PER_DPS)]
     pub scale_factor: f64,
@@ -55,10 +59,19 @@ steps:PERIOD_S:R1_DPS,R2_DPS,..., ramp:SLOPE_DPS_PER_S, csv:FILE (columns time_s
 impl BoardArgs {
     /// The simulator configuration these arguments describe.
     pub fn config(&self) -> anyhow::Result<SimConfig> {
-        let n = self.gyros;
-        let mut noise = NoiseModel::uniform(n, self.preset.noise(f64::from(self.rate)));
-        noise.white_correlation = equicorrelation(n, self.rho_white);
-        noise.drift_correlation = equicorrelation(n, self.rho_drift);
+        let noise = match &self.noise_model {
+            Some(p) => NoiseModel::from_file(
+                &crate::noise::model::NoiseModelFile::load(p).map_err(anyhow::Error::msg)?,
+            ),
+            None => {
+                let mut noise =
+                    NoiseModel::uniform(self.gyros, self.preset.noise(f64::from(self.rate)));
+                noise.white_correlation = equicorrelation(self.gyros, self.rho_white);
+                noise.drift_correlation = equicorrelation(self.gyros, self.rho_drift);
+                noise
+            }
+        };
+        let n = noise.gyros.len();
         let mut c = SimConfig::new(noise);
         c.rate_hz = self.rate;
         c.seed = self.seed;

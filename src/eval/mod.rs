@@ -88,13 +88,30 @@ pub fn paper_noise(rate_hz: f64, true_rho: f64) -> NoiseModel {
 
 /// The four scenarios: the paper's static run, its 120 Hz sinusoid (0.5 V at the scale
 /// factor = 114.3 deg/s), a 10 deg/s step and a 1 deg/s^2 ramp.
-pub fn scenarios(rate_hz: f64, seconds: f64, true_rho: f64) -> Vec<Scenario> {
-    let noise = paper_noise(rate_hz, true_rho);
+/// With `model`, every scenario uses that noise model (and its gyro count) instead of the
+/// paper's gyros.
+pub fn scenarios(
+    rate_hz: f64,
+    seconds: f64,
+    true_rho: f64,
+    model: Option<&NoiseModel>,
+) -> Vec<Scenario> {
+    let noise = model
+        .cloned()
+        .unwrap_or_else(|| paper_noise(rate_hz, true_rho));
+    let gyros = noise.gyros.len();
+    let what = if model.is_some() {
+        format!("N = {gyros}, noise from the model file")
+    } else {
+        format!(
+            "N = 3, each gyro 22.1 deg/h white (per sample at {rate_hz} Hz), true rho {true_rho}"
+        )
+    };
     let amp = 0.5 / 0.004_375_9;
     let sc = |name: &str, description: String, profile: Profile, is_static: bool| Scenario {
         name: name.into(),
         description,
-        gyros: 3,
+        gyros,
         rate_hz,
         seconds,
         warmup_s: (seconds * 0.1).min(5.0),
@@ -106,9 +123,7 @@ pub fn scenarios(rate_hz: f64, seconds: f64, true_rho: f64) -> Vec<Scenario> {
     vec![
         sc(
             "paper-static",
-            format!(
-                "N = 3 at rest, each gyro 22.1 deg/h white (per sample at {rate_hz} Hz), true rho {true_rho}"
-            ),
+            format!("at rest, {what}"),
             Profile::Static(0.0),
             true,
         ),
@@ -459,11 +474,18 @@ pub fn tune_jerk(name: &str, sc: &Scenario, base: &Tuning) -> f64 {
 /// scenario's truth warrants (its largest turn-on bias, at least 1e-6 deg/s: the paper's gyros
 /// have none), so that a filter's sigma can be honest.
 pub fn scenario_tuning(sc: &Scenario, base: &Tuning) -> Tuning {
+    // The simulated drift starts from its stationary distribution: turn-on bias plus the
+    // Gauss-Markov terms (each with the variance that makes the bias instability).
+    let taus = &sc.noise.gm_tau_s;
     let b = sc
         .noise
         .gyros
         .iter()
-        .map(|g| g.turn_on_bias_dps.abs())
+        .map(|g| {
+            let gm = crate::sim::noise::gm_term_variance(g.bias_instability_dph / 3600.0, taus)
+                * taus.len() as f64;
+            g.turn_on_bias_dps.abs() + gm.sqrt()
+        })
         .fold(1e-6, f64::max);
     Tuning {
         drift_prior_dps: b,

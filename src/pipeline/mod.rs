@@ -30,15 +30,12 @@ pub trait SampleSink {
 pub struct EstimatorConfig {
     /// Estimator name (see [`crate::estimate::LIVE`]).
     pub name: String,
-    /// Assumed angle random walk of every gyro, deg/sqrt(h).
-    pub arw_dpsh: f64,
-    /// Assumed rate random walk of every gyro, deg/h/sqrt(h).
-    pub rrw_dphsh: f64,
-    /// Assumed correlation of the gyros' white noise.
-    pub rho_white: f64,
-    /// Assumed correlation of the gyros' drift.
-    pub rho_drift: f64,
-    /// Tuning (paper rho, jerk PSD, zero-rate period).
+    /// The noise model the estimator assumes; `None`: `default_gyro` for every gyro,
+    /// independent.
+    pub model: Option<crate::noise::model::NoiseModelFile>,
+    /// Per-gyro parameters used when there is no model file.
+    pub default_gyro: crate::noise::model::GyroParams,
+    /// Tuning (paper rho, jerk PSD, zero-rate period, drift prior).
     pub tuning: crate::estimate::Tuning,
 }
 
@@ -49,13 +46,27 @@ impl EstimatorConfig {
         board: &crate::board::Board,
     ) -> Result<Box<dyn crate::estimate::Estimator>, String> {
         let n = board.channels.len();
-        let corr =
-            |rho: f64| nalgebra::DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho });
+        let model = match &self.model {
+            Some(m) if m.n() != n => {
+                return Err(format!(
+                    "the noise model has {} gyros but the board has {n}",
+                    m.n()
+                ));
+            }
+            Some(m) => m.clone(),
+            None => crate::noise::model::NoiseModelFile {
+                rate_hz: None,
+                white_correlation: None,
+                drift_correlation: None,
+                gyro: vec![self.default_gyro.clone(); n],
+            },
+        };
+        let mat = |v: Vec<Vec<f64>>| nalgebra::DMatrix::from_fn(n, n, |i, j| v[i][j]);
         let noise = crate::estimate::ArrayNoise::from_ieee952(
-            &vec![self.arw_dpsh; n],
-            &vec![self.rrw_dphsh; n],
-            &corr(self.rho_white),
-            &corr(self.rho_drift),
+            &model.gyro.iter().map(|g| g.arw_dpsh).collect::<Vec<_>>(),
+            &model.gyro.iter().map(|g| g.rrw_dphsh).collect::<Vec<_>>(),
+            &mat(model.white()),
+            &mat(model.drift()),
             f64::from(board.sample_rate_hz),
         );
         crate::estimate::build(&self.name, &noise, &self.tuning)

@@ -53,6 +53,51 @@ pub fn equicorrelation(n: usize, rho: f64) -> DMatrix<f64> {
 }
 
 impl NoiseModel {
+    /// The simulator's model from a noise-model file.
+    pub fn from_file(f: &crate::noise::model::NoiseModelFile) -> NoiseModel {
+        let n = f.n();
+        let m = |v: Vec<Vec<f64>>| DMatrix::from_fn(n, n, |i, j| v[i][j]);
+        NoiseModel {
+            gyros: f
+                .gyro
+                .iter()
+                .map(|g| GyroNoise {
+                    arw_dpsh: g.arw_dpsh,
+                    bias_instability_dph: g.bias_instability_dph,
+                    rrw_dphsh: g.rrw_dphsh,
+                    turn_on_bias_dps: 0.0,
+                })
+                .collect(),
+            white_correlation: m(f.white()),
+            drift_correlation: m(f.drift()),
+            gm_tau_s: DEFAULT_GM_TAU_S.to_vec(),
+        }
+    }
+
+    /// This model as a noise-model file.
+    pub fn to_file(&self, rate_hz: Option<f64>) -> crate::noise::model::NoiseModelFile {
+        let rows = |m: &DMatrix<f64>| {
+            (0..m.nrows())
+                .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+                .collect()
+        };
+        crate::noise::model::NoiseModelFile {
+            rate_hz,
+            white_correlation: Some(rows(&self.white_correlation)),
+            drift_correlation: Some(rows(&self.drift_correlation)),
+            gyro: self
+                .gyros
+                .iter()
+                .map(|g| crate::noise::model::GyroParams {
+                    name: None,
+                    arw_dpsh: g.arw_dpsh,
+                    bias_instability_dph: g.bias_instability_dph,
+                    rrw_dphsh: g.rrw_dphsh,
+                })
+                .collect(),
+        }
+    }
+
     /// The same noise for every gyro, independent gyros.
     pub fn uniform(n: usize, g: GyroNoise) -> NoiseModel {
         NoiseModel {
