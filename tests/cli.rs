@@ -196,3 +196,83 @@ fn demo_prints_its_summary() {
     );
     assert!(text.contains("0 CRC errors, 0 gaps"), "{text}");
 }
+
+#[test]
+fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("rec.csv");
+    let out = bin()
+        .args([
+            "sim",
+            "csv",
+            "--preset",
+            "array",
+            "--rho-white",
+            "0.4",
+            "--rate",
+            "200",
+        ])
+        .args(["--seconds", "120", "--output"])
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let model = dir.path().join("model.toml");
+    let out = bin()
+        .arg("allan")
+        .arg(&csv)
+        .arg("--json")
+        .arg("--model")
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let g = &v["gyros"][0];
+    for k in [
+        "arw_dpsh",
+        "bias_instability_dph",
+        "rrw_dphsh",
+        "noise_density_rad_s_sqrthz",
+    ] {
+        assert!(g[k].is_number(), "missing {k}");
+    }
+    // The array preset: ARW 6 deg/sqrt(h), white correlation 0.4.
+    let arw = g["arw_dpsh"].as_f64().unwrap();
+    assert!((arw / 6.0 - 1.0).abs() < 0.05, "ARW {arw}");
+    let rho = v["white_correlation"][0][1].as_f64().unwrap();
+    assert!((rho - 0.4).abs() < 0.05, "rho {rho}");
+    let p = &g["curve"][0];
+    assert!(p["adev_lo_dps"].as_f64() < p["adev_dps"].as_f64());
+    assert!(p["adev_hi_dps"].as_f64() > p["adev_dps"].as_f64());
+    // The model file is read by the simulator without edits.
+    let out = bin()
+        .args(["sim", "csv", "--seconds", "1", "--noise-model"])
+        .arg(&model)
+        .arg("--output")
+        .arg(dir.path().join("again.csv"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A bad cell is named by line and column.
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    lines[5] = "0.02,1.0,oops,1.0";
+    std::fs::write(&csv, lines.join("\n")).unwrap();
+    let out = bin().arg("allan").arg(&csv).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("rec.csv:6: column 3 `g1`"), "{err}");
+}

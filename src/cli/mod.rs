@@ -1,5 +1,6 @@
 //! The command line: one file per subcommand. `anyhow` lives only here and in `main`.
 
+pub mod allan;
 pub mod demo;
 pub mod eval;
 pub mod ports;
@@ -29,6 +30,8 @@ pub enum Cmd {
     Sim(sim::SimCmd),
     /// Bridge a board: read, calibrate, timestamp and stream its samples.
     Run(run::RunArgs),
+    /// Allan deviation, IEEE 952 noise parameters and correlations of a rate record.
+    Allan(allan::AllanArgs),
     /// The paper's experiments and every estimator against the simulated truth.
     Eval(eval::EvalArgs),
     /// List serial ports.
@@ -41,6 +44,7 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Demo(a) => demo::main(a).await,
         Cmd::Sim(c) => sim::main(c).await,
         Cmd::Run(a) => run::main(a).await,
+        Cmd::Allan(a) => allan::main(a),
         Cmd::Eval(a) => eval::main(a).await,
         Cmd::Ports => ports::main(),
     }

@@ -13,6 +13,58 @@ use std::path::PathBuf;
 pub enum SimCmd {
     /// Serve the board on a pseudo-tty (the UART protocol v1).
     Uart(SimUartArgs),
+    /// Write a simulated rate record (CSV `time_s,g0,...` in deg/s) without any link: input
+    /// for `allan`.
+    Csv(SimCsvArgs),
+}
+
+/// `sim csv` arguments.
+#[derive(Args, Debug)]
+pub struct SimCsvArgs {
+    /// The simulated board.
+    #[command(flatten)]
+    pub board: BoardArgs,
+    /// Length of the record, s.
+    #[arg(long, default_value_t = 60.0)]
+    pub seconds: f64,
+    /// Output file.
+    #[arg(long, value_name = "FILE")]
+    pub output: PathBuf,
+}
+
+fn write_csv(a: &SimCsvArgs) -> anyhow::Result<()> {
+    use std::io::Write;
+    let cfg = a.board.config()?;
+    let sc = crate::eval::Scenario {
+        name: "csv".into(),
+        description: String::new(),
+        gyros: cfg.gyros(),
+        rate_hz: f64::from(cfg.rate_hz),
+        seconds: a.seconds,
+        warmup_s: 0.0,
+        true_rho: 0.0,
+        is_static: false,
+        profile: cfg.profile.clone(),
+        noise: cfg.noise.clone(),
+    };
+    let rec = crate::eval::simulate(&sc, cfg.seed, true, None);
+    let f = std::fs::File::create(&a.output)
+        .with_context(|| format!("cannot create {}", a.output.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    write!(w, "time_s")?;
+    for i in 0..sc.gyros {
+        write!(w, ",g{i}")?;
+    }
+    writeln!(w)?;
+    for k in 0..rec.truth_dps.len() {
+        write!(w, "{}", k as f64 * rec.dt_s)?;
+        for c in &rec.channels {
+            write!(w, ",{}", c[k])?;
+        }
+        writeln!(w)?;
+    }
+    w.flush()?;
+    Ok(())
 }
 
 /// What the simulated board is.
@@ -117,7 +169,10 @@ pub struct SimUartArgs {
 
 /// Runs the simulator command.
 pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
-    let SimCmd::Uart(a) = cmd;
+    let a = match cmd {
+        SimCmd::Uart(a) => a,
+        SimCmd::Csv(a) => return write_csv(&a),
+    };
     for (name, p) in [("--corrupt", a.corrupt), ("--drop", a.drop)] {
         anyhow::ensure!((0.0..=1.0).contains(&p), "{name} {p} is not a probability");
     }

@@ -60,14 +60,80 @@ pub fn oadev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
 
 /// Overlapping ADEV at octave-spaced cluster sizes 1, 2, 4, ... up to n / 2.
 pub fn oadev_octave(y: &[f64], dt_s: f64) -> Vec<AdevPoint> {
-    let s = cumsum(y);
-    let mut out = Vec::new();
-    let mut m = 1;
-    while let Some(p) = oadev_at(&s, m, dt_s) {
-        out.push(p);
-        m *= 2;
+    oadev_at_sizes(y, dt_s, &octave_sizes(y.len()))
+}
+
+/// Cluster sizes 1, 2, 4, ... with 2 m <= n.
+pub fn octave_sizes(n: usize) -> Vec<usize> {
+    std::iter::successors(Some(1usize), |m| Some(m * 2))
+        .take_while(|m| 2 * m <= n)
+        .collect()
+}
+
+/// Every distinct cluster size on a grid of `per_decade` points per decade, 1 ..= n / 2.
+/// (Every integer size would be O(n^2); a fit or a plot needs the curve, not every size.)
+pub fn dense_sizes(n: usize, per_decade: usize) -> Vec<usize> {
+    let mut out: Vec<usize> = Vec::new();
+    let max = n / 2;
+    let mut k = 0usize;
+    loop {
+        let m = 10f64.powf(k as f64 / per_decade as f64).round() as usize;
+        if m > max {
+            break;
+        }
+        if out.last() != Some(&m) {
+            out.push(m);
+        }
+        k += 1;
     }
     out
+}
+
+/// Overlapping ADEV at the given cluster sizes.
+pub fn oadev_at_sizes(y: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint> {
+    let s = cumsum(y);
+    sizes
+        .iter()
+        .filter_map(|&m| oadev_at(&s, m, dt_s))
+        .collect()
+}
+
+/// Equivalent degrees of freedom of an overlapping Allan variance at cluster size `m` over
+/// `n` samples, for white rate noise (white FM; the ARW region), from Howe, Allan and Barnes
+/// (1981): `edf = (3 (n - 1) / (2 m) - 2 (n - 2) / n) * 4 m^2 / (4 m^2 + 5)`, at least 1.
+pub fn edf_white(n: usize, m: usize) -> f64 {
+    let (n, m) = (n as f64, m as f64);
+    ((3.0 * (n - 1.0) / (2.0 * m) - 2.0 * (n - 2.0) / n) * 4.0 * m * m / (4.0 * m * m + 5.0))
+        .max(1.0)
+}
+
+/// Chi-square quantile with `nu` degrees of freedom at the standard-normal quantile `z`
+/// (Wilson-Hilferty approximation).
+pub fn chi2_quantile(nu: f64, z: f64) -> f64 {
+    let a = 2.0 / (9.0 * nu);
+    (nu * (1.0 - a + z * a.sqrt()).powi(3)).max(1e-12)
+}
+
+/// 95 % confidence interval (lo, hi) of an ADEV point from its edf:
+/// `AVAR * edf / chi2(0.975)` .. `AVAR * edf / chi2(0.025)`.
+pub fn ci95(p: &AdevPoint, n: usize) -> (f64, f64) {
+    let edf = edf_white(n, p.m);
+    let lo = (edf / chi2_quantile(edf, 1.959_964)).sqrt();
+    let hi = (edf / chi2_quantile(edf, -1.959_964)).sqrt();
+    (p.adev * lo, p.adev * hi)
+}
+
+/// Cross Allan variance of two channels at each cluster size (Vaccaro & Zaki 2017):
+/// `(AVAR(x + y) - AVAR(x - y)) / 4`, in the squared unit of the data.
+pub fn cross_avar(x: &[f64], y: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<(f64, f64)> {
+    let sum: Vec<f64> = x.iter().zip(y).map(|(a, b)| a + b).collect();
+    let diff: Vec<f64> = x.iter().zip(y).map(|(a, b)| a - b).collect();
+    let a = oadev_at_sizes(&sum, dt_s, sizes);
+    let b = oadev_at_sizes(&diff, dt_s, sizes);
+    a.iter()
+        .zip(&b)
+        .map(|(p, q)| (p.tau_s, (p.adev * p.adev - q.adev * q.adev) / 4.0))
+        .collect()
 }
 
 /// The classic IEEE 952 read-offs from an ADEV curve of data in deg/h, returned as

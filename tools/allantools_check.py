@@ -1,0 +1,51 @@
+#!/usr/bin/env python3
+"""Cross-checks `gyrobridge allan` against allantools (PyPI) on the same data: the
+overlapping Allan deviation must agree within 1e-9 relative at every tau both report.
+
+Usage: python3 tools/allantools_check.py [path/to/gyrobridge]
+"""
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import allantools
+import numpy as np
+
+TOL = 1e-9
+exe = sys.argv[1] if len(sys.argv) > 1 else "target/release/gyrobridge"
+rate = 100.0
+n = 20_000
+rng = np.random.default_rng(7)
+white = rng.normal(0.0, 0.05, size=(n, 2))
+walk = np.cumsum(rng.normal(0.0, 2e-4, size=(n, 2)), axis=0)
+data = white + walk + np.array([0.01, -0.02])
+
+with tempfile.TemporaryDirectory() as d:
+    path = os.path.join(d, "rates.csv")
+    with open(path, "w") as f:
+        f.write("time_s,a,b\n")
+        for k in range(n):
+            f.write(f"{k / rate!r},{float(data[k, 0])!r},{float(data[k, 1])!r}\n")
+    out = subprocess.run([exe, "allan", path, "--json"], check=True, capture_output=True, text=True)
+ours = json.loads(out.stdout)
+
+worst = 0.0
+compared = 0
+for i, g in enumerate(ours["gyros"]):
+    taus = np.array([p["tau_s"] for p in g["curve"]])
+    adev = np.array([p["adev_dps"] for p in g["curve"]])
+    t2, ad2, _, _ = allantools.oadev(data[:, i], rate=rate, data_type="freq", taus=taus)
+    for t, a in zip(t2, ad2):
+        j = int(np.argmin(np.abs(taus - t)))
+        if abs(taus[j] - t) > 1e-9 * t:
+            continue
+        rel = abs(adev[j] - a) / a
+        worst = max(worst, rel)
+        compared += 1
+        if rel > TOL:
+            sys.exit(f"gyro {g['name']} tau {t}: ours {adev[j]!r}, allantools {a!r} (relative {rel:.2e})")
+if compared < 20:
+    sys.exit(f"only {compared} taus compared")
+print(f"allantools agrees at {compared} taus: worst relative difference {worst:.2e} (tolerance {TOL:g})")
