@@ -44,9 +44,27 @@ pub fn oadev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
         return None;
     }
     let terms = n - 2 * m + 1;
-    let mut acc = 0.0;
-    for k in 0..terms {
-        let d = s[k + 2 * m] - 2.0 * s[k + m] + s[k];
+    // Eight independent accumulators: the compiler may then vectorise the sum (a single
+    // floating-point accumulator forces a serial chain).
+    let (a, b, c) = (&s[2 * m..2 * m + terms], &s[m..m + terms], &s[..terms]);
+    let mut lanes = [0.0f64; 8];
+    let mut ca = a.chunks_exact(8);
+    let mut cb = b.chunks_exact(8);
+    let mut cc = c.chunks_exact(8);
+    for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
+        for l in 0..8 {
+            let d = x[l] - 2.0 * y[l] + z[l];
+            lanes[l] += d * d;
+        }
+    }
+    let mut acc: f64 = lanes.iter().sum();
+    for ((x, y), z) in ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .zip(cc.remainder())
+    {
+        let d = x - 2.0 * y + z;
         acc += d * d;
     }
     let avar = acc / (2.0 * (m * m) as f64 * terms as f64);
