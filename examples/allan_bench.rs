@@ -24,11 +24,12 @@ fn main() {
             .fold(f64::INFINITY, f64::min)
     };
     let octave_s = best(&|| allan::oadev_octave(&y, 0.01).len());
+    let cumsum_s = best(&|| allan::cumsum(&y).len());
     let dense_n = y.len().min(1_000_000);
     let sizes = allan::dense_sizes(dense_n, 20);
     let dense_s = best(&|| allan::oadev_at_sizes(&y[..dense_n], 0.01, &sizes).len());
     println!(
-        "{{\"samples\":{},\"octave_s\":{octave_s},\"dense_samples\":{dense_n},\"dense_taus\":{},\"dense_s\":{dense_s}}}",
+        "{{\"samples\":{},\"octave_s\":{octave_s},\"cumsum_s\":{cumsum_s},\"dense_samples\":{dense_n},\"dense_taus\":{},\"dense_s\":{dense_s}}}",
         y.len(),
         sizes.len()
     );

@@ -18,21 +18,23 @@ pub struct AdevPoint {
     pub terms: usize,
 }
 
-/// Cumulative sums `S_0 = 0, S_{k+1} = S_k + y_k` with compensated (Neumaier) summation.
+/// Cumulative sums `S_0 = 0, S_{k+1} = S_k + (y_k - mean)` of the mean-removed data. The
+/// Allan variance only sees second differences of S, in which a constant rate cancels
+/// exactly; removing it first keeps S a small random walk, so that plain summation loses
+/// no precision to the large values a rate offset would build up.
 pub fn cumsum(y: &[f64]) -> Vec<f64> {
+    let mean = if y.is_empty() {
+        0.0
+    } else {
+        y.iter().sum::<f64>() / y.len() as f64
+    };
     let mut s = Vec::with_capacity(y.len() + 1);
     s.push(0.0);
-    let (mut sum, mut c) = (0.0f64, 0.0f64);
-    for &v in y {
-        let t = sum + v;
-        if sum.abs() >= v.abs() {
-            c += (sum - t) + v;
-        } else {
-            c += (v - t) + sum;
-        }
-        sum = t;
-        s.push(sum + c);
-    }
+    let mut sum = 0.0f64;
+    s.extend(y.iter().map(|&v| {
+        sum += v - mean;
+        sum
+    }));
     s
 }
 
