@@ -20,6 +20,166 @@ pub struct AllanArgs {
     /// Write a Kalibr imu.yaml (gyroscope terms, SI units) here.
     #[arg(long, value_name = "OUT.yaml")]
     pub kalibr: Option<PathBuf>,
+    /// Draw the log-log curves with their 95 % band and the fitted terms (SVG).
+    #[arg(long, value_name = "OUT.svg")]
+    pub plot: Option<PathBuf>,
+}
+
+/// A log-log SVG of every gyro's ADEV (deg/h) with its 95 % band and the fitted model.
+fn plot(a: &Analysis, title: &str) -> String {
+    use std::fmt::Write as _;
+    let (w, h, l, r, t, b) = (820.0, 480.0, 80.0, 230.0, 40.0, 50.0);
+    let pts: Vec<(f64, f64)> = a
+        .gyros
+        .iter()
+        .flat_map(|g| g.curve.iter().map(|p| (p.tau_s, p.adev_dps * 3600.0)))
+        .chain(a.gyros.iter().flat_map(|g| {
+            g.curve
+                .iter()
+                .map(|p| (p.tau_s, p.adev_lo_dps.max(1e-300) * 3600.0))
+        }))
+        .filter(|(x, y)| *x > 0.0 && *y > 0.0 && y.is_finite())
+        .collect();
+    let lx = |v: f64| v.log10();
+    let (x0, x1) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a0, a1), p| {
+            (a0.min(lx(p.0)), a1.max(lx(p.0)))
+        });
+    let (y0, y1) = pts
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a0, a1), p| {
+            (a0.min(lx(p.1)), a1.max(lx(p.1)))
+        });
+    let (x0, x1, y0, y1) = (x0.floor(), x1.ceil(), y0.floor(), y1.ceil());
+    let px = |x: f64| l + (lx(x) - x0) / (x1 - x0).max(1e-9) * (w - l - r);
+    let py = |y: f64| h - b - (lx(y.max(1e-300)) - y0) / (y1 - y0).max(1e-9) * (h - b - t);
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
+        (w - r + l) / 2.0
+    );
+    for e in x0 as i32..=x1 as i32 {
+        let x = px(10f64.powi(e));
+        let _ = writeln!(
+            s,
+            "<line x1=\"{x}\" y1=\"{t}\" x2=\"{x}\" y2=\"{}\" stroke=\"#ddd\"/><text x=\"{x}\" y=\"{}\" text-anchor=\"middle\">1e{e}</text>",
+            h - b,
+            h - b + 16.0
+        );
+    }
+    for e in y0 as i32..=y1 as i32 {
+        let y = py(10f64.powi(e));
+        let _ = writeln!(
+            s,
+            "<line x1=\"{l}\" y1=\"{y}\" x2=\"{}\" y2=\"{y}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{}\" text-anchor=\"end\">1e{e}</text>",
+            w - r,
+            l - 6.0,
+            y + 4.0
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">tau, s</text>",
+        (w - r + l) / 2.0,
+        h - 10.0
+    );
+    let _ = writeln!(
+        s,
+        "<clipPath id=\"area\"><rect x=\"{l}\" y=\"{t}\" width=\"{}\" height=\"{}\"/></clipPath><g clip-path=\"url(#area)\">",
+        w - r - l,
+        h - b - t
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">Allan deviation, deg/h</text>",
+        h / 2.0,
+        h / 2.0
+    );
+    let colors = [
+        "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b",
+    ];
+    let mut legend = Vec::new();
+    for (k, g) in a.gyros.iter().enumerate() {
+        let c = colors[k % colors.len()];
+        let upper: Vec<String> = g
+            .curve
+            .iter()
+            .map(|p| format!("{:.1},{:.1}", px(p.tau_s), py(p.adev_hi_dps * 3600.0)))
+            .collect();
+        let lower: Vec<String> = g
+            .curve
+            .iter()
+            .rev()
+            .map(|p| format!("{:.1},{:.1}", px(p.tau_s), py(p.adev_lo_dps * 3600.0)))
+            .collect();
+        let _ = writeln!(
+            s,
+            "<polygon fill=\"{c}\" fill-opacity=\"0.15\" stroke=\"none\" points=\"{} {}\"/>",
+            upper.join(" "),
+            lower.join(" ")
+        );
+        let line: Vec<String> = g
+            .curve
+            .iter()
+            .map(|p| format!("{:.1},{:.1}", px(p.tau_s), py(p.adev_dps * 3600.0)))
+            .collect();
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"2\" points=\"{}\"/>",
+            line.join(" ")
+        );
+        let f = &g.fit;
+        let model: Vec<String> = g
+            .curve
+            .iter()
+            .map(|p| {
+                let tau = p.tau_s;
+                let avar = 3.0 * f.q_deg.value.powi(2) / (tau * tau)
+                    + f.n_dpss.value.powi(2) / tau
+                    + (0.664 * f.b_dps.value).powi(2)
+                    + f.k_dpss.value.powi(2) * tau / 3.0
+                    + f.r_dps2.value.powi(2) * tau * tau / 2.0;
+                format!("{:.1},{:.1}", px(tau), py(avar.sqrt() * 3600.0))
+            })
+            .collect();
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"black\" stroke-dasharray=\"4 3\" stroke-width=\"1\" points=\"{}\"/>",
+            model.join(" ")
+        );
+        legend.push((
+            c,
+            g.name.clone(),
+            f.n_dpss.value * 60.0,
+            f.b_dps.value * 3600.0,
+            f.k_dpss.value * 216_000.0,
+        ));
+    }
+    s.push_str("</g>\n");
+    for (k, (c, name, nn, bb, kk)) in legend.iter().enumerate() {
+        let ly = t + 10.0 + 48.0 * k as f64;
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{ly}\" fill=\"{c}\">{}</text><text x=\"{}\" y=\"{}\" font-size=\"10\">N {:.3} deg/sqrt(h)</text><text x=\"{}\" y=\"{}\" font-size=\"10\">B {:.3} deg/h, K {:.3} deg/h/sqrt(h)</text>",
+            w - r + 10.0,
+            name,
+            w - r + 10.0,
+            ly + 14.0,
+            nn,
+            w - r + 10.0,
+            ly + 28.0,
+            bb,
+            kk
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" font-size=\"10\">dashed: fitted terms; band: 95 %</text>",
+        w - r + 10.0,
+        h - b
+    );
+    s.push_str("</svg>\n");
+    s
 }
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
@@ -122,6 +282,18 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     if let Some(p) = &a.kalibr {
         std::fs::write(p, kalibr(&an, &a.input))
             .with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if let Some(p) = &a.plot {
+        anyhow::ensure!(
+            p.extension().is_some_and(|e| e == "svg"),
+            "{}: only SVG plots are written (give a .svg name)",
+            p.display()
+        );
+        std::fs::write(
+            p,
+            plot(&an, &format!("Allan deviation of {}", a.input.display())),
+        )
+        .with_context(|| format!("cannot write {}", p.display()))?;
     }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&json(&an))?);
