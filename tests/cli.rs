@@ -276,3 +276,68 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("rec.csv:6: column 3 `g1`"), "{err}");
 }
+
+#[test]
+fn calibrate_recovers_scale_factor_and_null_from_a_rate_table_session() {
+    // The simulated table steps every 3 s; the session starts a little after the board
+    // powers up, so each segment keeps 1 s of margin on both sides.
+    let (sim, link, dir) =
+        start_sim(&["--scale-factor", "4.1", "--profile", "steps:3:0,60,-60,120"]);
+    let csv = dir.path().join("table.csv");
+    let out = bin()
+        .args([
+            "run",
+            "--quiet",
+            "--seconds",
+            "12",
+            "--out",
+            "csv",
+            "--raw",
+            "--estimator",
+            "none",
+            "--uart",
+        ])
+        .arg(&link)
+        .arg("--output")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    sim.wait_with_output().unwrap();
+    let out = bin()
+        .arg("calibrate")
+        .arg(&csv)
+        .args(["--segment", "0.6,1.9,0", "--segment", "3.6,4.9,60"])
+        .args([
+            "--segment",
+            "6.6,7.9,-60",
+            "--segment",
+            "9.6,10.9,120",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let ch = v["channels"].as_array().unwrap();
+    assert_eq!(ch.len(), 3);
+    for (i, c) in ch.iter().enumerate() {
+        let sf = c["scale_factor_mv_per_dps"].as_f64().unwrap();
+        let null = c["null_v"].as_f64().unwrap();
+        assert!((sf - 4.1).abs() < 1e-3, "gyro {i}: scale factor {sf}");
+        // The simulator's true nulls: 2.5 + 0.012 i.
+        assert!(
+            (null - (2.5 + 0.012 * i as f64)).abs() < 1e-4,
+            "gyro {i}: null {null}"
+        );
+        assert!(c["nonlinearity_pct_fs"].as_f64().unwrap() < 0.05);
+    }
+}

@@ -1,6 +1,7 @@
 //! The command line: one file per subcommand. `anyhow` lives only here and in `main`.
 
 pub mod allan;
+pub mod calibrate;
 pub mod demo;
 pub mod eval;
 pub mod ports;
@@ -32,6 +33,8 @@ pub enum Cmd {
     Run(run::RunArgs),
     /// Allan deviation, IEEE 952 noise parameters and correlations of a rate record.
     Allan(allan::AllanArgs),
+    /// Scale factor, null voltage and nonlinearity from a rate-table session (board.toml values).
+    Calibrate(calibrate::CalibrateArgs),
     /// The paper's experiments and every estimator against the simulated truth.
     Eval(eval::EvalArgs),
     /// List serial ports.
@@ -45,6 +48,7 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Sim(c) => sim::main(c).await,
         Cmd::Run(a) => run::main(a).await,
         Cmd::Allan(a) => allan::main(a),
+        Cmd::Calibrate(a) => calibrate::main(a),
         Cmd::Eval(a) => eval::main(a).await,
         Cmd::Ports => ports::main(),
     }

@@ -1,0 +1,237 @@
+//! `gyrobridge calibrate INPUT`: scale factor, null voltage and nonlinearity of each gyro
+//! from a rate-table session, by least squares; writes board.toml values.
+
+use anyhow::Context;
+use clap::Args;
+use std::path::PathBuf;
+
+/// `calibrate` arguments.
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    /// Session CSV written by `run --out csv --raw` (needs `board_time_ns` and `<name>_counts`).
+    pub input: PathBuf,
+    /// Segments of known constant rate: `START_S,END_S,RATE_DPS` (board time since the first
+    /// sample), repeatable.
+    #[arg(long = "segment", value_name = "START_S,END_S,RATE_DPS")]
+    pub segments: Vec<String>,
+    /// Segments from a TOML file: `[[segment]]` tables with `start_s`, `end_s`, `rate_dps`.
+    #[arg(long, value_name = "FILE")]
+    pub segments_file: Option<PathBuf>,
+    /// ADC resolution, bits.
+    #[arg(long, default_value_t = 24)]
+    pub adc_bits: u8,
+    /// ADC reference, volts.
+    #[arg(long, default_value_t = 5.0)]
+    pub vref_v: f64,
+    /// ADC polarity.
+    #[arg(long, value_enum, default_value_t = Polarity::Unipolar)]
+    pub polarity: Polarity,
+    /// Write the `[[channel]]` tables here (board.toml format) instead of stdout.
+    #[arg(long, value_name = "FILE")]
+    pub output: Option<PathBuf>,
+    /// Print the result as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// ADC polarity.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Polarity {
+    /// counts * V_ref / 2^bits.
+    Unipolar,
+    /// counts * V_ref / 2^(bits-1).
+    Bipolar,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SegFile {
+    segment: Vec<Segment>,
+}
+
+/// A segment of known constant rate.
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Segment {
+    /// Start, s of board time.
+    pub start_s: f64,
+    /// End, s of board time.
+    pub end_s: f64,
+    /// Table rate, deg/s.
+    pub rate_dps: f64,
+}
+
+fn parse_segment(s: &str) -> anyhow::Result<Segment> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| anyhow::anyhow!("--segment {s:?}: want START_S,END_S,RATE_DPS"))?;
+    anyhow::ensure!(
+        v.len() == 3 && v[1] > v[0],
+        "--segment {s:?}: want START_S,END_S,RATE_DPS with END > START"
+    );
+    Ok(Segment {
+        start_s: v[0],
+        end_s: v[1],
+        rate_dps: v[2],
+    })
+}
+
+/// Least squares of `y = c0 + c1 x (+ c2 x^2)`; returns the coefficients.
+fn polyfit(x: &[f64], y: &[f64], degree: usize) -> Option<Vec<f64>> {
+    let a = nalgebra::DMatrix::from_fn(x.len(), degree + 1, |i, j| x[i].powi(j as i32));
+    let b = nalgebra::DVector::from_column_slice(y);
+    let sol = a.clone().svd(true, true).solve(&b, 1e-12).ok()?;
+    Some(sol.iter().copied().collect())
+}
+
+/// Runs the calibration.
+pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
+    let mut segs: Vec<Segment> = a
+        .segments
+        .iter()
+        .map(|s| parse_segment(s))
+        .collect::<anyhow::Result<_>>()?;
+    if let Some(p) = &a.segments_file {
+        let text =
+            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+        let f: SegFile = toml::from_str(&text).map_err(|e| {
+            let line = text[..e.span().map_or(0, |s| s.start)]
+                .matches('\n')
+                .count()
+                + 1;
+            anyhow::anyhow!("{}:{line}: {}", p.display(), e.message().trim())
+        })?;
+        segs.extend(f.segment);
+    }
+    anyhow::ensure!(
+        segs.len() >= 2,
+        "need at least two segments of known rate (--segment or --segments-file)"
+    );
+    let text = std::fs::read_to_string(&a.input)
+        .with_context(|| format!("cannot read {}", a.input.display()))?;
+    let mut lines = text.lines().enumerate();
+    let (_, header) = lines
+        .next()
+        .ok_or_else(|| anyhow::anyhow!("{}:1: empty file", a.input.display()))?;
+    let cols: Vec<&str> = header.split(',').collect();
+    let t_col = cols
+        .iter()
+        .position(|c| *c == "board_time_ns")
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "{}:1: no `board_time_ns` column (write it with `run --out csv --raw`)",
+                a.input.display()
+            )
+        })?;
+    let count_cols: Vec<(usize, String)> = cols
+        .iter()
+        .enumerate()
+        .filter_map(|(i, c)| c.strip_suffix("_counts").map(|n| (i, n.to_string())))
+        .collect();
+    anyhow::ensure!(
+        !count_cols.is_empty(),
+        "{}:1: no `<name>_counts` columns (write them with `run --out csv --raw`)",
+        a.input.display()
+    );
+    let lsb = a.vref_v
+        / f64::from(
+            1u32 << match a.polarity {
+                Polarity::Unipolar => a.adc_bits,
+                Polarity::Bipolar => a.adc_bits - 1,
+            },
+        );
+    // Per segment and channel: sum of volts and count.
+    let mut sums = vec![vec![(0.0f64, 0u64); count_cols.len()]; segs.len()];
+    for (i, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').collect();
+        let cell = |c: usize| -> anyhow::Result<f64> {
+            cells
+                .get(c)
+                .and_then(|v| v.trim().parse::<f64>().ok())
+                .ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "{}:{}: column {} `{}`: not a number",
+                        a.input.display(),
+                        i + 1,
+                        c + 1,
+                        cols[c]
+                    )
+                })
+        };
+        let t = cell(t_col)? * 1e-9;
+        if let Some(s) = segs.iter().position(|s| t >= s.start_s && t < s.end_s) {
+            for (k, (c, _)) in count_cols.iter().enumerate() {
+                let v = cell(*c)? * lsb;
+                sums[s][k].0 += v;
+                sums[s][k].1 += 1;
+            }
+        }
+    }
+    for (s, seg) in segs.iter().enumerate() {
+        anyhow::ensure!(
+            sums[s][0].1 > 0,
+            "segment {}..{} s holds no samples",
+            seg.start_s,
+            seg.end_s
+        );
+    }
+    let rates: Vec<f64> = segs.iter().map(|s| s.rate_dps).collect();
+    let full_scale = rates.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+    let mut out = String::from(
+        "# from gyrobridge calibrate: scale factor and null voltage by least squares\n",
+    );
+    let mut json = Vec::new();
+    for (k, (_, name)) in count_cols.iter().enumerate() {
+        let volts: Vec<f64> = (0..segs.len())
+            .map(|s| sums[s][k].0 / sums[s][k].1 as f64)
+            .collect();
+        let lin =
+            polyfit(&rates, &volts, 1).ok_or_else(|| anyhow::anyhow!("{name}: the fit failed"))?;
+        let (null_v, sf_v_per_dps) = (lin[0], lin[1]);
+        // Nonlinearity: largest deviation from the straight line, % of the full-scale output.
+        let worst = rates
+            .iter()
+            .zip(&volts)
+            .map(|(r, v)| (v - (null_v + sf_v_per_dps * r)).abs())
+            .fold(0.0, f64::max);
+        let nonlinearity_pct_fs = 100.0 * worst / (sf_v_per_dps.abs() * full_scale).max(1e-300);
+        let quad = (segs.len() >= 3)
+            .then(|| polyfit(&rates, &volts, 2))
+            .flatten();
+        out.push_str(&format!(
+            "\n[[channel]]\nname = \"{name}\"\nscale_factor_mv_per_dps = {}\nnull_v = {}\n# nonlinearity {:.4} % of full scale ({} deg/s){}\n",
+            sf_v_per_dps * 1000.0,
+            null_v,
+            nonlinearity_pct_fs,
+            full_scale,
+            quad.as_ref().map_or(String::new(), |q| format!("; quadratic term {:.3e} V/(deg/s)^2", q[2]))
+        ));
+        json.push(serde_json::json!({
+            "name": name,
+            "scale_factor_mv_per_dps": sf_v_per_dps * 1000.0,
+            "null_v": null_v,
+            "nonlinearity_pct_fs": nonlinearity_pct_fs,
+            "quadratic_v_per_dps2": quad.map(|q| q[2]),
+            "segment_mean_v": volts,
+        }));
+    }
+    if let Some(p) = &a.output {
+        std::fs::write(p, &out).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({ "channels": json, "segments_dps": rates })
+            )?
+        );
+    } else if a.output.is_none() {
+        print!("{out}");
+    }
+    Ok(())
+}
