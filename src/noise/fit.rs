@@ -3,7 +3,8 @@
 //! (Q quantisation, N angle random walk, B bias instability, K rate random walk, R rate
 //! ramp; data in deg/s). Weights are `1 / var(AVAR_i)` with `var = 2 AVAR_i^2 / edf_i`;
 //! coefficients are kept non-negative by dropping negative ones and refitting. The
-//! parameter uncertainties come from the covariance `(X' W X)^-1` of the coefficients.
+//! parameter uncertainties come from the covariance `(X' W X)^-1` of the coefficients,
+//! scaled by the fit's reduced chi-square when it exceeds 1.
 
 use super::allan::{AdevPoint, edf_white};
 use nalgebra::{DMatrix, DVector};
@@ -61,14 +62,20 @@ pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
         let Some(inv) = xtx.clone().try_inverse() else {
             break;
         };
-        let a = &inv * x.transpose() * y;
+        let a = &inv * x.transpose() * &y;
+        // The edf weights are only right for white noise and the dense curve's points are
+        // correlated: scale the covariance by the reduced chi-square of the fit (at least 1),
+        // so that the uncertainty follows the scatter actually seen.
+        let resid = &y - &x * &a;
+        let dof = rows.saturating_sub(idx.len()).max(1) as f64;
+        let chi2_red = (resid.norm_squared() / dof).max(1.0);
         let negative: Vec<usize> = (0..idx.len()).filter(|&c| a[c] < 0.0).collect();
         coef = [0.0; 5];
         cov = DMatrix::zeros(5, 5);
         for (c, &k) in idx.iter().enumerate() {
             coef[k] = a[c];
             for (d, &l) in idx.iter().enumerate() {
-                cov[(k, l)] = inv[(c, d)];
+                cov[(k, l)] = inv[(c, d)] * chi2_red;
             }
         }
         if negative.is_empty() {

@@ -44,8 +44,10 @@ pub struct NoiseModel {
     pub gm_tau_s: Vec<f64>,
 }
 
-/// Default Gauss-Markov correlation times, s (half-decade spaced, 0.3 s .. 300 s).
-pub const DEFAULT_GM_TAU_S: [f64; 7] = [0.3, 1.0, 3.0, 10.0, 30.0, 100.0, 300.0];
+/// Default Gauss-Markov correlation times, s (half-decade spaced, 0.1 s .. 10 000 s): the
+/// flicker floor then holds from about 0.2 s to a few thousand seconds, longer than the
+/// records an Allan analysis here looks at.
+pub const DEFAULT_GM_TAU_S: [f64; 9] = [0.1, 0.316, 1.0, 3.16, 10.0, 31.6, 100.0, 316.0, 1000.0];
 
 /// An equicorrelation matrix: 1 on the diagonal, `rho` elsewhere.
 pub fn equicorrelation(n: usize, rho: f64) -> DMatrix<f64> {
