@@ -337,6 +337,81 @@ fn svg_bars(title: &str, labels: &[String], values: &[f64], ylabel: &str) -> Str
     s
 }
 
+/// Error traces on linear axes (errors are signed).
+fn svg_traces(title: &str, traces: &[(String, Vec<f64>, Vec<f64>)], keep: &[&str]) -> String {
+    let (w, h, l, r, t, b) = (760.0, 420.0, 80.0, 150.0, 40.0, 50.0);
+    let chosen: Vec<&(String, Vec<f64>, Vec<f64>)> = traces
+        .iter()
+        .filter(|x| keep.contains(&x.0.as_str()))
+        .collect();
+    let all: Vec<f64> = chosen
+        .iter()
+        .flat_map(|x| x.2.iter().copied())
+        .filter(|v| v.is_finite())
+        .collect();
+    if all.is_empty() || chosen[0].1.is_empty() {
+        return String::new();
+    }
+    let lim = all.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+    let (x0, x1) = (chosen[0].1[0], *chosen[0].1.last().expect("non-empty"));
+    let px = |x: f64| l + (x - x0) / (x1 - x0).max(1e-12) * (w - l - r);
+    let py = |y: f64| t + (lim - y) / (2.0 * lim) * (h - t - b);
+    let mut s = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
+        (w - r + l) / 2.0
+    );
+    for k in -2..=2 {
+        let y = lim * f64::from(k) / 2.0;
+        let _ = writeln!(
+            s,
+            "<line x1=\"{l}\" y1=\"{:.1}\" x2=\"{}\" y2=\"{:.1}\" stroke=\"#ddd\"/><text x=\"{}\" y=\"{:.1}\" text-anchor=\"end\">{}</text>",
+            py(y),
+            w - r,
+            py(y),
+            l - 6.0,
+            py(y) + 4.0,
+            num(y, 2)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">time, s ({x0:.1} .. {x1:.1})</text>",
+        (w - r + l) / 2.0,
+        h - 12.0
+    );
+    let _ = writeln!(
+        s,
+        "<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">error, deg/h</text>",
+        h / 2.0,
+        h / 2.0
+    );
+    let colors = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e"];
+    for (k, (name, ts, es)) in chosen.iter().enumerate() {
+        let c = colors[k % colors.len()];
+        let step = (ts.len() / 800).max(1);
+        let pts: Vec<String> = ts
+            .iter()
+            .zip(es)
+            .step_by(step)
+            .filter(|(_, e)| e.is_finite())
+            .map(|(x, e)| format!("{:.1},{:.1}", px(*x), py(*e)))
+            .collect();
+        let _ = writeln!(
+            s,
+            "<polyline fill=\"none\" stroke=\"{c}\" stroke-width=\"1\" points=\"{}\"/>",
+            pts.join(" ")
+        );
+        let _ = writeln!(
+            s,
+            "<text x=\"{}\" y=\"{}\" fill=\"{c}\">{name}</text>",
+            w - r + 10.0,
+            t + 16.0 * k as f64 + 10.0
+        );
+    }
+    s.push_str("</svg>\n");
+    s
+}
+
 fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut csv = String::from(
@@ -367,6 +442,14 @@ fn write_files(dir: &Path, results: &[ScenarioResult], sweep: &[RhoPoint]) -> an
         }
         let labels: Vec<String> = r.rows.iter().map(|x| x.estimator.clone()).collect();
         let values: Vec<f64> = r.rows.iter().map(|x| x.metrics.rms_error_dph).collect();
+        let tr = svg_traces(
+            &format!("error traces, {} (first trial)", r.scenario.name),
+            &r.traces,
+            &["mean", "optimal", "paper-dynamic", "wavelet"],
+        );
+        if !tr.is_empty() {
+            std::fs::write(dir.join(format!("errors-{}.svg", r.scenario.name)), tr)?;
+        }
         std::fs::write(
             dir.join(format!("rms-{}.svg", r.scenario.name)),
             svg_bars(

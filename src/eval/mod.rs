@@ -524,6 +524,10 @@ pub struct ScenarioResult {
     pub rows: Vec<Row>,
     /// Bounds.
     pub bounds: Bounds,
+    /// Error traces of the first trial, deg/h, from the end of the warm-up (at most 2 s):
+    /// (estimator, time s, error).
+    #[serde(skip)]
+    pub traces: Vec<(String, Vec<f64>, Vec<f64>)>,
 }
 
 /// Runs every estimator on `sc` over `trials` seeds.
@@ -537,6 +541,7 @@ pub fn evaluate(
     let base = &scenario_tuning(sc, base);
     let records: Vec<Record> = (1..=trials).map(|s| simulate(sc, s, true, None)).collect();
     let mut rows = Vec::new();
+    let mut traces = Vec::new();
     let mut optimal_sigma_dph = f64::NAN;
     for name in ESTIMATORS {
         progress(&format!("{}: {name}", sc.name));
@@ -551,8 +556,21 @@ pub fn evaluate(
         let mut all = Vec::new();
         for rec in &records {
             let out = run(name, &noise, &tuning, rec)?;
-            if name == "optimal" && all.is_empty() {
-                optimal_sigma_dph = out.sigma_dps.last().copied().unwrap_or(f64::NAN) * 3600.0;
+            if all.is_empty() {
+                if name == "optimal" {
+                    optimal_sigma_dph = out.sigma_dps.last().copied().unwrap_or(f64::NAN) * 3600.0;
+                }
+                let start = (sc.warmup_s / rec.dt_s) as usize;
+                let end = (start + (2.0 / rec.dt_s) as usize).min(rec.truth_dps.len());
+                let (t, e): (Vec<f64>, Vec<f64>) = (start..end)
+                    .map(|k| {
+                        (
+                            k as f64 * rec.dt_s,
+                            (out.rate_dps[k] - rec.truth_dps[k]) * 3600.0,
+                        )
+                    })
+                    .unzip();
+                traces.push((name.to_string(), t, e));
             }
             all.push(error_metrics(&out, rec, sc.warmup_s, sc.is_static));
         }
@@ -575,6 +593,7 @@ pub fn evaluate(
             blue_sigma_dph: noise.blue_variance_dps2().sqrt() * 3600.0,
             optimal_sigma_dph,
         },
+        traces,
     })
 }
 
