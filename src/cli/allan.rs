@@ -273,8 +273,22 @@ fn kalibr(a: &Analysis, input: &std::path::Path) -> String {
 
 /// Runs the analysis.
 pub fn main(a: AllanArgs) -> anyhow::Result<()> {
-    let rec = crate::noise::csv::read(&a.input).map_err(anyhow::Error::msg)?;
+    let text = std::fs::read_to_string(&a.input)
+        .with_context(|| format!("cannot read {}", a.input.display()))?;
+    // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
+    // terminal).
+    let bar = indicatif::ProgressBar::new(text.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {bytes}/{total_bytes} {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message("reading");
+    let rec = crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
+        .map_err(anyhow::Error::msg);
+    bar.set_message("analysing");
+    let rec = rec?;
     let an = analyse(&rec);
+    bar.finish_and_clear();
     if let Some(p) = &a.model {
         std::fs::write(p, an.model().to_toml())
             .with_context(|| format!("cannot write {}", p.display()))?;

@@ -5,7 +5,6 @@ use crate::eval::{self, RhoPoint, ScenarioResult};
 use anyhow::Context;
 use clap::Args;
 use std::fmt::Write as _;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 /// `eval` arguments.
@@ -519,11 +518,17 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         paper_rho: a.paper_rho,
         ..Tuning::default()
     };
-    let tty = std::io::stderr().is_terminal();
+    // One step per estimator and scenario, plus the sweep; indicatif hides the bar when
+    // stderr is not a terminal.
+    let steps = chosen.len() * eval::ESTIMATORS.len() + 1;
+    let bar = indicatif::ProgressBar::new(steps as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} {msg} {elapsed}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
     let mut progress = |what: &str| {
-        if tty {
-            eprint!("\r\x1b[2Keval: {what}");
-        }
+        bar.inc(1);
+        bar.set_message(what.to_string());
     };
     // Pure computation on the (single-threaded) runtime's only thread: nothing else runs.
     let (results, sweep) = (|| -> anyhow::Result<_> {
@@ -542,9 +547,7 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         };
         Ok((results, sweep))
     })()?;
-    if tty {
-        eprint!("\r\x1b[2K");
-    }
+    bar.finish_and_clear();
     if let Some(dir) = &a.out {
         write_files(dir, &results, &sweep)?;
     }

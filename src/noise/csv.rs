@@ -25,7 +25,17 @@ pub fn read(path: &Path) -> Result<RateRecord, String> {
 
 /// Parses rate-CSV text (`path` only names the place in errors).
 pub fn parse(path: &Path, text: &str) -> Result<RateRecord, String> {
+    parse_with_progress(path, text, &mut |_| {})
+}
+
+/// As [`parse`], calling `progress(bytes_done)` every 65 536 rows.
+pub fn parse_with_progress(
+    path: &Path,
+    text: &str,
+    progress: &mut dyn FnMut(u64),
+) -> Result<RateRecord, String> {
     let p = path.display();
+    let mut done: u64 = 0;
     let mut lines = text.lines().enumerate();
     let (_, header) = lines
         .next()
@@ -45,6 +55,10 @@ pub fn parse(path: &Path, text: &str) -> Result<RateRecord, String> {
     let mut channels = vec![Vec::new(); names.len()];
     for (i, line) in lines {
         let ln = i + 1;
+        done += line.len() as u64 + 1;
+        if i % 65_536 == 0 {
+            progress(done);
+        }
         if line.trim().is_empty() {
             continue;
         }
