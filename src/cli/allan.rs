@@ -54,10 +54,7 @@ fn plot(a: &Analysis, title: &str) -> String {
     let (x0, x1, y0, y1) = (x0.floor(), x1.ceil(), y0.floor(), y1.ceil());
     let px = |x: f64| l + (lx(x) - x0) / (x1 - x0).max(1e-9) * (w - l - r);
     let py = |y: f64| h - b - (lx(y.max(1e-300)) - y0) / (y1 - y0).max(1e-9) * (h - b - t);
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
-        (w - r + l) / 2.0
-    );
+    let mut s = super::svg::open(w, h, (w - r + l) / 2.0, title);
     for e in x0 as i32..=x1 as i32 {
         let x = px(10f64.powi(e));
         let _ = writeln!(
@@ -77,24 +74,14 @@ fn plot(a: &Analysis, title: &str) -> String {
             y + 4.0
         );
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">tau, s</text>",
-        (w - r + l) / 2.0,
-        h - 10.0
-    );
+    super::svg::xlabel(&mut s, (w - r + l) / 2.0, h - 10.0, "tau, s");
     let _ = writeln!(
         s,
         "<clipPath id=\"area\"><rect x=\"{l}\" y=\"{t}\" width=\"{}\" height=\"{}\"/></clipPath><g clip-path=\"url(#area)\">",
         w - r - l,
         h - b - t
     );
-    let _ = writeln!(
-        s,
-        "<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">Allan deviation, deg/h</text>",
-        h / 2.0,
-        h / 2.0
-    );
+    super::svg::ylabel(&mut s, h, "Allan deviation, deg/h");
     let colors = [
         "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b",
     ];
@@ -178,7 +165,7 @@ fn plot(a: &Analysis, title: &str) -> String {
         w - r + 10.0,
         h - b
     );
-    s.push_str("</svg>\n");
+    super::svg::close(&mut s);
     s
 }
 

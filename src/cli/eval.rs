@@ -212,10 +212,7 @@ fn svg_line(
     let px = |x: f64| l + (x - xmin) / (xmax - xmin) * (w - l - 20.0);
     let py = |y: f64| h - b - (y.log10() - ymin) / (ymax - ymin).max(1e-9) * (h - b - 30.0);
     let colors = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd"];
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
-        w / 2.0
-    );
+    let mut s = super::svg::open(w, h, w / 2.0, title);
     let _ = writeln!(
         s,
         "<line x1=\"{l}\" y1=\"{}\" x2=\"{}\" y2=\"{}\" stroke=\"black\"/>",
@@ -244,25 +241,10 @@ fn svg_line(
     }
     for i in 0..=4 {
         let x = xmin + (xmax - xmin) * i as f64 / 4.0;
-        let _ = writeln!(
-            s,
-            "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{x:.2}</text>",
-            px(x),
-            h - b + 18.0
-        );
+        super::svg::xlabel(&mut s, px(x), h - b + 18.0, &format!("{x:.2}"));
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">{xlabel}</text>",
-        w / 2.0,
-        h - 8.0
-    );
-    let _ = writeln!(
-        s,
-        "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>",
-        h / 2.0,
-        h / 2.0
-    );
+    super::svg::xlabel(&mut s, w / 2.0, h - 8.0, xlabel);
+    super::svg::ylabel(&mut s, h, ylabel);
     for (k, (name, v)) in series.iter().enumerate() {
         let pts: Vec<String> = xs
             .iter()
@@ -283,7 +265,7 @@ fn svg_line(
             45.0 + 16.0 * k as f64
         );
     }
-    s.push_str("</svg>\n");
+    super::svg::close(&mut s);
     s
 }
 
@@ -297,10 +279,7 @@ fn svg_bars(title: &str, labels: &[String], values: &[f64], ylabel: &str) -> Str
         .fold(0.0, f64::max)
         .max(1e-12);
     let bw = (w - l - 20.0) / labels.len() as f64;
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"20\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
-        w / 2.0
-    );
+    let mut s = super::svg::open(w, h, w / 2.0, title);
     for (i, (lab, v)) in labels.iter().zip(values).enumerate() {
         let v = if v.is_finite() { *v } else { 0.0 };
         let bh = v / vmax * (h - b - 40.0);
@@ -326,13 +305,8 @@ fn svg_bars(title: &str, labels: &[String], values: &[f64], ylabel: &str) -> Str
             h - b + 14.0
         );
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"14\" y=\"{}\" transform=\"rotate(-90 14 {})\" text-anchor=\"middle\">{ylabel}</text>",
-        h / 2.0,
-        h / 2.0
-    );
-    s.push_str("</svg>\n");
+    super::svg::ylabel(&mut s, h, ylabel);
+    super::svg::close(&mut s);
     s
 }
 
@@ -355,10 +329,7 @@ fn svg_traces(title: &str, traces: &[(String, Vec<f64>, Vec<f64>)], keep: &[&str
     let (x0, x1) = (chosen[0].1[0], *chosen[0].1.last().expect("non-empty"));
     let px = |x: f64| l + (x - x0) / (x1 - x0).max(1e-12) * (w - l - r);
     let py = |y: f64| t + (lim - y) / (2.0 * lim) * (h - t - b);
-    let mut s = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" font-family=\"sans-serif\" font-size=\"12\">\n<rect width=\"100%\" height=\"100%\" fill=\"white\"/>\n<text x=\"{}\" y=\"22\" text-anchor=\"middle\" font-size=\"14\">{title}</text>\n",
-        (w - r + l) / 2.0
-    );
+    let mut s = super::svg::open(w, h, (w - r + l) / 2.0, title);
     for k in -2..=2 {
         let y = lim * f64::from(k) / 2.0;
         let _ = writeln!(
@@ -372,18 +343,13 @@ fn svg_traces(title: &str, traces: &[(String, Vec<f64>, Vec<f64>)], keep: &[&str
             num(y, 2)
         );
     }
-    let _ = writeln!(
-        s,
-        "<text x=\"{}\" y=\"{}\" text-anchor=\"middle\">time, s ({x0:.1} .. {x1:.1})</text>",
+    super::svg::xlabel(
+        &mut s,
         (w - r + l) / 2.0,
-        h - 12.0
+        h - 12.0,
+        &format!("time, s ({x0:.1} .. {x1:.1})"),
     );
-    let _ = writeln!(
-        s,
-        "<text x=\"16\" y=\"{}\" transform=\"rotate(-90 16 {})\" text-anchor=\"middle\">error, deg/h</text>",
-        h / 2.0,
-        h / 2.0
-    );
+    super::svg::ylabel(&mut s, h, "error, deg/h");
     let colors = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e"];
     for (k, (name, ts, es)) in chosen.iter().enumerate() {
         let c = colors[k % colors.len()];
@@ -407,7 +373,7 @@ fn svg_traces(title: &str, traces: &[(String, Vec<f64>, Vec<f64>)], keep: &[&str
             t + 16.0 * k as f64 + 10.0
         );
     }
-    s.push_str("</svg>\n");
+    super::svg::close(&mut s);
     s
 }
 

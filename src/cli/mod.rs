@@ -7,6 +7,7 @@ pub mod eval;
 pub mod ports;
 pub mod run;
 pub mod sim;
+pub mod svg;
 
 use clap::{Parser, Subcommand};
 use tokio::sync::watch;
