@@ -35,6 +35,8 @@ pub struct Meas {
     l: DMatrix<f64>,
     /// L^-1 H.
     hw: DMatrix<f64>,
+    /// L^-1 H row-major (one contiguous row per whitened measurement).
+    hw_rows: Vec<f64>,
     /// R is diagonal (whitening is a division).
     diagonal: bool,
 }
@@ -52,11 +54,16 @@ impl Meas {
             .ok_or("measurement noise covariance is singular")?;
         let m = r.nrows();
         let diagonal = (0..m).all(|i| (0..m).all(|j| i == j || r[(i, j)] == 0.0));
+        let hw_rows = (0..hw.nrows())
+            .flat_map(|i| (0..hw.ncols()).map(move |j| (i, j)))
+            .map(|(i, j)| hw[(i, j)])
+            .collect();
         Ok(Meas {
             h,
             r,
             l,
             hw,
+            hw_rows,
             diagonal,
         })
     }
@@ -81,6 +88,8 @@ pub struct Kf {
     /// textbook form the paper uses; the same for the optimal gain, fewer operations).
     pub joseph: bool,
     f_identity: bool,
+    /// Nonzero entries of F: (row, column, value).
+    f_nz: Vec<(usize, usize, f64)>,
     ft: DMatrix<f64>,
     tmp: DMatrix<f64>,
     tmpx: DVector<f64>,
@@ -96,7 +105,13 @@ impl Kf {
         let n = x0.len();
         let mdim = m.h.nrows();
         let f_identity = m.f == DMatrix::identity(n, n);
+        let f_nz = (0..n)
+            .flat_map(|i| (0..n).map(move |l| (i, l)))
+            .filter(|&(i, l)| m.f[(i, l)] != 0.0)
+            .map(|(i, l)| (i, l, m.f[(i, l)]))
+            .collect();
         Ok(Kf {
+            f_nz,
             ft: m.f.transpose(),
             f: m.f,
             q: m.q,
@@ -117,15 +132,32 @@ impl Kf {
 
     /// Time update.
     pub fn predict(&mut self) {
+        let n = self.x.len();
         if !self.f_identity {
             self.tmpx.gemv(1.0, &self.f, &self.x, 0.0);
             std::mem::swap(&mut self.x, &mut self.tmpx);
-            self.tmp.gemm(1.0, &self.f, &self.p, 0.0);
-            self.p.gemm(1.0, &self.tmp, &self.ft, 0.0);
+            // tmp = F P, then P = tmp F', over the nonzero entries of F only (the motion
+            // models are mostly identity), on column-major storage.
+            let (p, tmp) = (self.p.as_mut_slice(), self.tmp.as_mut_slice());
+            tmp.iter_mut().for_each(|v| *v = 0.0);
+            for &(i, l, v) in &self.f_nz {
+                for j in 0..n {
+                    tmp[j * n + i] += v * p[j * n + l];
+                }
+            }
+            p.iter_mut().for_each(|v| *v = 0.0);
+            for &(j, l, v) in &self.f_nz {
+                let (src, dst) = (l * n, j * n);
+                for i in 0..n {
+                    p[dst + i] += tmp[src + i] * v;
+                }
+            }
             symmetrize(&mut self.p);
         }
         // P + Q stays symmetric when both are.
-        self.p += &self.q;
+        for (a, b) in self.p.as_mut_slice().iter_mut().zip(self.q.as_slice()) {
+            *a += b;
+        }
     }
 
     /// Measurement update with the main model; returns the NIS.
@@ -159,29 +191,46 @@ impl Kf {
             }
             self.yw[i] = v / meas.l[(i, i)];
         }
+        // Plain loops over the column-major storage: at the sizes here (n of 4 to 35) the
+        // generic BLAS-like calls cost more than the arithmetic.
+        let n = self.x.len();
+        let p = self.p.as_mut_slice();
+        let x = self.x.as_mut_slice();
+        let ph = self.ph.as_mut_slice();
+        let k = self.k.as_mut_slice();
+        let mh = self.mh.as_mut_slice();
         let mut nis = 0.0;
         for row in 0..m {
-            let h = meas.hw.row(row);
-            // ph = P h'
-            self.ph.gemv(1.0, &self.p, &h.transpose(), 0.0);
-            let s = h.dot(&self.ph.transpose()) + 1.0;
+            let h = &meas.hw_rows[row * n..(row + 1) * n];
+            // ph = P h' (P symmetric: sum of its columns weighted by h).
+            mat_vec(p, h, ph, n);
+            let s = dot(h, ph) + 1.0;
             if !(s > 0.0 && s.is_finite()) {
                 return Err("innovation variance is not positive (covariance indefinite)".into());
             }
-            let innov = self.yw[row] - h.dot(&self.x.transpose());
+            let innov = self.yw[row] - dot(h, x);
             nis += innov * innov / s;
-            self.k.copy_from(&self.ph);
-            self.k /= s;
-            self.x.axpy(innov, &self.k, 1.0);
+            for i in 0..n {
+                k[i] = ph[i] / s;
+                x[i] += innov * k[i];
+            }
+            // P -= k ph'
+            for (j, col) in p.chunks_exact_mut(n).enumerate() {
+                let a = ph[j];
+                for i in 0..n {
+                    col[i] -= k[i] * a;
+                }
+            }
             if self.joseph {
-                // Joseph form with A = I - k h: M = A P = P - k ph'; P = M A' + k k'
-                //   = M - (M h') k' + k k'.
-                self.p.ger(-1.0, &self.k, &self.ph, 1.0);
-                self.mh.gemv(1.0, &self.p, &h.transpose(), 0.0);
-                self.p.ger(-1.0, &self.mh, &self.k, 1.0);
-                self.p.ger(1.0, &self.k, &self.k, 1.0);
-            } else {
-                self.p.ger(-1.0, &self.k, &self.ph, 1.0);
+                // Joseph form with A = I - k h: after M = A P = P - k ph' (above),
+                // P = M A' + k k' = M - (M h') k' + k k'.
+                mat_vec(p, h, mh, n);
+                for (j, col) in p.chunks_exact_mut(n).enumerate() {
+                    let kj = k[j];
+                    for i in 0..n {
+                        col[i] += (k[i] - mh[i]) * kj;
+                    }
+                }
             }
         }
         symmetrize(&mut self.p);
@@ -215,9 +264,29 @@ impl Meas {
             r: DMatrix::zeros(0, 0),
             l: DMatrix::zeros(0, 0),
             hw: DMatrix::zeros(0, 0),
+            hw_rows: Vec::new(),
             diagonal: true,
         }
     }
+}
+
+/// `out = P v` for column-major `p` (n x n), skipping zero entries of `v`.
+#[inline]
+fn mat_vec(p: &[f64], v: &[f64], out: &mut [f64], n: usize) {
+    out.iter_mut().for_each(|o| *o = 0.0);
+    for (j, col) in p.chunks_exact(n).enumerate() {
+        let vj = v[j];
+        if vj != 0.0 {
+            for i in 0..n {
+                out[i] += col[i] * vj;
+            }
+        }
+    }
+}
+
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// Makes `p` exactly symmetric (round-off makes it drift apart, and an asymmetric
