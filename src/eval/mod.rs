@@ -327,30 +327,37 @@ pub fn error_metrics(out: &Output, rec: &Record, warmup_s: f64, is_static: bool)
     }
 }
 
-/// Response of an estimator to a true-rate profile: the output with the profile minus the
+/// Response of an estimator to true-rate profiles: the output with the profile minus the
 /// output without it, same noise (exactly the noiseless response for linear estimators;
-/// the response in the presence of noise for the wavelet).
-fn response(
-    name: &str,
-    noise: &ArrayNoise,
-    tuning: &Tuning,
-    sc: &Scenario,
-    profile: &Profile,
-    seconds: f64,
-) -> Result<(Vec<f64>, Vec<f64>), String> {
-    let mut s = sc.clone();
-    s.seconds = seconds;
-    let with = simulate(&s, 77, true, Some(profile));
-    let without = simulate(&s, 77, false, None);
-    let a = run(name, noise, tuning, &with)?;
-    let b = run(name, noise, tuning, &without)?;
-    let resp = a
-        .rate_dps
-        .iter()
-        .zip(&b.rate_dps)
-        .map(|(x, y)| x - y)
-        .collect();
-    Ok((resp, with.truth_dps))
+/// the response in the presence of noise for the wavelet). The noise-only output depends
+/// only on the length of the run, so it is computed once per length.
+struct Responder<'a> {
+    name: &'a str,
+    noise: &'a ArrayNoise,
+    tuning: &'a Tuning,
+    sc: &'a Scenario,
+    noise_only: std::collections::HashMap<u64, Vec<f64>>,
+}
+
+impl Responder<'_> {
+    fn response(&mut self, profile: &Profile, seconds: f64) -> Result<Vec<f64>, String> {
+        let mut s = self.sc.clone();
+        s.seconds = seconds;
+        let b = match self.noise_only.entry(seconds.to_bits()) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => {
+                let without = simulate(&s, 77, false, None);
+                e.insert(run(self.name, self.noise, self.tuning, &without)?.rate_dps)
+            }
+        };
+        let with = simulate(&s, 77, true, Some(profile));
+        let a = run(self.name, self.noise, self.tuning, &with)?;
+        Ok(a.rate_dps
+            .iter()
+            .zip(b.iter())
+            .map(|(x, y)| x - y)
+            .collect())
+    }
 }
 
 /// (dc gain, step lag s, bandwidth Hz) of an estimator.
@@ -364,17 +371,20 @@ pub fn response_metrics(
     sc: &Scenario,
 ) -> Result<ResponseMetrics, String> {
     let dt = 1.0 / sc.rate_hz;
-    // dc gain: constant 1 deg/s, mean of the last 10 %.
-    let (r, _) = response(name, noise, tuning, sc, &Profile::Static(1.0), sc.seconds)?;
-    let tail = &r[r.len() * 9 / 10..];
-    let dc_gain = Some(tail.iter().sum::<f64>() / tail.len() as f64);
-    // Step at half the run.
-    let half = sc.seconds / 2.0;
-    let (r, _) = response(
+    let mut resp = Responder {
         name,
         noise,
         tuning,
         sc,
+        noise_only: std::collections::HashMap::new(),
+    };
+    // dc gain: constant 1 deg/s, mean of the last 10 %.
+    let r = resp.response(&Profile::Static(1.0), sc.seconds)?;
+    let tail = &r[r.len() * 9 / 10..];
+    let dc_gain = Some(tail.iter().sum::<f64>() / tail.len() as f64);
+    // Step at half the run.
+    let half = sc.seconds / 2.0;
+    let r = resp.response(
         &Profile::Steps {
             period_s: half,
             rates_dps: vec![0.0, 1.0],
@@ -395,18 +405,14 @@ pub fn response_metrics(
     let mut bandwidth = None;
     for &f in &freqs {
         let secs = (6.0 / f).clamp(1.0, sc.seconds.max(10.0));
-        let (r, truth) = response(
-            name,
-            noise,
-            tuning,
-            sc,
+        let r = resp.response(
             &Profile::Sine {
                 amp_dps: 1.0,
                 freq_hz: f,
             },
             secs,
         )?;
-        let g = sine_gain(&r, &truth, f, dt);
+        let g = sine_gain(&r, f, dt);
         if g < std::f64::consts::FRAC_1_SQRT_2 {
             bandwidth = prev.map(|(f0, g0)| {
                 let target = std::f64::consts::FRAC_1_SQRT_2;
@@ -424,7 +430,7 @@ pub fn response_metrics(
 }
 
 /// Amplitude ratio of `out` to a unit sine at `f`, least squares over the second half.
-fn sine_gain(out: &[f64], _truth: &[f64], f: f64, dt: f64) -> f64 {
+fn sine_gain(out: &[f64], f: f64, dt: f64) -> f64 {
     let start = out.len() / 2;
     let (mut ss, mut cc, mut sc, mut ys, mut yc) = (0.0, 0.0, 0.0, 0.0, 0.0);
     for (k, &y) in out.iter().enumerate().skip(start) {
