@@ -23,8 +23,8 @@ fn bench(c: &mut Criterion) {
                 let mut acc = 0.0;
                 for chunk in bytes.chunks(4096) {
                     d.push(chunk);
-                    while let Some(ev) = d.poll() {
-                        if let Event::Frame(Frame {
+                    while let Some(ev) = d.poll_ref() {
+                        if let EventRef::Frame(Frame {
                             message: Message::Sample(s),
                             ..
                         }) = ev

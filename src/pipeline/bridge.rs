@@ -4,7 +4,8 @@
 use crate::board::{Board, BoardFile, BoardFileError};
 use crate::calibrate::{Calibration, HostClock, TickUnwrapper};
 use crate::protocol::{
-    AckStatus, Command, Counts, DecodeError, Decoder, Encoder, Event, LinkCounters, Message, Sample,
+    AckStatus, Command, Counts, DecodeError, Decoder, Encoder, Event, EventRef, Frame,
+    LinkCounters, Message, Sample,
 };
 
 /// A calibrated, timestamped sample: what every sink receives.
@@ -79,6 +80,8 @@ pub const MAX_EARLY_SAMPLES: usize = 100_000;
 /// The sans-IO bridge.
 pub struct Bridge {
     dec: Decoder,
+    /// The calibrated-rate buffer lent to each output sample, deg/s.
+    rates_buf: Vec<f64>,
     enc: Encoder,
     out: Vec<u8>,
     phase: Phase,
@@ -103,6 +106,7 @@ impl Bridge {
     pub fn new(board_file: Option<BoardFile>, set_rate_hz: Option<u32>) -> Bridge {
         Bridge {
             dec: Decoder::new(),
+            rates_buf: Vec::new(),
             enc: Encoder::new(),
             out: Vec::new(),
             phase: Phase::Info,
@@ -259,8 +263,20 @@ impl Bridge {
         notify: &mut dyn FnMut(Notice),
     ) -> Result<(), BoardFileError> {
         self.dec.push(bytes);
-        while let Some(ev) = self.dec.poll() {
-            let f = match ev {
+        while let Some(ev) = self.dec.poll_ref() {
+            // Hot path: a sample once the calibration is known, copied out of the
+            // decoder's slot (no allocation).
+            if let EventRef::Frame(Frame {
+                seq,
+                message: Message::Sample(s),
+            }) = ev
+                && self.cal.is_some()
+            {
+                let (seq, s) = (*seq, *s);
+                self.deliver(seq, &s, rx_ns, emit);
+                continue;
+            }
+            let f = match ev.to_event() {
                 Event::Frame(f) => f,
                 Event::Error(e) => {
                     notify(Notice::Decode(e));
@@ -335,10 +351,12 @@ impl Bridge {
         }
         let board_time_ns = self.ticks.board_time_ns(s.tick);
         self.clock.observe(board_time_ns, rx_ns);
-        let mut rates_dps = vec![0.0; cal.len()];
+        // The rate buffer is lent to the output and taken back: no allocation per sample.
+        let mut rates_dps = std::mem::take(&mut self.rates_buf);
+        rates_dps.resize(cal.len(), 0.0);
         cal.rates_dps(s.counts.as_slice(), &mut rates_dps);
         self.samples += 1;
-        emit(Output::Sample(&CalibratedSample {
+        let out = CalibratedSample {
             seq,
             board_time_ns,
             host_time_ns: self.clock.host_ns(board_time_ns).unwrap_or(rx_ns),
@@ -347,6 +365,8 @@ impl Bridge {
             counts: s.counts,
             temperature_c: s.temperature_centi_c.map(|t| f64::from(t) / 100.0),
             estimate: None,
-        }));
+        };
+        emit(Output::Sample(&out));
+        self.rates_buf = out.rates_dps;
     }
 }

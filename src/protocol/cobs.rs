@@ -38,8 +38,44 @@ pub enum CobsError {
 }
 
 /// Decodes one COBS frame (without its delimiter) into `out`; returns the decoded length.
+///
+/// Without a 0xFF code (every frame shorter than 254 bytes), the decoded frame is the input
+/// shifted by one with each later code byte replaced by a zero: one copy, then a walk over the
+/// code bytes. A 0xFF code falls back to the block-by-block loop.
 #[inline]
 pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
+    let Some(n) = input.len().checked_sub(1) else {
+        return Ok(0);
+    };
+    if n > out.len() {
+        // Decoding never grows a frame, but it may shrink it: only the slow path knows.
+        return decode_blocks(input, out);
+    }
+    let mut i = 0;
+    while i < input.len() {
+        let code = input[i] as usize;
+        if code == 0 {
+            return Err(CobsError::ZeroCode);
+        }
+        if code == 0xFF {
+            return decode_blocks(input, out);
+        }
+        i += code;
+    }
+    if i > input.len() {
+        return Err(CobsError::Truncated);
+    }
+    out[..n].copy_from_slice(&input[1..]);
+    let mut i = input[0] as usize;
+    while i < input.len() {
+        out[i - 1] = 0;
+        i += input[i] as usize;
+    }
+    Ok(n)
+}
+
+/// The general decoder, block by block.
+fn decode_blocks(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
     let mut i = 0;
     let mut o = 0;
     while i < input.len() {
@@ -55,10 +91,7 @@ pub fn decode(input: &[u8], out: &mut [u8]) -> Result<usize, CobsError> {
         if o + n > out.len() {
             return Err(CobsError::TooLong);
         }
-        // A byte loop: blocks are short (a few bytes), where a memcpy call costs more.
-        for (d, s) in out[o..o + n].iter_mut().zip(&input[i..i + n]) {
-            *d = *s;
-        }
+        out[o..o + n].copy_from_slice(&input[i..i + n]);
         o += n;
         i += n;
         if code != 0xFF && i < input.len() {
@@ -109,6 +142,22 @@ mod tests {
         roundtrip(&[1; 600]);
         let mixed: Vec<u8> = (0..1000u32).map(|i| (i % 7) as u8).collect();
         roundtrip(&mixed);
+    }
+
+    proptest::proptest! {
+        /// The one-copy fast path and the block loop agree on any run between delimiters, valid or
+        /// not.
+        #[test]
+        fn fast_path_equals_block_loop(input in proptest::collection::vec(1u8..=255, 0..700)) {
+            let mut a = [0u8; 1024];
+            let mut b = [0u8; 1024];
+            let ra = decode(&input, &mut a);
+            let rb = decode_blocks(&input, &mut b);
+            proptest::prop_assert_eq!(ra, rb);
+            if let Ok(n) = ra {
+                proptest::prop_assert_eq!(&a[..n], &b[..n]);
+            }
+        }
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! Sans-IO frame decoder: push bytes in any chunking, poll events out.
 
-use super::message::{Message, MsgType, PayloadError, read_payload};
+use super::message::{Message, MsgType, PayloadError, Sample, read_payload_into};
 use super::{CRC_LEN, HEADER_LEN, MAX_DECODED, MAX_ENCODED, VERSION, cobs, crc16};
 
 /// A frame that decoded cleanly.
@@ -116,6 +116,26 @@ pub enum Event {
     Error(DecodeError),
 }
 
+/// What [`Decoder::poll_ref`] hands back: the frame borrowed from the decoder's slot (valid
+/// until the next poll), so the hot path moves no message.
+#[derive(Debug, PartialEq)]
+pub enum EventRef<'a> {
+    /// A valid frame.
+    Frame(&'a Frame),
+    /// A discarded run of bytes; the decoder has already resynchronised on the next delimiter.
+    Error(DecodeError),
+}
+
+impl EventRef<'_> {
+    /// The owned event.
+    pub fn to_event(self) -> Event {
+        match self {
+            EventRef::Frame(f) => Event::Frame(f.clone()),
+            EventRef::Error(e) => Event::Error(e),
+        }
+    }
+}
+
 /// Everything the decoder counted. All counts since creation.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct LinkCounters {
@@ -163,6 +183,8 @@ pub struct Decoder {
     /// Inside an oversize run: drop bytes up to the next delimiter.
     skipping: bool,
     scratch: Box<[u8; MAX_DECODED]>,
+    /// The last decoded frame, parsed in place.
+    frame: Frame,
     counters: LinkCounters,
 }
 
@@ -181,6 +203,10 @@ impl Decoder {
             base: 0,
             skipping: false,
             scratch: Box::new([0; MAX_DECODED]),
+            frame: Frame {
+                seq: 0,
+                message: Message::Sample(Sample::EMPTY),
+            },
             counters: LinkCounters::default(),
         }
     }
@@ -208,6 +234,12 @@ impl Decoder {
 
     /// The next event, or `None` when more bytes are needed.
     pub fn poll(&mut self) -> Option<Event> {
+        self.poll_ref().map(EventRef::to_event)
+    }
+
+    /// The next event with the frame borrowed from the decoder, or `None` when more bytes are
+    /// needed. The same as [`poll`](Decoder::poll) without moving the message out.
+    pub fn poll_ref(&mut self) -> Option<EventRef<'_>> {
         loop {
             let hay = &self.buf[self.start..];
             let Some(end) = memchr::memchr(0, hay) else {
@@ -219,7 +251,7 @@ impl Decoder {
                     self.counters.resyncs += 1;
                     self.counters.bytes_discarded += len as u64;
                     self.start = self.buf.len();
-                    return Some(Event::Error(DecodeError {
+                    return Some(EventRef::Error(DecodeError {
                         offset,
                         len,
                         kind: DecodeErrorKind::Oversize,
@@ -243,15 +275,16 @@ impl Decoder {
                 continue; // idle delimiter
             }
             let encoded = &self.buf[frame_start..frame_start + end];
-            match decode_one(encoded, &mut self.scratch) {
-                Ok(frame) => {
-                    if let Some(ev) = self.account(frame) {
-                        return Some(ev);
+            match decode_into(encoded, &mut self.scratch, &mut self.frame) {
+                Ok(()) => {
+                    if self.track_seq(self.frame.seq) {
+                        self.counters.frames += 1;
+                        return Some(EventRef::Frame(&self.frame));
                     }
                 }
                 Err(kind) => {
                     self.count_error(&kind, end);
-                    return Some(Event::Error(DecodeError {
+                    return Some(EventRef::Error(DecodeError {
                         offset,
                         len: end,
                         kind,
@@ -306,20 +339,15 @@ impl Decoder {
         c.seq_last = Some(seq);
         true
     }
-
-    #[inline(always)]
-    fn account(&mut self, frame: Frame) -> Option<Event> {
-        if !self.track_seq(frame.seq) {
-            return None;
-        }
-        self.counters.frames += 1;
-        Some(Event::Frame(frame))
-    }
 }
 
-/// Decodes one COBS-encoded frame (delimiter removed).
+/// Decodes one COBS-encoded frame (delimiter removed) into `frame`.
 #[inline(always)]
-fn decode_one(encoded: &[u8], scratch: &mut [u8; MAX_DECODED]) -> Result<Frame, DecodeErrorKind> {
+fn decode_into(
+    encoded: &[u8],
+    scratch: &mut [u8; MAX_DECODED],
+    frame: &mut Frame,
+) -> Result<(), DecodeErrorKind> {
     let n = cobs::decode(encoded, &mut scratch[..]).map_err(|e| match e {
         cobs::CobsError::TooLong => DecodeErrorKind::Oversize,
         _ => DecodeErrorKind::Cobs,
@@ -341,11 +369,13 @@ fn decode_one(encoded: &[u8], scratch: &mut [u8; MAX_DECODED]) -> Result<Frame, 
     let Some(msg_type) = MsgType::from_byte(body[1]) else {
         return Err(DecodeErrorKind::UnknownType { got: body[1], seq });
     };
-    let message =
-        read_payload(msg_type, &body[HEADER_LEN..]).map_err(|error| DecodeErrorKind::Payload {
+    read_payload_into(msg_type, &body[HEADER_LEN..], &mut frame.message).map_err(|error| {
+        DecodeErrorKind::Payload {
             msg_type,
             seq,
             error,
-        })?;
-    Ok(Frame { seq, message })
+        }
+    })?;
+    frame.seq = seq;
+    Ok(())
 }

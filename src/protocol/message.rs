@@ -145,6 +145,18 @@ pub struct Sample {
     pub temperature_centi_c: Option<i16>,
 }
 
+impl Sample {
+    /// A sample with no channels, tick 0 and no temperature (a slot to parse into).
+    pub const EMPTY: Sample = Sample {
+        tick: 0,
+        counts: Counts {
+            n: 0,
+            values: [0; MAX_GYROS],
+        },
+        temperature_centi_c: None,
+    };
+}
+
 /// Estimate of one gyro in a result frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GyroEstimate {
@@ -438,6 +450,71 @@ pub fn write_payload(msg: &Message, out: &mut Vec<u8>) {
     }
 }
 
+/// Parses a sample payload into `out` in place (the decoder's hot path: no 140-byte move).
+/// On error `out` may hold a partial sample.
+pub fn read_sample_into(p: &[u8], out: &mut Sample) -> Result<(), PayloadError> {
+    if p.len() < SAMPLE_FIXED {
+        return Err(length(p.len(), format!(">= {SAMPLE_FIXED}")));
+    }
+    let n = p[4] as usize;
+    if n == 0 || n > MAX_GYROS {
+        return Err(field("n", format!("{n} not in 1..={MAX_GYROS}")));
+    }
+    let flags = p[5];
+    if flags & !(SAMPLE_FLAG_TEMPERATURE | SAMPLE_FLAG_SIGNED) != 0 {
+        return Err(field("flags", format!("reserved bits set: {flags:#04x}")));
+    }
+    let temp = flags & SAMPLE_FLAG_TEMPERATURE != 0;
+    let want = SAMPLE_FIXED + 3 * n + if temp { 2 } else { 0 };
+    if p.len() != want {
+        return Err(length(p.len(), format!("{want} for n = {n}")));
+    }
+    let signed = flags & SAMPLE_FLAG_SIGNED != 0;
+    let counts = &mut out.counts;
+    // Channels past n stay zero, so that equal samples compare equal.
+    let old_n = counts.n as usize;
+    if old_n > n {
+        counts.values[n..old_n].fill(0);
+    }
+    counts.n = n as u8;
+    let raw = &p[SAMPLE_FIXED..SAMPLE_FIXED + 3 * n];
+    // Two loops rather than a branch per value; the sign extension shifts the 24 bits to the
+    // top of an i32 and back.
+    if signed {
+        for (v, b) in counts.values.iter_mut().zip(raw.chunks_exact(3)) {
+            *v = (i32::from(b[0]) << 8 | i32::from(b[1]) << 16 | i32::from(b[2]) << 24) >> 8;
+        }
+    } else {
+        for (v, b) in counts.values.iter_mut().zip(raw.chunks_exact(3)) {
+            *v = i32::from(b[0]) | i32::from(b[1]) << 8 | i32::from(b[2]) << 16;
+        }
+    }
+    out.temperature_centi_c = if temp {
+        let at = SAMPLE_FIXED + 3 * n;
+        Some(i16::from_le_bytes([p[at], p[at + 1]]))
+    } else {
+        None
+    };
+    out.tick = le_u32(p, 0);
+    Ok(())
+}
+
+/// Parses a payload into `out`, reusing it in place when it already holds a sample and the
+/// payload is one. On error `out` may be left changed.
+pub fn read_payload_into(
+    msg_type: MsgType,
+    p: &[u8],
+    out: &mut Message,
+) -> Result<(), PayloadError> {
+    if msg_type == MsgType::Sample
+        && let Message::Sample(s) = out
+    {
+        return read_sample_into(p, s);
+    }
+    *out = read_payload(msg_type, p)?;
+    Ok(())
+}
+
 /// Decodes the payload `p` of a frame of type `t`.
 #[inline]
 pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
@@ -517,49 +594,9 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
             }))
         }
         MsgType::Sample => {
-            if p.len() < SAMPLE_FIXED {
-                return Err(length(p.len(), format!(">= {SAMPLE_FIXED}")));
-            }
-            let n = p[4] as usize;
-            if n == 0 || n > MAX_GYROS {
-                return Err(field("n", format!("{n} not in 1..={MAX_GYROS}")));
-            }
-            let flags = p[5];
-            if flags & !(SAMPLE_FLAG_TEMPERATURE | SAMPLE_FLAG_SIGNED) != 0 {
-                return Err(field("flags", format!("reserved bits set: {flags:#04x}")));
-            }
-            let temp = flags & SAMPLE_FLAG_TEMPERATURE != 0;
-            let want = SAMPLE_FIXED + 3 * n + if temp { 2 } else { 0 };
-            if p.len() != want {
-                return Err(length(p.len(), format!("{want} for n = {n}")));
-            }
-            let signed = flags & SAMPLE_FLAG_SIGNED != 0;
-            let mut values = [0i32; MAX_GYROS];
-            let raw = &p[SAMPLE_FIXED..SAMPLE_FIXED + 3 * n];
-            // Two loops rather than a branch per value; the sign extension shifts the 24 bits
-            // to the top of an i32 and back.
-            if signed {
-                for (v, b) in values.iter_mut().zip(raw.chunks_exact(3)) {
-                    *v =
-                        (i32::from(b[0]) << 8 | i32::from(b[1]) << 16 | i32::from(b[2]) << 24) >> 8;
-                }
-            } else {
-                for (v, b) in values.iter_mut().zip(raw.chunks_exact(3)) {
-                    *v = i32::from(b[0]) | i32::from(b[1]) << 8 | i32::from(b[2]) << 16;
-                }
-            }
-            let counts = Counts { n: n as u8, values };
-            let temperature_centi_c = if temp {
-                let at = SAMPLE_FIXED + 3 * n;
-                Some(i16::from_le_bytes([p[at], p[at + 1]]))
-            } else {
-                None
-            };
-            Ok(Message::Sample(Sample {
-                tick: le_u32(p, 0),
-                counts,
-                temperature_centi_c,
-            }))
+            let mut sample = Sample::EMPTY;
+            read_sample_into(p, &mut sample)?;
+            Ok(Message::Sample(sample))
         }
         MsgType::Result => {
             if p.len() < RESULT_FIXED {

@@ -11,12 +11,13 @@
 //!
 //! This module imports nothing else of the crate.
 
+mod checksum;
 pub mod cobs;
 mod decoder;
 mod encoder;
 mod message;
 
-pub use decoder::{DecodeError, DecodeErrorKind, Decoder, Event, Frame, LinkCounters};
+pub use decoder::{DecodeError, DecodeErrorKind, Decoder, Event, EventRef, Frame, LinkCounters};
 pub use encoder::{Encoder, encode_frame};
 pub use message::*;
 
@@ -36,22 +37,4 @@ pub const MAX_DECODED: usize = HEADER_LEN + MAX_PAYLOAD + CRC_LEN;
 /// 254 bytes, plus one).
 pub const MAX_ENCODED: usize = MAX_DECODED + MAX_DECODED / 254 + 1;
 
-/// The frame check: CRC-16/IBM-3740 (poly 0x1021, init 0xFFFF, no reflection, xorout 0x0000,
-/// check value 0x29B1 over the ASCII bytes "123456789").
-pub const CRC16: crc::Crc<u16, crc::Table<16>> =
-    crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_IBM_3740);
-
-/// CRC-16/IBM-3740 of `bytes`.
-pub fn crc16(bytes: &[u8]) -> u16 {
-    CRC16.checksum(bytes)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn crc_check_value_matches_catalogue() {
-        assert_eq!(crc16(b"123456789"), 0x29B1);
-    }
-}
+pub use checksum::crc16;
