@@ -73,3 +73,40 @@ fn eval_json_has_every_metric_and_the_bounds() {
     }
     assert!(metric("paper-static", "dc_gain") < 0.5);
 }
+
+/// Where the truth is the optimal filter's own model, its sigma tells the truth (mean NEES of
+/// the rate within 20 % of 1) and it beats the plain mean.
+#[test]
+fn optimal_is_consistent_where_the_truth_is_its_model() {
+    let out = Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
+        .args([
+            "eval",
+            "--scenario",
+            "matched",
+            "--seconds",
+            "20",
+            "--trials",
+            "2",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let rows = v["scenarios"][0]["rows"].as_array().unwrap();
+    let metric = |est: &str, key: &str| {
+        rows.iter().find(|r| r["estimator"] == est).unwrap()["metrics"][key]
+            .as_f64()
+            .unwrap()
+    };
+    for est in ["optimal", "rts"] {
+        let nees = metric(est, "mean_nees");
+        assert!((0.8..=1.2).contains(&nees), "{est}: mean NEES {nees}");
+    }
+    assert!(metric("optimal", "rms_error_dph") < 0.5 * metric("mean", "rms_error_dph"));
+    assert!(metric("rts", "rms_error_dph") < metric("optimal", "rms_error_dph"));
+}

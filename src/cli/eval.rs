@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// `eval` arguments.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Scenario: paper-static, sine, step, ramp, or all.
+    /// Scenario: paper-static, sine, step, ramp, matched, or all.
     #[arg(long, default_value = "all")]
     pub scenario: String,
     /// Sample rate of the simulated gyros, Hz.
@@ -169,7 +169,7 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             );
         }
     }
-    for sc in ["paper-static", "sine", "step", "ramp"] {
+    for sc in ["paper-static", "sine", "step", "ramp", "matched"] {
         if let (Some(o), Some(m)) = (row(sc, "optimal"), row(sc, "mean")) {
             let _ = writeln!(
                 s,
@@ -183,6 +183,21 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
                 }
             );
         }
+    }
+    if let Some(o) = row("matched", "optimal") {
+        let others: Vec<String> = ["paper-static", "sine", "step", "ramp"]
+            .iter()
+            .filter_map(|sc| row(sc, "optimal").map(|r| (sc, r)))
+            .map(|(sc, r)| format!("{sc} {}", opt(r.metrics.mean_nees, 2)))
+            .collect();
+        let _ = writeln!(
+            s,
+            "optimal's mean NEES (of the rate, dimension 1) where the truth is its own model \
+             (matched): {}; where the motion is not white jerk: {} (below 1: its sigma is \
+             then conservative, never optimistic).",
+            opt(o.metrics.mean_nees, 2),
+            others.join(", ")
+        );
     }
     s
 }
@@ -476,7 +491,7 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         .collect();
     anyhow::ensure!(
         !chosen.is_empty(),
-        "unknown scenario {:?} (paper-static, sine, step, ramp, all)",
+        "unknown scenario {:?} (paper-static, sine, step, ramp, matched, all)",
         a.scenario
     );
     anyhow::ensure!(a.trials >= 1, "--trials must be at least 1");

@@ -46,6 +46,7 @@ fn write_csv(a: &SimCsvArgs) -> anyhow::Result<()> {
         is_static: false,
         profile: cfg.profile.clone(),
         noise: cfg.noise.clone(),
+        jerk_psd_true: None,
     };
     let rec = crate::eval::simulate(&sc, cfg.seed, true, None);
     let f = std::fs::File::create(&a.output)

@@ -56,6 +56,9 @@ pub struct Scenario {
     /// True noise model.
     #[serde(skip)]
     pub noise: NoiseModel,
+    /// Jerk PSD of the true motion, (deg/s^3)^2/Hz, when it is the filters' own white-jerk
+    /// model: `optimal` and `rts` then use it instead of a tuned value.
+    pub jerk_psd_true: Option<f64>,
 }
 
 impl Scenario {
@@ -119,6 +122,7 @@ pub fn scenarios(
         is_static,
         profile,
         noise: noise.clone(),
+        jerk_psd_true: None,
     };
     vec![
         sc(
@@ -148,7 +152,81 @@ pub fn scenarios(
             false,
         ),
         sc("ramp", "a 1 deg/s^2 ramp".into(), Profile::Ramp(1.0), false),
+        matched(rate_hz, seconds, &noise),
     ]
+}
+
+/// Jerk PSD of the `matched` scenario's motion, (deg/s^3)^2/Hz: the rate wanders by about
+/// 30 deg/s over 30 s.
+pub const MATCHED_JERK_PSD: f64 = 0.1;
+/// Rate random walk added to the gyros of the `matched` scenario, deg/h/sqrt(h).
+pub const MATCHED_RRW_DPHSH: f64 = 5.0;
+
+/// The scenario whose truth is the optimal filter's own model: white-jerk motion (PSD
+/// [`MATCHED_JERK_PSD`], one realisation, seed 7), the white noise of `noise` and a rate
+/// random walk of at least [`MATCHED_RRW_DPHSH`] per gyro (no bias instability: the filter does
+/// not model flicker). Here the filter's sigma must tell the truth: mean NEES near 1.
+pub fn matched(rate_hz: f64, seconds: f64, noise: &NoiseModel) -> Scenario {
+    let mut noise = noise.clone();
+    for g in &mut noise.gyros {
+        g.bias_instability_dph = 0.0;
+        g.turn_on_bias_dps = 0.0;
+        g.rrw_dphsh = g.rrw_dphsh.max(MATCHED_RRW_DPHSH);
+    }
+    noise.gm_tau_s.clear();
+    let gyros = noise.gyros.len();
+    Scenario {
+        name: "matched".into(),
+        description: format!(
+            "the optimal filter's own model: white-jerk motion (PSD {MATCHED_JERK_PSD} \
+             (deg/s^3)^2/Hz), N = {gyros}, the white noise above plus RRW {MATCHED_RRW_DPHSH} \
+             deg/h/sqrt(h), no bias instability"
+        ),
+        gyros,
+        rate_hz,
+        seconds,
+        warmup_s: (seconds * 0.1).min(5.0),
+        true_rho: noise.white_correlation[(0, gyros.min(2) - 1)],
+        is_static: false,
+        profile: white_jerk_profile(MATCHED_JERK_PSD, rate_hz, seconds, 7),
+        noise,
+        jerk_psd_true: Some(MATCHED_JERK_PSD),
+    }
+}
+
+/// One realisation of white-jerk motion with PSD `q` ((deg/s^3)^2/Hz), sampled exactly (the
+/// discrete model of MODEL.md section 3) at `rate_hz` for `seconds`, as a rate table, deg/s.
+pub fn white_jerk_profile(q: f64, rate_hz: f64, seconds: f64, seed: u64) -> Profile {
+    use nalgebra::{Matrix3, Vector3};
+    use rand_distr::{Distribution, StandardNormal};
+    let t = 1.0 / rate_hz;
+    let f = Matrix3::new(1.0, t, t * t / 2.0, 0.0, 1.0, t, 0.0, 0.0, 1.0);
+    let (t2, t3, t4, t5) = (t * t, t.powi(3), t.powi(4), t.powi(5));
+    let qm = Matrix3::new(
+        t5 / 20.0,
+        t4 / 8.0,
+        t3 / 6.0,
+        t4 / 8.0,
+        t3 / 3.0,
+        t2 / 2.0,
+        t3 / 6.0,
+        t2 / 2.0,
+        t,
+    ) * q;
+    let l = qm
+        .cholesky()
+        .expect("white-jerk Q is positive definite")
+        .l();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let steps = (seconds * rate_hz).round() as usize + 1;
+    let mut x = Vector3::zeros();
+    let mut points = Vec::with_capacity(steps);
+    for k in 0..steps {
+        points.push((k as f64 * t, x[1]));
+        let z = Vector3::from_fn(|_, _| StandardNormal.sample(&mut rng));
+        x = f * x + l * z;
+    }
+    Profile::Table(points)
 }
 
 /// One simulated trial: truth and each gyro's calibrated rate.
@@ -553,7 +631,10 @@ pub fn evaluate(
         progress(&format!("{}: {name}", sc.name));
         let jerk = matches!(name, "optimal" | "rts" | "paper-dynamic").then(|| {
             let who = if name == "rts" { "optimal" } else { name };
-            tune_jerk(who, sc, base)
+            match sc.jerk_psd_true {
+                Some(q) if who == "optimal" => q,
+                _ => tune_jerk(who, sc, base),
+            }
         });
         let tuning = Tuning {
             jerk_psd: jerk.unwrap_or(base.jerk_psd),
