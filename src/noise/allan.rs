@@ -111,10 +111,79 @@ pub fn dense_sizes(n: usize, per_decade: usize) -> Vec<usize> {
 
 /// Overlapping ADEV at the given cluster sizes.
 pub fn oadev_at_sizes(y: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint> {
-    let s = cumsum(y);
-    sizes
+    oadev_from_cumsum(&cumsum(y), dt_s, sizes)
+}
+
+/// Samples per block of [`oadev_from_cumsum`]: the windows of one block, for every size,
+/// stay in the core's cache.
+const BLOCK: usize = 4096;
+
+/// Overlapping ADEV at the given cluster sizes from cumulative sums `s` (length n + 1), all
+/// sizes in one pass over the data: block by block, each size adds its terms of that block.
+/// A size reads the windows at offsets 0, m and 2 m of the block; octave sizes share them
+/// (2 m is the next size's m), and small offsets stay in cache, so the data streams from
+/// memory about once per distinct large offset instead of three times per size. Sizes with
+/// `2 m > n` are left out. The sum of each size runs over eight lanes in the same order as
+/// [`oadev_at`], so the two agree to the last bits.
+pub fn oadev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint> {
+    let n = s.len().saturating_sub(1);
+    let valid: Vec<usize> = sizes
         .iter()
-        .filter_map(|&m| oadev_at(&s, m, dt_s))
+        .copied()
+        .filter(|&m| m > 0 && 2 * m <= n)
+        .collect();
+    let mut lanes = vec![[0.0f64; 8]; valid.len()];
+    let mut rest = vec![0.0f64; valid.len()];
+    let mut k0 = 0;
+    while k0 < n {
+        for (j, &m) in valid.iter().enumerate() {
+            let terms = n - 2 * m + 1;
+            if k0 >= terms {
+                continue;
+            }
+            let end = (k0 + BLOCK).min(terms);
+            let (a, b, c) = (
+                &s[k0 + 2 * m..end + 2 * m],
+                &s[k0 + m..end + m],
+                &s[k0..end],
+            );
+            let l = &mut lanes[j];
+            let mut ca = a.chunks_exact(8);
+            let mut cb = b.chunks_exact(8);
+            let mut cc = c.chunks_exact(8);
+            for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
+                for i in 0..8 {
+                    let d = x[i] - 2.0 * y[i] + z[i];
+                    l[i] += d * d;
+                }
+            }
+            // Only the last block of a size has a remainder (BLOCK is a multiple of 8).
+            for ((x, y), z) in ca
+                .remainder()
+                .iter()
+                .zip(cb.remainder())
+                .zip(cc.remainder())
+            {
+                let d = x - 2.0 * y + z;
+                rest[j] += d * d;
+            }
+        }
+        k0 += BLOCK;
+    }
+    valid
+        .iter()
+        .enumerate()
+        .map(|(j, &m)| {
+            let terms = n - 2 * m + 1;
+            let acc = lanes[j].iter().sum::<f64>() + rest[j];
+            let avar = acc / (2.0 * (m * m) as f64 * terms as f64);
+            AdevPoint {
+                tau_s: m as f64 * dt_s,
+                m,
+                adev: avar.sqrt(),
+                terms,
+            }
+        })
         .collect()
 }
 
@@ -219,5 +288,22 @@ mod tests {
             .sqrt();
         let fast = oadev_at(&cumsum(&y), m, 1.0).unwrap().adev;
         assert!((direct - fast).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_one_pass_over_all_sizes_equals_size_by_size() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let y: Vec<f64> = (0..3 * BLOCK + 77)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
+        let s = cumsum(&y);
+        let sizes: Vec<usize> = (1..=y.len() / 2 + 3).collect();
+        let all = oadev_from_cumsum(&s, 0.01, &sizes);
+        assert_eq!(all.len(), y.len() / 2);
+        for p in &all {
+            let q = oadev_at(&s, p.m, 0.01).unwrap();
+            assert_eq!(p.terms, q.terms);
+            assert!((p.adev / q.adev - 1.0).abs() < 1e-13, "m = {}", p.m);
+        }
     }
 }
