@@ -250,6 +250,14 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
     assert!((arw / 6.0 - 1.0).abs() < 0.05, "ARW {arw}");
     let rho = v["white_correlation"][0][1].as_f64().unwrap();
     assert!((rho - 0.4).abs() < 0.05, "rho {rho}");
+    // Every parameter has a 95 % interval around its value (bootstrap copies by default).
+    assert_eq!(v["bootstrap_copies"], 20);
+    let ci = g["arw_dpsh_ci95"].as_array().unwrap();
+    assert!(ci[0].as_f64().unwrap() <= arw && arw <= ci[1].as_f64().unwrap());
+    let pair = &v["correlations"][0];
+    let ci = pair["white_ci95"].as_array().unwrap();
+    let w = pair["white"].as_f64().unwrap();
+    assert!(ci[0].as_f64().unwrap() <= w && w <= ci[1].as_f64().unwrap());
     let p = &g["curve"][0];
     assert!(p["adev_lo_dps"].as_f64() < p["adev_dps"].as_f64());
     assert!(p["adev_hi_dps"].as_f64() > p["adev_dps"].as_f64());

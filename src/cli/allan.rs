@@ -1,6 +1,6 @@
 //! `gyrobridge allan INPUT`: Allan deviation, IEEE 952 parameters, correlations, model files.
 
-use crate::noise::analyse::{Analysis, analyse};
+use crate::noise::analyse::Analysis;
 use crate::noise::fit::Param;
 use anyhow::Context;
 use clap::Args;
@@ -23,6 +23,13 @@ pub struct AllanArgs {
     /// Draw the log-log curves with their 95 % band and the fitted terms (SVG).
     #[arg(long, value_name = "OUT.svg")]
     pub plot: Option<PathBuf>,
+    /// Simulated copies of the fitted model behind the 95 % intervals (parametric bootstrap;
+    /// 0: the fit's own covariance, which understates the uncertainty).
+    #[arg(long, default_value_t = 20, value_name = "COPIES")]
+    pub bootstrap: usize,
+    /// Seed of the bootstrap copies.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// A log-log SVG of every gyro's ADEV (deg/h) with its 95 % band and the fitted model.
@@ -175,8 +182,10 @@ fn both(p: Param, to_hr: f64, to_si: f64, hr: &str, si: &str) -> serde_json::Val
     serde_json::json!({
         hr: p.value * to_hr,
         format!("{hr}_sigma"): p.sigma * to_hr,
+        format!("{hr}_ci95"): [p.lo * to_hr, p.hi * to_hr],
         si: p.value * to_si,
         format!("{si}_sigma"): p.sigma * to_si,
+        format!("{si}_ci95"): [p.lo * to_si, p.hi * to_si],
     })
 }
 
@@ -235,7 +244,16 @@ fn json(a: &Analysis) -> serde_json::Value {
         "gyros": gyros,
         "white_correlation": a.white_correlation,
         "drift_correlation": a.drift_correlation,
-        "drift_correlation_tau_s": a.drift_correlation_tau_s,
+        "correlations": a.pairs.iter().map(|p| serde_json::json!({
+            "gyros": [a.gyros[p.i].name, a.gyros[p.j].name],
+            "white": p.white.value,
+            "white_sigma": p.white.sigma,
+            "white_ci95": [p.white.lo, p.white.hi],
+            "drift": p.drift.value,
+            "drift_sigma": p.drift.sigma,
+            "drift_ci95": [p.drift.lo, p.drift.hi],
+        })).collect::<Vec<_>>(),
+        "bootstrap_copies": a.bootstrap,
     })
 }
 
@@ -272,9 +290,19 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     bar.set_message("reading");
     let rec = crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
         .map_err(anyhow::Error::msg);
-    bar.set_message("analysing");
     let rec = rec?;
-    let an = analyse(&rec);
+    bar.set_message("bootstrap");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} copies {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_length(a.bootstrap as u64);
+    bar.set_position(0);
+    let opts = crate::noise::analyse::Options {
+        bootstrap: a.bootstrap,
+        seed: a.seed,
+    };
+    let an = crate::noise::analyse::analyse_with(&rec, &opts, &|| bar.inc(1));
     bar.finish_and_clear();
     if let Some(p) = &a.model {
         std::fs::write(p, an.model().to_toml())
@@ -313,7 +341,8 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     );
     for g in &an.gyros {
         let f = &g.fit;
-        let pm = |p: Param, k: f64| format!("{:.4} +- {:.4}", p.value * k, p.sigma * k);
+        let pm =
+            |p: Param, k: f64| format!("{:.4} [{:.4}, {:.4}]", p.value * k, p.lo * k, p.hi * k);
         println!(
             "{:<10} {:>22} {:>22} {:>22} {:>14.3e}",
             g.name,
@@ -332,17 +361,8 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         );
     }
     for (title, m) in [
-        (
-            "white-noise correlation (tau = 1 sample)",
-            &an.white_correlation,
-        ),
-        (
-            &*format!(
-                "drift correlation (tau = {:.1} s)",
-                an.drift_correlation_tau_s
-            ),
-            &an.drift_correlation,
-        ),
+        ("white-noise correlation", &an.white_correlation),
+        ("drift correlation", &an.drift_correlation),
     ] {
         println!("\n{title}:");
         for row in m {
@@ -355,5 +375,30 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             );
         }
     }
+    println!("\npairs (95 % intervals):");
+    for p in &an.pairs {
+        println!(
+            "  {} - {}: white {:+.3} [{:+.3}, {:+.3}], drift {:+.3} [{:+.3}, {:+.3}]",
+            an.gyros[p.i].name,
+            an.gyros[p.j].name,
+            p.white.value,
+            p.white.lo,
+            p.white.hi,
+            p.drift.value,
+            p.drift.lo,
+            p.drift.hi
+        );
+    }
+    println!(
+        "\nintervals: {}",
+        if an.bootstrap > 0 {
+            format!(
+                "parametric bootstrap, {} simulated copies of the fitted model",
+                an.bootstrap
+            )
+        } else {
+            "the fit's own covariance (--bootstrap 0; understates the uncertainty)".into()
+        }
+    );
     Ok(())
 }

@@ -1,11 +1,33 @@
 //! From a rate record to the noise model: Allan deviation with confidence bounds, the IEEE
-//! 952 fit with uncertainties, the classic read-offs, and the gyros' correlations from the
-//! Allan covariance.
+//! 952 fit, the classic read-offs, the gyros' correlations from the Allan covariance, and
+//! honest 95 % intervals for every parameter from a parametric bootstrap.
+//!
+//! Correlations: for gyros i and j the cross Allan variance `c(tau) = (AVAR(x_i + x_j) -
+//! AVAR(x_i - x_j)) / 4` is fitted over the dense curve as `rho_w N_i N_j / tau + rho_d
+//! (0.664^2 B_i B_j + K_i K_j tau / 3)`: the white-noise correlation `rho_w` and the drift
+//! correlation `rho_d` (bias instability and rate random walk share it, as in the simulator),
+//! by weighted least squares with `var(c) ~ AVAR_i AVAR_j / edf`.
+//!
+//! Intervals: the dense curve's points are strongly correlated and the edf formulas hold for
+//! one noise type at a time, so the fit's own covariance understates the uncertainty (by a
+//! factor of 3 or more for B). Instead the fitted model is simulated `bootstrap` times with the
+//! record's length and rate (`sim::noise`, the same generator `sim` uses: bias instability as a
+//! sum of Gauss-Markov terms), each copy is analysed the same way, and every parameter gets
+//! the spread of its copies as sigma and the fit minus the bias as its value (bias = mean of
+//! the copies - the simulated value). The interval is `value +- 1.96 sigma` for the
+//! correlations and the same in the logarithm for N, B and K (scale parameters: their spread
+//! grows with them). A term that the fit or any copy drops (value 0) cannot be told from 0:
+//! its interval runs from 0 to its detection limit, the largest coefficient the upper 95 %
+//! bound of the curve allows at every tau. On real flicker noise the Gauss-Markov stand-in makes the
+//! B interval approximate.
 
 use super::allan::{self, AdevPoint};
 use super::csv::RateRecord;
-use super::fit::{self, Fit};
+use super::fit::{self, FACTORS, Fit, POWERS, Param};
 use super::model::{GyroParams, NoiseModelFile};
+use crate::sim::noise::{DEFAULT_GM_TAU_S, GyroNoise, NoiseModel, NoiseState};
+use nalgebra::DMatrix;
+use rand::SeedableRng;
 use serde::Serialize;
 
 /// One point of a curve, deg/s, with its 95 % confidence bounds.
@@ -26,7 +48,7 @@ pub struct CurvePoint {
 pub struct GyroAnalysis {
     /// Channel name.
     pub name: String,
-    /// The weighted fit in base units.
+    /// The weighted fit in base units, with 95 % intervals.
     pub fit: Fit,
     /// Classic read-off N at 1 s, deg/sqrt(h).
     pub readoff_arw_dpsh: Option<f64>,
@@ -38,6 +60,19 @@ pub struct GyroAnalysis {
     pub curve: Vec<CurvePoint>,
 }
 
+/// The correlations of one pair of gyros (dimensionless, with 95 % intervals).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct PairCorrelation {
+    /// First gyro (index).
+    pub i: usize,
+    /// Second gyro (index).
+    pub j: usize,
+    /// Correlation of their white noise.
+    pub white: Param,
+    /// Correlation of their drift (bias instability and rate random walk).
+    pub drift: Param,
+}
+
 /// The whole array.
 #[derive(Debug, Clone, Serialize)]
 pub struct Analysis {
@@ -47,20 +82,53 @@ pub struct Analysis {
     pub samples: usize,
     /// Per gyro.
     pub gyros: Vec<GyroAnalysis>,
-    /// Correlation of the white noise (cross Allan variance at the shortest tau).
+    /// Correlation of the white noise (matrix of the pairs' values).
     pub white_correlation: Vec<Vec<f64>>,
-    /// Correlation of the drift (cross Allan variance at the longest tau with at least 16
-    /// clusters).
+    /// Correlation of the drift (matrix of the pairs' values).
     pub drift_correlation: Vec<Vec<f64>>,
-    /// Tau at which the drift correlation was read, s.
-    pub drift_correlation_tau_s: f64,
+    /// Every pair with its intervals.
+    pub pairs: Vec<PairCorrelation>,
+    /// Bootstrap copies behind the intervals (0: the fit's own covariance, which understates).
+    pub bootstrap: usize,
 }
 
-/// Analyses `rec` (dense curve: 20 cluster sizes per decade).
+/// How to analyse.
+#[derive(Debug, Clone, Copy)]
+pub struct Options {
+    /// Bootstrap copies for the intervals (0: the fit's own covariance only).
+    pub bootstrap: usize,
+    /// Seed of the first copy (copy r uses seed + r).
+    pub seed: u64,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Options {
+            bootstrap: 20,
+            seed: 1,
+        }
+    }
+}
+
+/// Analyses `rec` with the default options (20 bootstrap copies).
 pub fn analyse(rec: &RateRecord) -> Analysis {
+    analyse_with(rec, &Options::default(), &|| {})
+}
+
+/// Analyses `rec`; `progress` is called once per finished bootstrap copy (from any thread).
+pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
+    let mut a = estimate(rec);
+    if opts.bootstrap >= 2 {
+        bootstrap(&mut a, rec.dt_s, opts, progress);
+    }
+    a
+}
+
+/// The point estimates (dense curve: 20 cluster sizes per decade) with the fit's own intervals.
+fn estimate(rec: &RateRecord) -> Analysis {
     let n = rec.channels[0].len();
     let sizes = allan::dense_sizes(n, 20);
-    let gyros = rec
+    let gyros: Vec<GyroAnalysis> = rec
         .channels
         .iter()
         .zip(&rec.names)
@@ -95,42 +163,267 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
             }
         })
         .collect();
-    let m_drift = allan::octave_sizes(n)
-        .into_iter()
-        .filter(|m| n / m >= 16)
-        .max()
-        .unwrap_or(1);
-    let corr_at = |m: usize| {
-        let c = rec.channels.len();
-        let avar: Vec<f64> = rec
-            .channels
-            .iter()
-            .map(|y| {
-                allan::oadev_at_sizes(y, rec.dt_s, &[m])
-                    .first()
-                    .map_or(0.0, |p| p.adev * p.adev)
-            })
-            .collect();
-        let mut out = vec![vec![0.0; c]; c];
-        for i in 0..c {
-            out[i][i] = 1.0;
-            for j in i + 1..c {
-                let x = allan::cross_avar(&rec.channels[i], &rec.channels[j], rec.dt_s, &[m]);
-                let r = x.first().map_or(0.0, |v| v.1) / (avar[i] * avar[j]).sqrt().max(1e-300);
-                out[i][j] = r.clamp(-1.0, 1.0);
-                out[j][i] = out[i][j];
-            }
+    let c = rec.channels.len();
+    let mut pairs = Vec::new();
+    for i in 0..c {
+        for j in i + 1..c {
+            let cross = allan::cross_avar(&rec.channels[i], &rec.channels[j], rec.dt_s, &sizes);
+            let (white, drift) = fit_pair(&cross, &sizes, &gyros[i].fit, &gyros[j].fit, n);
+            pairs.push(PairCorrelation { i, j, white, drift });
         }
-        out
+    }
+    let matrix = |f: &dyn Fn(&PairCorrelation) -> f64| {
+        let mut m = vec![vec![0.0; c]; c];
+        for (i, row) in m.iter_mut().enumerate() {
+            row[i] = 1.0;
+        }
+        for p in &pairs {
+            m[p.i][p.j] = f(p);
+            m[p.j][p.i] = f(p);
+        }
+        m
     };
     Analysis {
         rate_hz: 1.0 / rec.dt_s,
         samples: n,
+        white_correlation: matrix(&|p| p.white.value),
+        drift_correlation: matrix(&|p| p.drift.value),
         gyros,
-        white_correlation: corr_at(1),
-        drift_correlation: corr_at(m_drift),
-        drift_correlation_tau_s: m_drift as f64 * rec.dt_s,
+        pairs,
+        bootstrap: 0,
     }
+}
+
+/// Fits `(rho_w, rho_d)` to the cross Allan variance `cross` (tau s, (deg/s)^2) at `sizes`.
+fn fit_pair(cross: &[(f64, f64)], sizes: &[usize], fi: &Fit, fj: &Fit, n: usize) -> (Param, Param) {
+    let white = |tau: f64| fi.n_dpss.value * fj.n_dpss.value / tau;
+    let drift = |tau: f64| {
+        0.664 * 0.664 * fi.b_dps.value * fj.b_dps.value
+            + fi.k_dpss.value * fj.k_dpss.value * tau / 3.0
+    };
+    let (mut aa, mut ad, mut dd, mut ac, mut dc) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    let mut rows = Vec::with_capacity(cross.len());
+    for (&(tau, c), &m) in cross.iter().zip(sizes) {
+        let var = fi.avar(tau) * fj.avar(tau) / allan::edf_white(n, m);
+        if var.is_nan() || var <= 0.0 {
+            continue;
+        }
+        let (a, d) = (white(tau), drift(tau));
+        let w = 1.0 / var;
+        aa += w * a * a;
+        ad += w * a * d;
+        dd += w * d * d;
+        ac += w * a * c;
+        dc += w * d * c;
+        rows.push((w, a, d, c));
+    }
+    let unknown = Param {
+        value: 0.0,
+        sigma: f64::INFINITY,
+        lo: -1.0,
+        hi: 1.0,
+    };
+    let det = aa * dd - ad * ad;
+    if aa.is_nan() || aa <= 0.0 {
+        return (unknown, unknown);
+    }
+    if dd.is_nan() || dd <= 0.0 || det <= 1e-12 * aa * dd {
+        // No drift seen in one of the two: only the white correlation.
+        let rw = ac / aa;
+        return (
+            Param::correlation(rw.clamp(-1.0, 1.0), (1.0 / aa).sqrt()),
+            unknown,
+        );
+    }
+    let rw = (dd * ac - ad * dc) / det;
+    let rd = (aa * dc - ad * ac) / det;
+    let chi2: f64 = rows
+        .iter()
+        .map(|&(w, a, d, c)| w * (c - rw * a - rd * d).powi(2))
+        .sum();
+    let scale = (chi2 / rows.len().saturating_sub(2).max(1) as f64).max(1.0);
+    (
+        Param::correlation(rw.clamp(-1.0, 1.0), (scale * dd / det).sqrt()),
+        Param::correlation(rd.clamp(-1.0, 1.0), (scale * aa / det).sqrt()),
+    )
+}
+
+/// The largest coefficient of term `k` (Q, N, B, K, R) that the upper 95 % bound of the
+/// curve allows at every tau, in the term's unit.
+fn detection_limit(curve: &[CurvePoint], k: usize) -> f64 {
+    curve
+        .iter()
+        .map(|p| p.adev_hi_dps * p.adev_hi_dps / (FACTORS[k] * p.tau_s.powi(POWERS[k])))
+        .fold(f64::INFINITY, f64::min)
+        .sqrt()
+}
+
+/// A correlation matrix made positive definite (off-diagonals shrunk until it is), so that
+/// the simulator accepts it.
+fn positive_definite(m: &[Vec<f64>]) -> DMatrix<f64> {
+    let n = m.len();
+    let mut shrink = 1.0;
+    loop {
+        let c = DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { shrink * m[i][j] });
+        if c.clone().cholesky().is_some() || shrink <= 0.0 {
+            return c;
+        }
+        shrink -= 0.02;
+    }
+}
+
+/// The fitted model as the simulator's noise model.
+fn fitted_model(a: &Analysis) -> NoiseModel {
+    NoiseModel {
+        gyros: a
+            .gyros
+            .iter()
+            .map(|g| GyroNoise {
+                arw_dpsh: g.fit.n_dpss.value * 60.0,
+                bias_instability_dph: g.fit.b_dps.value * 3600.0,
+                rrw_dphsh: g.fit.k_dpss.value * 216_000.0,
+                turn_on_bias_dps: 0.0,
+            })
+            .collect(),
+        white_correlation: positive_definite(&a.white_correlation),
+        drift_correlation: positive_definite(&a.drift_correlation),
+        gm_tau_s: DEFAULT_GM_TAU_S.to_vec(),
+    }
+}
+
+/// `samples` of `model` at period `dt_s` (no quantisation), seeded.
+pub fn simulate_model(model: &NoiseModel, samples: usize, dt_s: f64, seed: u64) -> RateRecord {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let n = model.gyros.len();
+    let mut state = NoiseState::new(model.clone(), &mut rng).expect("a positive definite model");
+    let (mut bias, mut white) = (vec![0.0; n], vec![0.0; n]);
+    let mut channels = vec![Vec::with_capacity(samples); n];
+    for _ in 0..samples {
+        state.step(dt_s, &mut rng, &mut bias, &mut white);
+        for i in 0..n {
+            channels[i].push(bias[i] + white[i]);
+        }
+    }
+    RateRecord {
+        names: (0..n).map(|i| format!("g{i}")).collect(),
+        dt_s,
+        channels,
+    }
+}
+
+/// The parameters the bootstrap gives intervals, flattened: N, B, K per gyro, then the two
+/// correlations per pair.
+fn flat(a: &Analysis) -> Vec<f64> {
+    let mut v = Vec::new();
+    for g in &a.gyros {
+        v.extend([g.fit.n_dpss.value, g.fit.b_dps.value, g.fit.k_dpss.value]);
+    }
+    for p in &a.pairs {
+        v.extend([p.white.value, p.drift.value]);
+    }
+    v
+}
+
+fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() + Sync)) {
+    let model = fitted_model(a);
+    let samples = a.samples;
+    let reps = opts.bootstrap;
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(reps);
+    // Copy r always uses seed + r, whichever thread runs it: the result does not depend on
+    // the number of threads.
+    let mut copies: Vec<(usize, Vec<f64>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|t| {
+                let model = &model;
+                s.spawn(move || {
+                    (t..reps)
+                        .step_by(threads)
+                        .map(|r| {
+                            let rec = simulate_model(model, samples, dt_s, opts.seed + r as u64);
+                            let v = flat(&estimate(&rec));
+                            progress();
+                            (r, v)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("bootstrap thread"))
+            .collect()
+    });
+    copies.sort_by_key(|c| c.0);
+    // The values the copies were simulated with.
+    let mut truth = Vec::new();
+    for g in &model.gyros {
+        truth.extend([
+            g.arw_dpsh / 60.0,
+            g.bias_instability_dph / 3600.0,
+            g.rrw_dphsh / 216_000.0,
+        ]);
+    }
+    for p in &a.pairs {
+        truth.extend([
+            model.white_correlation[(p.i, p.j)],
+            model.drift_correlation[(p.i, p.j)],
+        ]);
+    }
+    let interval = |idx: usize, value: f64| {
+        let v: Vec<f64> = copies.iter().map(|c| c.1[idx]).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
+        (value - (mean - truth[idx]), sd)
+    };
+    let mut idx = 0;
+    for g in &mut a.gyros {
+        let curve = g.curve.clone();
+        let [_, n, b, k, _] = g.fit.params_mut();
+        for (term, p) in [(1, n), (2, b), (3, k)] {
+            let v: Vec<f64> = copies.iter().map(|c| c.1[idx]).collect();
+            let t = truth[idx];
+            idx += 1;
+            let (_, sd) = interval(idx - 1, p.value);
+            let positive: Vec<f64> = v.iter().filter(|x| **x > 0.0).map(|x| x.ln()).collect();
+            *p = if p.value > 0.0 && positive.len() == v.len() {
+                // A scale parameter: its spread is proportional to it, so the interval is
+                // symmetric in the logarithm (bias-corrected there too).
+                let m = positive.iter().sum::<f64>() / positive.len() as f64;
+                let s = (positive.iter().map(|x| (x - m).powi(2)).sum::<f64>()
+                    / (positive.len() - 1) as f64)
+                    .sqrt();
+                let centre = p.value.ln() - (m - t.ln());
+                Param {
+                    value: centre.exp(),
+                    sigma: sd,
+                    lo: (centre - 1.96 * s).exp(),
+                    hi: (centre + 1.96 * s).exp(),
+                }
+            } else {
+                // Dropped by the fit, or by some copies of it: the data cannot tell it from 0.
+                Param {
+                    value: p.value,
+                    sigma: sd,
+                    lo: 0.0,
+                    hi: detection_limit(&curve, term).max(p.hi),
+                }
+            };
+        }
+    }
+    for pc in &mut a.pairs {
+        for p in [&mut pc.white, &mut pc.drift] {
+            let (centre, sd) = interval(idx, p.value);
+            idx += 1;
+            *p = Param::correlation(centre.clamp(-1.0, 1.0), sd);
+        }
+        a.white_correlation[pc.i][pc.j] = pc.white.value;
+        a.white_correlation[pc.j][pc.i] = pc.white.value;
+        a.drift_correlation[pc.i][pc.j] = pc.drift.value;
+        a.drift_correlation[pc.j][pc.i] = pc.drift.value;
+    }
+    a.bootstrap = reps;
 }
 
 impl Analysis {

@@ -9,13 +9,44 @@
 use super::allan::{AdevPoint, edf_white};
 use nalgebra::{DMatrix, DVector};
 
-/// A fitted parameter with its one-sigma uncertainty (same unit).
+/// A fitted parameter with its one-sigma uncertainty and 95 % interval (same unit).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Param {
     /// Value.
     pub value: f64,
     /// One-sigma uncertainty.
     pub sigma: f64,
+    /// Lower end of the 95 % interval.
+    pub lo: f64,
+    /// Upper end of the 95 % interval.
+    pub hi: f64,
+}
+
+impl Param {
+    /// A value with a symmetric normal interval (`value +- 1.96 sigma`, clipped at 0 below).
+    pub fn normal(value: f64, sigma: f64) -> Param {
+        Param {
+            value,
+            sigma,
+            lo: (value - 1.96 * sigma).max(0.0),
+            hi: value + 1.96 * sigma,
+        }
+    }
+
+    /// A correlation with a normal interval clipped to [-1, 1].
+    pub fn correlation(value: f64, sigma: f64) -> Param {
+        Param {
+            value,
+            sigma,
+            lo: (value - 1.96 * sigma).max(-1.0),
+            hi: (value + 1.96 * sigma).min(1.0),
+        }
+    }
+
+    /// True when `truth` lies inside the 95 % interval.
+    pub fn covers(&self, truth: f64) -> bool {
+        self.lo <= truth && truth <= self.hi
+    }
 }
 
 /// The five IEEE 952 terms in base units (data in deg/s): Q deg, N deg/sqrt(s), B deg/s,
@@ -34,8 +65,43 @@ pub struct Fit {
     pub r_dps2: Param,
 }
 
-const FACTORS: [f64; 5] = [3.0, 1.0, 0.664 * 0.664, 1.0 / 3.0, 0.5];
-const POWERS: [i32; 5] = [-2, -1, 0, 1, 2];
+/// AVAR basis factors of the terms Q, N, B, K, R (`AVAR = sum_k c_k^2 FACTORS[k] tau^POWERS[k]`).
+pub const FACTORS: [f64; 5] = [3.0, 1.0, 0.664 * 0.664, 1.0 / 3.0, 0.5];
+/// Powers of tau of the AVAR basis of Q, N, B, K, R.
+pub const POWERS: [i32; 5] = [-2, -1, 0, 1, 2];
+
+impl Fit {
+    /// The five parameters in the order Q, N, B, K, R.
+    pub fn params(&self) -> [Param; 5] {
+        [
+            self.q_deg,
+            self.n_dpss,
+            self.b_dps,
+            self.k_dpss,
+            self.r_dps2,
+        ]
+    }
+
+    /// Mutable access in the order Q, N, B, K, R.
+    pub fn params_mut(&mut self) -> [&mut Param; 5] {
+        [
+            &mut self.q_deg,
+            &mut self.n_dpss,
+            &mut self.b_dps,
+            &mut self.k_dpss,
+            &mut self.r_dps2,
+        ]
+    }
+
+    /// The fitted Allan variance at `tau_s`, (unit of the data)^2.
+    pub fn avar(&self, tau_s: f64) -> f64 {
+        self.params()
+            .iter()
+            .enumerate()
+            .map(|(k, p)| p.value * p.value * FACTORS[k] * tau_s.powi(POWERS[k]))
+            .sum()
+    }
+}
 
 /// Fits the curve of `n` samples.
 pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
@@ -91,7 +157,7 @@ pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
         let sa = cov[(k, k)].max(0.0).sqrt();
         // sigma of sqrt(a) = sigma_a / (2 sqrt(a)); at a = 0, sqrt(sigma_a) bounds it.
         let sigma = if v > 0.0 { sa / (2.0 * v) } else { sa.sqrt() };
-        Param { value: v, sigma }
+        Param::normal(v, sigma)
     };
     Fit {
         q_deg: param(0),
