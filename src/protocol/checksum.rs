@@ -1,5 +1,5 @@
-//! CRC-16/IBM-3740 (poly 0x1021, init 0xFFFF, no reflection, xorout 0x0000, check 0x29B1),
-//! sliced by 16 bytes.
+//! The link's checks: CRC-16/IBM-3740 (poly 0x1021, init 0xFFFF, no reflection, xorout 0x0000,
+//! check 0x29B1) sliced by 16 bytes for UART frames, and CRC-8/SAE-J1850 for CAN frames.
 //!
 //! A frame is a few dozen bytes, so the classic byte-at-a-time table (one dependent lookup per
 //! byte) dominated decoding. Here 16 bytes cost 16 independent lookups in 16 tables
@@ -106,6 +106,35 @@ pub fn crc16(bytes: &[u8]) -> u16 {
     s
 }
 
+/// CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, no reflection, xorout 0xFF, check 0x4B) of
+/// `bytes`: the end-to-end check of every CAN frame (SPEC.md section 7).
+pub fn crc8(bytes: &[u8]) -> u8 {
+    static T: [u8; 256] = {
+        let mut t = [0u8; 256];
+        let mut b = 0;
+        while b < 256 {
+            let mut s = b as u8;
+            let mut bit = 0;
+            while bit < 8 {
+                s = if s & 0x80 != 0 {
+                    (s << 1) ^ 0x1D
+                } else {
+                    s << 1
+                };
+                bit += 1;
+            }
+            t[b] = s;
+            b += 1;
+        }
+        t
+    };
+    let mut s = 0xFFu8;
+    for &b in bytes {
+        s = T[usize::from(s ^ b)];
+    }
+    s ^ 0xFF
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -126,6 +155,20 @@ mod tests {
             assert_eq!(
                 crc16(&data[..n]),
                 REFERENCE.checksum(&data[..n]),
+                "length {n}"
+            );
+        }
+    }
+
+    #[test]
+    fn crc8_matches_the_catalogue_crate() {
+        let reference = ::crc::Crc::<u8>::new(&::crc::CRC_8_SAE_J1850);
+        assert_eq!(crc8(b"123456789"), 0x4B);
+        let data: Vec<u8> = (0..40u32).map(|i| (i * 91 + 7) as u8).collect();
+        for n in 0..=data.len() {
+            assert_eq!(
+                crc8(&data[..n]),
+                reference.checksum(&data[..n]),
                 "length {n}"
             );
         }

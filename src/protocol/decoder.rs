@@ -171,6 +171,13 @@ pub struct LinkCounters {
     pub seq_first: Option<u32>,
     /// Last sequence number seen, if any.
     pub seq_last: Option<u32>,
+    /// CAN: samples dropped because a frame of theirs never came (a sync arrived first).
+    pub samples_incomplete: u64,
+    /// CAN: frames that belong to no sample being assembled (counter mismatch, a sample
+    /// dropped as incomplete, a repeat).
+    pub frames_orphaned: u64,
+    /// CAN: frames of other nodes (identifier outside the set, remote, extended, DLC not 8).
+    pub foreign_frames: u64,
 }
 
 /// The sans-IO decoder. Feed it with [`push`](Decoder::push), drain it with

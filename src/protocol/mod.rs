@@ -11,11 +11,13 @@
 //!
 //! This module imports nothing else of the crate.
 
+pub mod can;
 mod checksum;
 pub mod cobs;
 mod decoder;
 mod encoder;
 mod message;
+pub mod slcan;
 
 pub use decoder::{DecodeError, DecodeErrorKind, Decoder, Event, EventRef, Frame, LinkCounters};
 pub use encoder::{Encoder, encode_frame};
@@ -37,4 +39,4 @@ pub const MAX_DECODED: usize = HEADER_LEN + MAX_PAYLOAD + CRC_LEN;
 /// 254 bytes, plus one).
 pub const MAX_ENCODED: usize = MAX_DECODED + MAX_DECODED / 254 + 1;
 
-pub use checksum::crc16;
+pub use checksum::{crc8, crc16};

@@ -75,5 +75,14 @@ pub async fn serve_pty(
             _ = shutdown.changed() => {}
         }
     }
+    // Whatever the host wrote before the end is still read and counted (the results of the
+    // last samples).
+    loop {
+        let n = pty.try_read(&mut rx)?;
+        if n == 0 {
+            break;
+        }
+        board.receive(&rx[..n], t0.elapsed().as_secs_f64());
+    }
     Ok(board)
 }

@@ -1,0 +1,404 @@
+//! SLCAN (Lawicel ASCII) over a serial line, without I/O (SPEC.md section 8): both the host
+//! side (frames and acknowledgements from an adapter) and the adapter side (commands and frames
+//! to transmit from a host) parse with [`SlcanParser`].
+
+use super::can::CanFrame;
+
+/// Longest line accepted, bytes without the `\r` (a `T` frame with 8 bytes and a timestamp is
+/// 30).
+pub const MAX_LINE: usize = 64;
+
+/// One line (or BEL) of SLCAN text.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Line {
+    /// A frame (`t`, `T`, `r`, `R`), with the adapter's 16-bit millisecond timestamp when it
+    /// sends one.
+    Frame {
+        /// The frame.
+        frame: CanFrame,
+        /// Timestamp, ms (wraps at 60 000 on most adapters).
+        timestamp_ms: Option<u16>,
+    },
+    /// An empty line: the `\r` that acknowledges a command.
+    Ok,
+    /// `\a` (BEL): the adapter refused a command.
+    Bell,
+    /// `z` or `Z`: a frame was queued for transmission.
+    TxAck,
+    /// `O`: open the channel.
+    Open,
+    /// `C`: close the channel.
+    Close,
+    /// `S0` .. `S8`: the bitrate index.
+    Bitrate(u8),
+    /// `Z0` / `Z1`: timestamps off / on.
+    Timestamps(bool),
+    /// `V` or `v`: version request.
+    Version,
+    /// `N`: serial number request.
+    SerialNumber,
+    /// `F`: status flags request.
+    StatusFlags,
+}
+
+/// Bitrates of `S0` .. `S8`, bit/s.
+pub const BITRATES: [u32; 9] = [
+    10_000, 20_000, 50_000, 100_000, 125_000, 250_000, 500_000, 800_000, 1_000_000,
+];
+
+/// The `S` index of a bitrate, if it has one.
+pub fn bitrate_index(bit_s: u32) -> Option<u8> {
+    BITRATES.iter().position(|b| *b == bit_s).map(|i| i as u8)
+}
+
+/// A line that is not SLCAN: where it started in the stream and what it was.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SlcanError {
+    /// Stream offset of the line's first byte.
+    pub offset: u64,
+    /// The line (lossy UTF-8, at most [`MAX_LINE`] bytes).
+    pub line: String,
+    /// What is wrong.
+    pub reason: &'static str,
+}
+
+impl std::fmt::Display for SlcanError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "SLCAN line at byte {}: {} ({:?})",
+            self.offset, self.reason, self.line
+        )
+    }
+}
+
+/// Sans-IO line parser: [`push`](SlcanParser::push) bytes, [`poll`](SlcanParser::poll) lines.
+#[derive(Default)]
+pub struct SlcanParser {
+    buf: Vec<u8>,
+    start: usize,
+    base: u64,
+    /// Lines refused so far.
+    pub errors: u64,
+    /// Lines parsed so far.
+    pub lines: u64,
+}
+
+fn hex(b: u8) -> Option<u32> {
+    match b {
+        b'0'..=b'9' => Some(u32::from(b - b'0')),
+        b'A'..=b'F' => Some(u32::from(b - b'A' + 10)),
+        b'a'..=b'f' => Some(u32::from(b - b'a' + 10)),
+        _ => None,
+    }
+}
+
+fn hex_n(s: &[u8]) -> Option<u32> {
+    s.iter().try_fold(0u32, |acc, &b| Some(acc << 4 | hex(b)?))
+}
+
+/// Parses one line (without its `\r`).
+pub fn parse_line(l: &[u8]) -> Result<Line, &'static str> {
+    let Some(&first) = l.first() else {
+        return Ok(Line::Ok);
+    };
+    let rest = &l[1..];
+    match first {
+        b't' | b'T' | b'r' | b'R' => {
+            let extended = first.is_ascii_uppercase();
+            let remote = first == b'r' || first == b'R';
+            let id_len = if extended { 8 } else { 3 };
+            if rest.len() < id_len + 1 {
+                return Err("frame line too short");
+            }
+            let id = hex_n(&rest[..id_len]).ok_or("identifier is not hex")?;
+            if (!extended && id > 0x7FF) || id > 0x1FFF_FFFF {
+                return Err("identifier out of range");
+            }
+            let len = hex(rest[id_len]).ok_or("DLC is not a hex digit")? as usize;
+            if len > 8 {
+                return Err("DLC over 8");
+            }
+            let data_hex = if remote { 0 } else { 2 * len };
+            let after = &rest[id_len + 1..];
+            if after.len() != data_hex && after.len() != data_hex + 4 {
+                return Err("data length does not match the DLC");
+            }
+            let mut data = [0u8; 8];
+            if !remote {
+                for (i, d) in data.iter_mut().enumerate().take(len) {
+                    *d = hex_n(&after[2 * i..2 * i + 2]).ok_or("data is not hex")? as u8;
+                }
+            }
+            let timestamp_ms = if after.len() == data_hex + 4 {
+                Some(hex_n(&after[data_hex..]).ok_or("timestamp is not hex")? as u16)
+            } else {
+                None
+            };
+            Ok(Line::Frame {
+                frame: CanFrame {
+                    id,
+                    extended,
+                    remote,
+                    len: len as u8,
+                    data,
+                },
+                timestamp_ms,
+            })
+        }
+        b'z' if rest.is_empty() => Ok(Line::TxAck),
+        b'Z' if rest.is_empty() => Ok(Line::TxAck),
+        b'Z' if rest == b"0" || rest == b"1" => Ok(Line::Timestamps(rest == b"1")),
+        b'O' if rest.is_empty() => Ok(Line::Open),
+        b'C' if rest.is_empty() => Ok(Line::Close),
+        b'S' if rest.len() == 1 && (b'0'..=b'8').contains(&rest[0]) => {
+            Ok(Line::Bitrate(rest[0] - b'0'))
+        }
+        b'V' | b'v' => Ok(Line::Version),
+        b'N' => Ok(Line::SerialNumber),
+        b'F' if rest.is_empty() => Ok(Line::StatusFlags),
+        _ => Err("not an SLCAN command or frame"),
+    }
+}
+
+impl SlcanParser {
+    /// A parser at stream offset 0.
+    pub fn new() -> SlcanParser {
+        SlcanParser::default()
+    }
+
+    /// Appends received bytes.
+    pub fn push(&mut self, bytes: &[u8]) {
+        if self.start > 0 && self.start >= self.buf.len() / 2 {
+            self.buf.drain(..self.start);
+            self.base += self.start as u64;
+            self.start = 0;
+        }
+        self.buf.extend_from_slice(bytes);
+    }
+
+    /// The next line, or `None` when more bytes are needed. `\n` is ignored (some adapters
+    /// and terminals add it); `\a` is a line of its own.
+    pub fn poll(&mut self) -> Option<Result<Line, SlcanError>> {
+        let hay = &self.buf[self.start..];
+        let Some(end) = hay.iter().position(|&b| b == b'\r' || b == 0x07) else {
+            if hay.len() > MAX_LINE {
+                // A runaway line: refuse it and skip to the next terminator.
+                let offset = self.base + self.start as u64;
+                let line = String::from_utf8_lossy(&hay[..MAX_LINE]).into_owned();
+                self.start = self.buf.len();
+                self.errors += 1;
+                return Some(Err(SlcanError {
+                    offset,
+                    line,
+                    reason: "line longer than 64 bytes",
+                }));
+            }
+            return None;
+        };
+        let offset = self.base + self.start as u64;
+        let bell = hay[end] == 0x07;
+        let raw: Vec<u8> = hay[..end].iter().copied().filter(|&b| b != b'\n').collect();
+        self.start += end + 1;
+        if bell {
+            if raw.is_empty() {
+                self.lines += 1;
+                return Some(Ok(Line::Bell));
+            }
+            // Text before a BEL: refuse the text, keep the BEL for the next poll.
+            self.start -= 1;
+            self.buf[self.start] = 0x07;
+            self.errors += 1;
+            return Some(Err(SlcanError {
+                offset,
+                line: String::from_utf8_lossy(&raw).into_owned(),
+                reason: "text before a BEL",
+            }));
+        }
+        if raw.len() > MAX_LINE {
+            self.errors += 1;
+            return Some(Err(SlcanError {
+                offset,
+                line: String::from_utf8_lossy(&raw[..MAX_LINE]).into_owned(),
+                reason: "line longer than 64 bytes",
+            }));
+        }
+        Some(match parse_line(&raw) {
+            Ok(l) => {
+                self.lines += 1;
+                Ok(l)
+            }
+            Err(reason) => {
+                self.errors += 1;
+                Err(SlcanError {
+                    offset,
+                    line: String::from_utf8_lossy(&raw).into_owned(),
+                    reason,
+                })
+            }
+        })
+    }
+}
+
+const HEX: &[u8; 16] = b"0123456789ABCDEF";
+
+/// Appends `f` as an SLCAN line (`t`/`T`/`r`/`R`, uppercase hex, `\r`), with a timestamp
+/// when given.
+pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
+    let kind = match (f.extended, f.remote) {
+        (false, false) => b't',
+        (true, false) => b'T',
+        (false, true) => b'r',
+        (true, true) => b'R',
+    };
+    out.push(kind);
+    let digits = if f.extended { 8 } else { 3 };
+    for i in (0..digits).rev() {
+        out.push(HEX[((f.id >> (4 * i)) & 0xF) as usize]);
+    }
+    out.push(HEX[usize::from(f.len.min(8))]);
+    if !f.remote {
+        for &b in f.data() {
+            out.push(HEX[usize::from(b >> 4)]);
+            out.push(HEX[usize::from(b & 0xF)]);
+        }
+    }
+    if let Some(t) = timestamp_ms {
+        for i in (0..4).rev() {
+            out.push(HEX[usize::from((t >> (4 * i)) & 0xF)]);
+        }
+    }
+    out.push(b'\r');
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn lines(text: &[u8]) -> Vec<Result<Line, SlcanError>> {
+        let mut p = SlcanParser::new();
+        p.push(text);
+        std::iter::from_fn(|| p.poll()).collect()
+    }
+
+    #[test]
+    fn the_lawicel_dialect() {
+        let got = lines(b"S6\rO\rt1238DEADBEEF00112233\rT1ABCDEF02A55A\rr7FF0\rZ1\rz\r\x07\rC\r");
+        let f = |id, ext, rtr, d: &[u8]| {
+            let mut c = CanFrame::new(0, d).unwrap();
+            c.id = id;
+            c.extended = ext;
+            c.remote = rtr;
+            c
+        };
+        assert_eq!(
+            got,
+            vec![
+                Ok(Line::Bitrate(6)),
+                Ok(Line::Open),
+                Ok(Line::Frame {
+                    frame: f(
+                        0x123,
+                        false,
+                        false,
+                        &[0xDE, 0xAD, 0xBE, 0xEF, 0, 0x11, 0x22, 0x33]
+                    ),
+                    timestamp_ms: None
+                }),
+                Ok(Line::Frame {
+                    frame: f(0x1ABC_DEF0, true, false, &[0xA5, 0x5A]),
+                    timestamp_ms: None
+                }),
+                Ok(Line::Frame {
+                    frame: f(0x7FF, false, true, &[]),
+                    timestamp_ms: None
+                }),
+                Ok(Line::Timestamps(true)),
+                Ok(Line::TxAck),
+                Ok(Line::Bell),
+                Ok(Line::Ok),
+                Ok(Line::Close),
+            ]
+        );
+    }
+
+    #[test]
+    fn timestamps_and_bad_lines_name_their_offset() {
+        let got = lines(b"t10021122EA60\rt1x0\rhello\rt1000\r");
+        assert_eq!(
+            got[0],
+            Ok(Line::Frame {
+                frame: CanFrame::new(0x100, &[0x11, 0x22]).unwrap(),
+                timestamp_ms: Some(0xEA60)
+            })
+        );
+        assert!(matches!(&got[1], Err(SlcanError { offset: 14, .. })));
+        assert!(matches!(&got[2], Err(SlcanError { offset: 19, .. })));
+        // The good line after the bad ones is not lost.
+        assert_eq!(
+            got[3],
+            Ok(Line::Frame {
+                frame: CanFrame::new(0x100, &[]).unwrap(),
+                timestamp_ms: None
+            })
+        );
+    }
+
+    fn arb_frame() -> impl Strategy<Value = CanFrame> {
+        (
+            any::<bool>(),
+            any::<bool>(),
+            0u32..0x2000_0000,
+            0u8..=8,
+            any::<[u8; 8]>(),
+        )
+            .prop_map(|(extended, remote, id, len, mut data)| {
+                if remote {
+                    data = [0; 8];
+                } else {
+                    data[usize::from(len)..].fill(0);
+                }
+                CanFrame {
+                    id: if extended { id } else { id & 0x7FF },
+                    extended,
+                    remote,
+                    len,
+                    data: if remote { [0; 8] } else { data },
+                }
+            })
+    }
+
+    proptest! {
+        #[test]
+        fn frames_round_trip_in_any_chunking(
+            frames in proptest::collection::vec((arb_frame(), proptest::option::of(any::<u16>())), 1..30),
+            cut in 1usize..40,
+        ) {
+            let mut text = Vec::new();
+            for (f, t) in &frames {
+                write_frame(f, *t, &mut text);
+            }
+            let mut p = SlcanParser::new();
+            let mut got = Vec::new();
+            for chunk in text.chunks(cut) {
+                p.push(chunk);
+                while let Some(l) = p.poll() {
+                    got.push(l.unwrap());
+                }
+            }
+            let want: Vec<Line> = frames
+                .iter()
+                .map(|(f, t)| Line::Frame { frame: *f, timestamp_ms: *t })
+                .collect();
+            prop_assert_eq!(got, want);
+        }
+
+        #[test]
+        fn no_panic_on_any_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..400)) {
+            let mut p = SlcanParser::new();
+            p.push(&bytes);
+            while p.poll().is_some() {}
+        }
+    }
+}
