@@ -5,7 +5,8 @@ use gyrobridge::noise::analyse::analyse;
 use gyrobridge::sim::noise::{GyroNoise, NoiseModel, equicorrelation};
 
 /// N within 5 % every time; each true parameter (N, B, K of every gyro, both correlations of
-/// every pair) inside its reported 95 % interval in at least 90 % of seeded trials.
+/// every pair) inside its reported 95 % interval in at least 90 % of seeded trials, and every
+/// B, K and correlation of a record inside at once in at least 90 % of the records.
 #[test]
 fn allan_round_trip_intervals_cover_the_truth() {
     let (arw, bi, rrw, rho_w, rho_d) = (0.3, 4.6, 30.0, 0.3, 0.5);
@@ -63,6 +64,10 @@ fn allan_round_trip_intervals_cover_the_truth() {
         all_inside += usize::from(after.0 - before.0 == after.1 - before.1);
     }
     eprintln!("trials with every B, K and correlation inside: {all_inside}/{trials}");
+    assert!(
+        all_inside as f64 >= 0.9 * trials as f64,
+        "every B, K and correlation inside in only {all_inside} of {trials} trials"
+    );
     for (k, name) in ["N", "B", "K", "white rho", "drift rho"].iter().enumerate() {
         let share = inside[k] as f64 / counted[k] as f64;
         eprintln!(

@@ -8,7 +8,9 @@ use serde_json::{Value, json};
 fn event_json(e: &Event) -> Value {
     match e {
         Event::Error(d) => json!({"error": match d.kind {
-            DecodeErrorKind::Cobs | DecodeErrorKind::TooShort { .. } => "framing",
+            DecodeErrorKind::Cobs
+            | DecodeErrorKind::TooShort { .. }
+            | DecodeErrorKind::Line { .. } => "framing",
             DecodeErrorKind::Oversize => "oversize",
             DecodeErrorKind::Crc { .. } => "crc",
             DecodeErrorKind::Version { .. } => "version",

@@ -203,10 +203,27 @@ pub fn chi2_quantile(nu: f64, z: f64) -> f64 {
     (nu * (1.0 - a + z * a.sqrt()).powi(3)).max(1e-12)
 }
 
-/// 95 % confidence interval (lo, hi) of an ADEV point from its edf:
+/// Equivalent degrees of freedom of an overlapping Allan variance at cluster size `m` over
+/// `n` samples for random-walk rate noise (random-walk FM; the RRW region), Howe, Allan and
+/// Barnes (1981) with `N = n + 1` phase points:
+/// `edf = (N - 2) / m * ((N - 1)^2 - 3 m (N - 1) + 4 m^2) / (N - 3)^2`, at least 1.
+pub fn edf_random_walk(n: usize, m: usize) -> f64 {
+    let (big_n, m) = (n as f64 + 1.0, m as f64);
+    ((big_n - 2.0) / m * ((big_n - 1.0).powi(2) - 3.0 * m * (big_n - 1.0) + 4.0 * m * m)
+        / (big_n - 3.0).powi(2))
+    .max(1.0)
+}
+
+/// The smaller of [`edf_white`] and [`edf_random_walk`]: honest whichever of the two (or the
+/// flicker noise between them) dominates at that tau.
+pub fn edf_conservative(n: usize, m: usize) -> f64 {
+    edf_white(n, m).min(edf_random_walk(n, m))
+}
+
+/// 95 % confidence interval (lo, hi) of an ADEV point from its [`edf_conservative`]:
 /// `AVAR * edf / chi2(0.975)` .. `AVAR * edf / chi2(0.025)`.
 pub fn ci95(p: &AdevPoint, n: usize) -> (f64, f64) {
-    let edf = edf_white(n, p.m);
+    let edf = edf_conservative(n, p.m);
     let lo = (edf / chi2_quantile(edf, 1.959_964)).sqrt();
     let hi = (edf / chi2_quantile(edf, -1.959_964)).sqrt();
     (p.adev * lo, p.adev * hi)

@@ -3,9 +3,10 @@
 
 use crate::board::{Board, BoardFile, BoardFileError};
 use crate::calibrate::{Calibration, HostClock, TickUnwrapper};
+use crate::protocol::codec::{Codec, UartCodec};
 use crate::protocol::{
-    AckStatus, Command, Counts, DecodeError, Decoder, Encoder, Event, EventRef, Frame,
-    LinkCounters, Message, Sample,
+    AckStatus, Command, Counts, DecodeError, Event, EventRef, Frame, LinkCounters, Message,
+    Sample,
 };
 
 /// A calibrated, timestamped sample: what every sink receives.
@@ -79,10 +80,9 @@ pub const MAX_EARLY_SAMPLES: usize = 100_000;
 
 /// The sans-IO bridge.
 pub struct Bridge {
-    dec: Decoder,
+    codec: Box<dyn Codec>,
     /// The calibrated-rate buffer lent to each output sample, deg/s.
     rates_buf: Vec<f64>,
-    enc: Encoder,
     out: Vec<u8>,
     phase: Phase,
     attempts: u32,
@@ -104,10 +104,18 @@ impl Bridge {
     /// A bridge that will override the board's description with `board_file`, and ask for
     /// `set_rate_hz` before starting when given.
     pub fn new(board_file: Option<BoardFile>, set_rate_hz: Option<u32>) -> Bridge {
+        Bridge::with_codec(Box::new(UartCodec::new()), board_file, set_rate_hz)
+    }
+
+    /// The same over another link framing (SLCAN: [`crate::protocol::codec::SlcanHost`]).
+    pub fn with_codec(
+        codec: Box<dyn Codec>,
+        board_file: Option<BoardFile>,
+        set_rate_hz: Option<u32>,
+    ) -> Bridge {
         Bridge {
-            dec: Decoder::new(),
+            codec,
             rates_buf: Vec::new(),
-            enc: Encoder::new(),
             out: Vec::new(),
             phase: Phase::Info,
             attempts: 0,
@@ -138,7 +146,13 @@ impl Bridge {
 
     /// Link counters.
     pub fn counters(&self) -> &LinkCounters {
-        self.dec.counters()
+        self.codec.counters()
+    }
+
+    /// CAN frames received (`false`) and sent (`true`) since the last call (CAN links
+    /// only), for raw captures.
+    pub fn take_can_log(&mut self) -> Vec<(bool, crate::protocol::can::CanFrame)> {
+        self.codec.take_can_log()
     }
 
     /// Samples delivered so far.
@@ -163,7 +177,7 @@ impl Bridge {
 
     /// Queues a result frame for the board.
     pub fn send_result(&mut self, r: crate::protocol::ResultMsg) {
-        self.enc.encode(&Message::Result(r), &mut self.out);
+        self.codec.encode(&Message::Result(r), &mut self.out);
     }
 
     /// Bytes to send; the caller writes and clears them.
@@ -177,13 +191,14 @@ impl Bridge {
     }
 
     fn command(&mut self, c: Command, now_s: f64) {
-        let seq = self.enc.encode(&Message::Command(c), &mut self.out);
+        let seq = self.codec.encode(&Message::Command(c), &mut self.out);
         self.pending_cmd.push(seq);
         self.retry_at_s = now_s + RETRY_S;
     }
 
     /// Begins: asks for board info. `now_s` is a monotonic time in seconds.
     pub fn begin(&mut self, now_s: f64) {
+        self.codec.link_output(&mut self.out);
         self.phase = Phase::Info;
         self.attempts = 1;
         self.command(Command::RequestInfo, now_s);
@@ -262,8 +277,8 @@ impl Bridge {
         emit: &mut dyn FnMut(Output<'_>),
         notify: &mut dyn FnMut(Notice),
     ) -> Result<(), BoardFileError> {
-        self.dec.push(bytes);
-        while let Some(ev) = self.dec.poll_ref() {
+        self.codec.push(bytes);
+        while let Some(ev) = self.codec.poll_ref() {
             // Hot path: a sample once the calibration is known, copied out of the
             // decoder's slot (no allocation).
             if let EventRef::Frame(Frame {

@@ -135,6 +135,24 @@ impl CanEncoder {
         self.base
     }
 
+    /// Numbers a message that never reaches the wire (the simulator's dropped frames): a
+    /// sample consumes its sequence number, so the receiver sees the gap.
+    pub fn skip(&mut self, msg: &Message) -> u32 {
+        match msg {
+            Message::Sample(_) => {
+                let seq = self.next_sample_seq;
+                self.next_sample_seq = seq.wrapping_add(1);
+                seq
+            }
+            _ => 0,
+        }
+    }
+
+    /// CAN frames one sample of `n` channels takes (sync, data, temperature).
+    pub fn sample_frames(n: usize, temperature: bool) -> usize {
+        1 + n.div_ceil(2) + usize::from(temperature)
+    }
+
     /// Appends the frames of `msg` to `out`; returns the sequence number the message
     /// carries: the sample's sequence number, the command's counter, or 0.
     pub fn encode(&mut self, msg: &Message, out: &mut Vec<CanFrame>) -> u32 {

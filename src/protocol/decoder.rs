@@ -52,6 +52,11 @@ pub enum DecodeErrorKind {
         /// Why.
         error: PayloadError,
     },
+    /// SLCAN: a line that is not SLCAN text.
+    Line {
+        /// What is wrong with it.
+        reason: &'static str,
+    },
 }
 
 /// A decode error with the stream offset (bytes since the decoder was created) where the
@@ -75,6 +80,7 @@ impl std::fmt::Display for DecodeError {
         )?;
         match &self.kind {
             DecodeErrorKind::Cobs => write!(f, "broken COBS encoding"),
+            DecodeErrorKind::Line { reason } => write!(f, "malformed SLCAN line: {reason}"),
             DecodeErrorKind::TooShort { len } => write!(f, "too short ({len} bytes decoded)"),
             DecodeErrorKind::Oversize => write!(f, "no delimiter within {MAX_ENCODED} bytes"),
             DecodeErrorKind::Crc { received, computed } => write!(
@@ -304,7 +310,9 @@ impl Decoder {
     fn count_error(&mut self, kind: &DecodeErrorKind, len: usize) {
         let c = &mut self.counters;
         match kind {
-            DecodeErrorKind::Cobs | DecodeErrorKind::TooShort { .. } => c.framing_errors += 1,
+            DecodeErrorKind::Cobs
+            | DecodeErrorKind::TooShort { .. }
+            | DecodeErrorKind::Line { .. } => c.framing_errors += 1,
             DecodeErrorKind::Oversize => c.oversize += 1,
             DecodeErrorKind::Crc { .. } => c.crc_errors += 1,
             DecodeErrorKind::Version { .. } => c.version_errors += 1,

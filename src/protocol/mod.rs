@@ -14,6 +14,7 @@
 pub mod can;
 mod checksum;
 pub mod cobs;
+pub mod codec;
 mod decoder;
 mod encoder;
 mod message;

@@ -82,6 +82,8 @@ pub struct SlcanParser {
     pub errors: u64,
     /// Lines parsed so far.
     pub lines: u64,
+    /// Stream offset of the last line returned.
+    pub last_offset: u64,
 }
 
 fn hex(b: u8) -> Option<u32> {
@@ -197,6 +199,7 @@ impl SlcanParser {
             return None;
         };
         let offset = self.base + self.start as u64;
+        self.last_offset = offset;
         let bell = hay[end] == 0x07;
         let raw: Vec<u8> = hay[..end].iter().copied().filter(|&b| b != b'\n').collect();
         self.start += end + 1;

@@ -4,9 +4,10 @@
 
 use super::noise::{NoiseModel, NoiseState};
 use super::profile::Profile;
+use crate::protocol::codec::{Codec, UartCodec};
 use crate::protocol::{
-    Ack, AckStatus, BoardInfo, ChannelInfo, Command, Counts, Decoder, Encoder, Event, LinkCounters,
-    Message, Polarity, Sample,
+    Ack, AckStatus, BoardInfo, ChannelInfo, Command, Counts, Event, LinkCounters, Message,
+    Polarity, Sample,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -237,8 +238,7 @@ pub struct SimBoard {
     noise_rng: ChaCha8Rng,
     fault_rng: ChaCha8Rng,
     noise: NoiseState,
-    enc: Encoder,
-    dec: Decoder,
+    codec: Box<dyn Codec>,
     frame: Vec<u8>,
     out: Vec<u8>,
     streaming: bool,
@@ -261,6 +261,12 @@ pub struct SimBoard {
 impl SimBoard {
     /// Powers the board up at time 0.
     pub fn new(cfg: SimConfig) -> Result<SimBoard, String> {
+        SimBoard::with_codec(cfg, Box::new(UartCodec::new()))
+    }
+
+    /// The same board behind another link framing (an SLCAN adapter:
+    /// [`crate::protocol::codec::SlcanAdapter`]).
+    pub fn with_codec(cfg: SimConfig, codec: Box<dyn Codec>) -> Result<SimBoard, String> {
         let n = cfg.gyros();
         if n == 0 || n > crate::protocol::MAX_GYROS {
             return Err(format!(
@@ -288,8 +294,7 @@ impl SimBoard {
             noise_rng,
             fault_rng,
             noise,
-            enc: Encoder::new(),
-            dec: Decoder::new(),
+            codec,
             frame: Vec::with_capacity(128),
             out: Vec::with_capacity(64 * 1024),
             streaming: false,
@@ -326,7 +331,7 @@ impl SimBoard {
     /// Counters so far.
     pub fn stats(&self) -> SimStats {
         let mut s = self.stats.clone();
-        s.rx = *self.dec.counters();
+        s.rx = *self.codec.counters();
         s.round_trip_us = Percentiles::of(&self.round_trip_us);
         s
     }
@@ -386,9 +391,11 @@ impl SimBoard {
 
     /// Bytes from the host at real time `now_s`.
     pub fn receive(&mut self, bytes: &[u8], now_s: f64) {
-        self.dec.push(bytes);
-        while let Some(ev) = self.dec.poll() {
-            let Event::Frame(f) = ev else { continue };
+        self.codec.push(bytes);
+        while let Some(ev) = self.codec.poll_ref() {
+            let Event::Frame(f) = ev.to_event() else {
+                continue;
+            };
             match f.message {
                 Message::Command(c) => {
                     self.stats.commands += 1;
@@ -430,7 +437,8 @@ impl SimBoard {
                         .sent_at
                         .iter()
                         .rev()
-                        .find(|(seq, _)| *seq == r.sample_seq)
+                        // CAN carries the low 16 bits of the sequence number.
+                        .find(|(seq, _)| *seq as u16 == r.sample_seq as u16)
                     {
                         self.round_trip_us.push((now_s - t) * 1e6);
                     }
@@ -438,6 +446,8 @@ impl SimBoard {
                 _ => {}
             }
         }
+        // The link layer's own replies (an SLCAN adapter's acknowledgements).
+        self.codec.link_output(&mut self.out);
     }
 
     /// Generates and frames every sample due by real time `now_s`.
@@ -497,7 +507,9 @@ impl SimBoard {
                 .temperature
                 .then(|| (self.temperature_c * 100.0).round() as i16),
         };
-        let len = self.cfg.sample_frame_bytes() as f64;
+        let len = self
+            .codec
+            .sample_wire_bytes(n, sample.temperature_centi_c.is_some()) as f64;
         if self.tx_credit < len {
             self.stats.tx_overruns += 1;
             return;
@@ -527,10 +539,10 @@ impl SimBoard {
         self.stats.frames_sent += 1;
         if self.cfg.drop_per_frame > 0.0 && self.fault_rng.random_bool(self.cfg.drop_per_frame) {
             self.stats.frames_dropped += 1;
-            return (self.enc.skip(), true);
+            return (self.codec.skip(msg), true);
         }
         self.frame.clear();
-        let seq = self.enc.encode(msg, &mut self.frame);
+        let seq = self.codec.encode(msg, &mut self.frame);
         let mut damaged = false;
         if self.cfg.corrupt_per_byte > 0.0 {
             for b in self.frame.iter_mut() {
