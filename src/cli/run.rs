@@ -13,8 +13,26 @@ use std::path::PathBuf;
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// Serial port and optional line speed in bit/s (default 921600).
+    #[arg(
+        long,
+        value_name = "PATH[@BAUD]",
+        required_unless_present = "slcan",
+        conflicts_with = "slcan"
+    )]
+    pub uart: Option<UartSpec>,
+    /// An SLCAN (Lawicel) adapter on this serial port, with the board on its CAN bus.
     #[arg(long, value_name = "PATH[@BAUD]")]
-    pub uart: UartSpec,
+    pub slcan: Option<UartSpec>,
+    /// CAN bitrate, bit/s: 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or
+    /// 1000000 (SLCAN S0 .. S8).
+    #[arg(long, default_value_t = 500_000, value_name = "BIT_S")]
+    pub can_bitrate: u32,
+    /// Base CAN identifier of the board's frames (hex with 0x, or decimal).
+    #[arg(long, default_value = "0x100", value_parser = parse_can_id)]
+    pub can_base: u16,
+    /// Write every CAN frame received and sent to FILE in candump -L format.
+    #[arg(long, value_name = "FILE", requires = "slcan")]
+    pub candump: Option<PathBuf>,
     /// Board description overriding what the board reports (scale factors, nulls, signs).
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
@@ -42,6 +60,23 @@ pub struct RunArgs {
     /// The live array estimator.
     #[command(flatten)]
     pub estimator: EstimatorArgs,
+}
+
+/// Parses a base identifier: `0x100` or `256`, at most 0x7FF - 0x4F so the whole set fits
+/// 11 bits.
+pub fn parse_can_id(s: &str) -> Result<u16, String> {
+    let v = match s.strip_prefix("0x").or_else(|| s.strip_prefix("0X")) {
+        Some(h) => u16::from_str_radix(h, 16),
+        None => s.parse::<u16>(),
+    }
+    .map_err(|e| format!("{s:?}: {e}"))?;
+    let max = 0x7FF - crate::protocol::can::offset::END + 1;
+    if v > max {
+        return Err(format!(
+            "{s:?}: base over {max:#x} (the frames would not fit 11 bits)"
+        ));
+    }
+    Ok(v)
 }
 
 /// The live estimator and the noise model it assumes.
@@ -122,7 +157,26 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         .map(BoardFile::load)
         .transpose()
         .map_err(anyhow::Error::msg)?;
-    let link = uart::open(&a.uart).context("cannot open the serial port")?;
+    let (port, framing) = match (&a.uart, &a.slcan) {
+        (Some(u), _) => (u, crate::pipeline::LinkFraming::Uart),
+        (None, Some(s)) => (
+            s,
+            crate::pipeline::LinkFraming::Slcan {
+                base: a.can_base,
+                bitrate_index: crate::protocol::slcan::bitrate_index(a.can_bitrate).ok_or_else(
+                    || {
+                        anyhow::anyhow!(
+                            "--can-bitrate {}: an SLCAN adapter takes one of {:?}",
+                            a.can_bitrate,
+                            crate::protocol::slcan::BITRATES
+                        )
+                    },
+                )?,
+            },
+        ),
+        (None, None) => anyhow::bail!("give --uart or --slcan"),
+    };
+    let link = uart::open(port).context("cannot open the serial port")?;
     let out: Box<dyn Write> = match &a.output {
         Some(p) => Box::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
@@ -147,6 +201,8 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
     // or, until the board says, 1000 Hz.
     let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;
     let opts = RunOptions {
+        framing,
+        candump: a.candump.clone().map(|p| (p, "slcan0".to_string())),
         seconds: a.seconds,
         board_file,
         set_rate_hz: a.set_rate,
@@ -159,7 +215,7 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         eprintln!("{}", serde_json::to_string(&stats)?);
     }
     match stats.error {
-        Some(e) => anyhow::bail!("{}: {e}", a.uart.path.display()),
+        Some(e) => anyhow::bail!("{}: {e}", port.path.display()),
         None => Ok(()),
     }
 }

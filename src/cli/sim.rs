@@ -13,6 +13,9 @@ use std::path::PathBuf;
 pub enum SimCmd {
     /// Serve the board on a pseudo-tty (the UART protocol v1).
     Uart(SimUartArgs),
+    /// Serve the board behind a simulated SLCAN adapter on a pseudo-tty (the CAN mapping of
+    /// protocol v1 as Lawicel text, like can-utils' slcanpty).
+    Slcan(SimSlcanArgs),
     /// Write a simulated rate record (CSV `time_s,g0,...` in deg/s) without any link: input
     /// for `allan`.
     Csv(SimCsvArgs),
@@ -136,6 +139,17 @@ impl BoardArgs {
     }
 }
 
+/// `sim slcan` arguments.
+#[derive(Args, Debug)]
+pub struct SimSlcanArgs {
+    /// Everything `sim uart` takes (`--baud` is the serial line's speed).
+    #[command(flatten)]
+    pub sim: SimUartArgs,
+    /// Base CAN identifier of the board's frames (hex with 0x, or decimal).
+    #[arg(long, default_value = "0x100", value_parser = super::run::parse_can_id)]
+    pub can_base: u16,
+}
+
 /// `sim uart` arguments.
 #[derive(Args, Debug)]
 pub struct SimUartArgs {
@@ -170,8 +184,9 @@ pub struct SimUartArgs {
 
 /// Runs the simulator command.
 pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
-    let a = match cmd {
-        SimCmd::Uart(a) => a,
+    let (a, can_base) = match cmd {
+        SimCmd::Uart(a) => (a, None),
+        SimCmd::Slcan(s) => (s.sim, Some(s.can_base)),
         SimCmd::Csv(a) => return write_csv(&a),
     };
     for (name, p) in [("--corrupt", a.corrupt), ("--drop", a.drop)] {
@@ -183,7 +198,7 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
     cfg.drop_per_frame = a.drop;
     cfg.autostart = a.autostart;
     let (need, have) = cfg.byte_budget(cfg.rate_hz);
-    if need > have {
+    if need > have && can_base.is_none() {
         eprintln!(
             "gyrobridge sim: warning: {} Hz x {} bytes = {need:.0} B/s does not fit {} baud ({have:.0} B/s): samples beyond the budget are dropped as tx overruns",
             cfg.rate_hz,
@@ -191,7 +206,14 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
             a.baud
         );
     }
-    let board = SimBoard::new(cfg).map_err(anyhow::Error::msg)?;
+    let board = match can_base {
+        None => SimBoard::new(cfg),
+        Some(base) => SimBoard::with_codec(
+            cfg,
+            Box::new(crate::protocol::codec::SlcanAdapter::new(base)),
+        ),
+    }
+    .map_err(anyhow::Error::msg)?;
     let pty = Pty::open().context("cannot open a pseudo-tty")?;
     let _link = match &a.link {
         Some(l) => Some(
@@ -202,9 +224,12 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
     };
     println!("{}", pty.path().display());
     eprintln!(
-        "gyrobridge sim: {} gyros at {} Hz on {}{}",
+        "gyrobridge sim: {} gyros at {} Hz{} on {}{}",
         a.board.gyros,
         a.board.rate,
+        can_base.map_or(String::new(), |b| format!(
+            " behind an SLCAN adapter (CAN ids {b:#05x}..)"
+        )),
         pty.path().display(),
         a.link
             .as_ref()

@@ -5,8 +5,7 @@ use crate::board::{Board, BoardFile, BoardFileError};
 use crate::calibrate::{Calibration, HostClock, TickUnwrapper};
 use crate::protocol::codec::{Codec, UartCodec};
 use crate::protocol::{
-    AckStatus, Command, Counts, DecodeError, Event, EventRef, Frame, LinkCounters, Message,
-    Sample,
+    AckStatus, Command, Counts, DecodeError, Event, EventRef, Frame, LinkCounters, Message, Sample,
 };
 
 /// A calibrated, timestamped sample: what every sink receives.

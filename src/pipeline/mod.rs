@@ -73,9 +73,29 @@ impl EstimatorConfig {
     }
 }
 
+/// The framing on the link.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum LinkFraming {
+    /// Protocol frames on a serial line.
+    #[default]
+    Uart,
+    /// CAN frames through an SLCAN adapter on a serial line.
+    Slcan {
+        /// Base identifier of the board's frames.
+        base: u16,
+        /// Bitrate index `S0` .. `S8` the adapter is opened at.
+        bitrate_index: u8,
+    },
+}
+
 /// What a run is told.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
+    /// The framing on the link.
+    pub framing: LinkFraming,
+    /// Write every CAN frame received and sent here, candump `-L` format, on this interface
+    /// name (CAN links only).
+    pub candump: Option<(std::path::PathBuf, String)>,
     /// The live estimator, if any.
     pub estimator: Option<EstimatorConfig>,
     /// Result frames back to the board: `None` every sample, `Some(0.0)` never, else at most
@@ -171,7 +191,33 @@ where
 {
     let t0 = Instant::now();
     let mono = |t: Instant| t.duration_since(t0).as_secs_f64();
-    let mut bridge = Bridge::new(opts.board_file.clone(), opts.set_rate_hz);
+    let codec: Box<dyn crate::protocol::codec::Codec> = match opts.framing {
+        LinkFraming::Uart => Box::new(crate::protocol::codec::UartCodec::new()),
+        LinkFraming::Slcan {
+            base,
+            bitrate_index,
+        } => Box::new(crate::protocol::codec::SlcanHost::new(
+            base,
+            bitrate_index,
+            opts.candump.is_some(),
+        )),
+    };
+    let mut bridge = Bridge::with_codec(codec, opts.board_file.clone(), opts.set_rate_hz);
+    let mut candump = match &opts.candump {
+        None => None,
+        Some((p, iface)) => match std::fs::File::create(p) {
+            Ok(f) => Some(crate::sink::candump::Candump::new(
+                std::io::BufWriter::new(f),
+                iface,
+            )),
+            Err(e) => {
+                return RunStats {
+                    error: Some(format!("cannot create {}: {e}", p.display())),
+                    ..RunStats::default()
+                };
+            }
+        },
+    };
     bridge.begin(0.0);
     let mut buf = vec![0u8; 64 * 1024];
     let mut stream_start: Option<Instant> = None;
@@ -196,6 +242,17 @@ where
                 break;
             }
             bridge.output().clear();
+        }
+        if let Some(c) = candump.as_mut() {
+            let t = host_now_ns();
+            for (_, f) in bridge.take_can_log() {
+                if let Err(e) = c.write(t, &f) {
+                    error = Some(format!("candump write failed: {e}"));
+                }
+            }
+            if error.is_some() {
+                break;
+            }
         }
         if bridge.phase() == Phase::Done {
             if bridge.board().is_none() && error.is_none() {
@@ -273,6 +330,16 @@ where
                 if let Err(e) = r {
                     fatal = Some(e.to_string());
                 }
+                if let Some(c) = candump.as_mut() {
+                    // Received frames carry the time their bytes arrived; frames sent in
+                    // answer the time they were queued.
+                    let t_tx = host_now_ns();
+                    for (sent, f) in bridge.take_can_log() {
+                        if let Err(e) = c.write(if sent { t_tx } else { rx_ns }, &f) {
+                            fatal = Some(format!("candump write failed: {e}"));
+                        }
+                    }
+                }
                 for r in results.drain(..) {
                     bridge.send_result(r);
                 }
@@ -310,6 +377,15 @@ where
         }
     }
     let _ = sink.flush();
+    if let Some(c) = candump.as_mut() {
+        let t = host_now_ns();
+        for (_, f) in bridge.take_can_log() {
+            let _ = c.write(t, &f);
+        }
+        if let Err(e) = c.flush() {
+            error.get_or_insert(format!("candump write failed: {e}"));
+        }
+    }
     let total = t0.elapsed().as_secs_f64();
     let streamed = stream_start.map_or(total, |s| s.elapsed().as_secs_f64());
     let mut stats = stats_of(&bridge, t0, bridge.samples() as f64 / streamed.max(1e-9));

@@ -359,7 +359,8 @@ impl Codec for SlcanAdapter {
     }
 
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize {
-        CanEncoder::sample_frames(n, temperature) * (SLCAN_LINE_8 + 4 * usize::from(self.timestamps))
+        CanEncoder::sample_frames(n, temperature)
+            * (SLCAN_LINE_8 + 4 * usize::from(self.timestamps))
     }
 }
 

@@ -1,4 +1,6 @@
-//! Outputs for calibrated samples: JSON lines and CSV.
+//! Outputs for calibrated samples: JSON lines and CSV; raw CAN captures (`candump`).
+
+pub mod candump;
 
 use crate::pipeline::{CalibratedSample, SampleSink};
 use std::io::Write;
