@@ -1,0 +1,299 @@
+//! The CAN mapping against its DBC (parsed with the can-dbc crate), and the whole CAN path
+//! over a real pseudo-tty: the simulated board behind an SLCAN adapter, bridged by `run
+//! --slcan`, with a candump capture.
+
+use gyrobridge::protocol::can::{CanEncoder, CanFrame, DEFAULT_BASE_ID, e2e_crc, offset};
+use gyrobridge::protocol::{
+    Ack, AckStatus, Command, Counts, GyroEstimate, Level, Message, ResultMsg, Sample, Status,
+};
+use std::collections::HashMap;
+use std::process::{Command as Proc, Stdio};
+
+fn dbc() -> can_dbc::Dbc {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/protocol/gyrobridge.dbc"
+    ))
+    .unwrap();
+    can_dbc::Dbc::try_from(text.as_str()).expect("the DBC parses")
+}
+
+/// Every signal of `f` decoded the way the DBC says (little-endian, sign, factor, offset).
+fn decode(dbc: &can_dbc::Dbc, f: &CanFrame) -> (String, HashMap<String, f64>) {
+    let m = dbc
+        .messages
+        .iter()
+        .find(|m| m.id == can_dbc::MessageId::Standard(f.id as u16))
+        .unwrap_or_else(|| panic!("id {:#x} not in the DBC", f.id));
+    assert_eq!(m.size, u64::from(f.len), "{}: DLC", m.name);
+    let raw = u64::from_le_bytes(f.data);
+    let mut out = HashMap::new();
+    for s in &m.signals {
+        assert_eq!(s.byte_order, can_dbc::ByteOrder::LittleEndian, "{}", s.name);
+        let mask = if s.size == 64 {
+            u64::MAX
+        } else {
+            (1 << s.size) - 1
+        };
+        let mut v = ((raw >> s.start_bit) & mask) as i64;
+        if s.value_type == can_dbc::ValueType::Signed && v >= 1 << (s.size - 1) {
+            v -= 1 << s.size;
+        }
+        out.insert(s.name.clone(), v as f64 * s.factor + s.offset);
+    }
+    (m.name.clone(), out)
+}
+
+#[test]
+fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
+    let dbc = dbc();
+    let b = u32::from(DEFAULT_BASE_ID);
+    let named = |name: &str| {
+        dbc.messages
+            .iter()
+            .find(|m| m.name == name)
+            .unwrap_or_else(|| panic!("{name} missing"))
+            .id
+    };
+    let std = |off: u16| can_dbc::MessageId::Standard((b + u32::from(off)) as u16);
+    assert_eq!(named("command"), std(offset::COMMAND));
+    assert_eq!(named("ack"), std(offset::ACK));
+    assert_eq!(named("sync"), std(offset::SYNC));
+    assert_eq!(named("temperature"), std(offset::TEMPERATURE));
+    assert_eq!(named("board_info"), std(offset::BOARD_INFO));
+    assert_eq!(named("status"), std(offset::STATUS));
+    assert_eq!(named("result"), std(offset::RESULT));
+    assert_eq!(named("result_sigma"), std(offset::RESULT_SIGMA));
+    for g in 0..16 {
+        assert_eq!(named(&format!("data_{g}")), std(offset::DATA + g));
+    }
+    for i in 0..32 {
+        assert_eq!(named(&format!("drift_{i}")), std(offset::DRIFT + i));
+    }
+    assert_eq!(dbc.messages.len(), 8 + 16 + 32);
+
+    // Encode with the code, decode with the DBC.
+    let mut enc = CanEncoder::new(DEFAULT_BASE_ID);
+    let mut frames = Vec::new();
+    let counts: Vec<i32> = (0..32).map(|i| 16_000_000 - 77_777 * i).collect();
+    let s = Sample {
+        tick: 0xDEAD_BEEF,
+        counts: Counts::from_slice(&counts).unwrap(),
+        temperature_centi_c: Some(-1234),
+    };
+    enc.encode(&Message::Sample(s), &mut frames);
+    enc.encode(&Message::Sample(s), &mut frames);
+    let r = ResultMsg {
+        sample_seq: 1,
+        fused_rate_dps: -123.456_789,
+        fused_sigma_dps: 0.004_321,
+        gyros: (0..32)
+            .map(|i| GyroEstimate {
+                drift_dps: 0.01 * i as f32 - 0.1,
+                drift_sigma_dps: 0.000_5 * i as f32,
+            })
+            .collect(),
+    };
+    enc.encode(&Message::Result(r.clone()), &mut frames);
+    enc.encode(&Message::Command(Command::SetRate { hz: 250 }), &mut frames);
+    enc.encode(
+        &Message::Ack(Ack {
+            command_seq: 9,
+            command: 3,
+            status: AckStatus::Busy,
+        }),
+        &mut frames,
+    );
+    enc.encode(
+        &Message::Status(Status {
+            level: Level::Error,
+            code: 4242,
+            text: String::new(),
+        }),
+        &mut frames,
+    );
+    let info = gyrobridge::protocol::BoardInfo {
+        serial: "DBC".into(),
+        firmware: [1, 0, 0],
+        sample_rate_hz: 1000,
+        tick_rate_hz: 1_000_000,
+        adc_bits: 24,
+        polarity: gyrobridge::protocol::Polarity::Unipolar,
+        has_temperature: true,
+        vref_v: 5.0,
+        channels: vec![
+            gyrobridge::protocol::ChannelInfo {
+                scale_factor_mv_per_dps: 4.3759,
+                null_v: 2.5,
+            };
+            3
+        ],
+    };
+    enc.encode(&Message::BoardInfo(info), &mut frames);
+    let mut seen = std::collections::HashSet::new();
+    let mut info_chunks = Vec::new();
+    for f in &frames {
+        let (name, v) = decode(&dbc, f);
+        seen.insert(name.clone());
+        assert_eq!(
+            v["crc8"],
+            f64::from(e2e_crc(f.id as u16, &f.data)),
+            "{name}: crc8"
+        );
+        let close = |key: &str, want: f64, tol: f64| {
+            assert!(
+                (v[key] - want).abs() <= tol,
+                "{name}.{key}: {} vs {want}",
+                v[key]
+            )
+        };
+        match name.as_str() {
+            "sync" => {
+                assert!(v["seq"] == 0.0 || v["seq"] == 1.0);
+                close("tick", f64::from(0xDEAD_BEEFu32), 0.0);
+                close("n_minus_1", 31.0, 0.0);
+                close("temperature_follows", 1.0, 0.0);
+            }
+            "temperature" => close("temperature", -12.34, 1e-9),
+            "result" => {
+                close("seq", 1.0, 0.0);
+                close("fused_rate", f64::from(r.fused_rate_dps), 1e-6);
+            }
+            "result_sigma" => close("fused_sigma", f64::from(r.fused_sigma_dps), 1e-6),
+            "command" => {
+                close("command", 3.0, 0.0);
+                close("arg", 250.0, 0.0);
+            }
+            "ack" => {
+                close("counter", 9.0, 0.0);
+                close("status", 3.0, 0.0);
+            }
+            "status" => {
+                close("level", 2.0, 0.0);
+                close("code", 4242.0, 0.0);
+            }
+            "board_info" => {
+                info_chunks.push(v["index"] as u64);
+                if v["index"] == 0.0 {
+                    // The first 6 payload bytes: the serial, NUL-padded.
+                    close("chunk", f64::from(u32::from_le_bytes(*b"DBC\0")), 0.0);
+                }
+            }
+            n if n.starts_with("data_") => {
+                let g: usize = n[5..].parse().unwrap();
+                close(&format!("ch{}", 2 * g), f64::from(counts[2 * g]), 0.0);
+                close(&format!("ch{}", 2 * g + 1), f64::from(counts[2 * g + 1]), 0.0);
+            }
+            n if n.starts_with("drift_") => {
+                let i: usize = n[6..].parse().unwrap();
+                close("drift", f64::from(r.gyros[i].drift_dps), 2e-6);
+                close("drift_sigma", f64::from(r.gyros[i].drift_sigma_dps), 2e-6);
+            }
+            other => panic!("unexpected {other}"),
+        }
+    }
+    assert_eq!(info_chunks, (0..10).collect::<Vec<u64>>(), "36 + 24 bytes in 6-byte chunks");
+    assert_eq!(seen.len(), 8 + 16 + 32, "every message was exercised");
+}
+
+#[test]
+fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("slcan0");
+    let cap = dir.path().join("cap.log");
+    let bin = env!("CARGO_BIN_EXE_gyrobridge");
+    let mut sim = Proc::new(bin)
+        .args(["sim", "slcan", "--rate", "500", "--seed", "3", "--once", "--json-stats", "--link"])
+        .arg(&link)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for _ in 0..100 {
+        if link.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = Proc::new(bin)
+        .args(["run", "--slcan"])
+        .arg(&link)
+        .args([
+            "--can-bitrate",
+            "1000000",
+            "--seconds",
+            "2",
+            "--out",
+            "jsonl",
+            "--raw",
+            "--json-stats",
+            "--quiet",
+            "--candump",
+        ])
+        .arg(&cap)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sim_out = sim.wait_with_output().unwrap();
+    let stats: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .last()
+            .unwrap(),
+    )
+    .unwrap();
+    let samples = stats["samples"].as_u64().unwrap();
+    assert!((990..=1010).contains(&samples), "{samples} samples in 2 s at 500 Hz");
+    for k in ["crc_errors", "seq_gaps", "framing_errors", "samples_incomplete"] {
+        assert_eq!(stats[k], 0, "{k}");
+    }
+    let sim_stats: serde_json::Value = serde_json::from_str(
+        String::from_utf8_lossy(&sim_out.stderr)
+            .lines()
+            .last()
+            .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(sim_stats["samples_sent"].as_u64(), Some(samples));
+    assert_eq!(sim_stats["results_received"].as_u64(), Some(samples));
+    // The capture: candump -L lines; the sample frames carry what the bridge printed.
+    let lines: Vec<String> = std::fs::read_to_string(&cap)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    let printed: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(printed.len() as u64, samples);
+    let mut data_0 = HashMap::new();
+    for l in &lines {
+        let (ts, rest) = l.split_once(") ").expect("(time) iface id#data");
+        let (secs, frac) = ts.trim_start_matches('(').split_once('.').unwrap();
+        assert!(secs.parse::<u64>().unwrap() > 1_600_000_000 && frac.len() == 6, "{l}");
+        let (iface, frame) = rest.split_once(' ').unwrap();
+        assert_eq!(iface, "slcan0");
+        let (id, data) = frame.split_once('#').unwrap();
+        assert!(id.len() == 3 && data.len() % 2 == 0, "{l}");
+        assert_eq!(data, data.to_uppercase());
+        if id == "110" {
+            let b: Vec<u8> = (0..8)
+                .map(|i| u8::from_str_radix(&data[2 * i..2 * i + 2], 16).unwrap())
+                .collect();
+            let ch0 = i64::from(b[1]) | i64::from(b[2]) << 8 | i64::from(b[3]) << 16;
+            data_0.insert(b[0], ch0);
+        }
+    }
+    let last = printed.last().unwrap();
+    let seq = last["seq"].as_u64().unwrap();
+    assert_eq!(
+        data_0.get(&(seq as u8)).copied(),
+        last["counts"][0].as_i64(),
+        "the capture holds the counts the bridge printed"
+    );
+}
