@@ -182,7 +182,11 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
             n if n.starts_with("data_") => {
                 let g: usize = n[5..].parse().unwrap();
                 close(&format!("ch{}", 2 * g), f64::from(counts[2 * g]), 0.0);
-                close(&format!("ch{}", 2 * g + 1), f64::from(counts[2 * g + 1]), 0.0);
+                close(
+                    &format!("ch{}", 2 * g + 1),
+                    f64::from(counts[2 * g + 1]),
+                    0.0,
+                );
             }
             n if n.starts_with("drift_") => {
                 let i: usize = n[6..].parse().unwrap();
@@ -192,7 +196,11 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
             other => panic!("unexpected {other}"),
         }
     }
-    assert_eq!(info_chunks, (0..10).collect::<Vec<u64>>(), "36 + 24 bytes in 6-byte chunks");
+    assert_eq!(
+        info_chunks,
+        (0..10).collect::<Vec<u64>>(),
+        "36 + 24 bytes in 6-byte chunks"
+    );
     assert_eq!(seen.len(), 8 + 16 + 32, "every message was exercised");
 }
 
@@ -203,7 +211,17 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
     let cap = dir.path().join("cap.log");
     let bin = env!("CARGO_BIN_EXE_gyrobridge");
     let mut sim = Proc::new(bin)
-        .args(["sim", "slcan", "--rate", "500", "--seed", "3", "--once", "--json-stats", "--link"])
+        .args([
+            "sim",
+            "slcan",
+            "--rate",
+            "500",
+            "--seed",
+            "3",
+            "--once",
+            "--json-stats",
+            "--link",
+        ])
         .arg(&link)
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -239,16 +257,19 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         String::from_utf8_lossy(&out.stderr)
     );
     let sim_out = sim.wait_with_output().unwrap();
-    let stats: serde_json::Value = serde_json::from_str(
-        String::from_utf8_lossy(&out.stderr)
-            .lines()
-            .last()
-            .unwrap(),
-    )
-    .unwrap();
+    let stats: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
     let samples = stats["samples"].as_u64().unwrap();
-    assert!((990..=1010).contains(&samples), "{samples} samples in 2 s at 500 Hz");
-    for k in ["crc_errors", "seq_gaps", "framing_errors", "samples_incomplete"] {
+    assert!(
+        (990..=1010).contains(&samples),
+        "{samples} samples in 2 s at 500 Hz"
+    );
+    for k in [
+        "crc_errors",
+        "seq_gaps",
+        "framing_errors",
+        "samples_incomplete",
+    ] {
         assert_eq!(stats[k], 0, "{k}");
     }
     let sim_stats: serde_json::Value = serde_json::from_str(
@@ -275,7 +296,10 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
     for l in &lines {
         let (ts, rest) = l.split_once(") ").expect("(time) iface id#data");
         let (secs, frac) = ts.trim_start_matches('(').split_once('.').unwrap();
-        assert!(secs.parse::<u64>().unwrap() > 1_600_000_000 && frac.len() == 6, "{l}");
+        assert!(
+            secs.parse::<u64>().unwrap() > 1_600_000_000 && frac.len() == 6,
+            "{l}"
+        );
         let (iface, frame) = rest.split_once(' ').unwrap();
         assert_eq!(iface, "slcan0");
         let (id, data) = frame.split_once('#').unwrap();
