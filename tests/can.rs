@@ -85,7 +85,7 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
     enc.encode(&Message::Sample(s), &mut frames);
     let r = ResultMsg {
         sample_seq: 1,
-        fused_rate_dps: -123.456_789,
+        fused_rate_dps: -123.456_79,
         fused_sigma_dps: 0.004_321,
         gyros: (0..32)
             .map(|i| GyroEstimate {
@@ -210,7 +210,7 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
     let link = dir.path().join("slcan0");
     let cap = dir.path().join("cap.log");
     let bin = env!("CARGO_BIN_EXE_gyrobridge");
-    let mut sim = Proc::new(bin)
+    let sim = Proc::new(bin)
         .args([
             "sim",
             "slcan",
