@@ -11,6 +11,7 @@ fn event_json(e: &Event) -> Value {
             DecodeErrorKind::Cobs
             | DecodeErrorKind::TooShort { .. }
             | DecodeErrorKind::Line { .. } => "framing",
+            DecodeErrorKind::Bus { .. } => "bus",
             DecodeErrorKind::Oversize => "oversize",
             DecodeErrorKind::Crc { .. } => "crc",
             DecodeErrorKind::Version { .. } => "version",

@@ -16,10 +16,13 @@ pub struct RunArgs {
     #[arg(
         long,
         value_name = "PATH[@BAUD]",
-        required_unless_present = "slcan",
-        conflicts_with = "slcan"
+        required_unless_present_any = ["slcan", "can"],
+        conflicts_with_all = ["slcan", "can"]
     )]
     pub uart: Option<UartSpec>,
+    /// A SocketCAN interface (vcan0, can0, ...) with the board on its bus.
+    #[arg(long, value_name = "IFACE", conflicts_with = "slcan")]
+    pub can: Option<String>,
     /// An SLCAN (Lawicel) adapter on this serial port, with the board on its CAN bus.
     #[arg(long, value_name = "PATH[@BAUD]")]
     pub slcan: Option<UartSpec>,
@@ -31,7 +34,7 @@ pub struct RunArgs {
     #[arg(long, default_value = "0x100", value_parser = parse_can_id)]
     pub can_base: u16,
     /// Write every CAN frame received and sent to FILE in candump -L format.
-    #[arg(long, value_name = "FILE", requires = "slcan")]
+    #[arg(long, value_name = "FILE")]
     pub candump: Option<PathBuf>,
     /// Board description overriding what the board reports (scale factors, nulls, signs).
     #[arg(long, value_name = "FILE")]
@@ -149,6 +152,10 @@ impl EstimatorArgs {
     }
 }
 
+/// Any link the pipeline can run over.
+trait Link: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
+impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T {}
+
 /// Runs the bridge.
 pub async fn main(a: RunArgs) -> anyhow::Result<()> {
     let board_file = a
@@ -157,26 +164,47 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         .map(BoardFile::load)
         .transpose()
         .map_err(anyhow::Error::msg)?;
-    let (port, framing) = match (&a.uart, &a.slcan) {
-        (Some(u), _) => (u, crate::pipeline::LinkFraming::Uart),
-        (None, Some(s)) => (
-            s,
-            crate::pipeline::LinkFraming::Slcan {
-                base: a.can_base,
-                bitrate_index: crate::protocol::slcan::bitrate_index(a.can_bitrate).ok_or_else(
-                    || {
-                        anyhow::anyhow!(
-                            "--can-bitrate {}: an SLCAN adapter takes one of {:?}",
-                            a.can_bitrate,
-                            crate::protocol::slcan::BITRATES
-                        )
-                    },
-                )?,
-            },
-        ),
-        (None, None) => anyhow::bail!("give --uart or --slcan"),
-    };
-    let link = uart::open(port).context("cannot open the serial port")?;
+    let (link, framing, place, iface): (Box<dyn Link>, _, String, &str) =
+        match (&a.uart, &a.slcan, &a.can) {
+            (_, _, Some(iface)) => (
+                Box::new(
+                    crate::transport::socketcan::open(iface)
+                        .with_context(|| format!("cannot open SocketCAN interface {iface}"))?,
+                ),
+                crate::pipeline::LinkFraming::SocketCan { base: a.can_base },
+                iface.clone(),
+                iface,
+            ),
+            (None, Some(s), None) => (
+                Box::new(uart::open(s).context("cannot open the serial port")?),
+                crate::pipeline::LinkFraming::Slcan {
+                    base: a.can_base,
+                    bitrate_index: crate::protocol::slcan::bitrate_index(a.can_bitrate)
+                        .ok_or_else(|| {
+                            anyhow::anyhow!(
+                                "--can-bitrate {}: an SLCAN adapter takes one of {:?}",
+                                a.can_bitrate,
+                                crate::protocol::slcan::BITRATES
+                            )
+                        })?,
+                },
+                s.path.display().to_string(),
+                "slcan0",
+            ),
+            (Some(u), _, None) => {
+                anyhow::ensure!(
+                    a.candump.is_none(),
+                    "--candump needs a CAN link (--slcan or --can)"
+                );
+                (
+                    Box::new(uart::open(u).context("cannot open the serial port")?),
+                    crate::pipeline::LinkFraming::Uart,
+                    u.path.display().to_string(),
+                    "",
+                )
+            }
+            (None, None, None) => anyhow::bail!("give --uart, --slcan or --can"),
+        };
     let out: Box<dyn Write> = match &a.output {
         Some(p) => Box::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
@@ -202,7 +230,7 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
     let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;
     let opts = RunOptions {
         framing,
-        candump: a.candump.clone().map(|p| (p, "slcan0".to_string())),
+        candump: a.candump.clone().map(|p| (p, iface.to_string())),
         seconds: a.seconds,
         board_file,
         set_rate_hz: a.set_rate,
@@ -215,7 +243,7 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         eprintln!("{}", serde_json::to_string(&stats)?);
     }
     match stats.error {
-        Some(e) => anyhow::bail!("{}: {e}", port.path.display()),
+        Some(e) => anyhow::bail!("{place}: {e}"),
         None => Ok(()),
     }
 }

@@ -16,6 +16,8 @@ pub enum SimCmd {
     /// Serve the board behind a simulated SLCAN adapter on a pseudo-tty (the CAN mapping of
     /// protocol v1 as Lawicel text, like can-utils' slcanpty).
     Slcan(SimSlcanArgs),
+    /// Serve the board on a SocketCAN interface (created as vcan when missing and allowed).
+    Can(SimCanArgs),
     /// Write a simulated rate record (CSV `time_s,g0,...` in deg/s) without any link: input
     /// for `allan`.
     Csv(SimCsvArgs),
@@ -150,6 +152,21 @@ pub struct SimSlcanArgs {
     pub can_base: u16,
 }
 
+/// `sim can` arguments.
+#[derive(Args, Debug)]
+pub struct SimCanArgs {
+    /// Everything `sim uart` takes (`--link` does not apply; `--baud` paces like a serial
+    /// line, leave it high).
+    #[command(flatten)]
+    pub sim: SimUartArgs,
+    /// SocketCAN interface.
+    #[arg(long, default_value = "vcan0")]
+    pub iface: String,
+    /// Base CAN identifier of the board's frames (hex with 0x, or decimal).
+    #[arg(long, default_value = "0x100", value_parser = super::run::parse_can_id)]
+    pub can_base: u16,
+}
+
 /// `sim uart` arguments.
 #[derive(Args, Debug)]
 pub struct SimUartArgs {
@@ -184,11 +201,16 @@ pub struct SimUartArgs {
 
 /// Runs the simulator command.
 pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
-    let (a, can_base) = match cmd {
-        SimCmd::Uart(a) => (a, None),
-        SimCmd::Slcan(s) => (s.sim, Some(s.can_base)),
+    let (mut a, can_base, iface) = match cmd {
+        SimCmd::Uart(a) => (a, None, None),
+        SimCmd::Slcan(s) => (s.sim, Some(s.can_base), None),
+        SimCmd::Can(c) => (c.sim, Some(c.can_base), Some(c.iface)),
         SimCmd::Csv(a) => return write_csv(&a),
     };
+    if iface.is_some() && a.baud == crate::transport::uart::DEFAULT_BAUD {
+        // No serial line: pace only by the sample clock.
+        a.baud = 100_000_000;
+    }
     for (name, p) in [("--corrupt", a.corrupt), ("--drop", a.drop)] {
         anyhow::ensure!((0.0..=1.0).contains(&p), "{name} {p} is not a probability");
     }
@@ -206,14 +228,51 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
             a.baud
         );
     }
-    let board = match can_base {
-        None => SimBoard::new(cfg),
-        Some(base) => SimBoard::with_codec(
+    let board = match (can_base, &iface) {
+        (None, _) => SimBoard::new(cfg),
+        (Some(base), None) => SimBoard::with_codec(
             cfg,
             Box::new(crate::protocol::codec::SlcanAdapter::new(base)),
         ),
+        (Some(base), Some(_)) => SimBoard::with_codec(
+            cfg,
+            Box::new(crate::protocol::codec::SlcanAdapter::open(base)),
+        ),
     }
     .map_err(anyhow::Error::msg)?;
+    let opts = ServeOptions {
+        once: a.once,
+        seconds: a.seconds,
+    };
+    let board = match &iface {
+        Some(iface) => {
+            match crate::transport::socketcan::ensure_vcan(iface) {
+                Ok(true) => eprintln!("gyrobridge sim: created {iface} (vcan)"),
+                Ok(false) => {}
+                Err(e) => eprintln!("gyrobridge sim: warning: {e}"),
+            }
+            let stream = crate::transport::socketcan::open(iface)
+                .with_context(|| format!("cannot open SocketCAN interface {iface}"))?;
+            eprintln!(
+                "gyrobridge sim: {} gyros at {} Hz on {iface} (CAN ids {:#05x}..)",
+                a.board.gyros,
+                a.board.rate,
+                can_base.unwrap_or_default()
+            );
+            let shutdown = super::shutdown_on_signals();
+            crate::sim::serve::serve_stream(board, stream, opts, shutdown).await?
+        }
+        None => serve_on_pty(board, &a, can_base, opts).await?,
+    };
+    report(&board, a.json_stats)
+}
+
+async fn serve_on_pty(
+    board: SimBoard,
+    a: &SimUartArgs,
+    can_base: Option<u16>,
+    opts: ServeOptions,
+) -> anyhow::Result<SimBoard> {
     let pty = Pty::open().context("cannot open a pseudo-tty")?;
     let _link = match &a.link {
         Some(l) => Some(
@@ -237,11 +296,10 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
             .unwrap_or_default()
     );
     let shutdown = super::shutdown_on_signals();
-    let opts = ServeOptions {
-        once: a.once,
-        seconds: a.seconds,
-    };
-    let board = serve_pty(board, &pty, opts, shutdown).await?;
+    Ok(serve_pty(board, &pty, opts, shutdown).await?)
+}
+
+fn report(board: &SimBoard, json_stats: bool) -> anyhow::Result<()> {
     let s = board.stats();
     eprintln!(
         "gyrobridge sim: sent {} frames ({} samples, {} bytes); injected: {} frames dropped, {} frames corrupted ({} bytes); tx overruns {}; received {} commands, {} results",
@@ -262,7 +320,7 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         ),
         None => eprintln!("gyrobridge sim: round trip: no results received"),
     }
-    if a.json_stats {
+    if json_stats {
         eprintln!("{}", serde_json::to_string(&s)?);
     }
     Ok(())

@@ -86,6 +86,11 @@ pub enum LinkFraming {
         /// Bitrate index `S0` .. `S8` the adapter is opened at.
         bitrate_index: u8,
     },
+    /// CAN frames of a SocketCAN interface, as the SocketCAN transport's SLCAN text.
+    SocketCan {
+        /// Base identifier of the board's frames.
+        base: u16,
+    },
 }
 
 /// What a run is told.
@@ -198,7 +203,12 @@ where
             bitrate_index,
         } => Box::new(crate::protocol::codec::SlcanHost::new(
             base,
-            bitrate_index,
+            Some(bitrate_index),
+            opts.candump.is_some(),
+        )),
+        LinkFraming::SocketCan { base } => Box::new(crate::protocol::codec::SlcanHost::new(
+            base,
+            None,
             opts.candump.is_some(),
         )),
     };

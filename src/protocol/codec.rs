@@ -85,6 +85,8 @@ struct SlcanRx {
     /// Bytes received and malformed lines: the SLCAN layer's own counts.
     bytes: u64,
     bad_lines: u64,
+    /// Error frames, bus-offs, restarts.
+    bus: (u64, u64, u64),
     log: Vec<(bool, CanFrame)>,
     log_on: bool,
 }
@@ -101,6 +103,7 @@ impl SlcanRx {
             counters: LinkCounters::default(),
             bytes: 0,
             bad_lines: 0,
+            bus: (0, 0, 0),
             log: Vec::new(),
             log_on: false,
         }
@@ -114,6 +117,23 @@ impl SlcanRx {
         self.counters.bytes = self.bytes;
         self.counters.framing_errors += self.bad_lines;
         self.counters.resyncs += self.bad_lines;
+        (
+            self.counters.bus_errors,
+            self.counters.bus_off,
+            self.counters.bus_restarts,
+        ) = self.bus;
+    }
+
+    fn bus_error(&mut self, class: u32, offset: u64) -> DecodeError {
+        self.bus.0 += 1;
+        self.bus.1 += u64::from(class & slcan::CAN_ERR_BUSOFF != 0);
+        self.bus.2 += u64::from(class & slcan::CAN_ERR_RESTARTED != 0);
+        self.sync_counters(0);
+        DecodeError {
+            offset,
+            len: 0,
+            kind: DecodeErrorKind::Bus { class },
+        }
     }
 
     fn line_error(&mut self, e: slcan::SlcanError) -> DecodeError {
@@ -157,9 +177,10 @@ pub struct SlcanHost {
 }
 
 impl SlcanHost {
-    /// A host that opens the adapter at `bitrate_index` (`S0` .. `S8`) and talks to the board
-    /// on base identifier `base`; `log` keeps every CAN frame for [`Codec::take_can_log`].
-    pub fn new(base: u16, bitrate_index: u8, log: bool) -> SlcanHost {
+    /// A host that opens the adapter at `bitrate_index` (`S0` .. `S8`; `None`: no set-up, for
+    /// the SocketCAN transport's text) and talks to the board on base identifier `base`;
+    /// `log` keeps every CAN frame for [`Codec::take_can_log`].
+    pub fn new(base: u16, bitrate_index: Option<u8>, log: bool) -> SlcanHost {
         let mut rx = SlcanRx::new(base);
         rx.log_on = log;
         SlcanHost {
@@ -167,7 +188,7 @@ impl SlcanHost {
             enc: CanEncoder::new(base),
             // Close first (the adapter may be open from an earlier session), set the
             // bitrate, open.
-            setup: Some(format!("C\rS{}\rO\r", bitrate_index.min(8)).into_bytes()),
+            setup: bitrate_index.map(|i| format!("C\rS{}\rO\r", i.min(8)).into_bytes()),
             frames: Vec::new(),
             refusals: 0,
         }
@@ -190,6 +211,10 @@ impl Codec for SlcanHost {
                     Some(Err(e)) => return Some(EventRef::Error(e)),
                 },
                 Ok(Line::Bell) => self.refusals += 1,
+                Ok(Line::ErrorFrame { class, .. }) => {
+                    let offset = self.rx.parser.last_offset;
+                    return Some(EventRef::Error(self.rx.bus_error(class, offset)));
+                }
                 // `\r` and `z` acknowledge our set-up and frames.
                 Ok(_) => {}
             }
@@ -245,6 +270,14 @@ pub struct SlcanAdapter {
 }
 
 impl SlcanAdapter {
+    /// An adapter already open (no host set-up expected): the board side of the SocketCAN
+    /// transport's text.
+    pub fn open(base: u16) -> SlcanAdapter {
+        let mut a = SlcanAdapter::new(base);
+        a.open = true;
+        a
+    }
+
     /// A closed adapter; the board behind it uses base identifier `base`.
     pub fn new(base: u16) -> SlcanAdapter {
         SlcanAdapter {
@@ -371,7 +404,7 @@ mod tests {
 
     #[test]
     fn host_and_adapter_talk_through_slcan_text() {
-        let mut host = SlcanHost::new(0x100, 8, true);
+        let mut host = SlcanHost::new(0x100, Some(8), true);
         let mut adapter = SlcanAdapter::new(0x100);
         let mut wire = Vec::new();
         host.link_output(&mut wire);

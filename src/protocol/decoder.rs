@@ -57,6 +57,11 @@ pub enum DecodeErrorKind {
         /// What is wrong with it.
         reason: &'static str,
     },
+    /// SocketCAN: an error frame from the controller (bus errors, bus-off, restarts).
+    Bus {
+        /// Error class bits (linux/can/error.h `CAN_ERR_*`).
+        class: u32,
+    },
 }
 
 /// A decode error with the stream offset (bytes since the decoder was created) where the
@@ -81,6 +86,16 @@ impl std::fmt::Display for DecodeError {
         match &self.kind {
             DecodeErrorKind::Cobs => write!(f, "broken COBS encoding"),
             DecodeErrorKind::Line { reason } => write!(f, "malformed SLCAN line: {reason}"),
+            DecodeErrorKind::Bus { class } => write!(
+                f,
+                "CAN error frame, class {class:#x}{}{}",
+                if class & 0x40 != 0 { " (bus-off)" } else { "" },
+                if class & 0x100 != 0 {
+                    " (controller restarted)"
+                } else {
+                    ""
+                }
+            ),
             DecodeErrorKind::TooShort { len } => write!(f, "too short ({len} bytes decoded)"),
             DecodeErrorKind::Oversize => write!(f, "no delimiter within {MAX_ENCODED} bytes"),
             DecodeErrorKind::Crc { received, computed } => write!(
@@ -184,6 +199,12 @@ pub struct LinkCounters {
     pub frames_orphaned: u64,
     /// CAN: frames of other nodes (identifier outside the set, remote, extended, DLC not 8).
     pub foreign_frames: u64,
+    /// CAN: error frames from the controller (SocketCAN).
+    pub bus_errors: u64,
+    /// CAN: of those, bus-off events.
+    pub bus_off: u64,
+    /// CAN: of those, controller restarts (after a bus-off).
+    pub bus_restarts: u64,
 }
 
 /// The sans-IO decoder. Feed it with [`push`](Decoder::push), drain it with
@@ -313,6 +334,7 @@ impl Decoder {
             DecodeErrorKind::Cobs
             | DecodeErrorKind::TooShort { .. }
             | DecodeErrorKind::Line { .. } => c.framing_errors += 1,
+            DecodeErrorKind::Bus { .. } => c.bus_errors += 1,
             DecodeErrorKind::Oversize => c.oversize += 1,
             DecodeErrorKind::Crc { .. } => c.crc_errors += 1,
             DecodeErrorKind::Version { .. } => c.version_errors += 1,

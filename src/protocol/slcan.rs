@@ -39,7 +39,20 @@ pub enum Line {
     SerialNumber,
     /// `F`: status flags request.
     StatusFlags,
+    /// `E` + 8 hex digits of the error class + 16 of data: a SocketCAN error frame, as the
+    /// SocketCAN transport passes it on (not sent by adapters).
+    ErrorFrame {
+        /// Error class bits (linux/can/error.h `CAN_ERR_*`, without `CAN_ERR_FLAG`).
+        class: u32,
+        /// The error frame's data bytes.
+        data: [u8; 8],
+    },
 }
+
+/// Error class bit of a bus-off (linux/can/error.h `CAN_ERR_BUSOFF`).
+pub const CAN_ERR_BUSOFF: u32 = 0x40;
+/// Error class bit of a controller restart (`CAN_ERR_RESTARTED`).
+pub const CAN_ERR_RESTARTED: u32 = 0x100;
 
 /// Bitrates of `S0` .. `S8`, bit/s.
 pub const BITRATES: [u32; 9] = [
@@ -156,6 +169,14 @@ pub fn parse_line(l: &[u8]) -> Result<Line, &'static str> {
         b'S' if rest.len() == 1 && (b'0'..=b'8').contains(&rest[0]) => {
             Ok(Line::Bitrate(rest[0] - b'0'))
         }
+        b'E' if rest.len() == 24 => {
+            let class = hex_n(&rest[..8]).ok_or("error class is not hex")?;
+            let mut data = [0u8; 8];
+            for (i, d) in data.iter_mut().enumerate() {
+                *d = hex_n(&rest[8 + 2 * i..10 + 2 * i]).ok_or("error data is not hex")? as u8;
+            }
+            Ok(Line::ErrorFrame { class, data })
+        }
         b'V' | b'v' => Ok(Line::Version),
         b'N' => Ok(Line::SerialNumber),
         b'F' if rest.is_empty() => Ok(Line::StatusFlags),
@@ -245,6 +266,19 @@ impl SlcanParser {
 
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
 
+/// Appends a SocketCAN error frame as an `E` line (see [`Line::ErrorFrame`]).
+pub fn write_error_frame(class: u32, data: &[u8; 8], out: &mut Vec<u8>) {
+    out.push(b'E');
+    for i in (0..8).rev() {
+        out.push(HEX[((class >> (4 * i)) & 0xF) as usize]);
+    }
+    for &b in data {
+        out.push(HEX[usize::from(b >> 4)]);
+        out.push(HEX[usize::from(b & 0xF)]);
+    }
+    out.push(b'\r');
+}
+
 /// Appends `f` as an SLCAN line (`t`/`T`/`r`/`R`, uppercase hex, `\r`), with a timestamp
 /// when given.
 pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
@@ -323,6 +357,23 @@ mod tests {
                 Ok(Line::Ok),
                 Ok(Line::Close),
             ]
+        );
+    }
+
+    #[test]
+    fn error_frames_round_trip() {
+        let mut text = Vec::new();
+        write_error_frame(
+            CAN_ERR_BUSOFF | CAN_ERR_RESTARTED,
+            &[1, 2, 3, 4, 5, 6, 7, 8],
+            &mut text,
+        );
+        assert_eq!(
+            lines(&text),
+            vec![Ok(Line::ErrorFrame {
+                class: 0x140,
+                data: [1, 2, 3, 4, 5, 6, 7, 8]
+            })]
         );
     }
 

@@ -86,3 +86,52 @@ pub async fn serve_pty(
     }
     Ok(board)
 }
+
+/// Serves `board` over any byte stream (the SocketCAN transport's text) until `shutdown`
+/// turns true, the stream ends, or the options say stop; returns the board.
+pub async fn serve_stream<S>(
+    mut board: SimBoard,
+    mut stream: S,
+    opts: ServeOptions,
+    mut shutdown: watch::Receiver<bool>,
+) -> std::io::Result<SimBoard>
+where
+    S: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
+{
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let t0 = Instant::now();
+    let mut rx = vec![0u8; 4096];
+    let mut ended_at: Option<f64> = None;
+    loop {
+        let now = t0.elapsed().as_secs_f64();
+        board.advance(now);
+        if !board.output().is_empty() {
+            stream.write_all(board.output()).await?;
+            board.output().clear();
+        }
+        if ended_at.is_some_and(|t| now >= t + LINGER_S)
+            || opts.seconds.is_some_and(|s| now >= s)
+            || *shutdown.borrow()
+        {
+            break;
+        }
+        let wake = board.next_due_s().map_or(now + 0.05, |d| d.min(now + 0.05));
+        let wake = t0 + Duration::from_secs_f64(wake.max(now));
+        tokio::select! {
+            r = stream.read(&mut rx) => {
+                let n = r?;
+                if n == 0 {
+                    break;
+                }
+                let was = board.streaming();
+                board.receive(&rx[..n], t0.elapsed().as_secs_f64());
+                if opts.once && was && !board.streaming() && ended_at.is_none() {
+                    ended_at = Some(t0.elapsed().as_secs_f64());
+                }
+            }
+            _ = tokio::time::sleep_until(wake) => {}
+            _ = shutdown.changed() => {}
+        }
+    }
+    Ok(board)
+}

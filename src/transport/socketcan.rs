@@ -1,0 +1,114 @@
+//! SocketCAN (Linux kernel CAN: vcan0, can0, ...) through the socketcan crate.
+//!
+//! The pipeline reads byte streams; this transport turns the kernel's frames into the SLCAN
+//! frame text the CAN codecs read (and error frames into `E` lines, see
+//! [`crate::protocol::slcan::Line::ErrorFrame`]), and text written to it back into frames. A
+//! small task pumps between the socket and one end of an in-memory duplex stream; the caller
+//! gets the other end. The stream ends (EOF) when the interface goes away.
+
+use crate::protocol::can::CanFrame;
+use crate::protocol::slcan::{self, Line, SlcanParser};
+use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream};
+
+fn from_kernel(f: &socketcan::CanFrame) -> Option<CanFrame> {
+    let (id, extended) = match f.id() {
+        Id::Standard(s) => (u32::from(s.as_raw()), false),
+        Id::Extended(e) => (e.as_raw(), true),
+    };
+    let mut data = [0u8; 8];
+    let d = f.data();
+    data[..d.len().min(8)].copy_from_slice(&d[..d.len().min(8)]);
+    Some(CanFrame {
+        id,
+        extended,
+        remote: f.is_remote_frame(),
+        len: f.dlc().min(8) as u8,
+        data,
+    })
+}
+
+fn to_kernel(f: &CanFrame) -> Option<socketcan::CanFrame> {
+    let id: Id = if f.extended {
+        Id::Extended(ExtendedId::new(f.id)?)
+    } else {
+        Id::Standard(StandardId::new(u16::try_from(f.id).ok()?)?)
+    };
+    if f.remote {
+        socketcan::CanFrame::new_remote(id, usize::from(f.len))
+    } else {
+        socketcan::CanFrame::new(id, f.data())
+    }
+}
+
+/// Opens `iface` (error frames on) and returns the text stream. Must run inside a tokio
+/// runtime.
+pub fn open(iface: &str) -> std::io::Result<DuplexStream> {
+    let sock = socketcan::tokio::CanSocket::open(iface)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("{iface}: {e}")))?;
+    sock.set_error_filter_accept_all()?;
+    let (ours, theirs) = tokio::io::duplex(1 << 16);
+    tokio::spawn(pump(sock, theirs));
+    Ok(ours)
+}
+
+/// Creates the virtual interface `iface` if it does not exist and brings it up (needs
+/// CAP_NET_ADMIN). Returns whether it created it.
+pub fn ensure_vcan(iface: &str) -> Result<bool, String> {
+    if let Ok(i) = socketcan::CanInterface::open(iface) {
+        i.bring_up()
+            .map_err(|e| format!("{iface}: cannot bring up: {e}"))?;
+        return Ok(false);
+    }
+    let i = socketcan::CanInterface::create_vcan(iface, None)
+        .map_err(|e| format!("{iface}: cannot create a vcan interface: {e}"))?;
+    i.bring_up()
+        .map_err(|e| format!("{iface}: cannot bring up: {e}"))?;
+    Ok(true)
+}
+
+async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
+    let (mut rd, mut wr) = tokio::io::split(stream);
+    let mut parser = SlcanParser::new();
+    let mut buf = vec![0u8; 4096];
+    let mut line = Vec::with_capacity(64);
+    loop {
+        tokio::select! {
+            f = sock.read_frame() => {
+                let Ok(f) = f else { break };
+                line.clear();
+                match &f {
+                    socketcan::CanFrame::Error(e) => {
+                        let mut d = [0u8; 8];
+                        let data = e.data();
+                        d[..data.len().min(8)].copy_from_slice(&data[..data.len().min(8)]);
+                        slcan::write_error_frame(e.error_bits(), &d, &mut line);
+                    }
+                    other => match from_kernel(other) {
+                        Some(c) => slcan::write_frame(&c, None, &mut line),
+                        None => continue,
+                    },
+                }
+                if wr.write_all(&line).await.is_err() {
+                    break;
+                }
+            }
+            n = rd.read(&mut buf) => {
+                let n = match n {
+                    Ok(0) | Err(_) => break,
+                    Ok(n) => n,
+                };
+                parser.push(&buf[..n]);
+                while let Some(l) = parser.poll() {
+                    if let Ok(Line::Frame { frame, .. }) = l
+                        && let Some(k) = to_kernel(&frame)
+                    {
+                        // A full transmit queue (ENOBUFS) drops the frame: the sequence numbers
+                        // show it at the other end.
+                        let _ = sock.write_frame(k).await;
+                    }
+                }
+            }
+        }
+    }
+}
