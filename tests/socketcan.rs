@@ -1,0 +1,110 @@
+//! Real SocketCAN: the simulated board on vcan0 read by the bridge, results back, error
+//! frames, a bus restart. Needs kernel CAN (vcan): ignored here, run with `--ignored` where
+//! vcan exists and in the VM of `tools/vm_can_test.sh` (which CI runs).
+
+use gyrobridge::pipeline::{LinkFraming, RunOptions, run};
+use gyrobridge::protocol::codec::SlcanAdapter;
+use gyrobridge::sim::serve::{ServeOptions, serve_stream};
+use gyrobridge::sim::{Preset, Profile, SimBoard, SimConfig};
+use gyrobridge::transport::socketcan;
+use std::time::Duration;
+
+const IFACE: &str = "vcan0";
+
+fn board(rate_hz: u32) -> SimBoard {
+    let mut cfg = SimConfig::new(gyrobridge::sim::NoiseModel::uniform(
+        3,
+        Preset::Mpu6000.noise(f64::from(rate_hz)),
+    ));
+    cfg.rate_hz = rate_hz;
+    cfg.profile = Profile::Static(5.0);
+    cfg.baud = 100_000_000;
+    SimBoard::with_codec(cfg, Box::new(SlcanAdapter::open(0x100))).unwrap()
+}
+
+fn estimator() -> Option<gyrobridge::pipeline::EstimatorConfig> {
+    Some(gyrobridge::pipeline::EstimatorConfig {
+        name: "optimal".into(),
+        model: None,
+        default_gyro: gyrobridge::noise::model::GyroParams {
+            name: None,
+            arw_dpsh: 0.30,
+            bias_instability_dph: 4.6,
+            rrw_dphsh: 10.0,
+        },
+        tuning: gyrobridge::estimate::Tuning::default(),
+    })
+}
+
+/// Sends a controller error frame of `class` on the interface (vcan loops it back to every
+/// socket that accepts error frames).
+fn error_frame(class: u32) {
+    use ::socketcan::{CanErrorFrame, CanFrame, CanSocket, Socket};
+    let s = CanSocket::open(IFACE).unwrap();
+    let f = CanErrorFrame::new_error(class, &[0; 8]).unwrap();
+    s.write_frame(&CanFrame::Error(f)).unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[ignore = "needs SocketCAN (vcan): tools/vm_can_test.sh"]
+async fn sim_on_vcan_read_by_run_with_results_back_error_frames_and_a_restart() {
+    socketcan::ensure_vcan(IFACE).expect("vcan0");
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let sim_stream = socketcan::open(IFACE).unwrap();
+    let sim = tokio::spawn(serve_stream(
+        board(1000),
+        sim_stream,
+        ServeOptions::default(),
+        stop_rx,
+    ));
+    // Error frames in the middle of the run: a bus-off, then the controller's restart.
+    let faults = tokio::spawn(async {
+        tokio::time::sleep(Duration::from_millis(800)).await;
+        error_frame(0x40);
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        error_frame(0x100);
+    });
+    let link = socketcan::open(IFACE).unwrap();
+    let opts = RunOptions {
+        framing: LinkFraming::SocketCan { base: 0x100 },
+        seconds: Some(2.0),
+        estimator: estimator(),
+        ..RunOptions::default()
+    };
+    let mut sink = Collect::default();
+    let (_keep, shutdown) = tokio::sync::watch::channel(false);
+    let stats = run(link, opts, &mut sink, &mut |_| {}, &mut |_| {}, shutdown).await;
+    faults.await.unwrap();
+    stop.send(true).unwrap();
+    let board = sim.await.unwrap().unwrap();
+    let s = board.stats();
+    eprintln!("bridge: {stats:?}\nsim: {s:?}");
+    assert_eq!(stats.error, None);
+    assert!(
+        (1980..=2020).contains(&stats.samples),
+        "{} samples in 2 s at 1 kHz",
+        stats.samples
+    );
+    assert_eq!(stats.link.seq_gaps, 0);
+    assert_eq!(stats.link.crc_errors, 0);
+    assert_eq!(stats.link.samples_incomplete, 0);
+    assert_eq!(s.samples_sent, stats.samples);
+    assert_eq!(s.results_received, stats.samples, "a result for every sample");
+    assert_eq!(stats.link.bus_errors, 2);
+    assert_eq!(stats.link.bus_off, 1);
+    assert_eq!(stats.link.bus_restarts, 1);
+    assert_eq!(sink.0, stats.samples);
+}
+
+#[derive(Default)]
+struct Collect(u64);
+
+impl gyrobridge::pipeline::SampleSink for Collect {
+    fn sample(&mut self, _s: &gyrobridge::pipeline::CalibratedSample) -> std::io::Result<()> {
+        self.0 += 1;
+        Ok(())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}

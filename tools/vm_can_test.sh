@@ -1,0 +1,133 @@
+#!/usr/bin/env bash
+# Real SocketCAN in CI: boots Debian's generic kernel (it carries can-dev, vcan, can, can-raw as
+# modules; this machine's own kernel has no CAN) under QEMU/TCG with a busybox initramfs, and
+# runs inside it, as root on vcan0:
+#   1. the SocketCAN test binary (tests/socketcan.rs, static musl build, `--ignored`);
+#   2. `gyrobridge sim can --iface vcan0` with `gyrobridge run --can vcan0 --seconds 5`.
+# Results come back on a second serial port, the exit status through isa-debug-exit.
+# Needs: qemu-system-x86, busybox-static, the x86_64-unknown-linux-musl target (.ci/run installs
+# them). Usage: tools/vm_can_test.sh   (from the repository root)
+set -euo pipefail
+work=target/vm
+mkdir -p "$work"
+target=x86_64-unknown-linux-musl
+
+echo "-- kernel and CAN modules"
+if [ ! -f "$work/vmlinuz" ]; then
+    pkg=$(apt-cache depends linux-image-amd64 | awk '/Depends: linux-image-/{print $2; exit}')
+    (cd "$work" && rm -f linux-image-*.deb && apt-get download "$pkg" >/dev/null)
+    rm -rf "$work/k" && mkdir -p "$work/k"
+    dpkg-deb --fsys-tarfile "$work"/linux-image-*.deb | tar -x -C "$work/k" --wildcards \
+        './boot/vmlinuz-*' '*/kernel/drivers/net/can/dev/can-dev.ko' \
+        '*/kernel/drivers/net/can/vcan.ko' '*/kernel/net/can/can.ko' '*/kernel/net/can/can-raw.ko'
+    cp "$work"/k/boot/vmlinuz-* "$work/vmlinuz"
+    rm -f "$work"/linux-image-*.deb
+fi
+
+echo "-- static test binaries ($target)"
+cargo build --quiet --release --target "$target" --bin gyrobridge
+testbin=$(cargo test --release --target "$target" --test socketcan --no-run --message-format=json 2>/dev/null |
+    python3 -c 'import json,sys
+for l in sys.stdin:
+    m = json.loads(l)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "socketcan":
+        print(m["executable"])')
+
+echo "-- initramfs"
+root="$work/root"
+rm -rf "$root" && mkdir -p "$root"/{bin,dev,proc,sys,tmp,mods}
+cp "$(command -v busybox)" "$root/bin/busybox"
+cp "$work"/k/lib/modules/*/kernel/drivers/net/can/dev/can-dev.ko \
+   "$work"/k/lib/modules/*/kernel/drivers/net/can/vcan.ko \
+   "$work"/k/lib/modules/*/kernel/net/can/can.ko \
+   "$work"/k/lib/modules/*/kernel/net/can/can-raw.ko "$root/mods/"
+cp "target/$target/release/gyrobridge" "$root/bin/gyrobridge"
+cp "$testbin" "$root/bin/socketcan-tests"
+cat > "$root/init" <<'INIT'
+#!/bin/busybox sh
+/bin/busybox --install -s /bin
+export PATH=/bin
+mount -t proc proc /proc
+mount -t sysfs sys /sys
+mount -t devtmpfs dev /dev
+stty -F /dev/ttyS1 raw -echo
+exec > /dev/ttyS1 2>&1
+for m in can-dev vcan can can-raw; do insmod /mods/$m.ko; done
+ip link add dev vcan0 type vcan && ip link set up vcan0
+status=0
+echo "== tests/socketcan.rs (--ignored) on vcan0"
+/bin/socketcan-tests --ignored --test-threads 1 || status=1
+echo "== gyrobridge sim can --iface vcan0 / run --can vcan0 --seconds 5"
+gyrobridge sim can --iface vcan0 --rate 1000 --seed 1 --once --json-stats 2>/tmp/sim.err >/dev/null &
+sleep 0.5
+gyrobridge run --can vcan0 --seconds 5 --out jsonl --json-stats --quiet --candump /tmp/cap.log >/tmp/run.jsonl 2>/tmp/run.err || status=1
+wait
+tail -n 1 /tmp/run.err
+grep "round trip" /tmp/sim.err || true
+tail -n 1 /tmp/sim.err
+echo "samples printed: $(wc -l < /tmp/run.jsonl); candump lines: $(wc -l < /tmp/cap.log)"
+num() { tail -n 1 "$1" | grep -o "\"$2\":[0-9]*" | cut -d: -f2; }
+s=$(num /tmp/run.err samples); g=$(num /tmp/run.err seq_gaps); c=$(num /tmp/run.err crc_errors)
+r=$(num /tmp/sim.err results_received)
+if [ "${s:-0}" -ge 4950 ] && [ "${s:-0}" -le 5050 ] && [ "$g" = 0 ] && [ "$c" = 0 ] && [ "$r" = "$s" ]; then
+    echo "cli: $s samples in 5 s at 1 kHz, 0 gaps, 0 CRC-8 errors, $r results back on vcan0"
+else
+    echo "cli: FAILED: samples $s gaps $g crc $c results $r"; status=1
+fi
+echo "exit status $status"
+printf "\\$(printf %o $status)" | dd of=/dev/port bs=1 seek=244 count=1 2>/dev/null
+sleep 5
+INIT
+chmod +x "$root/init"
+python3 - "$root" "$work/initramfs.cpio" <<'PY'
+import os, sys
+root, out = sys.argv[1], sys.argv[2]
+ino = 1
+with open(out, "wb") as f:
+    def entry(name, mode, data=b"", nlink=1):
+        global ino
+        name_b = name.encode() + b"\0"
+        hdr = "070701" + "".join(f"{v:08X}" for v in [ino, mode, 0, 0, nlink, 0, len(data), 0, 0, 0, 0, len(name_b), 0])
+        ino += 1
+        f.write(hdr.encode() + name_b)
+        f.write(b"\0" * ((4 - (110 + len(name_b)) % 4) % 4))
+        f.write(data)
+        f.write(b"\0" * ((4 - len(data) % 4) % 4))
+    entry("dev", 0o40755, nlink=2)
+    # /dev/console before devtmpfs is mounted: character device 5:1.
+    name_b = b"dev/console\0"
+    hdr = "070701" + "".join(f"{v:08X}" for v in [ino, 0o20600, 0, 0, 1, 0, 0, 0, 0, 5, 1, len(name_b), 0])
+    ino += 1
+    f.write(hdr.encode() + name_b + b"\0" * ((4 - (110 + len(name_b)) % 4) % 4))
+    for d, dirs, files in os.walk(root):
+        rel = os.path.relpath(d, root)
+        for n in sorted(dirs):
+            p = os.path.normpath(os.path.join(rel, n))
+            if p != "dev":
+                entry(p, 0o40755, nlink=2)
+        for n in sorted(files):
+            p = os.path.normpath(os.path.join(rel, n))
+            full = os.path.join(d, n)
+            mode = 0o100755 if os.access(full, os.X_OK) else 0o100644
+            entry(p, mode, open(full, "rb").read())
+    entry("TRAILER!!!", 0)
+PY
+
+echo "-- boot (QEMU, TCG)"
+out="$work/results.txt"
+rm -f "$out"
+set +e
+timeout 300 qemu-system-x86_64 -accel tcg -m 1024 -smp 2 -nographic -no-reboot \
+    -kernel "$work/vmlinuz" -initrd "$work/initramfs.cpio" \
+    -append "console=ttyS0 quiet panic=-1 rdinit=/init" \
+    -serial null -serial "file:$out" \
+    -device isa-debug-exit,iobase=0xf4,iosize=0x04 >"$work/console.txt" 2>&1
+rc=$?
+set -e
+cat "$out" || true
+# isa-debug-exit: the guest's 0 -> 1, 1 -> 3.
+if [ "$rc" -ne 1 ]; then
+    echo "vm_can_test: FAILED (qemu exit $rc); console:"; tail -n 30 "$work/console.txt"
+    exit 1
+fi
+echo "vm_can_test: passed"
