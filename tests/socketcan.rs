@@ -89,7 +89,10 @@ async fn sim_on_vcan_read_by_run_with_results_back_error_frames_and_a_restart() 
     assert_eq!(stats.link.crc_errors, 0);
     assert_eq!(stats.link.samples_incomplete, 0);
     assert_eq!(s.samples_sent, stats.samples);
-    assert_eq!(s.results_received, stats.samples, "a result for every sample");
+    assert_eq!(
+        s.results_received, stats.samples,
+        "a result for every sample"
+    );
     assert_eq!(stats.link.bus_errors, 2);
     assert_eq!(stats.link.bus_off, 1);
     assert_eq!(stats.link.bus_restarts, 1);

@@ -204,7 +204,7 @@ impl SlcanParser {
     /// and terminals add it); `\a` is a line of its own.
     pub fn poll(&mut self) -> Option<Result<Line, SlcanError>> {
         let hay = &self.buf[self.start..];
-        let Some(end) = hay.iter().position(|&b| b == b'\r' || b == 0x07) else {
+        let Some(end) = memchr::memchr2(b'\r', 0x07, hay) else {
             if hay.len() > MAX_LINE {
                 // A runaway line: refuse it and skip to the next terminator.
                 let offset = self.base + self.start as u64;
@@ -222,7 +222,17 @@ impl SlcanParser {
         let offset = self.base + self.start as u64;
         self.last_offset = offset;
         let bell = hay[end] == 0x07;
-        let raw: Vec<u8> = hay[..end].iter().copied().filter(|&b| b != b'\n').collect();
+        // The line without `\n`s, on the stack (one byte more than the limit tells an
+        // overlong line).
+        let mut line = [0u8; MAX_LINE + 1];
+        let mut len = 0;
+        for &b in &hay[..end] {
+            if b != b'\n' && len < line.len() {
+                line[len] = b;
+                len += 1;
+            }
+        }
+        let raw = &line[..len];
         self.start += end + 1;
         if bell {
             if raw.is_empty() {
@@ -235,7 +245,7 @@ impl SlcanParser {
             self.errors += 1;
             return Some(Err(SlcanError {
                 offset,
-                line: String::from_utf8_lossy(&raw).into_owned(),
+                line: String::from_utf8_lossy(raw).into_owned(),
                 reason: "text before a BEL",
             }));
         }
@@ -247,7 +257,7 @@ impl SlcanParser {
                 reason: "line longer than 64 bytes",
             }));
         }
-        Some(match parse_line(&raw) {
+        Some(match parse_line(raw) {
             Ok(l) => {
                 self.lines += 1;
                 Ok(l)
@@ -256,7 +266,7 @@ impl SlcanParser {
                 self.errors += 1;
                 Err(SlcanError {
                     offset,
-                    line: String::from_utf8_lossy(&raw).into_owned(),
+                    line: String::from_utf8_lossy(raw).into_owned(),
                     reason,
                 })
             }
