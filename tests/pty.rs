@@ -45,6 +45,9 @@ async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSa
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
     let stats = run(link, opts, &mut sink, &mut |_| {}, &mut |_| {}, shutdown).await;
+    // The board reads what the bridge wrote last (the results of the last samples) before it
+    // is stopped.
+    tokio::time::sleep(std::time::Duration::from_millis(100)).await;
     stop.send(true).unwrap();
     let board = sim.await.unwrap().unwrap();
     (stats, sink.0, board)

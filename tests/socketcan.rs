@@ -97,14 +97,28 @@ async fn sim_on_vcan_read_by_run_with_results_back_error_frames_and_a_restart() 
     assert_eq!(stats.link.bus_off, 1);
     assert_eq!(stats.link.bus_restarts, 1);
     assert_eq!(sink.0, stats.samples);
+    // Receive times from the kernel, in order and on the wall clock.
+    assert_eq!(stats.samples_kernel_timed, stats.samples);
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64;
+    assert!(sink.1.windows(2).all(|w| w[0] <= w[1]));
+    assert!(
+        sink.1
+            .iter()
+            .all(|t| (now - t) > 0 && (now - t) < 10_000_000_000)
+    );
 }
 
+/// Counts samples and keeps their receive times.
 #[derive(Default)]
-struct Collect(u64);
+struct Collect(u64, Vec<i64>);
 
 impl gyrobridge::pipeline::SampleSink for Collect {
-    fn sample(&mut self, _s: &gyrobridge::pipeline::CalibratedSample) -> std::io::Result<()> {
+    fn sample(&mut self, s: &gyrobridge::pipeline::CalibratedSample) -> std::io::Result<()> {
         self.0 += 1;
+        self.1.push(s.rx_time_ns);
         Ok(())
     }
     fn flush(&mut self) -> std::io::Result<()> {

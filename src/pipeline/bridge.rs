@@ -95,6 +95,7 @@ pub struct Bridge {
     early: Vec<(u32, Sample, i64)>,
     samples: u64,
     samples_dropped_early: u64,
+    samples_link_timed: u64,
     channel_mismatch: u64,
     set_rate_hz: Option<u32>,
 }
@@ -128,6 +129,7 @@ impl Bridge {
             early: Vec::new(),
             samples: 0,
             samples_dropped_early: 0,
+            samples_link_timed: 0,
             channel_mismatch: 0,
             set_rate_hz,
         }
@@ -162,6 +164,12 @@ impl Bridge {
     /// Samples discarded because board info never came in time.
     pub fn samples_dropped_early(&self) -> u64 {
         self.samples_dropped_early
+    }
+
+    /// Samples whose receive time came from the link (SocketCAN kernel timestamps) rather
+    /// than from the host's read.
+    pub fn samples_link_timed(&self) -> u64 {
+        self.samples_link_timed
     }
 
     /// Samples refused because their channel count differs from the board's.
@@ -287,7 +295,14 @@ impl Bridge {
                 && self.cal.is_some()
             {
                 let (seq, s) = (*seq, *s);
-                self.deliver(seq, &s, rx_ns, emit);
+                let rx = match self.codec.event_rx_ns() {
+                    Some(t) => {
+                        self.samples_link_timed += 1;
+                        t
+                    }
+                    None => rx_ns,
+                };
+                self.deliver(seq, &s, rx, emit);
                 continue;
             }
             let f = match ev.to_event() {

@@ -126,6 +126,8 @@ pub struct RunStats {
     pub channel_mismatch: u64,
     /// Samples lost because board info never arrived.
     pub samples_dropped_early: u64,
+    /// Samples stamped with the link's own receive time (SocketCAN kernel timestamps).
+    pub samples_kernel_timed: u64,
     /// Time since the run began, s.
     pub elapsed_s: f64,
     /// Sample rate over the last report interval, Hz.
@@ -171,6 +173,7 @@ fn stats_of(b: &Bridge, t0: Instant, rate_hz: f64) -> RunStats {
         link: *b.counters(),
         channel_mismatch: b.channel_mismatch(),
         samples_dropped_early: b.samples_dropped_early(),
+        samples_kernel_timed: b.samples_link_timed(),
         elapsed_s: t0.elapsed().as_secs_f64(),
         rate_hz,
         clock_drift_ppm: b.clock().drift_ppm(),
@@ -387,6 +390,9 @@ where
         }
     }
     let _ = sink.flush();
+    // Everything queued goes out before the link is let go (the last results; on SocketCAN
+    // the pump task's queue).
+    let _ = tokio::time::timeout(Duration::from_secs(1), link.shutdown()).await;
     if let Some(c) = candump.as_mut() {
         let t = host_now_ns();
         for (_, f) in bridge.take_can_log() {

@@ -336,6 +336,11 @@ impl CanDecoder {
         }
     }
 
+    /// The base identifier.
+    pub fn base(&self) -> u16 {
+        self.base
+    }
+
     /// Counters so far: `frames` counts delivered messages, `bytes` CAN frames seen.
     pub fn counters(&self) -> &LinkCounters {
         &self.counters

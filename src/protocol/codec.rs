@@ -30,6 +30,12 @@ pub trait Codec: Send {
     fn link_output(&mut self, _out: &mut Vec<u8>) {}
     /// Wire bytes of one sample of `n` channels.
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize;
+    /// Receive time (UNIX ns) of the event [`poll_ref`](Codec::poll_ref) last returned, when
+    /// the link knows it better than the caller (SocketCAN's kernel timestamps: for a sample,
+    /// the time its sync frame arrived).
+    fn event_rx_ns(&self) -> Option<i64> {
+        None
+    }
     /// CAN frames seen since the last call, received (`false`) or sent (`true`), in order;
     /// empty on a UART. For raw captures.
     fn take_can_log(&mut self) -> Vec<(bool, CanFrame)> {
@@ -89,6 +95,9 @@ struct SlcanRx {
     bus: (u64, u64, u64),
     log: Vec<(bool, CanFrame)>,
     log_on: bool,
+    /// Kernel receive time of the current sample's sync frame, and of the last event.
+    sync_ns: Option<i64>,
+    event_ns: Option<i64>,
 }
 
 impl SlcanRx {
@@ -106,6 +115,8 @@ impl SlcanRx {
             bus: (0, 0, 0),
             log: Vec::new(),
             log_on: false,
+            sync_ns: None,
+            event_ns: None,
         }
     }
 
@@ -146,15 +157,22 @@ impl SlcanRx {
         }
     }
 
-    /// A received CAN frame through the CAN decoder.
-    fn frame(&mut self, f: &CanFrame) -> Option<Result<(), DecodeError>> {
+    /// A received CAN frame (with its kernel receive time, if known) through the CAN decoder.
+    fn frame(&mut self, f: &CanFrame, time_ns: Option<i64>) -> Option<Result<(), DecodeError>> {
         if self.log_on {
             self.log.push((false, *f));
         }
+        if f.id == u32::from(self.can.base()) + u32::from(super::can::offset::SYNC) {
+            self.sync_ns = time_ns;
+        }
+        self.event_ns = time_ns;
         let ev = self.can.push(f);
         self.sync_counters(0);
         match ev? {
             Event::Frame(fr) => {
+                if matches!(fr.message, Message::Sample(_)) {
+                    self.event_ns = self.sync_ns.or(time_ns);
+                }
                 self.slot = fr;
                 Some(Ok(()))
             }
@@ -205,7 +223,7 @@ impl Codec for SlcanHost {
         loop {
             match self.rx.parser.poll()? {
                 Err(e) => return Some(EventRef::Error(self.rx.line_error(e))),
-                Ok(Line::Frame { frame, .. }) => match self.rx.frame(&frame) {
+                Ok(Line::Frame { frame, time_ns, .. }) => match self.rx.frame(&frame, time_ns) {
                     None => continue,
                     Some(Ok(())) => return Some(EventRef::Frame(&self.rx.slot)),
                     Some(Err(e)) => return Some(EventRef::Error(e)),
@@ -253,6 +271,10 @@ impl Codec for SlcanHost {
 
     fn take_can_log(&mut self) -> Vec<(bool, CanFrame)> {
         std::mem::take(&mut self.rx.log)
+    }
+
+    fn event_rx_ns(&self) -> Option<i64> {
+        self.rx.event_ns
     }
 }
 
@@ -352,7 +374,7 @@ impl Codec for SlcanAdapter {
                         };
                         return Some(EventRef::Frame(&self.rx.slot));
                     }
-                    match self.rx.frame(&frame) {
+                    match self.rx.frame(&frame, None) {
                         None => {}
                         Some(Ok(())) => return Some(EventRef::Frame(&self.rx.slot)),
                         Some(Err(e)) => return Some(EventRef::Error(e)),

@@ -18,6 +18,9 @@ pub enum Line {
         frame: CanFrame,
         /// Timestamp, ms (wraps at 60 000 on most adapters).
         timestamp_ms: Option<u16>,
+        /// Kernel receive time, UNIX ns: `@` + 16 hex digits after the frame, which only
+        /// gyrobridge's SocketCAN transport appends (SPEC.md section 8).
+        time_ns: Option<i64>,
     },
     /// An empty line: the `\r` that acknowledges a command.
     Ok,
@@ -114,6 +117,27 @@ fn hex_n(s: &[u8]) -> Option<u32> {
 
 /// Parses one line (without its `\r`).
 pub fn parse_line(l: &[u8]) -> Result<Line, &'static str> {
+    if let Some(at) = memchr::memchr(b'@', l) {
+        let t = &l[at + 1..];
+        if t.len() != 16 {
+            return Err("receive time is not 16 hex digits");
+        }
+        let hi = hex_n(&t[..8]).ok_or("receive time is not hex")?;
+        let lo = hex_n(&t[8..]).ok_or("receive time is not hex")?;
+        let ns = (u64::from(hi) << 32 | u64::from(lo)) as i64;
+        return match parse_line(&l[..at])? {
+            Line::Frame {
+                frame,
+                timestamp_ms,
+                ..
+            } => Ok(Line::Frame {
+                frame,
+                timestamp_ms,
+                time_ns: Some(ns),
+            }),
+            _ => Err("a receive time after something that is not a frame"),
+        };
+    }
     let Some(&first) = l.first() else {
         return Ok(Line::Ok);
     };
@@ -159,6 +183,7 @@ pub fn parse_line(l: &[u8]) -> Result<Line, &'static str> {
                     data,
                 },
                 timestamp_ms,
+                time_ns: None,
             })
         }
         b'z' if rest.is_empty() => Ok(Line::TxAck),
@@ -292,6 +317,16 @@ pub fn write_error_frame(class: u32, data: &[u8; 8], out: &mut Vec<u8>) {
 /// Appends `f` as an SLCAN line (`t`/`T`/`r`/`R`, uppercase hex, `\r`), with a timestamp
 /// when given.
 pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
+    write_frame_at(f, timestamp_ms, None, out);
+}
+
+/// As [`write_frame`], with the kernel receive time (UNIX ns) as `@` + 16 hex digits.
+pub fn write_frame_at(
+    f: &CanFrame,
+    timestamp_ms: Option<u16>,
+    time_ns: Option<i64>,
+    out: &mut Vec<u8>,
+) {
     let kind = match (f.extended, f.remote) {
         (false, false) => b't',
         (true, false) => b'T',
@@ -313,6 +348,13 @@ pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
     if let Some(t) = timestamp_ms {
         for i in (0..4).rev() {
             out.push(HEX[usize::from((t >> (4 * i)) & 0xF)]);
+        }
+    }
+    if let Some(ns) = time_ns {
+        out.push(b'@');
+        let v = ns as u64;
+        for i in (0..16).rev() {
+            out.push(HEX[((v >> (4 * i)) & 0xF) as usize]);
         }
     }
     out.push(b'\r');
@@ -351,15 +393,18 @@ mod tests {
                         false,
                         &[0xDE, 0xAD, 0xBE, 0xEF, 0, 0x11, 0x22, 0x33]
                     ),
-                    timestamp_ms: None
+                    timestamp_ms: None,
+                    time_ns: None
                 }),
                 Ok(Line::Frame {
                     frame: f(0x1ABC_DEF0, true, false, &[0xA5, 0x5A]),
-                    timestamp_ms: None
+                    timestamp_ms: None,
+                    time_ns: None
                 }),
                 Ok(Line::Frame {
                     frame: f(0x7FF, false, true, &[]),
-                    timestamp_ms: None
+                    timestamp_ms: None,
+                    time_ns: None
                 }),
                 Ok(Line::Timestamps(true)),
                 Ok(Line::TxAck),
@@ -367,6 +412,21 @@ mod tests {
                 Ok(Line::Ok),
                 Ok(Line::Close),
             ]
+        );
+    }
+
+    #[test]
+    fn receive_times_ride_after_the_frame() {
+        let f = CanFrame::new(0x102, &[1, 2, 3]).unwrap();
+        let mut text = Vec::new();
+        write_frame_at(&f, None, Some(1_797_278_538_770_333_209), &mut text);
+        assert_eq!(
+            lines(&text),
+            vec![Ok(Line::Frame {
+                frame: f,
+                timestamp_ms: None,
+                time_ns: Some(1_797_278_538_770_333_209)
+            })]
         );
     }
 
@@ -394,7 +454,8 @@ mod tests {
             got[0],
             Ok(Line::Frame {
                 frame: CanFrame::new(0x100, &[0x11, 0x22]).unwrap(),
-                timestamp_ms: Some(0xEA60)
+                timestamp_ms: Some(0xEA60),
+                time_ns: None
             })
         );
         assert!(matches!(&got[1], Err(SlcanError { offset: 14, .. })));
@@ -404,7 +465,8 @@ mod tests {
             got[3],
             Ok(Line::Frame {
                 frame: CanFrame::new(0x100, &[]).unwrap(),
-                timestamp_ms: None
+                timestamp_ms: None,
+                time_ns: None
             })
         );
     }
@@ -453,7 +515,7 @@ mod tests {
             }
             let want: Vec<Line> = frames
                 .iter()
-                .map(|(f, t)| Line::Frame { frame: *f, timestamp_ms: *t })
+                .map(|(f, t)| Line::Frame { frame: *f, timestamp_ms: *t, time_ns: None })
                 .collect();
             prop_assert_eq!(got, want);
         }

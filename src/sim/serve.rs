@@ -109,11 +109,12 @@ where
             stream.write_all(board.output()).await?;
             board.output().clear();
         }
-        if ended_at.is_some_and(|t| now >= t + LINGER_S)
-            || opts.seconds.is_some_and(|s| now >= s)
-            || *shutdown.borrow()
-        {
+        if ended_at.is_some_and(|t| now >= t + LINGER_S) || opts.seconds.is_some_and(|s| now >= s) {
             break;
+        }
+        if *shutdown.borrow() && ended_at.is_none() {
+            // Keep reading a moment: what the host sent last is still on its way.
+            ended_at = Some(now);
         }
         let wake = board.next_due_s().map_or(now + 0.05, |d| d.min(now + 0.05));
         let wake = t0 + Duration::from_secs_f64(wake.max(now));

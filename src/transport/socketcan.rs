@@ -4,11 +4,14 @@
 //! frame text the CAN codecs read (and error frames into `E` lines, see
 //! [`crate::protocol::slcan::Line::ErrorFrame`]), and text written to it back into frames. A
 //! small task pumps between the socket and one end of an in-memory duplex stream; the caller
-//! gets the other end. The stream ends (EOF) when the interface goes away.
+//! gets the other end. The stream ends (EOF) when the interface goes away. Kernel receive
+//! timestamps (`SO_TIMESTAMPNS`) ride along after each frame (`@` + 16 hex digits) and become
+//! the samples' receive times.
 
 use crate::protocol::can::CanFrame;
 use crate::protocol::slcan::{self, Line, SlcanParser};
 use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
+use std::future::Future;
 use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream};
 
 fn from_kernel(f: &socketcan::CanFrame) -> Option<CanFrame> {
@@ -41,15 +44,70 @@ fn to_kernel(f: &CanFrame) -> Option<socketcan::CanFrame> {
     }
 }
 
+/// The text stream of a SocketCAN interface. Shutting it down (`AsyncWriteExt::shutdown`)
+/// waits until everything written has gone out on the bus.
+pub struct CanLink {
+    stream: DuplexStream,
+    pump: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl tokio::io::AsyncRead for CanLink {
+    fn poll_read(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &mut tokio::io::ReadBuf<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.stream).poll_read(cx, buf)
+    }
+}
+
+impl tokio::io::AsyncWrite for CanLink {
+    fn poll_write(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+        buf: &[u8],
+    ) -> std::task::Poll<std::io::Result<usize>> {
+        std::pin::Pin::new(&mut self.stream).poll_write(cx, buf)
+    }
+    fn poll_flush(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        std::pin::Pin::new(&mut self.stream).poll_flush(cx)
+    }
+    fn poll_shutdown(
+        mut self: std::pin::Pin<&mut Self>,
+        cx: &mut std::task::Context<'_>,
+    ) -> std::task::Poll<std::io::Result<()>> {
+        use std::task::Poll;
+        if let Poll::Ready(Err(e)) = std::pin::Pin::new(&mut self.stream).poll_shutdown(cx) {
+            return Poll::Ready(Err(e));
+        }
+        // The pump sees the end of our writes, sends what is left, and ends.
+        if let Some(p) = self.pump.as_mut() {
+            match std::pin::Pin::new(p).poll(cx) {
+                Poll::Pending => return Poll::Pending,
+                Poll::Ready(_) => self.pump = None,
+            }
+        }
+        Poll::Ready(Ok(()))
+    }
+}
+
 /// Opens `iface` (error frames on) and returns the text stream. Must run inside a tokio
 /// runtime.
-pub fn open(iface: &str) -> std::io::Result<DuplexStream> {
+pub fn open(iface: &str) -> std::io::Result<CanLink> {
     let sock = socketcan::tokio::CanSocket::open(iface)
         .map_err(|e| std::io::Error::new(e.kind(), format!("{iface}: {e}")))?;
     sock.set_error_filter_accept_all()?;
+    // Kernel receive timestamps (SO_TIMESTAMPNS) where the socket gives them.
+    let _ = sock.set_recv_timestamp(true);
     let (ours, theirs) = tokio::io::duplex(1 << 16);
-    tokio::spawn(pump(sock, theirs));
-    Ok(ours)
+    let pump = tokio::spawn(pump(sock, theirs));
+    Ok(CanLink {
+        stream: ours,
+        pump: Some(pump),
+    })
 }
 
 /// Creates the virtual interface `iface` if it does not exist and brings it up (needs
@@ -74,8 +132,11 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
     let mut line = Vec::with_capacity(64);
     loop {
         tokio::select! {
-            f = sock.read_frame() => {
-                let Ok(f) = f else { break };
+            f = sock.read_frame_with_timestamps() => {
+                let Ok((f, ts)) = f else { break };
+                let time_ns = ts.socket.and_then(|t| {
+                    t.duration_since(std::time::UNIX_EPOCH).ok().map(|d| d.as_nanos() as i64)
+                });
                 line.clear();
                 match &f {
                     socketcan::CanFrame::Error(e) => {
@@ -85,7 +146,7 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
                         slcan::write_error_frame(e.error_bits(), &d, &mut line);
                     }
                     other => match from_kernel(other) {
-                        Some(c) => slcan::write_frame(&c, None, &mut line),
+                        Some(c) => slcan::write_frame_at(&c, None, time_ns, &mut line),
                         None => continue,
                     },
                 }
