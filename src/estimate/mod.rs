@@ -180,7 +180,7 @@ impl Estimator for Blue {
 pub const LIVE: [&str; 5] = ["mean", "blue", "paper-static", "paper-dynamic", "optimal"];
 
 /// Tuning shared by the estimators that need it beyond the noise model.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Tuning {
     /// The paper's assumed correlation rho between gyros (eq 20).
     pub paper_rho: f64,

@@ -26,7 +26,7 @@ pub trait SampleSink {
 }
 
 /// Which array estimator runs live, and the noise model it assumes.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EstimatorConfig {
     /// Estimator name (see [`crate::estimate::LIVE`]).
     pub name: String,
@@ -74,7 +74,7 @@ impl EstimatorConfig {
 }
 
 /// The framing on the link.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum LinkFraming {
     /// Protocol frames on a serial line.
     #[default]
@@ -160,6 +160,160 @@ fn result_msg(seq: u32, e: &crate::estimate::Estimate) -> crate::protocol::Resul
     }
 }
 
+/// A session being recorded: what `run` hands to it (see `crate::session`).
+pub trait Recorder {
+    /// Bytes as read from the link at UNIX time `rx_ns` and run time `now_s` (s since the
+    /// run began).
+    fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()>;
+    /// A calibrated sample (with its estimate).
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()>;
+    /// The board, once known.
+    fn board(&mut self, _b: &crate::board::Board) -> std::io::Result<()> {
+        Ok(())
+    }
+    /// Statistics, once a second and at the end.
+    fn stats(&mut self, rx_ns: i64, s: &RunStats) -> std::io::Result<()>;
+    /// A notice (decode error, status, nack), as text.
+    fn notice(&mut self, rx_ns: i64, text: &str) -> std::io::Result<()>;
+    /// A result sent back to the board.
+    fn result(&mut self, rx_ns: i64, r: &crate::protocol::ResultMsg) -> std::io::Result<()>;
+}
+
+/// What happens to received bytes, the same live and in replay: the bridge, the live
+/// estimator, the results due back to the board.
+pub struct Processor {
+    /// The sans-IO bridge.
+    pub bridge: Bridge,
+    estimator_cfg: Option<EstimatorConfig>,
+    estimator: Option<Box<dyn crate::estimate::Estimator>>,
+    /// Results queued for the board since the last [`Processor::take_results`].
+    results: Vec<crate::protocol::ResultMsg>,
+    last_result_ns: Option<u64>,
+    result_period_ns: Option<u64>,
+    /// A fault that ends the run (a board file that does not fit, an estimator that cannot
+    /// be built).
+    pub fatal: Option<String>,
+    /// The first sink error.
+    pub sink_error: Option<std::io::Error>,
+}
+
+/// The codec of a framing.
+pub fn codec_for(framing: LinkFraming, log: bool) -> Box<dyn crate::protocol::codec::Codec> {
+    use crate::protocol::codec::{SlcanHost, UartCodec};
+    match framing {
+        LinkFraming::Uart => Box::new(UartCodec::new()),
+        LinkFraming::Slcan {
+            base,
+            bitrate_index,
+        } => Box::new(SlcanHost::new(base, Some(bitrate_index), log)),
+        LinkFraming::SocketCan { base } => Box::new(SlcanHost::new(base, None, log)),
+    }
+}
+
+impl Processor {
+    /// A processor for `opts` (framing, board file, rate, estimator, results).
+    pub fn new(opts: &RunOptions) -> Processor {
+        Processor {
+            bridge: Bridge::with_codec(
+                codec_for(opts.framing, opts.candump.is_some()),
+                opts.board_file.clone(),
+                opts.set_rate_hz,
+            ),
+            estimator_cfg: opts.estimator.clone(),
+            estimator: None,
+            results: Vec::new(),
+            last_result_ns: None,
+            result_period_ns: match opts.send_results_hz {
+                None => Some(0u64),
+                Some(hz) if hz > 0.0 => Some((1e9 / hz) as u64),
+                Some(_) => None,
+            },
+            fatal: None,
+            sink_error: None,
+        }
+    }
+
+    /// Bytes read at UNIX time `rx_ns` and run time `now_s`: samples (with estimates) go to
+    /// `sink` and `recorder`, results are queued on the bridge.
+    pub fn receive(
+        &mut self,
+        bytes: &[u8],
+        rx_ns: i64,
+        now_s: f64,
+        sink: &mut dyn SampleSink,
+        mut recorder: Option<&mut (dyn Recorder + '_)>,
+        on_notice: &mut dyn FnMut(&Notice),
+    ) {
+        let Processor {
+            bridge,
+            estimator_cfg,
+            estimator,
+            results,
+            last_result_ns,
+            result_period_ns,
+            fatal,
+            sink_error,
+        } = self;
+        let mut emit = |o: Output<'_>| match o {
+            Output::Board(b) => {
+                sink.board(b);
+                if let Some(r) = recorder.as_deref_mut()
+                    && let Err(e) = r.board(b)
+                {
+                    sink_error.get_or_insert(e);
+                }
+                if let Some(cfg) = estimator_cfg {
+                    match cfg.build(b) {
+                        Ok(e) => *estimator = Some(e),
+                        Err(e) => *fatal = Some(format!("estimator {}: {e}", cfg.name)),
+                    }
+                }
+            }
+            Output::Sample(s) => {
+                let mut owned;
+                let s = match estimator.as_mut() {
+                    Some(est) => {
+                        owned = s.clone();
+                        let e = est.update(s.board_time_ns as f64 * 1e-9, &s.rates_dps);
+                        let due = result_period_ns.is_some_and(|p| {
+                            last_result_ns.is_none_or(|l| s.board_time_ns >= l + p)
+                        });
+                        if due {
+                            *last_result_ns = Some(s.board_time_ns);
+                            results.push(result_msg(s.seq, e));
+                        }
+                        owned.estimate = Some(e.clone());
+                        &owned
+                    }
+                    None => s,
+                };
+                if sink_error.is_none()
+                    && let Err(e) = sink.sample(s)
+                {
+                    *sink_error = Some(e);
+                }
+                if let Some(r) = recorder.as_deref_mut()
+                    && let Err(e) = r.sample(s)
+                {
+                    sink_error.get_or_insert(e);
+                }
+            }
+        };
+        if let Err(e) = bridge.receive(bytes, rx_ns, now_s, &mut emit, &mut |n| on_notice(&n)) {
+            *fatal = Some(e.to_string());
+        }
+        let rs = std::mem::take(results);
+        for r in rs {
+            if let Some(rec) = recorder.as_deref_mut()
+                && let Err(e) = rec.result(rx_ns, &r)
+            {
+                sink_error.get_or_insert(e);
+            }
+            bridge.send_result(r);
+        }
+    }
+}
+
 /// Host time now, ns since the UNIX epoch.
 pub fn host_now_ns() -> i64 {
     SystemTime::now()
@@ -187,78 +341,74 @@ fn stats_of(b: &Bridge, t0: Instant, rate_hz: f64) -> RunStats {
 /// the final statistics in every case; `error` says why a run ended early. Sink errors end
 /// the run too (e.g. a closed stdout).
 pub async fn run<L>(
+    link: L,
+    opts: RunOptions,
+    sink: &mut dyn SampleSink,
+    on_stats: &mut dyn FnMut(&RunStats),
+    on_notice: &mut dyn FnMut(&Notice),
+    shutdown: watch::Receiver<bool>,
+) -> RunStats
+where
+    L: AsyncRead + AsyncWrite + Unpin,
+{
+    run_recorded(link, opts, sink, on_stats, on_notice, shutdown, None).await
+}
+
+/// [`run`], recording the session into `recorder`: every read from the link (for an exact
+/// replay), every sample, notice, result and the statistics.
+pub async fn run_recorded<L>(
     mut link: L,
     opts: RunOptions,
     sink: &mut dyn SampleSink,
     on_stats: &mut dyn FnMut(&RunStats),
     on_notice: &mut dyn FnMut(&Notice),
     mut shutdown: watch::Receiver<bool>,
+    mut recorder: Option<&mut (dyn Recorder + '_)>,
 ) -> RunStats
 where
     L: AsyncRead + AsyncWrite + Unpin,
 {
     let t0 = Instant::now();
     let mono = |t: Instant| t.duration_since(t0).as_secs_f64();
-    let codec: Box<dyn crate::protocol::codec::Codec> = match opts.framing {
-        LinkFraming::Uart => Box::new(crate::protocol::codec::UartCodec::new()),
-        LinkFraming::Slcan {
-            base,
-            bitrate_index,
-        } => Box::new(crate::protocol::codec::SlcanHost::new(
-            base,
-            Some(bitrate_index),
-            opts.candump.is_some(),
-        )),
-        LinkFraming::SocketCan { base } => Box::new(crate::protocol::codec::SlcanHost::new(
-            base,
-            None,
-            opts.candump.is_some(),
-        )),
-    };
-    let mut bridge = Bridge::with_codec(codec, opts.board_file.clone(), opts.set_rate_hz);
+    let mut p = Processor::new(&opts);
     let mut candump = match &opts.candump {
         None => None,
-        Some((p, iface)) => match std::fs::File::create(p) {
+        Some((path, iface)) => match std::fs::File::create(path) {
             Ok(f) => Some(crate::sink::candump::Candump::new(
                 std::io::BufWriter::new(f),
                 iface,
             )),
             Err(e) => {
                 return RunStats {
-                    error: Some(format!("cannot create {}: {e}", p.display())),
+                    error: Some(format!("cannot create {}: {e}", path.display())),
                     ..RunStats::default()
                 };
             }
         },
     };
-    bridge.begin(0.0);
+    p.bridge.begin(0.0);
     let mut buf = vec![0u8; 64 * 1024];
     let mut stream_start: Option<Instant> = None;
     let mut next_stats = t0 + Duration::from_secs(1);
     let (mut last_samples, mut last_stats_t) = (0u64, t0);
     let mut error: Option<String> = None;
-    let mut sink_error: Option<std::io::Error> = None;
-    let mut fatal: Option<String> = None;
     let mut shutdown_seen = false;
-    let mut estimator: Option<Box<dyn crate::estimate::Estimator>> = None;
-    let mut results: Vec<crate::protocol::ResultMsg> = Vec::new();
-    let mut last_result_ns: Option<u64> = None;
-    let result_period_ns = match opts.send_results_hz {
-        None => Some(0u64),
-        Some(hz) if hz > 0.0 => Some((1e9 / hz) as u64),
-        Some(_) => None,
+    let notice_log = |rec: &mut Option<&mut (dyn Recorder + '_)>, n: &Notice| {
+        if let Some(r) = rec.as_deref_mut() {
+            let _ = r.notice(host_now_ns(), &notice_text(n));
+        }
     };
     loop {
-        if !bridge.output().is_empty() {
-            if let Err(e) = link.write_all(bridge.output()).await {
+        if !p.bridge.output().is_empty() {
+            if let Err(e) = link.write_all(p.bridge.output()).await {
                 error = Some(format!("link write failed: {e}"));
                 break;
             }
-            bridge.output().clear();
+            p.bridge.output().clear();
         }
         if let Some(c) = candump.as_mut() {
             let t = host_now_ns();
-            for (_, f) in bridge.take_can_log() {
+            for (_, f) in p.bridge.take_can_log() {
                 if let Err(e) = c.write(t, &f) {
                     error = Some(format!("candump write failed: {e}"));
                 }
@@ -267,8 +417,8 @@ where
                 break;
             }
         }
-        if bridge.phase() == Phase::Done {
-            if bridge.board().is_none() && error.is_none() {
+        if p.bridge.phase() == Phase::Done {
+            if p.bridge.board().is_none() && error.is_none() {
                 error = Some(format!(
                     "no board answered: no board info after {} requests over {:.1} s (is a board connected, at this line speed?)",
                     bridge::INFO_ATTEMPTS,
@@ -277,16 +427,17 @@ where
             }
             break;
         }
-        if stream_start.is_none() && matches!(bridge.phase(), Phase::Start | Phase::Stream) {
+        if stream_start.is_none() && matches!(p.bridge.phase(), Phase::Start | Phase::Stream) {
             stream_start = Some(Instant::now());
         }
         let deadline = match (opts.seconds, stream_start) {
-            (Some(s), Some(st)) if bridge.phase() != Phase::Stop => {
+            (Some(s), Some(st)) if p.bridge.phase() != Phase::Stop => {
                 Some(st + Duration::from_secs_f64(s))
             }
             _ => None,
         };
-        let timer = bridge
+        let timer = p
+            .bridge
             .next_timer_s()
             .map(|s| t0 + Duration::from_secs_f64(s.max(0.0)));
         let wake = [Some(next_stats), deadline, timer]
@@ -298,94 +449,72 @@ where
             r = link.read(&mut buf) => {
                 let n = match r {
                     // After a stop, the board going away is the end of the run, not a fault.
-                    Ok(0) if bridge.phase() == Phase::Stop => break,
-                    Err(_) if bridge.phase() == Phase::Stop => break,
+                    Ok(0) if p.bridge.phase() == Phase::Stop => break,
+                    Err(_) if p.bridge.phase() == Phase::Stop => break,
                     Ok(0) => { error = Some("link closed (end of file)".into()); break; }
                     Ok(n) => n,
                     Err(e) => { error = Some(format!("link read failed: {e}")); break; }
                 };
                 let rx_ns = host_now_ns();
                 let now = mono(Instant::now());
-                let mut emit = |o: Output<'_>| match o {
-                    Output::Board(b) => {
-                        sink.board(b);
-                        if let Some(cfg) = &opts.estimator {
-                            match cfg.build(b) {
-                                Ok(e) => estimator = Some(e),
-                                Err(e) => fatal = Some(format!("estimator {}: {e}", cfg.name)),
-                            }
-                        }
-                    }
-                    Output::Sample(s) => {
-                        let mut owned;
-                        let s = match estimator.as_mut() {
-                            Some(est) => {
-                                owned = s.clone();
-                                let e = est.update(s.board_time_ns as f64 * 1e-9, &s.rates_dps);
-                                let due = result_period_ns.is_some_and(|p| {
-                                    last_result_ns.is_none_or(|l| s.board_time_ns >= l + p)
-                                });
-                                if due {
-                                    last_result_ns = Some(s.board_time_ns);
-                                    results.push(result_msg(s.seq, e));
-                                }
-                                owned.estimate = Some(e.clone());
-                                &owned
-                            }
-                            None => s,
-                        };
-                        if sink_error.is_none() && let Err(e) = sink.sample(s) {
-                            sink_error = Some(e);
-                        }
-                    }
-                };
-                let r = bridge.receive(&buf[..n], rx_ns, now, &mut emit, &mut |n| on_notice(&n));
-                if let Err(e) = r {
-                    fatal = Some(e.to_string());
+                if let Some(r) = recorder.as_deref_mut()
+                    && let Err(e) = r.raw(rx_ns, now, &buf[..n])
+                {
+                    p.sink_error.get_or_insert(e);
+                }
+                let mut notices = Vec::new();
+                p.receive(&buf[..n], rx_ns, now, sink, recorder.as_deref_mut(), &mut |n| {
+                    notices.push(n.clone())
+                });
+                for n in &notices {
+                    on_notice(n);
+                    notice_log(&mut recorder, n);
                 }
                 if let Some(c) = candump.as_mut() {
                     // Received frames carry the time their bytes arrived; frames sent in
                     // answer the time they were queued.
                     let t_tx = host_now_ns();
-                    for (sent, f) in bridge.take_can_log() {
+                    for (sent, f) in p.bridge.take_can_log() {
                         if let Err(e) = c.write(if sent { t_tx } else { rx_ns }, &f) {
-                            fatal = Some(format!("candump write failed: {e}"));
+                            p.fatal = Some(format!("candump write failed: {e}"));
                         }
                     }
                 }
-                for r in results.drain(..) {
-                    bridge.send_result(r);
-                }
-                if let Some(e) = sink_error.take() {
+                if let Some(e) = p.sink_error.take() {
                     error = Some(format!("output failed: {e}"));
-                    bridge.finish(now);
+                    p.bridge.finish(now);
                 }
-                if fatal.is_some() {
+                if p.fatal.is_some() {
                     break;
                 }
             }
             _ = tokio::time::sleep_until(wake) => {
                 let now_i = Instant::now();
                 let now = mono(now_i);
-                if let Some(n) = bridge.tick(now) {
+                if let Some(n) = p.bridge.tick(now) {
                     on_notice(&n);
+                    notice_log(&mut recorder, &n);
                 }
                 if deadline.is_some_and(|d| now_i >= d) {
-                    bridge.finish(now);
+                    p.bridge.finish(now);
                 }
                 if now_i >= next_stats {
                     let dt = now_i.duration_since(last_stats_t).as_secs_f64();
-                    let rate = (bridge.samples() - last_samples) as f64 / dt.max(1e-9);
-                    last_samples = bridge.samples();
+                    let rate = (p.bridge.samples() - last_samples) as f64 / dt.max(1e-9);
+                    last_samples = p.bridge.samples();
                     last_stats_t = now_i;
                     next_stats = now_i + Duration::from_secs(1);
                     let _ = sink.flush();
-                    on_stats(&stats_of(&bridge, t0, rate));
+                    let st = stats_of(&p.bridge, t0, rate);
+                    if let Some(r) = recorder.as_deref_mut() {
+                        let _ = r.stats(host_now_ns(), &st);
+                    }
+                    on_stats(&st);
                 }
             }
             _ = shutdown.changed(), if !shutdown_seen => {
                 shutdown_seen = true;
-                bridge.finish(mono(Instant::now()));
+                p.bridge.finish(mono(Instant::now()));
             }
         }
     }
@@ -395,7 +524,7 @@ where
     let _ = tokio::time::timeout(Duration::from_secs(1), link.shutdown()).await;
     if let Some(c) = candump.as_mut() {
         let t = host_now_ns();
-        for (_, f) in bridge.take_can_log() {
+        for (_, f) in p.bridge.take_can_log() {
             let _ = c.write(t, &f);
         }
         if let Err(e) = c.flush() {
@@ -404,7 +533,25 @@ where
     }
     let total = t0.elapsed().as_secs_f64();
     let streamed = stream_start.map_or(total, |s| s.elapsed().as_secs_f64());
-    let mut stats = stats_of(&bridge, t0, bridge.samples() as f64 / streamed.max(1e-9));
-    stats.error = fatal.or(error);
+    let mut stats = stats_of(
+        &p.bridge,
+        t0,
+        p.bridge.samples() as f64 / streamed.max(1e-9),
+    );
+    stats.error = p.fatal.take().or(error);
+    if let Some(r) = recorder.as_deref_mut() {
+        let _ = r.stats(host_now_ns(), &stats);
+    }
     stats
+}
+
+/// A notice as one line of text.
+pub fn notice_text(n: &Notice) -> String {
+    match n {
+        Notice::Decode(e) => format!("link: {e}"),
+        Notice::Status(s) => format!("board status {:?} {}: {}", s.level, s.code, s.text),
+        Notice::Nack(c, st) => format!("board refused command {c}: {st:?}"),
+        Notice::NoAnswer(what) => format!("board did not answer {what} after every retry"),
+        Notice::Board => "board info received".into(),
+    }
 }
