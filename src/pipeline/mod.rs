@@ -539,7 +539,7 @@ where
         p.bridge.samples() as f64 / streamed.max(1e-9),
     );
     stats.error = p.fatal.take().or(error);
-    if let Some(r) = recorder.as_deref_mut() {
+    if let Some(r) = recorder {
         let _ = r.stats(host_now_ns(), &stats);
     }
     stats
