@@ -37,6 +37,7 @@ pub mod eval;
 pub mod noise;
 pub mod pipeline;
 pub mod protocol;
+pub mod session;
 pub mod sim;
 pub mod sink;
 pub mod transport;

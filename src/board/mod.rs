@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 use toml::Spanned;
 
 /// One gyro channel, ready for calibration.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Channel {
     /// Name used in outputs.
     pub name: String,
@@ -33,7 +33,7 @@ pub struct Channel {
 }
 
 /// ADC description.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Adc {
     /// Resolution, bits.
     pub bits: u8,
@@ -55,7 +55,7 @@ impl Adc {
 }
 
 /// Everything the bridge knows about the board.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Board {
     /// Serial number / id.
     pub serial: String,

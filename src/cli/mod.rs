@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod demo;
 pub mod eval;
 pub mod ports;
+pub mod replay;
 pub mod run;
 pub mod sim;
 pub mod svg;
@@ -38,6 +39,12 @@ pub enum Cmd {
     Calibrate(calibrate::CalibrateArgs),
     /// The paper's experiments and every estimator against the simulated truth.
     Eval(eval::EvalArgs),
+    /// Play a recorded session through the pipeline again (same or another estimator).
+    Replay(replay::ReplayArgs),
+    /// What a session holds: duration, counts, board, configuration.
+    Info(replay::InfoArgs),
+    /// A session as CSV (a row per sample) or, for CAN sessions, a candump log.
+    Export(replay::ExportArgs),
     /// List serial ports.
     Ports,
 }
@@ -51,6 +58,9 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Allan(a) => allan::main(a),
         Cmd::Calibrate(a) => calibrate::main(a),
         Cmd::Eval(a) => eval::main(a).await,
+        Cmd::Replay(a) => replay::replay(a),
+        Cmd::Info(a) => replay::info(a),
+        Cmd::Export(a) => replay::export(a),
         Cmd::Ports => ports::main(),
     }
 }
@@ -111,6 +121,7 @@ pub async fn run_live<L>(
     opts: crate::pipeline::RunOptions,
     sink: &mut dyn crate::pipeline::SampleSink,
     quiet: bool,
+    recorder: Option<&mut (dyn crate::pipeline::Recorder + '_)>,
 ) -> crate::pipeline::RunStats
 where
     L: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
@@ -125,13 +136,14 @@ where
             eprintln!("{}", stats_line(s));
         }
     };
-    let stats = crate::pipeline::run(
+    let stats = crate::pipeline::run_recorded(
         link,
         opts,
         sink,
         &mut on_stats,
         &mut print_notice,
         shutdown_on_signals(),
+        recorder,
     )
     .await;
     if tty && !quiet {

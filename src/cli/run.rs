@@ -36,6 +36,9 @@ pub struct RunArgs {
     /// Write every CAN frame received and sent to FILE in candump -L format.
     #[arg(long, value_name = "FILE")]
     pub candump: Option<PathBuf>,
+    /// Record the session to MCAP: FILE.mcap, or a directory for gyro-YYYY-MM-DD_HHMMSS.mcap.
+    #[arg(long, value_name = "DIR|FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Board description overriding what the board reports (scale factors, nulls, signs).
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
@@ -237,7 +240,41 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
         estimator,
         send_results_hz,
     };
-    let stats = super::run_live(link, opts, &mut sink, a.quiet).await;
+    let mut recorder = match &a.record {
+        None => None,
+        Some(p) => {
+            let path =
+                crate::session::record_path(p, crate::pipeline::host_now_ns() / 1_000_000_000)
+                    .with_context(|| format!("cannot record into {}", p.display()))?;
+            let meta = crate::session::SessionMeta {
+                version: env!("CARGO_PKG_VERSION").into(),
+                framing: opts.framing,
+                estimator: opts.estimator.clone(),
+                send_results_hz: opts.send_results_hz,
+                board_toml: match &a.board {
+                    Some(b) => Some(std::fs::read_to_string(b)?),
+                    None => None,
+                },
+            };
+            let r = crate::session::McapRecorder::create(&path, &meta)?;
+            eprintln!("gyrobridge run: recording to {}", path.display());
+            Some(r)
+        }
+    };
+    let stats = super::run_live(
+        link,
+        opts,
+        &mut sink,
+        a.quiet,
+        recorder
+            .as_mut()
+            .map(|r| r as &mut dyn crate::pipeline::Recorder),
+    )
+    .await;
+    if let Some(r) = recorder.as_mut() {
+        r.finish()
+            .with_context(|| format!("cannot finish {}", r.path.display()))?;
+    }
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));
     if a.json_stats {
         eprintln!("{}", serde_json::to_string(&stats)?);

@@ -1,0 +1,505 @@
+//! Sessions: a run recorded to MCAP (zstd chunks of at most half a second), read back for
+//! replay, info and export, including a file that was never finished (a crash).
+//!
+//! Channels, JSON with a JSON schema each (named fields, units in the names):
+//! - `/link/raw`: every read from the link exactly as received (`data_b64`), with the UNIX
+//!   receive time `rx_ns` and the run time `now_s`: what [`replay`](crate::cli) feeds through
+//!   the pipeline again;
+//! - `/gyro/samples`: calibrated samples, rates per gyro by name, with the estimate;
+//! - `/link/stats`: the run's counters, once a second and at the end;
+//! - `/log`: notices (decode errors, board status, nacks);
+//! - `/results`: results sent back to the board.
+//!
+//! MCAP `sequence` = the board's sequence number (samples, results), `log_time` = host receive
+//! time, `publish_time` = board time mapped to host time (samples), both ns since the UNIX
+//! epoch. A metadata record `gyrobridge` holds the software version, the link framing, the
+//! estimator configuration, and the board (once known, in a second record `board`).
+
+use crate::pipeline::{CalibratedSample, EstimatorConfig, LinkFraming, Recorder, RunStats};
+use base64::Engine as _;
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+/// Bytes of a chunk before it is closed (a second also closes it).
+const CHUNK_BYTES: u64 = 1 << 20;
+/// Longest a chunk stays open, ns: what a crash can lose (half a second).
+const CHUNK_NS: i64 = 500_000_000;
+
+const RAW_SCHEMA: &str = r#"{"type":"object","properties":{"rx_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"now_s":{"type":"number","description":"run time, s"},"data_b64":{"type":"string","contentEncoding":"base64","description":"the bytes read from the link"}},"required":["rx_ns","now_s","data_b64"]}"#;
+const SAMPLE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"board_time_ns":{"type":"integer"},"host_time_ns":{"type":"integer"},"rx_time_ns":{"type":"integer"},"rate_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"rate per gyro by name, deg/s"},"temperature_c":{"type":["number","null"]},"fused_dps":{"type":["number","null"]},"fused_sigma_dps":{"type":["number","null"]},"drift_dps":{"type":["object","null"],"additionalProperties":{"type":"number"}},"drift_sigma_dps":{"type":["object","null"],"additionalProperties":{"type":"number"}},"nis":{"type":["number","null"]}},"required":["seq","board_time_ns","host_time_ns","rx_time_ns","rate_dps"]}"#;
+const STATS_SCHEMA: &str = r#"{"type":"object","properties":{"samples":{"type":"integer"},"frames":{"type":"integer"},"crc_errors":{"type":"integer"},"seq_gaps":{"type":"integer"},"frames_lost":{"type":"integer"}},"required":["samples"]}"#;
+const LOG_SCHEMA: &str =
+    r#"{"type":"object","properties":{"text":{"type":"string"}},"required":["text"]}"#;
+const RESULT_SCHEMA: &str = r#"{"type":"object","properties":{"sample_seq":{"type":"integer"},"fused_rate_dps":{"type":"number"},"fused_sigma_dps":{"type":"number"},"drift_dps":{"type":"array","items":{"type":"number"}},"drift_sigma_dps":{"type":"array","items":{"type":"number"}}},"required":["sample_seq","fused_rate_dps"]}"#;
+
+/// The session's file name for a start time: `gyro-YYYY-MM-DD_HHMMSS.mcap` (UTC).
+pub fn file_name(unix_s: i64) -> String {
+    let days = unix_s.div_euclid(86_400);
+    let secs = unix_s.rem_euclid(86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "gyro-{y:04}-{m:02}-{d:02}_{:02}{:02}{:02}.mcap",
+        secs / 3600,
+        secs / 60 % 60,
+        secs % 60
+    )
+}
+
+/// Where `--record PATH` writes: `PATH` itself when it ends in `.mcap`, else a new file
+/// named by [`file_name`] inside the directory `PATH` (created when missing).
+pub fn record_path(path: &Path, unix_s: i64) -> std::io::Result<PathBuf> {
+    if path.extension().is_some_and(|e| e == "mcap") {
+        return Ok(path.to_path_buf());
+    }
+    std::fs::create_dir_all(path)?;
+    Ok(path.join(file_name(unix_s)))
+}
+
+/// What a session says about itself (the `gyrobridge` metadata record).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct SessionMeta {
+    /// gyrobridge's version.
+    pub version: String,
+    /// The link framing.
+    pub framing: LinkFraming,
+    /// The live estimator, if any.
+    pub estimator: Option<EstimatorConfig>,
+    /// Results back: `None` every sample, `Some(0.0)` never, else at most this rate, Hz.
+    pub send_results_hz: Option<f64>,
+    /// board.toml's text, if one was given.
+    pub board_toml: Option<String>,
+}
+
+fn io(e: mcap::McapError) -> std::io::Error {
+    std::io::Error::other(e.to_string())
+}
+
+/// Records a run into an MCAP file.
+pub struct McapRecorder<W: Write + Seek> {
+    w: Option<mcap::Writer<W>>,
+    raw: u16,
+    samples: u16,
+    stats: u16,
+    log: u16,
+    results: u16,
+    names: Vec<String>,
+    chunk_start_ns: Option<i64>,
+    /// Messages written.
+    pub messages: u64,
+    /// Path written (for messages to the user).
+    pub path: PathBuf,
+}
+
+impl McapRecorder<BufWriter<std::fs::File>> {
+    /// Creates `path` and writes the header, schemas, channels and `meta`.
+    pub fn create(path: &Path, meta: &SessionMeta) -> std::io::Result<Self> {
+        let f = std::fs::File::create(path)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+        McapRecorder::new(BufWriter::new(f), path, meta)
+    }
+}
+
+impl<W: Write + Seek> McapRecorder<W> {
+    /// A recorder on any seekable writer.
+    pub fn new(out: W, path: &Path, meta: &SessionMeta) -> std::io::Result<Self> {
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(CHUNK_BYTES))
+            .profile("")
+            .library(format!("gyrobridge {}", env!("CARGO_PKG_VERSION")))
+            .create(out)
+            .map_err(io)?;
+        let mut channel = |topic: &str, name: &str, schema: &str| -> std::io::Result<u16> {
+            let s = w
+                .add_schema(name, "jsonschema", schema.as_bytes())
+                .map_err(io)?;
+            w.add_channel(s, topic, "json", &BTreeMap::new())
+                .map_err(io)
+        };
+        let raw = channel("/link/raw", "gyrobridge.LinkRead", RAW_SCHEMA)?;
+        let samples = channel("/gyro/samples", "gyrobridge.Sample", SAMPLE_SCHEMA)?;
+        let stats = channel("/link/stats", "gyrobridge.Stats", STATS_SCHEMA)?;
+        let log = channel("/log", "gyrobridge.Log", LOG_SCHEMA)?;
+        let results = channel("/results", "gyrobridge.Result", RESULT_SCHEMA)?;
+        let mut m = BTreeMap::new();
+        m.insert(
+            "session".to_string(),
+            serde_json::to_string(meta).map_err(std::io::Error::other)?,
+        );
+        w.write_metadata(&mcap::records::Metadata {
+            name: "gyrobridge".into(),
+            metadata: m,
+        })
+        .map_err(io)?;
+        Ok(McapRecorder {
+            w: Some(w),
+            raw,
+            samples,
+            stats,
+            log,
+            results,
+            names: Vec::new(),
+            chunk_start_ns: None,
+            messages: 0,
+            path: path.to_path_buf(),
+        })
+    }
+
+    fn put(
+        &mut self,
+        channel: u16,
+        seq: u32,
+        log_ns: i64,
+        pub_ns: i64,
+        data: &[u8],
+    ) -> std::io::Result<()> {
+        let Some(w) = self.w.as_mut() else {
+            return Ok(());
+        };
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: seq,
+                log_time: log_ns.max(0) as u64,
+                publish_time: pub_ns.max(0) as u64,
+            },
+            data,
+        )
+        .map_err(io)?;
+        self.messages += 1;
+        // A chunk stays open at most half a second: that is what a crash can lose.
+        let start = *self.chunk_start_ns.get_or_insert(log_ns);
+        if log_ns - start >= CHUNK_NS {
+            w.flush().map_err(io)?;
+            self.chunk_start_ns = None;
+        }
+        Ok(())
+    }
+
+    /// Writes the summary and closes the file.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        if let Some(mut w) = self.w.take() {
+            w.finish().map_err(io)?;
+            w.into_inner().flush()?;
+        }
+        Ok(())
+    }
+}
+
+impl<W: Write + Seek> Recorder for McapRecorder<W> {
+    fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()> {
+        let v = serde_json::json!({
+            "rx_ns": rx_ns,
+            "now_s": now_s,
+            "data_b64": base64::engine::general_purpose::STANDARD.encode(bytes),
+        });
+        let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
+        self.put(self.raw, 0, rx_ns, rx_ns, &data)
+    }
+
+    fn board(&mut self, b: &crate::board::Board) -> std::io::Result<()> {
+        self.names = b.channels.iter().map(|c| c.name.clone()).collect();
+        let mut m = BTreeMap::new();
+        m.insert(
+            "board".to_string(),
+            serde_json::to_string(b).map_err(std::io::Error::other)?,
+        );
+        if let Some(w) = self.w.as_mut() {
+            w.write_metadata(&mcap::records::Metadata {
+                name: "board".into(),
+                metadata: m,
+            })
+            .map_err(io)?;
+        }
+        Ok(())
+    }
+
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
+        let name = |i: usize| {
+            self.names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("g{i}"))
+        };
+        let named = |v: &[f64]| -> serde_json::Map<String, serde_json::Value> {
+            v.iter()
+                .enumerate()
+                .map(|(i, x)| (name(i), serde_json::json!(x)))
+                .collect()
+        };
+        let e = s.estimate.as_ref();
+        let v = serde_json::json!({
+            "seq": s.seq,
+            "board_time_ns": s.board_time_ns,
+            "host_time_ns": s.host_time_ns,
+            "rx_time_ns": s.rx_time_ns,
+            "rate_dps": named(&s.rates_dps),
+            "temperature_c": s.temperature_c,
+            "fused_dps": e.map(|e| e.rate_dps),
+            "fused_sigma_dps": e.map(|e| e.rate_sigma_dps),
+            "drift_dps": e.map(|e| named(&e.drift_dps)),
+            "drift_sigma_dps": e.map(|e| named(&e.drift_sigma_dps)),
+            "nis": e.and_then(|e| e.nis),
+        });
+        let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
+        self.put(self.samples, s.seq, s.rx_time_ns, s.host_time_ns, &data)
+    }
+
+    fn stats(&mut self, rx_ns: i64, s: &RunStats) -> std::io::Result<()> {
+        let data = serde_json::to_vec(s).map_err(std::io::Error::other)?;
+        self.put(self.stats, 0, rx_ns, rx_ns, &data)
+    }
+
+    fn notice(&mut self, rx_ns: i64, text: &str) -> std::io::Result<()> {
+        let data = serde_json::to_vec(&serde_json::json!({ "text": text }))
+            .map_err(std::io::Error::other)?;
+        self.put(self.log, 0, rx_ns, rx_ns, &data)
+    }
+
+    fn result(&mut self, rx_ns: i64, r: &crate::protocol::ResultMsg) -> std::io::Result<()> {
+        let v = serde_json::json!({
+            "sample_seq": r.sample_seq,
+            "fused_rate_dps": r.fused_rate_dps,
+            "fused_sigma_dps": r.fused_sigma_dps,
+            "drift_dps": r.gyros.iter().map(|g| g.drift_dps).collect::<Vec<_>>(),
+            "drift_sigma_dps": r.gyros.iter().map(|g| g.drift_sigma_dps).collect::<Vec<_>>(),
+        });
+        let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
+        self.put(self.results, r.sample_seq, rx_ns, rx_ns, &data)
+    }
+}
+
+/// One read from the link, as recorded.
+#[derive(Debug, Clone)]
+pub struct RawRead {
+    /// Host receive time, ns since the UNIX epoch.
+    pub rx_ns: i64,
+    /// Run time, s.
+    pub now_s: f64,
+    /// The bytes.
+    pub data: Vec<u8>,
+}
+
+/// A session read back.
+#[derive(Debug, Clone, Default)]
+pub struct Session {
+    /// The `gyrobridge` metadata, if the file got that far.
+    pub meta: Option<SessionMeta>,
+    /// The board as recorded (JSON), once known.
+    pub board_json: Option<String>,
+    /// Every link read in order.
+    pub raw: Vec<RawRead>,
+    /// Messages per topic.
+    pub counts: BTreeMap<String, u64>,
+    /// The last `/link/stats` message (JSON).
+    pub last_stats: Option<serde_json::Value>,
+    /// First and last sample log times, ns.
+    pub sample_span_ns: Option<(u64, u64)>,
+    /// True when the file ended without its summary (a crash): only what was read is here.
+    pub recovered: bool,
+    /// Why reading stopped early, if it did.
+    pub stopped_at: Option<String>,
+}
+
+/// Reads a session; an unfinished file gives everything up to its last whole chunk
+/// (`recovered` says so).
+pub fn read(path: &Path) -> Result<Session, String> {
+    let buf = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut s = Session::default();
+    let mut stream = mcap::read::LinearReader::new_with_options(
+        &buf,
+        enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
+    )
+    .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
+    let mut channels: BTreeMap<u16, String> = BTreeMap::new();
+    let mut saw_footer = false;
+    loop {
+        let rec = match stream.next() {
+            None => break,
+            Some(Ok(r)) => r,
+            Some(Err(e)) => {
+                s.stopped_at = Some(e.to_string());
+                break;
+            }
+        };
+        match rec {
+            mcap::records::Record::Channel(c) => {
+                channels.insert(c.id, c.topic.clone());
+            }
+            mcap::records::Record::Metadata(m) => {
+                if m.name == "gyrobridge" {
+                    s.meta = m
+                        .metadata
+                        .get("session")
+                        .and_then(|j| serde_json::from_str(j).ok());
+                } else if m.name == "board" {
+                    s.board_json = m.metadata.get("board").cloned();
+                }
+            }
+            mcap::records::Record::Chunk { header, data } => {
+                let msgs = match mcap::read::ChunkReader::new(header, &data) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        s.stopped_at = Some(e.to_string());
+                        break;
+                    }
+                };
+                for r in msgs {
+                    match r {
+                        Ok(mcap::records::Record::Channel(c)) => {
+                            channels.insert(c.id, c.topic.clone());
+                        }
+                        Ok(mcap::records::Record::Message { header, data }) => {
+                            let topic = channels
+                                .get(&header.channel_id)
+                                .cloned()
+                                .unwrap_or_default();
+                            take(&mut s, &topic, header.log_time, &data);
+                        }
+                        Ok(_) => {}
+                        Err(e) => {
+                            s.stopped_at = Some(e.to_string());
+                            break;
+                        }
+                    }
+                }
+            }
+            mcap::records::Record::Message { header, data } => {
+                let topic = channels
+                    .get(&header.channel_id)
+                    .cloned()
+                    .unwrap_or_default();
+                take(&mut s, &topic, header.log_time, &data);
+            }
+            mcap::records::Record::Footer(_) => saw_footer = true,
+            _ => {}
+        }
+    }
+    s.recovered = !saw_footer;
+    Ok(s)
+}
+
+/// Writes a clean, finished copy of `input` (finished or not) to `output`: every schema,
+/// channel, metadata record and message it holds up to its last whole chunk. Returns the
+/// messages copied.
+pub fn recover(input: &Path, output: &Path) -> Result<u64, String> {
+    let buf = std::fs::read(input).map_err(|e| format!("{}: {e}", input.display()))?;
+    let f = std::fs::File::create(output).map_err(|e| format!("{}: {e}", output.display()))?;
+    let mut w = mcap::WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .chunk_size(Some(CHUNK_BYTES))
+        .profile("")
+        .library(format!(
+            "gyrobridge {} (recovered)",
+            env!("CARGO_PKG_VERSION")
+        ))
+        .create(BufWriter::new(f))
+        .map_err(|e| e.to_string())?;
+    let stream = mcap::read::LinearReader::new_with_options(
+        &buf,
+        enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
+    )
+    .map_err(|e| format!("{}: not an MCAP file: {e}", input.display()))?;
+    let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
+    let mut copied = 0u64;
+    let mut handle = |rec: mcap::records::Record<'_>,
+                      w: &mut mcap::Writer<BufWriter<std::fs::File>>|
+     -> Result<(), String> {
+        let e = |e: mcap::McapError| e.to_string();
+        match rec {
+            mcap::records::Record::Schema { header, data } => {
+                let id = w
+                    .add_schema(&header.name, &header.encoding, &data)
+                    .map_err(e)?;
+                schemas.insert(header.id, id);
+            }
+            mcap::records::Record::Channel(c) => {
+                let schema = schemas.get(&c.schema_id).copied().unwrap_or(0);
+                let id = w
+                    .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
+                    .map_err(e)?;
+                channels.insert(c.id, id);
+            }
+            mcap::records::Record::Metadata(m) => w.write_metadata(&m).map_err(e)?,
+            mcap::records::Record::Message { header, data } => {
+                if let Some(&id) = channels.get(&header.channel_id) {
+                    w.write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: id,
+                            ..header
+                        },
+                        &data,
+                    )
+                    .map_err(e)?;
+                    copied += 1;
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    };
+    for rec in stream {
+        let Ok(rec) = rec else { break };
+        if let mcap::records::Record::Chunk { header, data } = rec {
+            let Ok(inner) = mcap::read::ChunkReader::new(header, &data) else {
+                break;
+            };
+            for r in inner {
+                let Ok(r) = r else { break };
+                handle(r, &mut w)?;
+            }
+        } else {
+            handle(rec, &mut w)?;
+        }
+    }
+    w.finish().map_err(|e| e.to_string())?;
+    Ok(copied)
+}
+
+fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) {
+    *s.counts.entry(topic.to_string()).or_default() += 1;
+    match topic {
+        "/link/raw" => {
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(data)
+                && let Some(b) = v["data_b64"].as_str()
+                && let Ok(bytes) = base64::engine::general_purpose::STANDARD.decode(b)
+            {
+                s.raw.push(RawRead {
+                    rx_ns: v["rx_ns"].as_i64().unwrap_or(0),
+                    now_s: v["now_s"].as_f64().unwrap_or(0.0),
+                    data: bytes,
+                });
+            }
+        }
+        "/gyro/samples" => {
+            let span = s.sample_span_ns.get_or_insert((log_time, log_time));
+            span.1 = log_time;
+        }
+        "/link/stats" => s.last_stats = serde_json::from_slice(data).ok(),
+        _ => {}
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_names_follow_the_utc_date() {
+        assert_eq!(file_name(0), "gyro-1970-01-01_000000.mcap");
+        // 2026-12-14 19:15:07 UTC.
+        assert_eq!(file_name(1_797_275_707), "gyro-2026-12-14_191507.mcap");
+        assert_eq!(file_name(951_782_400), "gyro-2000-02-29_000000.mcap");
+    }
+}

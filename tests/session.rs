@@ -1,0 +1,185 @@
+//! Sessions: record from the simulator over a pty, replay identically, info, export, and a
+//! file recovered after kill -9.
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
+}
+
+fn sim(dir: &std::path::Path, name: &str) -> (std::process::Child, std::path::PathBuf) {
+    let link = dir.join(name);
+    let child = bin()
+        .args([
+            "sim", "uart", "--rate", "1000", "--seed", "4", "--once", "--link",
+        ])
+        .arg(&link)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    for _ in 0..100 {
+        if link.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    (child, link)
+}
+
+fn mcap_in(dir: &std::path::Path) -> std::path::PathBuf {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .expect("a .mcap file")
+}
+
+#[test]
+fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    let (mut s, link) = sim(dir.path(), "g0");
+    let live = dir.path().join("live.jsonl");
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "3", "--quiet", "--json-stats", "--record"])
+        .arg(&rec)
+        .arg("--output")
+        .arg(&live)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    s.wait().unwrap();
+    let stats: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
+    let file = mcap_in(&rec);
+    let name = file.file_name().unwrap().to_string_lossy().to_string();
+    assert!(
+        name.starts_with("gyro-") && name.len() == "gyro-2026-12-14_204204.mcap".len(),
+        "{name}"
+    );
+    // Replay with the recorded configuration: the same lines.
+    let replayed = dir.path().join("replay.jsonl");
+    let out = bin()
+        .arg("replay")
+        .arg(&file)
+        .arg("--output")
+        .arg(&replayed)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let a = std::fs::read_to_string(&live).unwrap();
+    let b = std::fs::read_to_string(&replayed).unwrap();
+    assert!(a.lines().count() >= 2900);
+    assert_eq!(a, b, "replay differs from the live run");
+    // Another estimator on the same data: the same samples, other estimates.
+    let out = bin()
+        .arg("replay")
+        .arg(&file)
+        .args(["--estimator", "mean"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let c = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(c.lines().count(), a.lines().count());
+    assert_ne!(c.as_ref(), a.as_str());
+    // info shows the live run's final counts.
+    let out = bin().arg("info").arg(&file).arg("--json").output().unwrap();
+    assert!(out.status.success());
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(info["recovered"], false);
+    for k in ["samples", "frames", "crc_errors", "seq_gaps", "frames_lost"] {
+        assert_eq!(info["stats"][k], stats[k], "{k}");
+    }
+    assert_eq!(info["messages"]["/gyro/samples"], stats["samples"]);
+    // export: a CSV row per sample, units in the header.
+    let csv = dir.path().join("out.csv");
+    let out = bin()
+        .arg("export")
+        .arg(&file)
+        .arg("--csv")
+        .arg(&csv)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(text.lines().next().unwrap().contains("_dps"));
+    assert_eq!(
+        text.lines().count() as u64,
+        stats["samples"].as_u64().unwrap() + 1
+    );
+}
+
+#[test]
+fn after_kill_9_the_file_is_recovered_up_to_its_last_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("crash.mcap");
+    let (mut s, link) = sim(dir.path(), "g1");
+    let mut run = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args([
+            "--seconds",
+            "30",
+            "--quiet",
+            "--estimator",
+            "none",
+            "--record",
+        ])
+        .arg(&file)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(5));
+    run.kill().unwrap(); // SIGKILL
+    run.wait().unwrap();
+    s.kill().unwrap();
+    s.wait().unwrap();
+    let out = bin().arg("info").arg(&file).arg("--json").output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(info["recovered"], true);
+    let samples = info["messages"]["/gyro/samples"].as_u64().unwrap();
+    eprintln!("recovered {samples} samples after 5 s");
+    assert!(
+        samples >= 4000,
+        "only {samples} samples recovered of about 5000"
+    );
+    // The recovered link reads replay into the same number of samples, none corrupt.
+    let out = bin()
+        .arg("replay")
+        .arg(&file)
+        .args(["--json-stats"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let replayed = String::from_utf8_lossy(&out.stdout).lines().count() as u64;
+    assert!(replayed >= samples, "{replayed} < {samples}");
+    let stats: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
+    assert_eq!(stats["link"]["crc_errors"], 0);
+}
