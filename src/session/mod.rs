@@ -93,6 +93,9 @@ pub struct McapRecorder<W: Write + Seek> {
     log: u16,
     results: u16,
     names: Vec<String>,
+    /// JSON keys of the gyros, escaped and quoted.
+    keys: Vec<String>,
+    line: String,
     chunk_start_ns: Option<i64>,
     /// Messages written.
     pub messages: u64,
@@ -117,6 +120,8 @@ impl<W: Write + Seek> McapRecorder<W> {
             .chunk_size(Some(CHUNK_BYTES))
             .profile("")
             .library(format!("gyrobridge {}", env!("CARGO_PKG_VERSION")))
+            // zstd's fastest level: a recording must keep up with the link.
+            .compression_level(1)
             .create(out)
             .map_err(io)?;
         let mut channel = |topic: &str, name: &str, schema: &str| -> std::io::Result<u16> {
@@ -149,6 +154,8 @@ impl<W: Write + Seek> McapRecorder<W> {
             log,
             results,
             names: Vec::new(),
+            keys: Vec::new(),
+            line: String::with_capacity(512),
             chunk_start_ns: None,
             messages: 0,
             path: path.to_path_buf(),
@@ -186,6 +193,26 @@ impl<W: Write + Seek> McapRecorder<W> {
         Ok(())
     }
 
+    /// `{"name": value, ...}` for one value per gyro.
+    fn named(&self, j: &mut String, v: &[f64]) {
+        j.push('{');
+        for (i, x) in v.iter().enumerate() {
+            if i > 0 {
+                j.push(',');
+            }
+            match self.keys.get(i) {
+                Some(k) => j.push_str(k),
+                None => {
+                    use std::fmt::Write as _;
+                    let _ = write!(j, "\"g{i}\"");
+                }
+            }
+            j.push(':');
+            num(j, Some(*x));
+        }
+        j.push('}');
+    }
+
     /// Writes the summary and closes the file.
     pub fn finish(&mut self) -> std::io::Result<()> {
         if let Some(mut w) = self.w.take() {
@@ -209,6 +236,11 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
 
     fn board(&mut self, b: &crate::board::Board) -> std::io::Result<()> {
         self.names = b.channels.iter().map(|c| c.name.clone()).collect();
+        self.keys = self
+            .names
+            .iter()
+            .map(|n| serde_json::to_string(n).unwrap_or_else(|_| "\"?\"".into()))
+            .collect();
         let mut m = BTreeMap::new();
         m.insert(
             "board".to_string(),
@@ -225,34 +257,49 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
     }
 
     fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        let name = |i: usize| {
-            self.names
-                .get(i)
-                .cloned()
-                .unwrap_or_else(|| format!("g{i}"))
-        };
-        let named = |v: &[f64]| -> serde_json::Map<String, serde_json::Value> {
-            v.iter()
-                .enumerate()
-                .map(|(i, x)| (name(i), serde_json::json!(x)))
-                .collect()
-        };
+        // Written by hand into a reused buffer: the hot path of a recording.
+        let mut j = std::mem::take(&mut self.line);
+        j.clear();
+        let mut int = itoa::Buffer::new();
+        j.push_str("{\"seq\":");
+        j.push_str(int.format(s.seq));
+        j.push_str(",\"board_time_ns\":");
+        j.push_str(int.format(s.board_time_ns));
+        j.push_str(",\"host_time_ns\":");
+        j.push_str(int.format(s.host_time_ns));
+        j.push_str(",\"rx_time_ns\":");
+        j.push_str(int.format(s.rx_time_ns));
+        j.push_str(",\"rate_dps\":");
+        self.named(&mut j, &s.rates_dps);
+        j.push_str(",\"temperature_c\":");
+        num(&mut j, s.temperature_c);
         let e = s.estimate.as_ref();
-        let v = serde_json::json!({
-            "seq": s.seq,
-            "board_time_ns": s.board_time_ns,
-            "host_time_ns": s.host_time_ns,
-            "rx_time_ns": s.rx_time_ns,
-            "rate_dps": named(&s.rates_dps),
-            "temperature_c": s.temperature_c,
-            "fused_dps": e.map(|e| e.rate_dps),
-            "fused_sigma_dps": e.map(|e| e.rate_sigma_dps),
-            "drift_dps": e.map(|e| named(&e.drift_dps)),
-            "drift_sigma_dps": e.map(|e| named(&e.drift_sigma_dps)),
-            "nis": e.and_then(|e| e.nis),
-        });
-        let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
-        self.put(self.samples, s.seq, s.rx_time_ns, s.host_time_ns, &data)
+        j.push_str(",\"fused_dps\":");
+        num(&mut j, e.map(|e| e.rate_dps));
+        j.push_str(",\"fused_sigma_dps\":");
+        num(&mut j, e.map(|e| e.rate_sigma_dps));
+        j.push_str(",\"drift_dps\":");
+        match e {
+            Some(e) => self.named(&mut j, &e.drift_dps),
+            None => j.push_str("null"),
+        }
+        j.push_str(",\"drift_sigma_dps\":");
+        match e {
+            Some(e) => self.named(&mut j, &e.drift_sigma_dps),
+            None => j.push_str("null"),
+        }
+        j.push_str(",\"nis\":");
+        num(&mut j, e.and_then(|e| e.nis));
+        j.push('}');
+        let r = self.put(
+            self.samples,
+            s.seq,
+            s.rx_time_ns,
+            s.host_time_ns,
+            j.as_bytes(),
+        );
+        self.line = j;
+        r
     }
 
     fn stats(&mut self, rx_ns: i64, s: &RunStats) -> std::io::Result<()> {
@@ -276,6 +323,14 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
         });
         let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
         self.put(self.results, r.sample_seq, rx_ns, rx_ns, &data)
+    }
+}
+
+/// A JSON number, or `null` (also for NaN and infinities, which JSON cannot carry).
+fn num(j: &mut String, v: Option<f64>) {
+    match v {
+        Some(x) if x.is_finite() => j.push_str(ryu::Buffer::new().format_finite(x)),
+        _ => j.push_str("null"),
     }
 }
 
