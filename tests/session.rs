@@ -183,3 +183,49 @@ fn after_kill_9_the_file_is_recovered_up_to_its_last_chunk() {
         serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
     assert_eq!(stats["link"]["crc_errors"], 0);
 }
+
+#[test]
+fn the_udp_json_stream_carries_every_sample_with_a_timestamp_and_named_fields() {
+    let dir = tempfile::tempdir().unwrap();
+    let listener = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    listener
+        .set_read_timeout(Some(Duration::from_millis(500)))
+        .unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let (mut s, link) = sim(dir.path(), "g2");
+    let run = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "2", "--quiet", "--json-stats", "--output"])
+        .arg(dir.path().join("out.jsonl"))
+        .args(["--udp-json", &format!("127.0.0.1:{port}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut objects = Vec::new();
+    let mut buf = vec![0u8; 65536];
+    let mut datagrams = 0;
+    while let Ok(n) = listener.recv(&mut buf) {
+        datagrams += 1;
+        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
+        objects.extend(v.as_array().expect("a batch is an array").iter().cloned());
+    }
+    let out = run.wait_with_output().unwrap();
+    s.wait().unwrap();
+    let stats: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
+    assert_eq!(objects.len() as u64, stats["samples"].as_u64().unwrap());
+    assert!(
+        datagrams * 10 < objects.len(),
+        "batched: {datagrams} datagrams"
+    );
+    let t: Vec<f64> = objects
+        .iter()
+        .map(|o| o["timestamp"].as_f64().unwrap())
+        .collect();
+    assert!(t.windows(2).all(|w| w[0] < w[1]));
+    assert!(t[0] > 1.6e9, "UNIX seconds");
+    assert_eq!(objects[0]["rate_dps"].as_object().unwrap().len(), 3);
+    assert!(objects[0]["fused_dps"].is_number());
+}

@@ -36,6 +36,13 @@ pub struct RunArgs {
     /// Write every CAN frame received and sent to FILE in candump -L format.
     #[arg(long, value_name = "FILE")]
     pub candump: Option<PathBuf>,
+    /// Also stream every sample as JSON over UDP to HOST:PORT (PlotJuggler's UDP server, JSON
+    /// parser, timestamp field `timestamp`).
+    #[arg(long, value_name = "HOST:PORT")]
+    pub udp_json: Option<String>,
+    /// Samples per UDP datagram (a JSON array; 1: bare objects).
+    #[arg(long, default_value_t = 20, value_name = "N")]
+    pub udp_batch: usize,
     /// Record the session to MCAP: FILE.mcap, or a directory for gyro-YYYY-MM-DD_HHMMSS.mcap.
     #[arg(long, value_name = "DIR|FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -261,10 +268,25 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
             Some(r)
         }
     };
+    let mut udp = match &a.udp_json {
+        Some(t) => Some(
+            crate::sink::udp::UdpJsonSink::new(t, a.udp_batch)
+                .with_context(|| format!("--udp-json {t}"))?,
+        ),
+        None => None,
+    };
+    let mut tee;
+    let sink: &mut dyn crate::pipeline::SampleSink = match udp.as_mut() {
+        Some(u) => {
+            tee = crate::sink::udp::Tee { a: &mut sink, b: u };
+            &mut tee
+        }
+        None => &mut sink,
+    };
     let stats = super::run_live(
         link,
         opts,
-        &mut sink,
+        sink,
         a.quiet,
         recorder
             .as_mut()
@@ -276,6 +298,12 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot finish {}", r.path.display()))?;
     }
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));
+    if let Some(u) = &udp {
+        eprintln!(
+            "gyrobridge run: udp: {} datagrams sent, {} refused",
+            u.datagrams, u.send_errors
+        );
+    }
     if a.json_stats {
         eprintln!("{}", serde_json::to_string(&stats)?);
     }

@@ -1,6 +1,7 @@
 //! Outputs for calibrated samples: JSON lines and CSV; raw CAN captures (`candump`).
 
 pub mod candump;
+pub mod udp;
 
 use crate::pipeline::{CalibratedSample, SampleSink};
 use std::io::Write;

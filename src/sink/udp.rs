@@ -1,0 +1,148 @@
+//! Live JSON over UDP for plotting tools (PlotJuggler's UDP server with its JSON parser):
+//! one object per sample with a numeric `timestamp` in seconds (board time mapped to host
+//! UNIX time) and named fields (`rate_dps/<gyro>`, `fused_dps`, ...), batched as a JSON array
+//! of up to `batch` samples per datagram at high rates (PlotJuggler reads arrays since
+//! PR #1285; `batch` 1 sends bare objects for older versions).
+
+use crate::pipeline::{CalibratedSample, SampleSink};
+use std::net::{ToSocketAddrs, UdpSocket};
+
+/// Largest datagram payload sent, bytes (a batch is cut earlier when it would exceed it).
+pub const MAX_DATAGRAM: usize = 8192;
+
+/// A UDP JSON stream.
+pub struct UdpJsonSink {
+    socket: UdpSocket,
+    batch: usize,
+    names: Vec<String>,
+    pending: Vec<String>,
+    bytes: usize,
+    /// Datagrams sent.
+    pub datagrams: u64,
+    /// Datagrams the kernel refused (nobody listening is not an error for UDP; a full buffer
+    /// is), counted, never fatal.
+    pub send_errors: u64,
+}
+
+impl UdpJsonSink {
+    /// Sends to `target` (`HOST:PORT`), `batch` samples per datagram (at least 1).
+    pub fn new(target: &str, batch: usize) -> std::io::Result<UdpJsonSink> {
+        let addr = target
+            .to_socket_addrs()?
+            .next()
+            .ok_or_else(|| std::io::Error::other(format!("{target}: no address")))?;
+        let bind = if addr.is_ipv4() {
+            "0.0.0.0:0"
+        } else {
+            "[::]:0"
+        };
+        let socket = UdpSocket::bind(bind)?;
+        socket.connect(addr)?;
+        Ok(UdpJsonSink {
+            socket,
+            batch: batch.max(1),
+            names: Vec::new(),
+            pending: Vec::new(),
+            bytes: 0,
+            datagrams: 0,
+            send_errors: 0,
+        })
+    }
+
+    fn send(&mut self) {
+        if self.pending.is_empty() {
+            return;
+        }
+        let payload = if self.batch == 1 && self.pending.len() == 1 {
+            self.pending[0].clone()
+        } else {
+            format!("[{}]", self.pending.join(","))
+        };
+        match self.socket.send(payload.as_bytes()) {
+            Ok(_) => self.datagrams += 1,
+            Err(_) => self.send_errors += 1,
+        }
+        self.pending.clear();
+        self.bytes = 0;
+    }
+}
+
+fn num(v: f64) -> serde_json::Value {
+    if v.is_finite() {
+        serde_json::json!(v)
+    } else {
+        serde_json::Value::Null
+    }
+}
+
+impl SampleSink for UdpJsonSink {
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
+        let name = |i: usize| {
+            self.names
+                .get(i)
+                .cloned()
+                .unwrap_or_else(|| format!("g{i}"))
+        };
+        let mut rates = serde_json::Map::new();
+        for (i, r) in s.rates_dps.iter().enumerate() {
+            rates.insert(name(i), num(*r));
+        }
+        let mut o = serde_json::json!({
+            "timestamp": s.host_time_ns as f64 * 1e-9,
+            "seq": s.seq,
+            "board_time_s": s.board_time_ns as f64 * 1e-9,
+            "rate_dps": rates,
+        });
+        if let Some(e) = &s.estimate {
+            let mut drift = serde_json::Map::new();
+            for (i, d) in e.drift_dps.iter().enumerate() {
+                drift.insert(name(i), num(*d));
+            }
+            o["fused_dps"] = num(e.rate_dps);
+            o["fused_sigma_dps"] = num(e.rate_sigma_dps);
+            o["drift_dps"] = serde_json::Value::Object(drift);
+        }
+        let text = o.to_string();
+        if self.bytes + text.len() + 2 > MAX_DATAGRAM {
+            self.send();
+        }
+        self.bytes += text.len() + 1;
+        self.pending.push(text);
+        if self.pending.len() >= self.batch {
+            self.send();
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.send();
+        Ok(())
+    }
+
+    fn board(&mut self, board: &crate::board::Board) {
+        self.names = board.channels.iter().map(|c| c.name.clone()).collect();
+    }
+}
+
+/// Two sinks as one (the output file and a live stream).
+pub struct Tee<'a> {
+    /// First sink; its errors end the run.
+    pub a: &'a mut dyn SampleSink,
+    /// Second sink.
+    pub b: &'a mut dyn SampleSink,
+}
+
+impl SampleSink for Tee<'_> {
+    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
+        self.a.sample(s)?;
+        self.b.sample(s)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.a.flush()?;
+        self.b.flush()
+    }
+    fn board(&mut self, board: &crate::board::Board) {
+        self.a.board(board);
+        self.b.board(board);
+    }
+}
