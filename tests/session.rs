@@ -103,6 +103,25 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         assert_eq!(info["stats"][k], stats[k], "{k}");
     }
     assert_eq!(info["messages"]["/gyro/samples"], stats["samples"]);
+    // allan reads the session directly (its samples calibrated again).
+    let out = bin()
+        .arg("allan")
+        .arg(&file)
+        .args(["--json", "--bootstrap", "2"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["gyros"].as_array().unwrap().len(), 3);
+    let arw = v["gyros"][0]["arw_dpsh"].as_f64().unwrap();
+    assert!(
+        (arw / 0.30 - 1.0).abs() < 0.15,
+        "ARW {arw} (the simulator's MPU-6000: 0.30)"
+    );
     // export: a CSV row per sample, units in the header.
     let csv = dir.path().join("out.csv");
     let out = bin()

@@ -9,7 +9,8 @@ use std::path::PathBuf;
 /// `allan` arguments.
 #[derive(Args, Debug)]
 pub struct AllanArgs {
-    /// Rate record: CSV with header `time_s,<name>,...`, rates in deg/s, one row per sample.
+    /// Rate record: CSV with header `time_s,<name>,...`, rates in deg/s, one row per sample;
+    /// or a recorded session (.mcap), whose samples are calibrated again.
     pub input: PathBuf,
     /// Print everything as one JSON object (units in the key names, with each gyro's curve).
     #[arg(long)]
@@ -278,19 +279,23 @@ fn kalibr(a: &Analysis, input: &std::path::Path) -> String {
 
 /// Runs the analysis.
 pub fn main(a: AllanArgs) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(&a.input)
-        .with_context(|| format!("cannot read {}", a.input.display()))?;
     // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
     // terminal).
-    let bar = indicatif::ProgressBar::new(text.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {bytes}/{total_bytes} {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_message("reading");
-    let rec = crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
-        .map_err(anyhow::Error::msg);
-    let rec = rec?;
+    let bar = indicatif::ProgressBar::new(0);
+    let rec = if a.input.extension().is_some_and(|e| e == "mcap") {
+        super::replay::rate_record(&a.input)?
+    } else {
+        let text = std::fs::read_to_string(&a.input)
+            .with_context(|| format!("cannot read {}", a.input.display()))?;
+        bar.set_length(text.len() as u64);
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {bytes}/{total_bytes} {eta}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        bar.set_message("reading");
+        crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
+            .map_err(anyhow::Error::msg)?
+    };
     bar.set_message("bootstrap");
     bar.set_style(
         indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} copies {eta}")

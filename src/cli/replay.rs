@@ -164,6 +164,64 @@ fn play(
     Ok(p)
 }
 
+/// The calibrated rates of a session as a rate record (for `allan`): the recorded link reads
+/// through the pipeline without an estimator; the sample period from the board times.
+pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord> {
+    struct Collect {
+        names: Vec<String>,
+        t_ns: Vec<u64>,
+        channels: Vec<Vec<f64>>,
+    }
+    impl crate::pipeline::SampleSink for Collect {
+        fn sample(&mut self, s: &crate::pipeline::CalibratedSample) -> std::io::Result<()> {
+            if self.channels.len() != s.rates_dps.len() {
+                self.channels = vec![Vec::new(); s.rates_dps.len()];
+                self.t_ns.clear();
+            }
+            self.t_ns.push(s.board_time_ns);
+            for (c, r) in self.channels.iter_mut().zip(&s.rates_dps) {
+                c.push(*r);
+            }
+            Ok(())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+        fn board(&mut self, b: &crate::board::Board) {
+            self.names = b.channels.iter().map(|c| c.name.clone()).collect();
+        }
+    }
+    let (s, meta) = load(path)?;
+    let mut opts = options(&meta, None)?;
+    opts.estimator = None;
+    let mut c = Collect {
+        names: Vec::new(),
+        t_ns: Vec::new(),
+        channels: Vec::new(),
+    };
+    play(&s, &opts, &mut c, None)?;
+    let n = c.t_ns.len();
+    anyhow::ensure!(
+        n >= crate::noise::csv::MIN_ROWS,
+        "{}: {n} samples, fewer than {} (too few for an Allan deviation)",
+        path.display(),
+        crate::noise::csv::MIN_ROWS
+    );
+    let dt_s = (c.t_ns[n - 1] - c.t_ns[0]) as f64 * 1e-9 / (n - 1) as f64;
+    let mut names = c.names;
+    names.resize_with(c.channels.len(), String::new);
+    for (i, n) in names.iter_mut().enumerate() {
+        if n.is_empty() {
+            *n = format!("g{i}");
+        }
+    }
+    Ok(crate::noise::csv::RateRecord {
+        names,
+        dt_s,
+        channels: c.channels,
+    })
+}
+
 /// Runs `replay`.
 pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     let (s, meta) = load(&a.session)?;
