@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Cross-checks `gyrobridge allan` against allantools (PyPI) on the same data: the
-overlapping Allan deviation must agree within 1e-9 relative at every tau both report.
+overlapping Allan deviation (oadev) and the modified deviation (mdev, and tdev from it) must
+agree within 1e-9 relative at every tau both report.
 
 Usage: python3 tools/allantools_check.py [path/to/gyrobridge]
 """
@@ -48,4 +49,25 @@ for i, g in enumerate(ours["gyros"]):
             sys.exit(f"gyro {g['name']} tau {t}: ours {adev[j]!r}, allantools {a!r} (relative {rel:.2e})")
 if compared < 20:
     sys.exit(f"only {compared} taus compared")
-print(f"allantools agrees at {compared} taus: worst relative difference {worst:.2e} (tolerance {TOL:g})")
+print(f"allantools agrees at {compared} taus (oadev): worst relative difference {worst:.2e} (tolerance {TOL:g})")
+
+worst = 0.0
+compared = 0
+for i, g in enumerate(ours["gyros"]):
+    pts = [p for p in g["curve"] if p["mdev_dps"] is not None]
+    taus = np.array([p["tau_s"] for p in pts])
+    for name, key, fn in [("mdev", "mdev_dps", allantools.mdev), ("tdev", "tdev_deg", allantools.tdev)]:
+        ours_v = np.array([p[key] for p in pts])
+        t2, v2, _, _ = fn(data[:, i], rate=rate, data_type="freq", taus=taus)
+        for t, a in zip(t2, v2):
+            j = int(np.argmin(np.abs(taus - t)))
+            if abs(taus[j] - t) > 1e-9 * t:
+                continue
+            rel = abs(ours_v[j] - a) / a
+            worst = max(worst, rel)
+            compared += 1
+            if rel > TOL:
+                sys.exit(f"{name} gyro {g['name']} tau {t}: ours {ours_v[j]!r}, allantools {a!r} (relative {rel:.2e})")
+if compared < 20:
+    sys.exit(f"only {compared} taus compared (mdev, tdev)")
+print(f"allantools agrees at {compared} taus (mdev and tdev): worst relative difference {worst:.2e} (tolerance {TOL:g})")

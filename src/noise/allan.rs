@@ -187,6 +187,39 @@ pub fn oadev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint
         .collect()
 }
 
+/// Modified Allan deviation at cluster size `m` from cumulative sums `s` (length n + 1), in
+/// the unit of the data; `None` when `3 m > n + 1`. With the second differences
+/// `d_i = S_{i+2m} - 2 S_{i+m} + S_i`, `MVAR = sum_j (sum_{i=j}^{j+m-1} d_i)^2 / (2 m^4 (N -
+/// 3m + 1))` over the `N = n + 1` phase points (IEEE 1139; allantools' `mdev` with rate
+/// data). The inner sums slide (one add and one subtract per step), so it is O(n) per size.
+pub fn mdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
+    let big_n = s.len();
+    if m == 0 || 3 * m > big_n {
+        return None;
+    }
+    let terms = big_n - 3 * m + 1;
+    let d = |i: usize| s[i + 2 * m] - 2.0 * s[i + m] + s[i];
+    let mut w: f64 = (0..m).map(d).sum();
+    let mut acc = w * w;
+    for j in 1..terms {
+        w += d(j + m - 1) - d(j - 1);
+        acc += w * w;
+    }
+    let mvar = acc / (2.0 * (m as f64).powi(4) * terms as f64);
+    Some(AdevPoint {
+        tau_s: m as f64 * dt_s,
+        m,
+        adev: mvar.sqrt(),
+        terms,
+    })
+}
+
+/// Time deviation from a modified Allan deviation point: `TDEV = tau MDEV / sqrt(3)`, in the
+/// unit of the data times seconds (deg for rates in deg/s: the angle's deviation).
+pub fn tdev(p: &AdevPoint) -> f64 {
+    p.tau_s * p.adev / 3f64.sqrt()
+}
+
 /// Equivalent degrees of freedom of an overlapping Allan variance at cluster size `m` over
 /// `n` samples, for white rate noise (white FM; the ARW region), from Howe, Allan and Barnes
 /// (1981): `edf = (3 (n - 1) / (2 m) - 2 (n - 2) / n) * 4 m^2 / (4 m^2 + 5)`, at least 1.
@@ -305,6 +338,41 @@ mod tests {
             .sqrt();
         let fast = oadev_at(&cumsum(&y), m, 1.0).unwrap().adev;
         assert!((direct - fast).abs() < 1e-12);
+    }
+
+    #[test]
+    fn modified_deviation_matches_its_definition_and_falls_as_tau_to_the_minus_1_5_for_white_noise()
+    {
+        let y: Vec<f64> = (0..60).map(|k| ((k * 37) % 11) as f64 - 5.0).collect();
+        let m = 4;
+        // Phase points x_0 = 0, x_k = sum of the first k rates (T = 1).
+        let mut x = vec![0.0];
+        for v in &y {
+            x.push(x.last().unwrap() + v);
+        }
+        let n = x.len();
+        let terms = n - 3 * m + 1;
+        let direct = ((0..terms)
+            .map(|j| {
+                (j..j + m)
+                    .map(|i| x[i + 2 * m] - 2.0 * x[i + m] + x[i])
+                    .sum::<f64>()
+                    .powi(2)
+            })
+            .sum::<f64>()
+            / (2.0 * (m as f64).powi(4) * terms as f64))
+            .sqrt();
+        let fast = mdev_at(&cumsum(&y), m, 1.0).unwrap().adev;
+        assert!((direct - fast).abs() < 1e-12 * direct, "{direct} {fast}");
+        // White rate noise: MDEV ~ tau^-1/2 too, but below ADEV by sqrt(1/2) at large m.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let y: Vec<f64> = (0..200_000)
+            .map(|_| StandardNormal.sample(&mut rng))
+            .collect();
+        let s = cumsum(&y);
+        let a = oadev_at(&s, 64, 1.0).unwrap().adev;
+        let md = mdev_at(&s, 64, 1.0).unwrap().adev;
+        assert!((md / a - 0.5f64.sqrt()).abs() < 0.05, "{}", md / a);
     }
 
     #[test]

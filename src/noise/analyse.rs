@@ -41,6 +41,10 @@ pub struct CurvePoint {
     pub adev_lo_dps: f64,
     /// Upper 95 % bound, deg/s.
     pub adev_hi_dps: f64,
+    /// Modified Allan deviation, deg/s (`None` where `3 m` exceeds the record).
+    pub mdev_dps: Option<f64>,
+    /// Time deviation of the angle, `tau MDEV / sqrt(3)`, deg.
+    pub tdev_deg: Option<f64>,
 }
 
 /// Everything about one gyro.
@@ -117,15 +121,16 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
 
 /// Analyses `rec`; `progress` is called once per finished bootstrap copy (from any thread).
 pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
-    let mut a = estimate(rec);
+    let mut a = estimate(rec, true);
     if opts.bootstrap >= 2 {
         bootstrap(&mut a, rec.dt_s, opts, progress);
     }
     a
 }
 
-/// The point estimates (dense curve: 20 cluster sizes per decade) with the fit's own intervals.
-fn estimate(rec: &RateRecord) -> Analysis {
+/// The point estimates (dense curve: 20 cluster sizes per decade) with the fit's own
+/// intervals; `modified` adds the modified and time deviations to the curve.
+fn estimate(rec: &RateRecord, modified: bool) -> Analysis {
     let n = rec.channels[0].len();
     let sizes = allan::dense_sizes(n, 20);
     let gyros: Vec<GyroAnalysis> = rec
@@ -133,7 +138,8 @@ fn estimate(rec: &RateRecord) -> Analysis {
         .iter()
         .zip(&rec.names)
         .map(|(y, name)| {
-            let pts: Vec<AdevPoint> = allan::oadev_at_sizes(y, rec.dt_s, &sizes);
+            let cs = allan::cumsum(y);
+            let pts: Vec<AdevPoint> = allan::oadev_from_cumsum(&cs, rec.dt_s, &sizes);
             let dph: Vec<AdevPoint> = pts
                 .iter()
                 .map(|p| AdevPoint {
@@ -152,11 +158,16 @@ fn estimate(rec: &RateRecord) -> Analysis {
                     .iter()
                     .map(|p| {
                         let (lo, hi) = allan::ci95(p, n);
+                        let md = modified
+                            .then(|| allan::mdev_at(&cs, p.m, rec.dt_s))
+                            .flatten();
                         CurvePoint {
                             tau_s: p.tau_s,
                             adev_dps: p.adev,
                             adev_lo_dps: lo,
                             adev_hi_dps: hi,
+                            mdev_dps: md.map(|q| q.adev),
+                            tdev_deg: md.as_ref().map(allan::tdev),
                         }
                     })
                     .collect(),
@@ -342,7 +353,7 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
                         .step_by(threads)
                         .map(|r| {
                             let rec = simulate_model(model, samples, dt_s, opts.seed + r as u64);
-                            let v = flat(&estimate(&rec));
+                            let v = flat(&estimate(&rec, false));
                             progress();
                             (r, v)
                         })
