@@ -32,31 +32,12 @@ with tempfile.TemporaryDirectory() as d:
     out = subprocess.run([exe, "allan", path, "--json"], check=True, capture_output=True, text=True)
 ours = json.loads(out.stdout)
 
-worst = 0.0
-compared = 0
-for i, g in enumerate(ours["gyros"]):
-    taus = np.array([p["tau_s"] for p in g["curve"]])
-    adev = np.array([p["adev_dps"] for p in g["curve"]])
-    t2, ad2, _, _ = allantools.oadev(data[:, i], rate=rate, data_type="freq", taus=taus)
-    for t, a in zip(t2, ad2):
-        j = int(np.argmin(np.abs(taus - t)))
-        if abs(taus[j] - t) > 1e-9 * t:
-            continue
-        rel = abs(adev[j] - a) / a
-        worst = max(worst, rel)
-        compared += 1
-        if rel > TOL:
-            sys.exit(f"gyro {g['name']} tau {t}: ours {adev[j]!r}, allantools {a!r} (relative {rel:.2e})")
-if compared < 20:
-    sys.exit(f"only {compared} taus compared")
-print(f"allantools agrees at {compared} taus (oadev): worst relative difference {worst:.2e} (tolerance {TOL:g})")
-
-worst = 0.0
-compared = 0
-for i, g in enumerate(ours["gyros"]):
-    pts = [p for p in g["curve"] if p["mdev_dps"] is not None]
-    taus = np.array([p["tau_s"] for p in pts])
-    for name, key, fn in [("mdev", "mdev_dps", allantools.mdev), ("tdev", "tdev_deg", allantools.tdev)]:
+def compare(name, key, fn, pick=lambda p: True):
+    """Our `key` on every curve point `pick` keeps against allantools' `fn` at the same taus."""
+    worst, compared = 0.0, 0
+    for i, g in enumerate(ours["gyros"]):
+        pts = [p for p in g["curve"] if pick(p)]
+        taus = np.array([p["tau_s"] for p in pts])
         ours_v = np.array([p[key] for p in pts])
         t2, v2, _, _ = fn(data[:, i], rate=rate, data_type="freq", taus=taus)
         for t, a in zip(t2, v2):
@@ -68,6 +49,18 @@ for i, g in enumerate(ours["gyros"]):
             compared += 1
             if rel > TOL:
                 sys.exit(f"{name} gyro {g['name']} tau {t}: ours {ours_v[j]!r}, allantools {a!r} (relative {rel:.2e})")
+    return worst, compared
+
+
+worst, compared = compare("oadev", "adev_dps", allantools.oadev)
+if compared < 20:
+    sys.exit(f"only {compared} taus compared")
+print(f"allantools agrees at {compared} taus (oadev): worst relative difference {worst:.2e} (tolerance {TOL:g})")
+
+has_mdev = lambda p: p["mdev_dps"] is not None
+w1, c1 = compare("mdev", "mdev_dps", allantools.mdev, has_mdev)
+w2, c2 = compare("tdev", "tdev_deg", allantools.tdev, has_mdev)
+worst, compared = max(w1, w2), c1 + c2
 if compared < 20:
     sys.exit(f"only {compared} taus compared (mdev, tdev)")
 print(f"allantools agrees at {compared} taus (mdev and tdev): worst relative difference {worst:.2e} (tolerance {TOL:g})")

@@ -382,29 +382,21 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
             model.drift_correlation[(p.i, p.j)],
         ]);
     }
-    let interval = |idx: usize, value: f64| {
-        let v: Vec<f64> = copies.iter().map(|c| c.1[idx]).collect();
-        let mean = v.iter().sum::<f64>() / v.len() as f64;
-        let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
-        (value - (mean - truth[idx]), sd)
-    };
+    let column = |idx: usize| -> Vec<f64> { copies.iter().map(|c| c.1[idx]).collect() };
     let mut idx = 0;
     for g in &mut a.gyros {
         let curve = g.curve.clone();
         let [_, n, b, k, _] = g.fit.params_mut();
         for (term, p) in [(1, n), (2, b), (3, k)] {
-            let v: Vec<f64> = copies.iter().map(|c| c.1[idx]).collect();
+            let v = column(idx);
             let t = truth[idx];
             idx += 1;
-            let (_, sd) = interval(idx - 1, p.value);
+            let (_, sd) = mean_sd(&v);
             let positive: Vec<f64> = v.iter().filter(|x| **x > 0.0).map(|x| x.ln()).collect();
             *p = if p.value > 0.0 && positive.len() == v.len() {
                 // A scale parameter: its spread is proportional to it, so the interval is
                 // symmetric in the logarithm (bias-corrected there too).
-                let m = positive.iter().sum::<f64>() / positive.len() as f64;
-                let s = (positive.iter().map(|x| (x - m).powi(2)).sum::<f64>()
-                    / (positive.len() - 1) as f64)
-                    .sqrt();
+                let (m, s) = mean_sd(&positive);
                 let centre = p.value.ln() - (m - t.ln());
                 Param {
                     value: centre.exp(),
@@ -425,7 +417,8 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     }
     for pc in &mut a.pairs {
         for p in [&mut pc.white, &mut pc.drift] {
-            let (centre, sd) = interval(idx, p.value);
+            let (mean, sd) = mean_sd(&column(idx));
+            let centre = p.value - (mean - truth[idx]);
             idx += 1;
             *p = Param::correlation(centre.clamp(-1.0, 1.0), sd);
         }
@@ -435,6 +428,13 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
         a.drift_correlation[pc.j][pc.i] = pc.drift.value;
     }
     a.bootstrap = reps;
+}
+
+/// Mean and sample standard deviation.
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let mean = v.iter().sum::<f64>() / v.len() as f64;
+    let sd = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt();
+    (mean, sd)
 }
 
 impl Analysis {

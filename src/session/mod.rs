@@ -371,22 +371,9 @@ pub struct Session {
 pub fn read(path: &Path) -> Result<Session, String> {
     let buf = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let mut s = Session::default();
-    let mut stream = mcap::read::LinearReader::new_with_options(
-        &buf,
-        enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
-    )
-    .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
     let mut saw_footer = false;
-    loop {
-        let rec = match stream.next() {
-            None => break,
-            Some(Ok(r)) => r,
-            Some(Err(e)) => {
-                s.stopped_at = Some(e.to_string());
-                break;
-            }
-        };
+    s.stopped_at = walk(&buf, path, &mut |rec| {
         match rec {
             mcap::records::Record::Channel(c) => {
                 channels.insert(c.id, c.topic.clone());
@@ -401,34 +388,6 @@ pub fn read(path: &Path) -> Result<Session, String> {
                     s.board_json = m.metadata.get("board").cloned();
                 }
             }
-            mcap::records::Record::Chunk { header, data } => {
-                let msgs = match mcap::read::ChunkReader::new(header, &data) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        s.stopped_at = Some(e.to_string());
-                        break;
-                    }
-                };
-                for r in msgs {
-                    match r {
-                        Ok(mcap::records::Record::Channel(c)) => {
-                            channels.insert(c.id, c.topic.clone());
-                        }
-                        Ok(mcap::records::Record::Message { header, data }) => {
-                            let topic = channels
-                                .get(&header.channel_id)
-                                .cloned()
-                                .unwrap_or_default();
-                            take(&mut s, &topic, header.log_time, &data);
-                        }
-                        Ok(_) => {}
-                        Err(e) => {
-                            s.stopped_at = Some(e.to_string());
-                            break;
-                        }
-                    }
-                }
-            }
             mcap::records::Record::Message { header, data } => {
                 let topic = channels
                     .get(&header.channel_id)
@@ -439,9 +398,46 @@ pub fn read(path: &Path) -> Result<Session, String> {
             mcap::records::Record::Footer(_) => saw_footer = true,
             _ => {}
         }
-    }
+        Ok(())
+    })?;
     s.recovered = !saw_footer;
     Ok(s)
+}
+
+/// Every record of an MCAP file in order, the contents of its chunks in place of the
+/// chunks, up to the first one that does not read (an unfinished file's open chunk). Returns
+/// why it stopped early, if it did; `f`'s errors end the walk and are returned as errors.
+fn walk(
+    buf: &[u8],
+    path: &Path,
+    f: &mut dyn FnMut(mcap::records::Record<'_>) -> Result<(), String>,
+) -> Result<Option<String>, String> {
+    let stream = mcap::read::LinearReader::new_with_options(
+        buf,
+        enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
+    )
+    .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
+    for rec in stream {
+        let rec = match rec {
+            Ok(r) => r,
+            Err(e) => return Ok(Some(e.to_string())),
+        };
+        let mcap::records::Record::Chunk { header, data } = rec else {
+            f(rec)?;
+            continue;
+        };
+        let inner = match mcap::read::ChunkReader::new(header, &data) {
+            Ok(r) => r,
+            Err(e) => return Ok(Some(e.to_string())),
+        };
+        for r in inner {
+            match r {
+                Ok(r) => f(r)?,
+                Err(e) => return Ok(Some(e.to_string())),
+            }
+        }
+    }
+    Ok(None)
 }
 
 /// Writes a clean, finished copy of `input` (finished or not) to `output`: every schema,
@@ -460,17 +456,10 @@ pub fn recover(input: &Path, output: &Path) -> Result<u64, String> {
         ))
         .create(BufWriter::new(f))
         .map_err(|e| e.to_string())?;
-    let stream = mcap::read::LinearReader::new_with_options(
-        &buf,
-        enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
-    )
-    .map_err(|e| format!("{}: not an MCAP file: {e}", input.display()))?;
     let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
     let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
     let mut copied = 0u64;
-    let mut handle = |rec: mcap::records::Record<'_>,
-                      w: &mut mcap::Writer<BufWriter<std::fs::File>>|
-     -> Result<(), String> {
+    walk(&buf, input, &mut |rec| {
         let e = |e: mcap::McapError| e.to_string();
         match rec {
             mcap::records::Record::Schema { header, data } => {
@@ -503,21 +492,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<u64, String> {
             _ => {}
         }
         Ok(())
-    };
-    for rec in stream {
-        let Ok(rec) = rec else { break };
-        if let mcap::records::Record::Chunk { header, data } = rec {
-            let Ok(inner) = mcap::read::ChunkReader::new(header, &data) else {
-                break;
-            };
-            for r in inner {
-                let Ok(r) = r else { break };
-                handle(r, &mut w)?;
-            }
-        } else {
-            handle(rec, &mut w)?;
-        }
-    }
+    })?;
     w.finish().map_err(|e| e.to_string())?;
     Ok(copied)
 }

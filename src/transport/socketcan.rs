@@ -14,7 +14,7 @@ use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
 use std::future::Future;
 use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream};
 
-fn from_kernel(f: &socketcan::CanFrame) -> Option<CanFrame> {
+fn from_kernel(f: &socketcan::CanFrame) -> CanFrame {
     let (id, extended) = match f.id() {
         Id::Standard(s) => (u32::from(s.as_raw()), false),
         Id::Extended(e) => (e.as_raw(), true),
@@ -22,13 +22,13 @@ fn from_kernel(f: &socketcan::CanFrame) -> Option<CanFrame> {
     let mut data = [0u8; 8];
     let d = f.data();
     data[..d.len().min(8)].copy_from_slice(&d[..d.len().min(8)]);
-    Some(CanFrame {
+    CanFrame {
         id,
         extended,
         remote: f.is_remote_frame(),
         len: f.dlc().min(8) as u8,
         data,
-    })
+    }
 }
 
 fn to_kernel(f: &CanFrame) -> Option<socketcan::CanFrame> {
@@ -145,10 +145,7 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
                         d[..data.len().min(8)].copy_from_slice(&data[..data.len().min(8)]);
                         slcan::write_error_frame(e.error_bits(), &d, &mut line);
                     }
-                    other => match from_kernel(other) {
-                        Some(c) => slcan::write_frame_at(&c, None, time_ns, &mut line),
-                        None => continue,
-                    },
+                    other => slcan::write_frame_at(&from_kernel(other), None, time_ns, &mut line),
                 }
                 if wr.write_all(&line).await.is_err() {
                     break;
