@@ -1,8 +1,13 @@
-//! ns per sample of each live estimator at N = 3, 8 and 32 (`optimal` in its steady state).
+//! ns per sample of each live estimator at N = 3, 8 and 32 (`optimal` and `paper-dynamic` in
+//! their steady state). The input is seeded white noise around a small rate, cycled from a
+//! 4096-sample buffer: a constant input would let the states decay into subnormal numbers and
+//! measure the FPU's slow path instead of the filter.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use gyrobridge::estimate::{ArrayNoise, Tuning, build};
 use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
 use std::hint::black_box;
 
 fn bench(c: &mut Criterion) {
@@ -14,15 +19,26 @@ fn bench(c: &mut Criterion) {
         let mut g = c.benchmark_group(format!("estimator_n{n}"));
         for name in ["mean", "blue", "paper-static", "paper-dynamic", "optimal"] {
             let mut e = build(name, &noise, &tuning).unwrap();
-            let y: Vec<f64> = (0..n).map(|i| 0.01 * i as f64).collect();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+            let ys: Vec<Vec<f64>> = (0..4096)
+                .map(|_| {
+                    (0..n)
+                        .map(|i| {
+                            let w: f64 = StandardNormal.sample(&mut rng);
+                            0.5 + 0.01 * i as f64 + 0.3 * w
+                        })
+                        .collect()
+                })
+                .collect();
             for k in 0..30_000 {
-                e.update(k as f64 * 1e-3, &y);
+                e.update(k as f64 * 1e-3, &ys[k % ys.len()]);
             }
-            let mut k = 30_000u64;
+            let mut k = 30_000usize;
             g.bench_function(name, |b| {
                 b.iter(|| {
                     k += 1;
-                    black_box(e.update(k as f64 * 1e-3, black_box(&y)).rate_dps)
+                    let y = &ys[k % 4096];
+                    black_box(e.update(k as f64 * 1e-3, black_box(y)).rate_dps)
                 })
             });
         }

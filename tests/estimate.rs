@@ -348,3 +348,87 @@ fn the_frozen_gain_gives_what_the_time_varying_filter_gives() {
         "steady-state sigma differs by {worst_sigma} (relative)"
     );
 }
+
+/// Runs `fast` (freezes its gain) beside `exact` (never does) over `y` and returns the sample
+/// at which `fast` froze and the worst differences after it: states (deg/s), rate sigma and
+/// drift sigma (relative). The NIS must agree too.
+fn compare_frozen<E: Estimator>(
+    mut fast: E,
+    mut exact: E,
+    is_steady: fn(&E) -> bool,
+    y: &[Vec<f64>],
+    dt_s: f64,
+) -> (usize, f64, f64, f64) {
+    let (mut worst, mut worst_sigma, mut worst_drift_sigma): (f64, f64, f64) = (0.0, 0.0, 0.0);
+    let mut froze_at = None;
+    for (k, y) in y.iter().enumerate() {
+        let a = fast.update(k as f64 * dt_s, y).clone();
+        let b = exact.update(k as f64 * dt_s, y).clone();
+        if is_steady(&fast) {
+            froze_at.get_or_insert(k);
+            worst = worst.max((a.rate_dps - b.rate_dps).abs());
+            for i in 0..y.len() {
+                worst = worst.max((a.drift_dps[i] - b.drift_dps[i]).abs());
+                worst_drift_sigma = worst_drift_sigma
+                    .max((a.drift_sigma_dps[i] / b.drift_sigma_dps[i] - 1.0).abs());
+            }
+            worst_sigma = worst_sigma.max((a.rate_sigma_dps / b.rate_sigma_dps - 1.0).abs());
+            let (na, nb) = (a.nis.unwrap(), b.nis.unwrap());
+            assert!(
+                (na - nb).abs() < 1e-6 * (1.0 + nb),
+                "nis {na} vs {nb} at {k}"
+            );
+        }
+    }
+    let froze_at = froze_at.expect("steady state reached");
+    (froze_at, worst, worst_sigma, worst_drift_sigma)
+}
+
+#[test]
+fn the_paper_filters_frozen_give_what_the_time_varying_filters_give() {
+    // The paper's white-noise gyros at 1 kHz, with drift, over a moving truth.
+    let noise =
+        ArrayNoise::from_ieee952(&[0.3; 3], &[5.0; 3], &equi(3, 0.0), &equi(3, 0.0), 1000.0);
+    let truth = simulate(&noise, 10.0, 60_000, 21, 0.01);
+    let t = Tuning::default();
+    let dynamic = || PaperDynamic::new(&noise, t.paper_rho, t.jerk_psd).unwrap();
+    let stat = || PaperStatic::new(&noise, t.paper_rho).unwrap();
+    let results = [
+        (
+            "paper-dynamic",
+            compare_frozen(
+                dynamic(),
+                dynamic().time_varying(),
+                PaperDynamic::is_steady,
+                &truth.y,
+                noise.dt_s,
+            ),
+        ),
+        (
+            "paper-static",
+            compare_frozen(
+                stat(),
+                stat().time_varying(),
+                PaperStatic::is_steady,
+                &truth.y,
+                noise.dt_s,
+            ),
+        ),
+    ];
+    for (name, (froze_at, worst, worst_sigma, worst_drift_sigma)) in results {
+        assert!(froze_at < 50_000, "{name} froze at {froze_at}");
+        assert!(worst < 1e-9, "{name}: output differs by {worst} deg/s");
+        assert!(
+            worst_sigma < 1e-6,
+            "{name}: rate sigma differs by {worst_sigma}"
+        );
+        assert!(
+            worst_drift_sigma < 1e-7,
+            "{name}: drift sigma differs by {worst_drift_sigma}"
+        );
+        eprintln!(
+            "{name}: froze at {froze_at}, worst {worst:e} deg/s, sigma {worst_sigma:e}, \
+             drift sigma {worst_drift_sigma:e}"
+        );
+    }
+}

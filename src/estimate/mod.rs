@@ -16,6 +16,7 @@
 mod kalman;
 mod optimal;
 mod paper;
+mod steady;
 pub mod wavelet;
 
 pub use optimal::{Optimal, OptimalConfig, rts_smooth};

@@ -5,9 +5,9 @@
 //! `Q_m = q_j [[T^5/20, T^4/8, T^3/6], [T^4/8, T^3/3, T^2/2], [T^3/6, T^2/2, T]]`; drifts:
 //! random walks with `Q_b = K^2 C_b T`. Measurements `y_i = omega + b_i + n_i`,
 //! `R = sigma^2 C_a` (correlated). Joseph-form updates while the covariance is time-varying;
-//! once the gain has converged (largest relative change below 1e-9 for 200 steps, and no
-//! zero-rate update pending) the gain is frozen: each sample then costs one small
-//! matrix-vector product. `phi` integrates the rate and is never observed, so its variance
+//! once the gain has converged (`steady::Watch`: largest relative change below 1e-9 per step
+//! over 200 steps, and no zero-rate update pending) the gain is frozen: each sample then
+//! costs one small matrix-vector product. `phi` integrates the rate and is never observed, so its variance
 //! grows without bound; it is reported but does not take part in the convergence test.
 //!
 //! Zero-rate update: while `t < static_until_s` a pseudo-measurement `omega = 0` with
@@ -15,6 +15,7 @@
 //! the common-mode drift observable).
 
 use super::kalman::{Kf, Meas, Model};
+use super::steady::{Frozen, Watch};
 use super::{ArrayNoise, Estimate, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
 
@@ -55,24 +56,9 @@ pub struct Optimal {
     n: usize,
     cfg: OptimalConfig,
     y_zupt: Vec<f64>,
-    last_gain: Option<DMatrix<f64>>,
-    last_p: Option<DMatrix<f64>>,
-    last_dp: Option<DMatrix<f64>>,
-    calm_steps: u32,
-    steady: Option<Steady>,
+    watch: Watch,
+    steady: Option<Frozen>,
     out: Estimate,
-}
-
-/// The frozen steady state. The covariance keeps growing linearly in the unobservable
-/// direction: `P(k) = p0 + k dp` after `k` steps, which is what sigma reports.
-struct Steady {
-    k: DMatrix<f64>,
-    s_inv: DMatrix<f64>,
-    x: Vec<f64>,
-    nu: Vec<f64>,
-    p0: DMatrix<f64>,
-    dp: DMatrix<f64>,
-    steps: u64,
 }
 
 /// The model matrices of the joint filter.
@@ -145,10 +131,9 @@ impl Optimal {
             n,
             cfg: cfg.clone(),
             y_zupt: vec![0.0; n + 1],
-            last_gain: None,
-            last_p: None,
-            last_dp: None,
-            calm_steps: 0,
+            // phi integrates the unobservable common-mode rate: its variance grows faster
+            // than linearly, so it stays out of the convergence test.
+            watch: Watch::new(&[0]),
             steady: None,
             out: Estimate {
                 drift_dps: vec![0.0; n],
@@ -173,7 +158,7 @@ impl Optimal {
     /// `p0 + k dp`).
     pub fn covariance(&self) -> DMatrix<f64> {
         match &self.steady {
-            Some(s) => &s.p0 + &s.dp * s.steps as f64,
+            Some(s) => s.covariance(),
             None => self.kf.p.clone(),
         }
     }
@@ -181,95 +166,20 @@ impl Optimal {
     /// Current state.
     pub fn state(&self) -> Vec<f64> {
         match &self.steady {
-            Some(s) => s.x.clone(),
+            Some(s) => s.x().to_vec(),
             None => self.kf.x.iter().copied().collect(),
         }
     }
 
-    /// Freezes the gain once every row of it has stopped moving (relative to that row's
-    /// largest entry, below 1e-9 per step for 200 steps) and the covariance grows by the same
-    /// step every time (the common mode of rate and drift is not observable, so its variance
-    /// grows linearly forever: MODEL.md s4).
-    fn check_convergence(&mut self) {
-        let gain = self.kf.gain();
-        let p = self.kf.p.clone();
-        if let (Some(last_k), Some(last_p), Some(last_dp)) =
-            (&self.last_gain, &self.last_p, &self.last_dp)
-        {
-            let mut change: f64 = 0.0;
-            for r in 0..gain.nrows() {
-                let row_scale = gain.row(r).amax().max(1e-300);
-                change = change.max((gain.row(r) - last_k.row(r)).amax() / row_scale);
-            }
-            let dp = &p - last_p;
-            let dim = p.nrows();
-            for i in 1..dim {
-                for j in 1..dim {
-                    let scale = (p[(i, i)] * p[(j, j)]).sqrt().max(1e-300);
-                    change = change.max((dp[(i, j)] - last_dp[(i, j)]).abs() / scale);
-                }
-            }
-            self.calm_steps = if change < 1e-9 {
-                self.calm_steps + 1
-            } else {
-                0
-            };
-        }
-        if let Some(last_p) = &self.last_p {
-            self.last_dp = Some(&p - last_p);
-        }
-        if self.calm_steps >= 200 {
-            self.steady = Some(Steady {
-                k: gain.clone(),
-                s_inv: match self.kf.next_innovation_cov_inv() {
-                    Some(s) => s,
-                    None => return,
-                },
-                x: self.kf.x.iter().copied().collect(),
-                nu: vec![0.0; self.n],
-                p0: p.clone(),
-                dp: self.last_dp.clone().expect("set above"),
-                steps: 0,
-            });
-        }
-        self.last_gain = Some(gain);
-        self.last_p = Some(p);
-    }
-
     fn update_steady(&mut self, rates_dps: &[f64]) {
-        let t = self.kf.f[(0, 1)];
         let s = self.steady.as_mut().expect("steady");
-        let n = self.n;
-        let x = &mut s.x;
-        // Predict: phi += T omega + T^2/2 alpha; omega += T alpha; drifts unchanged.
-        x[0] += t * x[1] + t * t / 2.0 * x[2];
-        x[1] += t * x[2];
-        for i in 0..n {
-            s.nu[i] = rates_dps[i] - x[1] - x[3 + i];
-        }
-        for (r, xr) in x.iter_mut().enumerate() {
-            let mut acc = 0.0;
-            for i in 0..n {
-                acc += s.k[(r, i)] * s.nu[i];
-            }
-            *xr += acc;
-        }
-        let mut nis = 0.0;
-        for i in 0..n {
-            let mut acc = 0.0;
-            for j in 0..n {
-                acc += s.s_inv[(i, j)] * s.nu[j];
-            }
-            nis += s.nu[i] * acc;
-        }
-        s.steps += 1;
-        let k = s.steps as f64;
+        let nis = s.step(rates_dps);
+        let x = s.x();
         self.out.rate_dps = x[1];
-        self.out.rate_sigma_dps = (s.p0[(1, 1)] + k * s.dp[(1, 1)]).max(0.0).sqrt();
-        for i in 0..n {
+        self.out.rate_sigma_dps = s.var(1).sqrt();
+        for i in 0..self.n {
             self.out.drift_dps[i] = x[3 + i];
-            let d = 3 + i;
-            self.out.drift_sigma_dps[i] = (s.p0[(d, d)] + k * s.dp[(d, d)]).max(0.0).sqrt();
+            self.out.drift_sigma_dps[i] = s.var(3 + i).sqrt();
         }
         self.out.nis = Some(nis);
     }
@@ -311,7 +221,7 @@ impl Estimator for Optimal {
         }
         self.out.nis = Some(nis);
         if !zupt && self.cfg.steady_state {
-            self.check_convergence();
+            self.steady = self.watch.observe(&self.kf);
         }
         &self.out
     }

@@ -5,6 +5,7 @@
 //! array mean is `1' R 1 / N^2`.
 
 use super::kalman::{Kf, Model};
+use super::steady::{Frozen, Watch};
 use super::{ArrayNoise, Estimate, Estimator};
 use nalgebra::{DMatrix, DVector};
 
@@ -32,8 +33,10 @@ fn variances(noise: &ArrayNoise) -> (Vec<f64>, f64) {
 /// `Q = blockdiag(Q_b, q_w)` with `Q_b` of eq 20 and `q_w = 1e-4 var(mean)`,
 /// `R = diag(var(x_i))`, `X_0 = 0`. The paper gives no `P_0`; here `P_0 = Q` (unscaled).
 /// Standard (not Joseph) covariance update, as the paper writes its filter.
+///
+/// The filter is time-invariant: once its gain converged it is frozen (as `PaperDynamic`).
 pub struct PaperStatic {
-    kf: Kf,
+    kf: Stage,
     out: Estimate,
     failed: bool,
 }
@@ -62,7 +65,7 @@ impl PaperStatic {
         let mut kf = Kf::new(model, DVector::zeros(n + 1), q)?;
         kf.joseph = false;
         Ok(PaperStatic {
-            kf,
+            kf: Stage::new(kf),
             out: Estimate {
                 drift_dps: vec![0.0; n],
                 drift_sigma_dps: vec![0.0; n],
@@ -73,12 +76,16 @@ impl PaperStatic {
     }
 }
 
-fn fill(out: &mut Estimate, x: &DVector<f64>, p: &DMatrix<f64>, rate_at: usize, drift_at: usize) {
-    out.rate_dps = x[rate_at];
-    out.rate_sigma_dps = p[(rate_at, rate_at)].max(0.0).sqrt();
-    for i in 0..out.drift_dps.len() {
-        out.drift_dps[i] = x[drift_at + i];
-        out.drift_sigma_dps[i] = p[(drift_at + i, drift_at + i)].max(0.0).sqrt();
+impl PaperStatic {
+    /// The same filter, never frozen (the reference the steady state is tested against).
+    pub fn time_varying(mut self) -> PaperStatic {
+        self.kf.freeze = false;
+        self
+    }
+
+    /// True once the gain is frozen.
+    pub fn is_steady(&self) -> bool {
+        self.kf.frozen.is_some()
     }
 }
 
@@ -90,14 +97,18 @@ impl Estimator for PaperStatic {
         if self.failed {
             return &self.out;
         }
-        self.kf.predict();
-        match self.kf.update(rates_dps) {
-            Ok(nis) => {
+        match self.kf.step(rates_dps) {
+            Some(nis) => {
                 let n = rates_dps.len();
-                fill(&mut self.out, &self.kf.x, &self.kf.p, n, 0);
+                self.out.rate_dps = self.kf.x(n);
+                self.out.rate_sigma_dps = self.kf.sigma(n);
+                for i in 0..n {
+                    self.out.drift_dps[i] = self.kf.x(i);
+                    self.out.drift_sigma_dps[i] = self.kf.sigma(i);
+                }
                 self.out.nis = Some(nis);
             }
-            Err(_) => {
+            None => {
                 // As written the filter can diverge (indefinite Q at some rho): say so
                 // with NaN rather than inventing a number.
                 self.failed = true;
@@ -124,11 +135,65 @@ impl Estimator for PaperStatic {
 /// Then `omega_i = x_i - d_i` (eq 16); their mean feeds the smoother: state
 /// `[phi, omega, alpha]`, `Phi` of eq 19, `Gamma = [0, 0, T]'`, `H = [0 1 0]`, jerk variance
 /// per step `jerk_psd / T`, `R` = variance of the recovered mean rate.
+///
+/// Both filters are time-invariant, so their gains converge; once one has (`steady::Watch`)
+/// its gain is frozen, the same filter to 1e-9 at a fraction of the cost. The difference
+/// filter's covariance keeps growing in its unobservable common mode: the frozen filter
+/// carries that growth on (`P(k) = p0 + k dp`), so the drift sigmas stay honest.
 pub struct PaperDynamic {
-    diff: Kf,
-    smooth: Kf,
+    diff: Stage,
+    smooth: Stage,
     z: Vec<f64>,
     out: Estimate,
+}
+
+/// A filter that runs time-varying until its gain converges, then frozen.
+struct Stage {
+    kf: Kf,
+    watch: Watch,
+    frozen: Option<Frozen>,
+    freeze: bool,
+}
+
+impl Stage {
+    fn new(kf: Kf) -> Stage {
+        Stage {
+            kf,
+            watch: Watch::new(&[]),
+            frozen: None,
+            freeze: true,
+        }
+    }
+
+    /// Predict and update with `y`; the NIS, or None when the covariance broke down.
+    #[inline]
+    fn step(&mut self, y: &[f64]) -> Option<f64> {
+        if let Some(f) = &mut self.frozen {
+            return Some(f.step(y));
+        }
+        self.kf.predict();
+        let nis = self.kf.update(y).ok();
+        if nis.is_some() && self.freeze {
+            self.frozen = self.watch.observe(&self.kf);
+        }
+        nis
+    }
+
+    #[inline]
+    fn x(&self, i: usize) -> f64 {
+        match &self.frozen {
+            Some(f) => f.x()[i],
+            None => self.kf.x[i],
+        }
+    }
+
+    #[inline]
+    fn sigma(&self, i: usize) -> f64 {
+        match &self.frozen {
+            Some(f) => f.var(i).sqrt(),
+            None => self.kf.p[(i, i)].max(0.0).sqrt(),
+        }
+    }
 }
 
 impl PaperDynamic {
@@ -175,8 +240,8 @@ impl PaperDynamic {
         diff.joseph = false;
         smooth.joseph = false;
         Ok(PaperDynamic {
-            diff,
-            smooth,
+            diff: Stage::new(diff),
+            smooth: Stage::new(smooth),
             z: vec![0.0; n - 1],
             out: Estimate {
                 drift_dps: vec![0.0; n],
@@ -184,6 +249,20 @@ impl PaperDynamic {
                 ..Estimate::default()
             },
         })
+    }
+}
+
+impl PaperDynamic {
+    /// The same filters, never frozen (the reference the steady state is tested against).
+    pub fn time_varying(mut self) -> PaperDynamic {
+        self.diff.freeze = false;
+        self.smooth.freeze = false;
+        self
+    }
+
+    /// True once both gains are frozen.
+    pub fn is_steady(&self) -> bool {
+        self.diff.frozen.is_some() && self.smooth.frozen.is_some()
     }
 }
 
@@ -196,16 +275,14 @@ impl Estimator for PaperDynamic {
         for i in 0..n - 1 {
             self.z[i] = rates_dps[i + 1] - rates_dps[i];
         }
-        self.diff.predict();
-        let nis_d = self.diff.update(&self.z).ok();
-        let recovered: f64 = (0..n).map(|i| rates_dps[i] - self.diff.x[i]).sum::<f64>() / n as f64;
-        self.smooth.predict();
-        let nis_s = self.smooth.update(&[recovered]).ok();
-        self.out.rate_dps = self.smooth.x[1];
-        self.out.rate_sigma_dps = self.smooth.p[(1, 1)].max(0.0).sqrt();
+        let nis_d = self.diff.step(&self.z);
+        let recovered: f64 = (0..n).map(|i| rates_dps[i] - self.diff.x(i)).sum::<f64>() / n as f64;
+        let nis_s = self.smooth.step(&[recovered]);
+        self.out.rate_dps = self.smooth.x(1);
+        self.out.rate_sigma_dps = self.smooth.sigma(1);
         for i in 0..n {
-            self.out.drift_dps[i] = self.diff.x[i];
-            self.out.drift_sigma_dps[i] = self.diff.p[(i, i)].max(0.0).sqrt();
+            self.out.drift_dps[i] = self.diff.x(i);
+            self.out.drift_sigma_dps[i] = self.diff.sigma(i);
         }
         self.out.nis = match (nis_d, nis_s) {
             (Some(a), Some(b)) => Some(a + b),
