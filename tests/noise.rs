@@ -64,16 +64,18 @@ fn allan_round_trip_intervals_cover_the_truth() {
         all_inside += usize::from(after.0 - before.0 == after.1 - before.1);
     }
     eprintln!("trials with every B, K and correlation inside: {all_inside}/{trials}");
+    for (k, name) in ["N", "B", "K", "white rho", "drift rho"].iter().enumerate() {
+        eprintln!(
+            "{name}: {}/{} inside their 95 % intervals",
+            inside[k], counted[k]
+        );
+    }
     assert!(
         all_inside as f64 >= 0.9 * trials as f64,
         "every B, K and correlation inside in only {all_inside} of {trials} trials"
     );
     for (k, name) in ["N", "B", "K", "white rho", "drift rho"].iter().enumerate() {
         let share = inside[k] as f64 / counted[k] as f64;
-        eprintln!(
-            "{name}: {}/{} inside their 95 % intervals",
-            inside[k], counted[k]
-        );
         assert!(
             share >= 0.9,
             "{name}: only {share:.2} of the intervals cover the truth"

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Cross-checks `gyrobridge allan` against allantools (PyPI) on the same data: the
-overlapping Allan deviation (oadev) and the modified deviation (mdev, and tdev from it) must
-agree within 1e-9 relative at every tau both report.
+overlapping Allan deviation (oadev), the modified deviation (mdev, and tdev from it) and the
+total deviation (totdev) must agree within 1e-9 relative at every tau both report.
 
 Usage: python3 tools/allantools_check.py [path/to/gyrobridge]
 """
@@ -64,3 +64,9 @@ worst, compared = max(w1, w2), c1 + c2
 if compared < 20:
     sys.exit(f"only {compared} taus compared (mdev, tdev)")
 print(f"allantools agrees at {compared} taus (mdev and tdev): worst relative difference {worst:.2e} (tolerance {TOL:g})")
+
+has_tot = lambda p: p["totdev_dps"] is not None
+worst, compared = compare("totdev", "totdev_dps", allantools.totdev, has_tot)
+if compared < 20:
+    sys.exit(f"only {compared} taus compared (totdev)")
+print(f"allantools agrees at {compared} taus (totdev): worst relative difference {worst:.2e} (tolerance {TOL:g})")

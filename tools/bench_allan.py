@@ -4,7 +4,8 @@
 - octave taus over 1e7 samples (goal: gyrobridge <= 0.1 s single-threaded);
 - dense taus over 1e6 samples: gyrobridge's 20-per-decade grid of distinct cluster sizes
   (goal <= 1 s), against allantools' same taus and, for scale, allantools taus="all"
-  (every cluster size, O(n^2)) on 1e5 samples.
+  (every cluster size, O(n^2)) on 1e5 samples against gyrobridge's every cluster size
+  (`allan --taus all`: also O(n^2), in one blocked pass).
 Usage: python3 tools/bench_allan.py   (from the repository root; builds the example)
 """
 import json
@@ -42,4 +43,4 @@ at_dense = best(lambda: allantools.oadev(y[:1_000_000], rate=100.0, data_type="f
 at_all = best(lambda: allantools.oadev(y[:100_000], rate=100.0, data_type="freq", taus="all"), k=1)
 print(f"octave, 1e7 samples : gyrobridge {ours['octave_s']:.3f} s, allantools {at_oct:.3f} s, ratio {at_oct / ours['octave_s']:.1f}x")
 print(f"dense, 1e6 samples ({ours['dense_taus']} taus): gyrobridge {ours['dense_s']:.3f} s, allantools {at_dense:.3f} s, ratio {at_dense / ours['dense_s']:.1f}x")
-print(f"allantools taus='all' on 1e5 samples (every cluster size): {at_all:.2f} s")
+print(f"every cluster size, 1e5 samples (50 000 taus): gyrobridge {ours['all_s']:.3f} s, allantools taus='all' {at_all:.2f} s, ratio {at_all / ours['all_s']:.1f}x")

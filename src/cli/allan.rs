@@ -31,6 +31,10 @@ pub struct AllanArgs {
     /// Seed of the bootstrap copies.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Cluster sizes of the printed curves (`--json`, `--plot`); the fit always uses the
+    /// dense grid.
+    #[arg(long, value_enum, default_value = "dense")]
+    pub taus: crate::noise::analyse::Taus,
 }
 
 /// A log-log SVG of every gyro's ADEV (deg/h) with its 95 % band and the fitted model.
@@ -306,6 +310,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     let opts = crate::noise::analyse::Options {
         bootstrap: a.bootstrap,
         seed: a.seed,
+        taus: a.taus,
     };
     let an = crate::noise::analyse::analyse_with(&rec, &opts, &|| bar.inc(1));
     bar.finish_and_clear();

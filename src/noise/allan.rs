@@ -22,20 +22,113 @@ pub struct AdevPoint {
 /// Allan variance only sees second differences of S, in which a constant rate cancels
 /// exactly; removing it first keeps S a small random walk, so that plain summation loses
 /// no precision to the large values a rate offset would build up.
-pub fn cumsum(y: &[f64]) -> Vec<f64> {
-    let mean = if y.is_empty() {
-        0.0
-    } else {
-        y.iter().sum::<f64>() / y.len() as f64
+///
+/// Speed (1e7 samples: 80 MB): the mean is an eight-lane sum; the running sum runs as four
+/// independent chains over the four quarters of the data (each starts at the sum of the
+/// quarters before it), which hides the latency of the additions; and a large buffer is
+/// mapped with transparent huge pages where the kernel offers them, because touching 80 MB
+/// of 4 KiB pages for the first time costs more than the arithmetic.
+pub fn cumsum(y: &[f64]) -> Cumsum {
+    let n = y.len();
+    let mut s = Cumsum::zeroed(n + 1);
+    if n == 0 {
+        return s;
+    }
+    const CHAINS: usize = 4;
+    let q = n / CHAINS;
+    let sum = |v: &[f64]| -> f64 {
+        let mut lanes = [0.0f64; 8];
+        let mut c = v.chunks_exact(8);
+        for x in &mut c {
+            for l in 0..8 {
+                lanes[l] += x[l];
+            }
+        }
+        lanes.iter().sum::<f64>() + c.remainder().iter().sum::<f64>()
     };
-    let mut s = Vec::with_capacity(y.len() + 1);
-    s.push(0.0);
-    let mut sum = 0.0f64;
-    s.extend(y.iter().map(|&v| {
-        sum += v - mean;
-        sum
-    }));
+    let raw: Vec<f64> = (0..CHAINS).map(|c| sum(&y[c * q..(c + 1) * q])).collect();
+    let mean = (raw.iter().sum::<f64>() + sum(&y[CHAINS * q..])) / n as f64;
+    let mut acc = [0.0f64; CHAINS];
+    for c in 1..CHAINS {
+        acc[c] = acc[c - 1] + (raw[c - 1] - q as f64 * mean);
+    }
+    if q > 0 {
+        let (o0, rest) = s[1..].split_at_mut(q);
+        let (o1, rest) = rest.split_at_mut(q);
+        let (o2, rest) = rest.split_at_mut(q);
+        let o3 = &mut rest[..q];
+        let (y0, y1, y2, y3) = (&y[..q], &y[q..2 * q], &y[2 * q..3 * q], &y[3 * q..4 * q]);
+        for j in 0..q {
+            acc[0] += y0[j] - mean;
+            acc[1] += y1[j] - mean;
+            acc[2] += y2[j] - mean;
+            acc[3] += y3[j] - mean;
+            o0[j] = acc[0];
+            o1[j] = acc[1];
+            o2[j] = acc[2];
+            o3[j] = acc[3];
+        }
+    }
+    let mut tail = s[CHAINS * q];
+    for k in CHAINS * q..n {
+        tail += y[k] - mean;
+        s[k + 1] = tail;
+    }
     s
+}
+
+/// Cumulative sums as [`cumsum`] returns them: a slice of f64 (`Deref`), held on the heap
+/// or, when large, in an anonymous mapping advised to use huge pages.
+pub struct Cumsum {
+    store: Store,
+    len: usize,
+}
+
+enum Store {
+    Heap(Vec<f64>),
+    Mapped(memmap2::MmapMut),
+}
+
+impl Cumsum {
+    /// Buffers from this size (bytes) up are mapped (below, the heap is as fast).
+    const MAP_FROM_BYTES: usize = 4 << 20;
+
+    fn zeroed(len: usize) -> Cumsum {
+        let bytes = len * std::mem::size_of::<f64>();
+        if bytes >= Self::MAP_FROM_BYTES
+            && let Ok(m) = memmap2::MmapMut::map_anon(bytes)
+        {
+            // Advice only: without huge pages it is the same memory, only slower to touch.
+            let _ = m.advise(memmap2::Advice::HugePage);
+            return Cumsum {
+                store: Store::Mapped(m),
+                len,
+            };
+        }
+        Cumsum {
+            store: Store::Heap(vec![0.0; len]),
+            len,
+        }
+    }
+}
+
+impl std::ops::Deref for Cumsum {
+    type Target = [f64];
+    fn deref(&self) -> &[f64] {
+        match &self.store {
+            Store::Heap(v) => v,
+            Store::Mapped(m) => &bytemuck::cast_slice(&m[..])[..self.len],
+        }
+    }
+}
+
+impl std::ops::DerefMut for Cumsum {
+    fn deref_mut(&mut self) -> &mut [f64] {
+        match &mut self.store {
+            Store::Heap(v) => v,
+            Store::Mapped(m) => &mut bytemuck::cast_slice_mut(&mut m[..])[..self.len],
+        }
+    }
 }
 
 /// Overlapping ADEV at cluster size `m` from cumulative sums `s` (length n + 1); `None` when
@@ -134,6 +227,56 @@ pub fn oadev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint
         .collect();
     let mut lanes = vec![[0.0f64; 8]; valid.len()];
     let mut rest = vec![0.0f64; valid.len()];
+    // Compiled once more for the widest vector unit the CPU has (AVX2, AVX-512), chosen at
+    // run time; the eight lanes stay eight independent sums in the same order on any of them
+    // (no fused multiply-add: LLVM does not contract without being told), so the result is
+    // the same to the bit.
+    pulp::Arch::new().dispatch(Pass {
+        s,
+        n,
+        valid: &valid,
+        lanes: &mut lanes,
+        rest: &mut rest,
+    });
+    valid
+        .iter()
+        .enumerate()
+        .map(|(j, &m)| {
+            let terms = n - 2 * m + 1;
+            let acc = lanes[j].iter().sum::<f64>() + rest[j];
+            let avar = acc / (2.0 * (m * m) as f64 * terms as f64);
+            AdevPoint {
+                tau_s: m as f64 * dt_s,
+                m,
+                adev: avar.sqrt(),
+                terms,
+            }
+        })
+        .collect()
+}
+
+/// The arguments of [`blocked_pass`], for `pulp`'s dispatch (a closure would not be inlined
+/// into the function compiled with the wider features).
+struct Pass<'a> {
+    s: &'a [f64],
+    n: usize,
+    valid: &'a [usize],
+    lanes: &'a mut [[f64; 8]],
+    rest: &'a mut [f64],
+}
+
+impl pulp::WithSimd for Pass<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        blocked_pass(self.s, self.n, self.valid, self.lanes, self.rest);
+    }
+}
+
+/// The inner pass of [`oadev_from_cumsum`]: every size's eight-lane sums of squared second
+/// differences, block by block.
+#[inline(always)]
+fn blocked_pass(s: &[f64], n: usize, valid: &[usize], lanes: &mut [[f64; 8]], rest: &mut [f64]) {
     let mut k0 = 0;
     while k0 < n {
         for (j, &m) in valid.iter().enumerate() {
@@ -170,21 +313,6 @@ pub fn oadev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint
         }
         k0 += BLOCK;
     }
-    valid
-        .iter()
-        .enumerate()
-        .map(|(j, &m)| {
-            let terms = n - 2 * m + 1;
-            let acc = lanes[j].iter().sum::<f64>() + rest[j];
-            let avar = acc / (2.0 * (m * m) as f64 * terms as f64);
-            AdevPoint {
-                tau_s: m as f64 * dt_s,
-                m,
-                adev: avar.sqrt(),
-                terms,
-            }
-        })
-        .collect()
 }
 
 /// Modified Allan deviation at cluster size `m` from cumulative sums `s` (length n + 1), in
@@ -214,6 +342,68 @@ pub fn mdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
     })
 }
 
+/// Total deviation at cluster size `m` from cumulative sums `s` (length n + 1), in the unit
+/// of the data; `None` when `m` is 0 or `m > n / 2`. The phase `S` (N = n + 1 points) is
+/// extended by reflection at both ends, `S*_{-j} = 2 S_0 - S_j` and
+/// `S*_{N-1+j} = 2 S_{N-1} - S_{N-1-j}`, and
+/// `TOTVAR = sum_{c=1}^{N-2} (S*_{c-m} - 2 S_c + S*_{c+m})^2 / (2 m^2 (N - 2))`
+/// (NIST SP 1065 eq 25; allantools' `totdev` with rate data). The reflection uses the
+/// whole record at every tau, so the long-tau end is less noisy than the Allan deviation's.
+/// O(n) per size.
+pub fn totdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
+    let big_n = s.len();
+    if m == 0 || big_n < 3 || 2 * m > big_n - 1 {
+        return None;
+    }
+    let last = big_n - 1;
+    let at = |k: isize| -> f64 {
+        if k < 0 {
+            2.0 * s[0] - s[(-k) as usize]
+        } else if k as usize > last {
+            2.0 * s[last] - s[2 * last - k as usize]
+        } else {
+            s[k as usize]
+        }
+    };
+    let term = |c: usize| {
+        let d = at(c as isize - m as isize) - 2.0 * s[c] + at((c + m) as isize);
+        d * d
+    };
+    // Centres whose both neighbours lie inside the record need no reflection.
+    let (lo, hi) = (m.max(1), last - m);
+    let mut acc: f64 = (1..lo).map(term).sum();
+    let mut lanes = [0.0f64; 4];
+    let (a, b, c) = (&s[lo - m..=hi - m], &s[lo..=hi], &s[lo + m..=hi + m]);
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    let mut cc = c.chunks_exact(4);
+    for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
+        for l in 0..4 {
+            let d = x[l] - 2.0 * y[l] + z[l];
+            lanes[l] += d * d;
+        }
+    }
+    for ((x, y), z) in ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .zip(cc.remainder())
+    {
+        let d = x - 2.0 * y + z;
+        acc += d * d;
+    }
+    acc += lanes.iter().sum::<f64>();
+    acc += (hi + 1..last).map(term).sum::<f64>();
+    let terms = big_n - 2;
+    let totvar = acc / (2.0 * (m * m) as f64 * terms as f64);
+    Some(AdevPoint {
+        tau_s: m as f64 * dt_s,
+        m,
+        adev: totvar.sqrt(),
+        terms,
+    })
+}
+
 /// Time deviation from a modified Allan deviation point: `TDEV = tau MDEV / sqrt(3)`, in the
 /// unit of the data times seconds (deg for rates in deg/s: the angle's deviation).
 pub fn tdev(p: &AdevPoint) -> f64 {
@@ -229,11 +419,103 @@ pub fn edf_white(n: usize, m: usize) -> f64 {
         .max(1.0)
 }
 
-/// Chi-square quantile with `nu` degrees of freedom at the standard-normal quantile `z`
-/// (Wilson-Hilferty approximation).
-pub fn chi2_quantile(nu: f64, z: f64) -> f64 {
-    let a = 2.0 / (9.0 * nu);
-    (nu * (1.0 - a + z * a.sqrt()).powi(3)).max(1e-12)
+/// Chi-square quantile: the `x` with `P(chi2_nu <= x) = p`, for any `nu > 0` (also the
+/// fractional, small ones the long-tau end of a curve has), by bisection on the regularised
+/// incomplete gamma function to 1e-12 relative. (The Wilson-Hilferty approximation used
+/// before is good above nu of about 3 and fails near 1, where it made the upper bound
+/// thousands of times the deviation.)
+pub fn chi2_quantile(nu: f64, p: f64) -> f64 {
+    let (mut lo, mut hi) = (0.0f64, nu.max(1.0));
+    while chi2_cdf(nu, hi) < p {
+        hi *= 2.0;
+    }
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if chi2_cdf(nu, mid) < p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo <= 1e-12 * hi {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// `P(chi2_nu <= x)`: the regularised lower incomplete gamma `P(nu / 2, x / 2)` (series below
+/// `a + 1`, continued fraction above; Numerical Recipes 6.2).
+pub fn chi2_cdf(nu: f64, x: f64) -> f64 {
+    if x <= 0.0 {
+        return 0.0;
+    }
+    let (a, x) = (nu / 2.0, x / 2.0);
+    let front = (-x + a * x.ln() - ln_gamma(a)).exp();
+    if x < a + 1.0 {
+        let (mut term, mut sum, mut ap) = (1.0 / a, 1.0 / a, a);
+        for _ in 0..1000 {
+            ap += 1.0;
+            term *= x / ap;
+            sum += term;
+            if term.abs() < sum.abs() * 1e-16 {
+                break;
+            }
+        }
+        (sum * front).min(1.0)
+    } else {
+        // Lentz's method for the continued fraction of Q(a, x).
+        let tiny = 1e-300;
+        let mut b = x + 1.0 - a;
+        let mut c = 1.0 / tiny;
+        let mut d = 1.0 / b;
+        let mut h = d;
+        for i in 1..1000 {
+            let an = -(i as f64) * (i as f64 - a);
+            b += 2.0;
+            d = an * d + b;
+            if d.abs() < tiny {
+                d = tiny;
+            }
+            c = b + an / c;
+            if c.abs() < tiny {
+                c = tiny;
+            }
+            d = 1.0 / d;
+            let del = d * c;
+            h *= del;
+            if (del - 1.0).abs() < 1e-16 {
+                break;
+            }
+        }
+        (1.0 - front * h).max(0.0)
+    }
+}
+
+/// Natural log of the gamma function (Lanczos, g = 7, 9 terms; 1e-15 relative).
+fn ln_gamma(x: f64) -> f64 {
+    const G: [f64; 9] = [
+        0.999_999_999_999_809_9,
+        676.520_368_121_885_1,
+        -1_259.139_216_722_402_8,
+        771.323_428_777_653_1,
+        -176.615_029_162_140_6,
+        12.507_343_278_686_905,
+        -0.138_571_095_265_720_12,
+        9.984_369_578_019_572e-6,
+        1.505_632_735_149_311_6e-7,
+    ];
+    if x < 0.5 {
+        // Reflection.
+        let pi = std::f64::consts::PI;
+        return (pi / (pi * x).sin()).ln() - ln_gamma(1.0 - x);
+    }
+    let x = x - 1.0;
+    let mut a = G[0];
+    let t = x + 7.5;
+    for (i, g) in G.iter().enumerate().skip(1) {
+        a += g / (x + i as f64);
+    }
+    0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
 }
 
 /// Equivalent degrees of freedom of an overlapping Allan variance at cluster size `m` over
@@ -257,8 +539,8 @@ pub fn edf_conservative(n: usize, m: usize) -> f64 {
 /// `AVAR * edf / chi2(0.975)` .. `AVAR * edf / chi2(0.025)`.
 pub fn ci95(p: &AdevPoint, n: usize) -> (f64, f64) {
     let edf = edf_conservative(n, p.m);
-    let lo = (edf / chi2_quantile(edf, 1.959_964)).sqrt();
-    let hi = (edf / chi2_quantile(edf, -1.959_964)).sqrt();
+    let lo = (edf / chi2_quantile(edf, 0.975)).sqrt();
+    let hi = (edf / chi2_quantile(edf, 0.025)).sqrt();
     (p.adev * lo, p.adev * hi)
 }
 
@@ -373,6 +655,57 @@ mod tests {
         let a = oadev_at(&s, 64, 1.0).unwrap().adev;
         let md = mdev_at(&s, 64, 1.0).unwrap().adev;
         assert!((md / a - 0.5f64.sqrt()).abs() < 0.05, "{}", md / a);
+    }
+
+    #[test]
+    fn total_deviation_matches_the_reflected_series_definition() {
+        let y: Vec<f64> = (0..1000)
+            .map(|k| ((k * 7919) % 1013) as f64 / 1013.0 - 0.5 + 1e-3 * k as f64)
+            .collect();
+        let s = cumsum(&y);
+        let n = s.len();
+        // The extended series written out: reflections, then the record.
+        let mut x: Vec<f64> = (1..n - 1).rev().map(|j| 2.0 * s[0] - s[j]).collect();
+        let mid = x.len();
+        x.extend_from_slice(&s);
+        x.extend((1..n - 1).map(|j| 2.0 * s[n - 1] - s[n - 1 - j]));
+        for m in [1usize, 2, 3, 10, 77, 300, 499] {
+            let direct: f64 = (1..n - 1)
+                .map(|c| {
+                    let d = x[mid + c - m] - 2.0 * x[mid + c] + x[mid + c + m];
+                    d * d
+                })
+                .sum::<f64>()
+                / (2.0 * (m * m) as f64 * (n - 2) as f64);
+            let fast = totdev_at(&s, m, 1.0).unwrap().adev;
+            assert!(
+                (fast - direct.sqrt()).abs() <= 1e-12 * direct.sqrt(),
+                "m {m}: {fast} vs {}",
+                direct.sqrt()
+            );
+        }
+        assert!(totdev_at(&s, 501, 1.0).is_none());
+    }
+
+    #[test]
+    fn chi_square_quantiles_match_the_tables() {
+        // (nu, p, x) from standard tables (and nu = 1, 2 in closed form).
+        for (nu, p, x) in [
+            (1.0, 0.025, 0.000_982_069),
+            (1.0, 0.975, 5.023_886),
+            (2.0, 0.025, 0.050_635_6),
+            (2.0, 0.975, 7.377_759),
+            (10.0, 0.025, 3.246_973),
+            (10.0, 0.975, 20.483_18),
+            (100.0, 0.025, 74.221_93),
+            (100.0, 0.975, 129.561_2),
+        ] {
+            let q = chi2_quantile(nu, p);
+            assert!((q / x - 1.0).abs() < 1e-5, "nu {nu} p {p}: {q} vs {x}");
+        }
+        // Fractional nu lies between its integer neighbours.
+        let q = chi2_quantile(1.5, 0.025);
+        assert!(q > 0.000_982 && q < 0.0507, "{q}");
     }
 
     #[test]

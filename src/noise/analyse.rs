@@ -45,6 +45,8 @@ pub struct CurvePoint {
     pub mdev_dps: Option<f64>,
     /// Time deviation of the angle, `tau MDEV / sqrt(3)`, deg.
     pub tdev_deg: Option<f64>,
+    /// Total deviation, deg/s (the record reflected at both ends; NIST SP 1065).
+    pub totdev_dps: Option<f64>,
 }
 
 /// Everything about one gyro.
@@ -60,8 +62,11 @@ pub struct GyroAnalysis {
     pub readoff_bias_instability_dph: Option<f64>,
     /// Classic read-off K at 3 s, deg/h/sqrt(h).
     pub readoff_rrw_dphsh: Option<f64>,
-    /// The dense curve.
+    /// The curve (`Options::taus`; dense by default).
     pub curve: Vec<CurvePoint>,
+    /// The dense curve the fit used (also behind the detection limits).
+    #[serde(skip)]
+    pub fit_curve: Vec<AdevPoint>,
 }
 
 /// The correlations of one pair of gyros (dimensionless, with 95 % intervals).
@@ -103,6 +108,8 @@ pub struct Options {
     pub bootstrap: usize,
     /// Seed of the first copy (copy r uses seed + r).
     pub seed: u64,
+    /// Cluster sizes of the reported curves (the fit always uses the dense grid).
+    pub taus: Taus,
 }
 
 impl Default for Options {
@@ -110,6 +117,30 @@ impl Default for Options {
         Options {
             bootstrap: 20,
             seed: 1,
+            taus: Taus::Dense,
+        }
+    }
+}
+
+/// Which cluster sizes a reported curve has.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Taus {
+    /// Every distinct size on a grid of 20 per decade (what the fit uses).
+    Dense,
+    /// 1, 2, 4, ...
+    Octave,
+    /// Every cluster size 1 ..= n / 2: O(n^2) in all (one pass over the data for all sizes);
+    /// the modified and total deviations are left out (null) there.
+    All,
+}
+
+impl Taus {
+    /// The cluster sizes for `n` samples.
+    pub fn sizes(self, n: usize) -> Vec<usize> {
+        match self {
+            Taus::Dense => allan::dense_sizes(n, 20),
+            Taus::Octave => allan::octave_sizes(n),
+            Taus::All => (1..=n / 2).collect(),
         }
     }
 }
@@ -121,7 +152,7 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
 
 /// Analyses `rec`; `progress` is called once per finished bootstrap copy (from any thread).
 pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
-    let mut a = estimate(rec, true);
+    let mut a = estimate(rec, true, opts.taus);
     if opts.bootstrap >= 2 {
         bootstrap(&mut a, rec.dt_s, opts, progress);
     }
@@ -130,9 +161,11 @@ pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Syn
 
 /// The point estimates (dense curve: 20 cluster sizes per decade) with the fit's own
 /// intervals; `modified` adds the modified and time deviations to the curve.
-fn estimate(rec: &RateRecord, modified: bool) -> Analysis {
+fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
     let n = rec.channels[0].len();
     let sizes = allan::dense_sizes(n, 20);
+    let curve_sizes = taus.sizes(n);
+    let modified = modified && taus != Taus::All;
     let gyros: Vec<GyroAnalysis> = rec
         .channels
         .iter()
@@ -148,13 +181,19 @@ fn estimate(rec: &RateRecord, modified: bool) -> Analysis {
                 })
                 .collect();
             let (a, b, k) = allan::readoffs_dph(&dph);
+            let shown = if curve_sizes == sizes {
+                pts.clone()
+            } else {
+                allan::oadev_from_cumsum(&cs, rec.dt_s, &curve_sizes)
+            };
             GyroAnalysis {
                 name: name.clone(),
                 fit: fit::fit(&pts, n),
+                fit_curve: pts.clone(),
                 readoff_arw_dpsh: a,
                 readoff_bias_instability_dph: b,
                 readoff_rrw_dphsh: k,
-                curve: pts
+                curve: shown
                     .iter()
                     .map(|p| {
                         let (lo, hi) = allan::ci95(p, n);
@@ -168,6 +207,10 @@ fn estimate(rec: &RateRecord, modified: bool) -> Analysis {
                             adev_hi_dps: hi,
                             mdev_dps: md.map(|q| q.adev),
                             tdev_deg: md.as_ref().map(allan::tdev),
+                            totdev_dps: modified
+                                .then(|| allan::totdev_at(&cs, p.m, rec.dt_s))
+                                .flatten()
+                                .map(|q| q.adev),
                         }
                     })
                     .collect(),
@@ -259,12 +302,21 @@ fn fit_pair(cross: &[(f64, f64)], sizes: &[usize], fi: &Fit, fj: &Fit, n: usize)
     )
 }
 
-/// The largest coefficient of term `k` (Q, N, B, K, R) that the upper 95 % bound of the
-/// curve allows at every tau, in the term's unit.
-fn detection_limit(curve: &[CurvePoint], k: usize) -> f64 {
+/// The largest coefficient of term `k` (Q, N, B, K, R) that the curve's simultaneous upper
+/// 95 % bound allows at every tau, in the term's unit. Simultaneous: the smallest of many
+/// pointwise bounds is not a 95 % bound, so each point's bound is taken at 2.5 % divided by
+/// the number of octaves the curve spans (about that many independent points: Bonferroni).
+/// `n` is the record's length in samples.
+fn detection_limit(curve: &[AdevPoint], k: usize, n: usize) -> f64 {
+    let octaves = curve.last().map_or(1.0, |p| (p.m as f64).log2().max(1.0));
+    let p_point = 0.025 / octaves;
     curve
         .iter()
-        .map(|p| p.adev_hi_dps * p.adev_hi_dps / (FACTORS[k] * p.tau_s.powi(POWERS[k])))
+        .map(|p| {
+            let edf = allan::edf_conservative(n, p.m);
+            let hi = p.adev * (edf / allan::chi2_quantile(edf, p_point)).sqrt();
+            hi * hi / (FACTORS[k] * p.tau_s.powi(POWERS[k]))
+        })
         .fold(f64::INFINITY, f64::min)
         .sqrt()
 }
@@ -353,7 +405,7 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
                         .step_by(threads)
                         .map(|r| {
                             let rec = simulate_model(model, samples, dt_s, opts.seed + r as u64);
-                            let v = flat(&estimate(&rec, false));
+                            let v = flat(&estimate(&rec, false, Taus::Dense));
                             progress();
                             (r, v)
                         })
@@ -385,7 +437,8 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     let column = |idx: usize| -> Vec<f64> { copies.iter().map(|c| c.1[idx]).collect() };
     let mut idx = 0;
     for g in &mut a.gyros {
-        let curve = g.curve.clone();
+        let curve = g.fit_curve.clone();
+        let samples = a.samples;
         let [_, n, b, k, _] = g.fit.params_mut();
         for (term, p) in [(1, n), (2, b), (3, k)] {
             let v = column(idx);
@@ -410,7 +463,7 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
                     value: p.value,
                     sigma: sd,
                     lo: 0.0,
-                    hi: detection_limit(&curve, term).max(p.hi),
+                    hi: detection_limit(&curve, term, samples).max(p.hi),
                 }
             };
         }
