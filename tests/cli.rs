@@ -274,6 +274,56 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    // Octave curve with the total deviation; a PNG plot (and SVG); another name is refused.
+    let png = dir.path().join("allan.png");
+    let svg = dir.path().join("allan.svg");
+    let out = bin()
+        .arg("allan")
+        .arg(&csv)
+        .args(["--json", "--bootstrap", "0", "--taus", "octave", "--plot"])
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let curve = v["gyros"][0]["curve"].as_array().unwrap();
+    assert!(curve.len() >= 10, "{} octave points", curve.len());
+    for w in curve.windows(2) {
+        let ratio = w[1]["tau_s"].as_f64().unwrap() / w[0]["tau_s"].as_f64().unwrap();
+        assert!((ratio - 2.0).abs() < 1e-9, "octave step {ratio}");
+    }
+    let tot = curve[0]["totdev_dps"].as_f64().unwrap();
+    let adev = curve[0]["adev_dps"].as_f64().unwrap();
+    assert!(
+        (tot / adev - 1.0).abs() < 0.01,
+        "totdev {tot} vs adev {adev} at the first tau"
+    );
+    let bytes = std::fs::read(&png).unwrap();
+    assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 10_000);
+    let out = bin()
+        .arg("allan")
+        .arg(&csv)
+        .args(["--bootstrap", "0", "--plot"])
+        .arg(&svg)
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<svg") && text.contains("Allan deviation, deg/h"));
+    let out = bin()
+        .arg("allan")
+        .arg(&csv)
+        .args(["--bootstrap", "0", "--plot", "x.jpg"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("x.jpg: plots are written as .svg or .png")
+    );
     // A bad cell is named by line and column.
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines: Vec<&str> = text.lines().collect();

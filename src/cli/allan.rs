@@ -21,8 +21,8 @@ pub struct AllanArgs {
     /// Write a Kalibr imu.yaml (gyroscope terms, SI units) here.
     #[arg(long, value_name = "OUT.yaml")]
     pub kalibr: Option<PathBuf>,
-    /// Draw the log-log curves with their 95 % band and the fitted terms (SVG).
-    #[arg(long, value_name = "OUT.svg")]
+    /// Draw the log-log curves with their 95 % band and the fitted terms (.svg or .png).
+    #[arg(long, value_name = "OUT.svg|OUT.png")]
     pub plot: Option<PathBuf>,
     /// Simulated copies of the fitted model behind the 95 % intervals (parametric bootstrap;
     /// 0: the fit's own covariance, which understates the uncertainty).
@@ -87,13 +87,14 @@ fn plot(a: &Analysis, title: &str) -> String {
         );
     }
     super::svg::xlabel(&mut s, (w - r + l) / 2.0, h - 10.0, "tau, s");
+    // Outside the plot area's clip (inside it, the label was cut away).
+    super::svg::ylabel(&mut s, h, "Allan deviation, deg/h");
     let _ = writeln!(
         s,
         "<clipPath id=\"area\"><rect x=\"{l}\" y=\"{t}\" width=\"{}\" height=\"{}\"/></clipPath><g clip-path=\"url(#area)\">",
         w - r - l,
         h - b - t
     );
-    super::svg::ylabel(&mut s, h, "Allan deviation, deg/h");
     let colors = [
         "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b",
     ];
@@ -323,16 +324,10 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             .with_context(|| format!("cannot write {}", p.display()))?;
     }
     if let Some(p) = &a.plot {
-        anyhow::ensure!(
-            p.extension().is_some_and(|e| e == "svg"),
-            "{}: only SVG plots are written (give a .svg name)",
-            p.display()
-        );
-        std::fs::write(
-            p,
-            plot(&an, &format!("Allan deviation of {}", a.input.display())),
-        )
-        .with_context(|| format!("cannot write {}", p.display()))?;
+        let svg = plot(&an, &format!("Allan deviation of {}", a.input.display()));
+        if let Some(w) = super::svg::write(p, &svg)? {
+            eprintln!("gyrobridge allan: {w}");
+        }
     }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&json(&an))?);

@@ -30,3 +30,75 @@ pub fn ylabel(s: &mut String, h: f64, text: &str) {
 pub fn close(s: &mut String) {
     s.push_str("</svg>\n");
 }
+
+/// Writes the drawing `svg` to `path`: as it is for `.svg`, rasterised (resvg, at twice the
+/// drawing's size) for `.png`. Text in a PNG needs a system font (any sans-serif; Debian's
+/// fonts-dejavu-core); without one the PNG is written without its text and the returned
+/// warning says so. Any other extension is an error naming the path.
+pub fn write(path: &std::path::Path, svg: &str) -> anyhow::Result<Option<String>> {
+    use anyhow::Context;
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    match ext.as_deref() {
+        Some("svg") => {
+            std::fs::write(path, svg)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            Ok(None)
+        }
+        Some("png") => {
+            let mut opt = resvg::usvg::Options::default();
+            let db = opt.fontdb_mut();
+            db.load_system_fonts();
+            // The drawing asks for `sans-serif`, which fontdb maps to Arial by default:
+            // use a sans face this machine has (DejaVu on Debian), else any face.
+            let family = ["DejaVu Sans", "Liberation Sans", "Noto Sans", "FreeSans"]
+                .into_iter()
+                .map(str::to_owned)
+                .find(|f| {
+                    db.faces()
+                        .any(|face| face.families.iter().any(|(n, _)| n == f))
+                })
+                .or_else(|| {
+                    db.faces()
+                        .next()
+                        .and_then(|f| f.families.first())
+                        .map(|(n, _)| n.clone())
+                });
+            if let Some(f) = family {
+                db.set_sans_serif_family(f);
+            }
+            let warning = (opt.fontdb.is_empty()).then(|| {
+                format!(
+                    "{}: no system font found, the plot has no text (install fonts-dejavu-core, or write .svg)",
+                    path.display()
+                )
+            });
+            let tree = resvg::usvg::Tree::from_str(svg, &opt)
+                .map_err(|e| anyhow::anyhow!("{}: cannot draw the plot: {e}", path.display()))?;
+            let scale = 2.0;
+            let size = tree.size().to_int_size();
+            let mut pixmap = resvg::tiny_skia::Pixmap::new(
+                (size.width() as f32 * scale) as u32,
+                (size.height() as f32 * scale) as u32,
+            )
+            .with_context(|| format!("{}: plot size {size:?} is empty", path.display()))?;
+            resvg::render(
+                &tree,
+                resvg::tiny_skia::Transform::from_scale(scale, scale),
+                &mut pixmap.as_mut(),
+            );
+            let png = pixmap
+                .encode_png()
+                .map_err(|e| anyhow::anyhow!("{}: cannot encode PNG: {e}", path.display()))?;
+            std::fs::write(path, png)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            Ok(warning)
+        }
+        _ => anyhow::bail!(
+            "{}: plots are written as .svg or .png (give one of those names)",
+            path.display()
+        ),
+    }
+}
