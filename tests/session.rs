@@ -83,6 +83,18 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
     let b = std::fs::read_to_string(&replayed).unwrap();
     assert!(a.lines().count() >= 2900);
     assert_eq!(a, b, "replay differs from the live run");
+    // Paced at 4x the recorded time: about 3 s / 4, and still the same lines.
+    let t0 = std::time::Instant::now();
+    let out = bin()
+        .arg("replay")
+        .arg(&file)
+        .args(["--speed", "4"])
+        .output()
+        .unwrap();
+    let paced_s = t0.elapsed().as_secs_f64();
+    assert!(out.status.success());
+    assert_eq!(String::from_utf8_lossy(&out.stdout), a, "paced replay differs");
+    assert!(paced_s >= 0.6, "a 3 s session at 4x took only {paced_s:.2} s");
     // Another estimator on the same data: the same samples, other estimates.
     let out = bin()
         .arg("replay")

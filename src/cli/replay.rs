@@ -31,6 +31,17 @@ pub struct ReplayArgs {
     /// Print the final counters as one JSON object on stderr (the last line).
     #[arg(long)]
     pub json_stats: bool,
+    /// Pace the replay at this multiple of the recorded time (1: as recorded, 10: ten times
+    /// faster); without it, as fast as possible. Output is flushed as it is paced.
+    #[arg(long, value_name = "FACTOR", value_parser = positive_factor)]
+    pub speed: Option<f64>,
+}
+
+fn positive_factor(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
+        _ => Err(format!("{s:?} is not a positive factor (e.g. 1, 0.5, 10)")),
+    }
 }
 
 /// `info` arguments.
@@ -130,17 +141,32 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
 }
 
 /// Feeds every recorded link read through a fresh pipeline into `sink`.
+///
+/// `speed`: pace the reads at this multiple of their recorded run times (flushing `sink`
+/// before each wait), else as fast as possible.
 fn play(
     s: &Session,
     opts: &RunOptions,
     sink: &mut dyn crate::pipeline::SampleSink,
     mut candump: Option<&mut crate::sink::candump::Candump<std::io::BufWriter<std::fs::File>>>,
+    speed: Option<f64>,
 ) -> anyhow::Result<crate::pipeline::Processor> {
     let mut p = Processor::new(opts);
     p.bridge.begin(0.0);
     p.bridge.output().clear();
     let bar = indicatif::ProgressBar::new(s.raw.len() as u64);
+    let start = std::time::Instant::now();
+    let first_s = s.raw.first().map_or(0.0, |r| r.now_s);
     for (k, r) in s.raw.iter().enumerate() {
+        if let Some(f) = speed {
+            let due = std::time::Duration::from_secs_f64(((r.now_s - first_s) / f).max(0.0));
+            if let Some(wait) = due.checked_sub(start.elapsed())
+                && !wait.is_zero()
+            {
+                sink.flush()?;
+                std::thread::sleep(wait);
+            }
+        }
         p.receive(&r.data, r.rx_ns, r.now_s, sink, None, &mut |_| {});
         // What the bridge would have sent is not sent anywhere.
         p.bridge.output().clear();
@@ -199,7 +225,7 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
         t_ns: Vec::new(),
         channels: Vec::new(),
     };
-    play(&s, &opts, &mut c, None)?;
+    play(&s, &opts, &mut c, None, None)?;
     let n = c.t_ns.len();
     anyhow::ensure!(
         n >= crate::noise::csv::MIN_ROWS,
@@ -237,7 +263,7 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         a.out,
         a.raw,
     );
-    let p = play(&s, &opts, &mut sink, None)?;
+    let p = play(&s, &opts, &mut sink, None, a.speed)?;
     let stats = serde_json::json!({
         "samples": p.bridge.samples(),
         "link": p.bridge.counters(),
@@ -362,7 +388,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         None => Box::new(std::io::sink()),
     };
     let mut sink = TextSink::new(std::io::BufWriter::new(out), Format::Csv, false);
-    let p = play(&s, &opts, &mut sink, candump.as_mut())?;
+    let p = play(&s, &opts, &mut sink, candump.as_mut(), None)?;
     if let Some(c) = candump.as_mut() {
         c.flush()?;
     }
