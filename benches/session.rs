@@ -103,6 +103,16 @@ fn bench(c: &mut Criterion) {
         temperature_c: None,
         estimate: None,
     };
+    let with_estimate = CalibratedSample {
+        estimate: Some(gyrobridge::estimate::Estimate {
+            rate_dps: 0.0123456789,
+            rate_sigma_dps: 0.00123456789,
+            drift_dps: vec![0.001234567, -0.002345678, 0.003456789],
+            drift_sigma_dps: vec![0.0001234567, 0.0001234567, 0.0001234567],
+            nis: Some(2.87654321),
+        }),
+        ..sample.clone()
+    };
     let meta = SessionMeta {
         version: "bench".into(),
         framing: Default::default(),
@@ -110,25 +120,30 @@ fn bench(c: &mut Criterion) {
         send_results_hz: None,
         board_toml: None,
     };
-    g.bench_function("mcap_write_samples_n3", |b| {
-        b.iter(|| {
-            let mut r = McapRecorder::new(
-                std::io::Cursor::new(Vec::with_capacity(16 << 20)),
-                std::path::Path::new("bench.mcap"),
-                &meta,
-            )
-            .unwrap();
-            let mut s = sample.clone();
-            for k in 0..SAMPLES as u32 {
-                s.seq = k;
-                s.rx_time_ns += 1_000_000;
-                s.host_time_ns += 1_000_000;
-                r.sample(&s).unwrap();
-            }
-            r.finish().unwrap();
-            black_box(r.messages)
-        })
-    });
+    for (name, sample) in [
+        ("mcap_write_samples_n3", &sample),
+        ("mcap_write_samples_and_estimates_n3", &with_estimate),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let mut r = McapRecorder::new(
+                    std::io::Cursor::new(Vec::with_capacity(16 << 20)),
+                    std::path::Path::new("bench.mcap"),
+                    &meta,
+                )
+                .unwrap();
+                let mut s = (*sample).clone();
+                for k in 0..SAMPLES as u32 {
+                    s.seq = k;
+                    s.rx_time_ns += 1_000_000;
+                    s.host_time_ns += 1_000_000;
+                    r.sample(&s).unwrap();
+                }
+                r.finish().unwrap();
+                black_box(r.messages)
+            })
+        });
+    }
     g.finish();
 }
 

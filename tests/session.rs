@@ -93,8 +93,15 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         .unwrap();
     let paced_s = t0.elapsed().as_secs_f64();
     assert!(out.status.success());
-    assert_eq!(String::from_utf8_lossy(&out.stdout), a, "paced replay differs");
-    assert!(paced_s >= 0.6, "a 3 s session at 4x took only {paced_s:.2} s");
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        a,
+        "paced replay differs"
+    );
+    assert!(
+        paced_s >= 0.6,
+        "a 3 s session at 4x took only {paced_s:.2} s"
+    );
     // Another estimator on the same data: the same samples, other estimates.
     let out = bin()
         .arg("replay")
@@ -259,4 +266,81 @@ fn the_udp_json_stream_carries_every_sample_with_a_timestamp_and_named_fields() 
     assert!(t[0] > 1.6e9, "UNIX seconds");
     assert_eq!(objects[0]["rate_dps"].as_object().unwrap().len(), 3);
     assert!(objects[0]["fused_dps"].is_number());
+}
+
+#[test]
+fn a_rotated_recording_loses_no_sample_and_its_parts_replay_as_the_live_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rot");
+    let (mut s, link) = sim(dir.path(), "g3");
+    let live = dir.path().join("live.jsonl");
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args([
+            "--seconds",
+            "3.5",
+            "--quiet",
+            "--json-stats",
+            "--rotate-s",
+            "1",
+            "--record",
+        ])
+        .arg(&rec)
+        .arg("--output")
+        .arg(&live)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    s.wait().unwrap();
+    let stats: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+    // The run names its files in order.
+    let files: Vec<std::path::PathBuf> = err
+        .lines()
+        .find_map(|l| l.split_once(" files: ").map(|(_, f)| f.to_string()))
+        .expect("a list of files")
+        .split(' ')
+        .map(std::path::PathBuf::from)
+        .collect();
+    assert!((3..=5).contains(&files.len()), "{files:?}");
+    let mut on_disk: Vec<_> = std::fs::read_dir(&rec)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    on_disk.sort();
+    assert_eq!(
+        on_disk, files,
+        "files on disk, in name order, are the run's files"
+    );
+    // Every sample is in exactly one file, each file stands alone (metadata, board).
+    let mut samples = 0;
+    for f in &files {
+        let out = bin().arg("info").arg(f).arg("--json").output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(info["recovered"], false);
+        assert!(
+            info["board"].is_object(),
+            "{}: no board record",
+            f.display()
+        );
+        samples += info["messages"]["/gyro/samples"].as_u64().unwrap_or(0);
+    }
+    assert_eq!(samples, stats["samples"].as_u64().unwrap());
+    // The parts in order replay as the live run, line for line.
+    let out = bin().arg("replay").args(&files).output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        std::fs::read_to_string(&live).unwrap()
+    );
 }

@@ -11,8 +11,10 @@ use std::path::{Path, PathBuf};
 /// `replay` arguments.
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
-    /// The session (.mcap, finished or not).
-    pub session: PathBuf,
+    /// The session (.mcap, finished or not); the parts of a rotated session in order
+    /// (their link reads are played as one stream).
+    #[arg(required = true, num_args = 1..)]
+    pub session: Vec<PathBuf>,
     /// Another live estimator instead of the recorded one (or `none`).
     #[arg(long)]
     pub estimator: Option<String>,
@@ -250,7 +252,17 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
 
 /// Runs `replay`.
 pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
-    let (s, meta) = load(&a.session)?;
+    let (mut s, meta) = load(&a.session[0])?;
+    for part in &a.session[1..] {
+        let (next, m) = load(part)?;
+        anyhow::ensure!(
+            m.framing == meta.framing && m.version == meta.version,
+            "{}: recorded with another link framing or gyrobridge version than {} (not a part of the same session)",
+            part.display(),
+            a.session[0].display()
+        );
+        s.raw.extend(next.raw);
+    }
     let opts = options(&meta, Some(&a))?;
     let out: Box<dyn Write> = match &a.output {
         Some(p) => Box::new(

@@ -46,6 +46,12 @@ pub struct RunArgs {
     /// Record the session to MCAP: FILE.mcap, or a directory for gyro-YYYY-MM-DD_HHMMSS.mcap.
     #[arg(long, value_name = "DIR|FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Start a new session file once the current one reached this size, MB (1e6 bytes).
+    #[arg(long, value_name = "MB", requires = "record")]
+    pub rotate_mb: Option<f64>,
+    /// Start a new session file after this many seconds.
+    #[arg(long, value_name = "SECONDS", requires = "record")]
+    pub rotate_s: Option<f64>,
     /// Board description overriding what the board reports (scale factors, nulls, signs).
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
@@ -250,9 +256,6 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
     let mut recorder = match &a.record {
         None => None,
         Some(p) => {
-            let path =
-                crate::session::record_path(p, crate::pipeline::host_now_ns() / 1_000_000_000)
-                    .with_context(|| format!("cannot record into {}", p.display()))?;
             let meta = crate::session::SessionMeta {
                 version: env!("CARGO_PKG_VERSION").into(),
                 framing: opts.framing,
@@ -263,8 +266,24 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
                     None => None,
                 },
             };
-            let r = crate::session::McapRecorder::create(&path, &meta)?;
-            eprintln!("gyrobridge run: recording to {}", path.display());
+            for (name, v) in [("--rotate-mb", a.rotate_mb), ("--rotate-s", a.rotate_s)] {
+                anyhow::ensure!(
+                    v.is_none_or(|v| v > 0.0 && v.is_finite()),
+                    "{name} must be a positive number"
+                );
+            }
+            let rotation = crate::session::Rotation {
+                max_bytes: a.rotate_mb.map(|mb| (mb * 1e6) as u64),
+                max_ns: a.rotate_s.map(|s| (s * 1e9) as i64),
+            };
+            let r = crate::session::RotatingRecorder::create(
+                p,
+                crate::pipeline::host_now_ns() / 1_000_000_000,
+                meta,
+                rotation,
+            )
+            .with_context(|| format!("cannot record into {}", p.display()))?;
+            eprintln!("gyrobridge run: recording to {}", r.path().display());
             Some(r)
         }
     };
@@ -295,7 +314,19 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
     .await;
     if let Some(r) = recorder.as_mut() {
         r.finish()
-            .with_context(|| format!("cannot finish {}", r.path.display()))?;
+            .with_context(|| format!("cannot finish {}", r.path().display()))?;
+        if r.files.len() > 1 {
+            eprintln!(
+                "gyrobridge run: recorded {} messages in {} files: {}",
+                r.messages(),
+                r.files.len(),
+                r.files
+                    .iter()
+                    .map(|f| f.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+        }
     }
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));
     if let Some(u) = &udp {

@@ -5,15 +5,20 @@
 //! - `/link/raw`: every read from the link exactly as received (`data_b64`), with the UNIX
 //!   receive time `rx_ns` and the run time `now_s`: what [`replay`](crate::cli) feeds through
 //!   the pipeline again;
-//! - `/gyro/samples`: calibrated samples, rates per gyro by name, with the estimate;
+//! - `/gyro/samples`: calibrated samples, rates per gyro by name;
+//! - `/estimate`: the live estimator's output for each sample (fused rate, drift per gyro by
+//!   name, sigmas, NIS), same sequence and times as its sample;
 //! - `/link/stats`: the run's counters, once a second and at the end;
 //! - `/log`: notices (decode errors, board status, nacks);
 //! - `/results`: results sent back to the board.
 //!
-//! MCAP `sequence` = the board's sequence number (samples, results), `log_time` = host receive
+//! MCAP `sequence` = the board's sequence number (samples, estimates, results), `log_time` = host receive
 //! time, `publish_time` = board time mapped to host time (samples), both ns since the UNIX
 //! epoch. A metadata record `gyrobridge` holds the software version, the link framing, the
 //! estimator configuration, and the board (once known, in a second record `board`).
+
+mod rotate;
+pub use rotate::{RotatingRecorder, Rotation};
 
 use crate::pipeline::{CalibratedSample, EstimatorConfig, LinkFraming, Recorder, RunStats};
 use base64::Engine as _;
@@ -27,7 +32,8 @@ const CHUNK_BYTES: u64 = 1 << 20;
 const CHUNK_NS: i64 = 500_000_000;
 
 const RAW_SCHEMA: &str = r#"{"type":"object","properties":{"rx_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"now_s":{"type":"number","description":"run time, s"},"data_b64":{"type":"string","contentEncoding":"base64","description":"the bytes read from the link"}},"required":["rx_ns","now_s","data_b64"]}"#;
-const SAMPLE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer"},"board_time_ns":{"type":"integer"},"host_time_ns":{"type":"integer"},"rx_time_ns":{"type":"integer"},"rate_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"rate per gyro by name, deg/s"},"temperature_c":{"type":["number","null"]},"fused_dps":{"type":["number","null"]},"fused_sigma_dps":{"type":["number","null"]},"drift_dps":{"type":["object","null"],"additionalProperties":{"type":"number"}},"drift_sigma_dps":{"type":["object","null"],"additionalProperties":{"type":"number"}},"nis":{"type":["number","null"]}},"required":["seq","board_time_ns","host_time_ns","rx_time_ns","rate_dps"]}"#;
+const SAMPLE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number"},"board_time_ns":{"type":"integer","description":"board time since the first sample, ns"},"host_time_ns":{"type":"integer","description":"board time mapped to host time, ns since the UNIX epoch"},"rx_time_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"rate_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"rate per gyro by name, deg/s"},"temperature_c":{"type":["number","null"],"description":"board temperature, deg C"}},"required":["seq","board_time_ns","host_time_ns","rx_time_ns","rate_dps"]}"#;
+const ESTIMATE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number of the sample"},"host_time_ns":{"type":"integer","description":"the sample's board time mapped to host time, ns since the UNIX epoch"},"fused_dps":{"type":["number","null"],"description":"fused rate, deg/s"},"fused_sigma_dps":{"type":["number","null"],"description":"its one-sigma, deg/s"},"drift_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"drift per gyro by name, deg/s"},"drift_sigma_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"one-sigma of each drift, deg/s"},"nis":{"type":["number","null"],"description":"normalised innovation squared"}},"required":["seq","host_time_ns","fused_dps","drift_dps"]}"#;
 const STATS_SCHEMA: &str = r#"{"type":"object","properties":{"samples":{"type":"integer"},"frames":{"type":"integer"},"crc_errors":{"type":"integer"},"seq_gaps":{"type":"integer"},"frames_lost":{"type":"integer"}},"required":["samples"]}"#;
 const LOG_SCHEMA: &str =
     r#"{"type":"object","properties":{"text":{"type":"string"}},"required":["text"]}"#;
@@ -56,9 +62,12 @@ pub fn file_name(unix_s: i64) -> String {
 }
 
 /// Where `--record PATH` writes: `PATH` itself when it ends in `.mcap`, else a new file
-/// named by [`file_name`] inside the directory `PATH` (created when missing).
+/// named by [`file_name`] inside the directory `PATH`; missing directories are created.
 pub fn record_path(path: &Path, unix_s: i64) -> std::io::Result<PathBuf> {
     if path.extension().is_some_and(|e| e == "mcap") {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
         return Ok(path.to_path_buf());
     }
     std::fs::create_dir_all(path)?;
@@ -89,6 +98,7 @@ pub struct McapRecorder<W: Write + Seek> {
     w: Option<mcap::Writer<W>>,
     raw: u16,
     samples: u16,
+    estimates: u16,
     stats: u16,
     log: u16,
     results: u16,
@@ -122,6 +132,9 @@ impl<W: Write + Seek> McapRecorder<W> {
             .library(format!("gyrobridge {}", env!("CARGO_PKG_VERSION")))
             // zstd's fastest level: a recording must keep up with the link.
             .compression_level(1)
+            // In the writing thread: chunks of half a second are small, and zstd's worker
+            // threads cost more in locking per message than they save (1.7x faster without).
+            .compression_threads(0)
             .create(out)
             .map_err(io)?;
         let mut channel = |topic: &str, name: &str, schema: &str| -> std::io::Result<u16> {
@@ -133,6 +146,7 @@ impl<W: Write + Seek> McapRecorder<W> {
         };
         let raw = channel("/link/raw", "gyrobridge.LinkRead", RAW_SCHEMA)?;
         let samples = channel("/gyro/samples", "gyrobridge.Sample", SAMPLE_SCHEMA)?;
+        let estimates = channel("/estimate", "gyrobridge.Estimate", ESTIMATE_SCHEMA)?;
         let stats = channel("/link/stats", "gyrobridge.Stats", STATS_SCHEMA)?;
         let log = channel("/log", "gyrobridge.Log", LOG_SCHEMA)?;
         let results = channel("/results", "gyrobridge.Result", RESULT_SCHEMA)?;
@@ -150,6 +164,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             w: Some(w),
             raw,
             samples,
+            estimates,
             stats,
             log,
             results,
@@ -273,23 +288,6 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
         self.named(&mut j, &s.rates_dps);
         j.push_str(",\"temperature_c\":");
         num(&mut j, s.temperature_c);
-        let e = s.estimate.as_ref();
-        j.push_str(",\"fused_dps\":");
-        num(&mut j, e.map(|e| e.rate_dps));
-        j.push_str(",\"fused_sigma_dps\":");
-        num(&mut j, e.map(|e| e.rate_sigma_dps));
-        j.push_str(",\"drift_dps\":");
-        match e {
-            Some(e) => self.named(&mut j, &e.drift_dps),
-            None => j.push_str("null"),
-        }
-        j.push_str(",\"drift_sigma_dps\":");
-        match e {
-            Some(e) => self.named(&mut j, &e.drift_sigma_dps),
-            None => j.push_str("null"),
-        }
-        j.push_str(",\"nis\":");
-        num(&mut j, e.and_then(|e| e.nis));
         j.push('}');
         let r = self.put(
             self.samples,
@@ -298,6 +296,35 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
             s.host_time_ns,
             j.as_bytes(),
         );
+        if r.is_ok()
+            && let Some(e) = s.estimate.as_ref()
+        {
+            j.clear();
+            j.push_str("{\"seq\":");
+            j.push_str(int.format(s.seq));
+            j.push_str(",\"host_time_ns\":");
+            j.push_str(int.format(s.host_time_ns));
+            j.push_str(",\"fused_dps\":");
+            num(&mut j, Some(e.rate_dps));
+            j.push_str(",\"fused_sigma_dps\":");
+            num(&mut j, Some(e.rate_sigma_dps));
+            j.push_str(",\"drift_dps\":");
+            self.named(&mut j, &e.drift_dps);
+            j.push_str(",\"drift_sigma_dps\":");
+            self.named(&mut j, &e.drift_sigma_dps);
+            j.push_str(",\"nis\":");
+            num(&mut j, e.nis);
+            j.push('}');
+            let r = self.put(
+                self.estimates,
+                s.seq,
+                s.rx_time_ns,
+                s.host_time_ns,
+                j.as_bytes(),
+            );
+            self.line = j;
+            return r;
+        }
         self.line = j;
         r
     }
