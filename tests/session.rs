@@ -344,3 +344,76 @@ fn a_rotated_recording_loses_no_sample_and_its_parts_replay_as_the_live_run() {
         std::fs::read_to_string(&live).unwrap()
     );
 }
+
+#[test]
+fn a_session_served_back_as_a_board_gives_the_recorded_samples_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("s.mcap");
+    let (mut s, link) = sim(dir.path(), "g4");
+    let live = dir.path().join("live.jsonl");
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "2", "--quiet", "--raw", "--record"])
+        .arg(&file)
+        .arg("--output")
+        .arg(&live)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    s.wait().unwrap();
+    // The recording as a board on a new pty; a fresh bridge reads it.
+    let link2 = dir.path().join("played");
+    let board = bin()
+        .arg("replay")
+        .arg(&file)
+        .args(["--serve", "uart", "--once", "--json-stats", "--link"])
+        .arg(&link2)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for _ in 0..200 {
+        if link2.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let again = dir.path().join("again.jsonl");
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link2)
+        .args(["--seconds", "3", "--quiet", "--raw", "--output"])
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let st = board.wait_with_output().unwrap();
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    let fields = |path: &std::path::Path| -> Vec<(serde_json::Value, serde_json::Value)> {
+        std::fs::read_to_string(path)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                (v["counts"].clone(), v["rate_dps"].clone())
+            })
+            .collect()
+    };
+    let (a, b) = (fields(&live), fields(&again));
+    assert!(a.len() >= 1900, "{} live samples", a.len());
+    assert!(a[0].0.is_array(), "raw counts in the output");
+    assert_eq!(a, b, "the played-back board sent other samples");
+}

@@ -58,7 +58,7 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Allan(a) => allan::main(a),
         Cmd::Calibrate(a) => calibrate::main(a),
         Cmd::Eval(a) => eval::main(a).await,
-        Cmd::Replay(a) => replay::replay(a),
+        Cmd::Replay(a) => replay::replay(a).await,
         Cmd::Info(a) => replay::info(a),
         Cmd::Export(a) => replay::export(a),
         Cmd::Ports => ports::main(),

@@ -37,6 +37,35 @@ pub struct ReplayArgs {
     /// faster); without it, as fast as possible. Output is flushed as it is paced.
     #[arg(long, value_name = "FACTOR", value_parser = positive_factor)]
     pub speed: Option<f64>,
+    /// Play the session back as a board instead (re-simulation from a real recording): its
+    /// board info and recorded ADC counts, at its sample rate, on a pty (`uart`, or `slcan`
+    /// behind a simulated adapter) or a SocketCAN interface (`can`). The board stops after
+    /// the last recorded sample; with `--once` the command ends at the host's next stop.
+    #[arg(long, value_enum, value_name = "LINK")]
+    pub serve: Option<ServeLink>,
+    /// With --serve uart|slcan: also make this symlink to the pty.
+    #[arg(long, requires = "serve")]
+    pub link: Option<PathBuf>,
+    /// With --serve can: the SocketCAN interface.
+    #[arg(long, default_value = "vcan0", requires = "serve")]
+    pub iface: String,
+    /// With --serve slcan|can: base CAN id (default: the recorded one, else 0x100).
+    #[arg(long, value_parser = super::run::parse_can_id, requires = "serve")]
+    pub can_base: Option<u16>,
+    /// With --serve: end when the host stops the stream (after the recording ran out).
+    #[arg(long, requires = "serve")]
+    pub once: bool,
+}
+
+/// The link a played-back session is served on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ServeLink {
+    /// UART protocol v1 on a pseudo-tty.
+    Uart,
+    /// The CAN mapping behind a simulated SLCAN adapter on a pseudo-tty.
+    Slcan,
+    /// The CAN mapping on a SocketCAN interface.
+    Can,
 }
 
 fn positive_factor(s: &str) -> Result<f64, String> {
@@ -250,8 +279,98 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
     })
 }
 
+/// The recorded board and ADC counts of a session as a simulated board's configuration.
+fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim::board::SimConfig> {
+    struct Counts(Vec<crate::sim::board::Playback>);
+    impl crate::pipeline::SampleSink for Counts {
+        fn sample(&mut self, s: &crate::pipeline::CalibratedSample) -> std::io::Result<()> {
+            self.0.push(crate::sim::board::Playback {
+                counts: s.counts,
+                temperature_centi_c: s.temperature_c.map(|t| (t * 100.0).round() as i16),
+            });
+            Ok(())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+    let mut opts = opts.clone();
+    opts.estimator = None;
+    let mut c = Counts(Vec::new());
+    let p = play(s, &opts, &mut c, None, None)?;
+    let board = p
+        .bridge
+        .board()
+        .context("the session has no board info (nothing to play back)")?;
+    anyhow::ensure!(!c.0.is_empty(), "the session has no samples to play back");
+    let n = board.channels.len();
+    let mut cfg = crate::sim::board::SimConfig::new(crate::sim::noise::NoiseModel::uniform(
+        n,
+        crate::sim::noise::GyroNoise {
+            arw_dpsh: 0.0,
+            bias_instability_dph: 0.0,
+            rrw_dphsh: 0.0,
+            turn_on_bias_dps: 0.0,
+        },
+    ));
+    cfg.serial = board.serial.clone();
+    cfg.rate_hz = board.sample_rate_hz;
+    cfg.tick_rate_hz = board.tick_rate_hz;
+    cfg.adc_bits = board.adc.bits;
+    cfg.vref_v = board.adc.vref_v;
+    cfg.polarity = board.adc.polarity;
+    cfg.temperature = board.has_temperature;
+    cfg.scale_factor_mv_per_dps = board
+        .channels
+        .iter()
+        .map(|ch| ch.scale_factor_mv_per_dps)
+        .collect();
+    cfg.null_v = board.channels.iter().map(|ch| ch.null_v).collect();
+    cfg.playback = Some(c.0.into());
+    Ok(cfg)
+}
+
+/// Runs `replay --serve`: the session as a board.
+async fn serve(
+    a: &ReplayArgs,
+    s: &Session,
+    opts: &RunOptions,
+    how: ServeLink,
+) -> anyhow::Result<()> {
+    let mut cfg = playback_config(s, opts)?;
+    let recorded_base = match opts.framing {
+        crate::pipeline::LinkFraming::Slcan { base, .. }
+        | crate::pipeline::LinkFraming::SocketCan { base } => Some(base),
+        crate::pipeline::LinkFraming::Uart => None,
+    };
+    let base = a.can_base.or(recorded_base).unwrap_or(0x100);
+    if how == ServeLink::Can {
+        // No serial line: pace by the sample clock only.
+        cfg.baud = 100_000_000;
+    }
+    let samples = cfg.playback.as_ref().map_or(0, |p| p.len());
+    eprintln!(
+        "gyrobridge replay: serving {samples} recorded samples of {} as a board",
+        a.session[0].display()
+    );
+    super::sim::serve(
+        cfg,
+        super::sim::Serving {
+            link: a.link.clone(),
+            can_base: (how != ServeLink::Uart).then_some(base),
+            iface: (how == ServeLink::Can).then(|| a.iface.clone()),
+            opts: crate::sim::serve::ServeOptions {
+                once: a.once,
+                seconds: None,
+            },
+            json_stats: a.json_stats,
+        },
+    )
+    .await
+}
+
 /// Runs `replay`.
-pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     let (mut s, meta) = load(&a.session[0])?;
     for part in &a.session[1..] {
         let (next, m) = load(part)?;
@@ -262,6 +381,10 @@ pub fn replay(a: ReplayArgs) -> anyhow::Result<()> {
             a.session[0].display()
         );
         s.raw.extend(next.raw);
+    }
+    if let Some(how) = a.serve {
+        let opts = options(&meta, None)?;
+        return serve(&a, &s, &opts, how).await;
     }
     let opts = options(&meta, Some(&a))?;
     let out: Box<dyn Write> = match &a.output {

@@ -228,7 +228,37 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
             a.baud
         );
     }
-    let board = match (can_base, &iface) {
+    let serving = Serving {
+        link: a.link.clone(),
+        can_base,
+        iface,
+        opts: ServeOptions {
+            once: a.once,
+            seconds: a.seconds,
+        },
+        json_stats: a.json_stats,
+    };
+    serve(cfg, serving).await
+}
+
+/// Where and how a simulated (or played-back) board is served.
+pub(crate) struct Serving {
+    /// A symlink to the pty.
+    pub link: Option<PathBuf>,
+    /// Behind an SLCAN adapter (pty) or on SocketCAN (`iface`), from this base id.
+    pub can_base: Option<u16>,
+    /// SocketCAN interface.
+    pub iface: Option<String>,
+    /// When to stop.
+    pub opts: ServeOptions,
+    /// Final counters as JSON on stderr.
+    pub json_stats: bool,
+}
+
+/// Serves the board `cfg` describes until the options or a signal end it, then reports.
+pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
+    let (gyros, rate) = (cfg.gyros(), cfg.rate_hz);
+    let board = match (s.can_base, &s.iface) {
         (None, _) => SimBoard::new(cfg),
         (Some(base), None) => SimBoard::with_codec(
             cfg,
@@ -240,11 +270,7 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         ),
     }
     .map_err(anyhow::Error::msg)?;
-    let opts = ServeOptions {
-        once: a.once,
-        seconds: a.seconds,
-    };
-    let board = match &iface {
+    let board = match &s.iface {
         Some(iface) => {
             match crate::transport::socketcan::ensure_vcan(iface) {
                 Ok(true) => eprintln!("gyrobridge sim: created {iface} (vcan)"),
@@ -254,49 +280,38 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
             let stream = crate::transport::socketcan::open(iface)
                 .with_context(|| format!("cannot open SocketCAN interface {iface}"))?;
             eprintln!(
-                "gyrobridge sim: {} gyros at {} Hz on {iface} (CAN ids {:#05x}..)",
-                a.board.gyros,
-                a.board.rate,
-                can_base.unwrap_or_default()
+                "gyrobridge sim: {gyros} gyros at {rate} Hz on {iface} (CAN ids {:#05x}..)",
+                s.can_base.unwrap_or_default()
             );
             let shutdown = super::shutdown_on_signals();
-            crate::sim::serve::serve_stream(board, stream, opts, shutdown).await?
+            crate::sim::serve::serve_stream(board, stream, s.opts, shutdown).await?
         }
-        None => serve_on_pty(board, &a, can_base, opts).await?,
+        None => {
+            let pty = Pty::open().context("cannot open a pseudo-tty")?;
+            let _link = match &s.link {
+                Some(l) => Some(
+                    Link::create(l, pty.path())
+                        .with_context(|| format!("cannot create link {}", l.display()))?,
+                ),
+                None => None,
+            };
+            println!("{}", pty.path().display());
+            eprintln!(
+                "gyrobridge sim: {gyros} gyros at {rate} Hz{} on {}{}",
+                s.can_base.map_or(String::new(), |b| format!(
+                    " behind an SLCAN adapter (CAN ids {b:#05x}..)"
+                )),
+                pty.path().display(),
+                s.link
+                    .as_ref()
+                    .map(|l| format!(" (link {})", l.display()))
+                    .unwrap_or_default()
+            );
+            let shutdown = super::shutdown_on_signals();
+            serve_pty(board, &pty, s.opts, shutdown).await?
+        }
     };
-    report(&board, a.json_stats)
-}
-
-async fn serve_on_pty(
-    board: SimBoard,
-    a: &SimUartArgs,
-    can_base: Option<u16>,
-    opts: ServeOptions,
-) -> anyhow::Result<SimBoard> {
-    let pty = Pty::open().context("cannot open a pseudo-tty")?;
-    let _link = match &a.link {
-        Some(l) => Some(
-            Link::create(l, pty.path())
-                .with_context(|| format!("cannot create link {}", l.display()))?,
-        ),
-        None => None,
-    };
-    println!("{}", pty.path().display());
-    eprintln!(
-        "gyrobridge sim: {} gyros at {} Hz{} on {}{}",
-        a.board.gyros,
-        a.board.rate,
-        can_base.map_or(String::new(), |b| format!(
-            " behind an SLCAN adapter (CAN ids {b:#05x}..)"
-        )),
-        pty.path().display(),
-        a.link
-            .as_ref()
-            .map(|l| format!(" (link {})", l.display()))
-            .unwrap_or_default()
-    );
-    let shutdown = super::shutdown_on_signals();
-    Ok(serve_pty(board, &pty, opts, shutdown).await?)
+    report(&board, s.json_stats)
 }
 
 fn report(board: &SimBoard, json_stats: bool) -> anyhow::Result<()> {

@@ -54,6 +54,9 @@ pub struct SimConfig {
     pub autostart: bool,
     /// Keep every sent sample with its truth (tests).
     pub record: bool,
+    /// Recorded samples to send instead of simulated ones, in order (a session played back
+    /// as a board); after the last one the board stops streaming and is done.
+    pub playback: Option<std::sync::Arc<[Playback]>>,
 }
 
 /// The paper's scale factor, mV per deg/s.
@@ -88,6 +91,7 @@ impl SimConfig {
             drop_per_frame: 0.0,
             autostart: false,
             record: false,
+            playback: None,
         }
     }
 
@@ -135,6 +139,15 @@ impl SimConfig {
                 .collect(),
         }
     }
+}
+
+/// One recorded sample to play back: what the board's ADC gave.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Playback {
+    /// ADC counts per gyro.
+    pub counts: Counts,
+    /// Board temperature, 0.01 deg C, if the board sent it.
+    pub temperature_centi_c: Option<i16>,
 }
 
 /// What the simulator did, for its exit report. Frame accounting: every sequence number
@@ -256,6 +269,8 @@ pub struct SimBoard {
     record: Vec<SentSample>,
     sent_at: std::collections::VecDeque<(u32, f64)>,
     round_trip_us: Vec<f64>,
+    /// Playback samples sent so far.
+    played: usize,
 }
 
 impl SimBoard {
@@ -315,6 +330,7 @@ impl SimBoard {
             record: Vec::new(),
             sent_at: std::collections::VecDeque::new(),
             round_trip_us: Vec::new(),
+            played: 0,
             cfg,
         };
         if b.cfg.autostart {
@@ -354,6 +370,19 @@ impl SimBoard {
     /// True while streaming samples.
     pub fn streaming(&self) -> bool {
         self.streaming
+    }
+
+    /// Commands received so far.
+    pub fn commands(&self) -> u64 {
+        self.stats.commands
+    }
+
+    /// True once a playback board has sent its last recorded sample.
+    pub fn exhausted(&self) -> bool {
+        self.cfg
+            .playback
+            .as_ref()
+            .is_some_and(|p| self.played >= p.len())
     }
 
     /// Current sample rate, Hz.
@@ -470,7 +499,49 @@ impl SimBoard {
         }
     }
 
+    /// The next recorded sample, at the board's own tick (a recording's gaps are not
+    /// replayed: the new host sees a board that lost nothing).
+    fn play_back(&mut self, now_s: f64) {
+        let rate = u64::from(self.rate_hz);
+        let ticks = self.seg_ticks + self.seg_j * u64::from(self.cfg.tick_rate_hz) / rate;
+        self.seg_j += 1;
+        let Some(p) = self
+            .cfg
+            .playback
+            .as_ref()
+            .and_then(|p| p.get(self.played).copied())
+        else {
+            self.streaming = false;
+            return;
+        };
+        let sample = Sample {
+            tick: ticks as u32,
+            counts: p.counts,
+            temperature_centi_c: p.temperature_centi_c.filter(|_| self.cfg.temperature),
+        };
+        let len = self
+            .codec
+            .sample_wire_bytes(p.counts.len(), sample.temperature_centi_c.is_some())
+            as f64;
+        if self.tx_credit < len {
+            self.stats.tx_overruns += 1;
+            return;
+        }
+        self.tx_credit -= len;
+        self.played += 1;
+        self.stats.samples_sent += 1;
+        let (seq, _) = self.send(&Message::Sample(sample));
+        self.sent_at.push_back((seq, now_s));
+        if self.played >= self.cfg.playback.as_ref().map_or(0, |p| p.len()) {
+            self.streaming = false;
+        }
+    }
+
     fn sample(&mut self, now_s: f64) {
+        if self.cfg.playback.is_some() {
+            self.play_back(now_s);
+            return;
+        }
         let n = self.cfg.gyros();
         let rate = u64::from(self.rate_hz);
         let ticks = self.seg_ticks + self.seg_j * u64::from(self.cfg.tick_rate_hz) / rate;

@@ -63,9 +63,13 @@ pub async fn serve_pty(
                 loop {
                     let n = pty.try_read(&mut rx)?;
                     if n == 0 { break; }
-                    let was = board.streaming();
+                    let (was, commands) = (board.streaming(), board.commands());
                     board.receive(&rx[..n], t0.elapsed().as_secs_f64());
-                    if opts.once && was && !board.streaming() && ended_at.is_none() {
+                    // The session ends with the host's stop; a played-back recording that
+                    // ran out ends with the host's next command (its stop).
+                    let stopped = (was && !board.streaming())
+                        || (board.exhausted() && board.commands() > commands);
+                    if opts.once && stopped && ended_at.is_none() {
                         ended_at = Some(t0.elapsed().as_secs_f64());
                     }
                 }
@@ -124,9 +128,11 @@ where
                 if n == 0 {
                     break;
                 }
-                let was = board.streaming();
+                let (was, commands) = (board.streaming(), board.commands());
                 board.receive(&rx[..n], t0.elapsed().as_secs_f64());
-                if opts.once && was && !board.streaming() && ended_at.is_none() {
+                let stopped = (was && !board.streaming())
+                    || (board.exhausted() && board.commands() > commands);
+                if opts.once && stopped && ended_at.is_none() {
                     ended_at = Some(t0.elapsed().as_secs_f64());
                 }
             }
