@@ -60,7 +60,7 @@ echo "== tests/socketcan.rs (--ignored) on vcan0"
 echo "== gyrobridge sim can --iface vcan0 / run --can vcan0 --seconds 5"
 gyrobridge sim can --iface vcan0 --rate 1000 --seed 1 --once --json-stats 2>/tmp/sim.err >/dev/null &
 sleep 0.5
-gyrobridge run --can vcan0 --seconds 5 --out jsonl --json-stats --quiet --candump /tmp/cap.log >/tmp/run.jsonl 2>/tmp/run.err || status=1
+gyrobridge run --can vcan0 --seconds 5 --out jsonl --json-stats --quiet --candump /tmp/cap.log --record /tmp/s.mcap >/tmp/run.jsonl 2>/tmp/run.err || status=1
 wait
 tail -n 1 /tmp/run.err
 grep "round trip" /tmp/sim.err || true
@@ -73,6 +73,17 @@ if [ "${s:-0}" -ge 4950 ] && [ "${s:-0}" -le 5050 ] && [ "$g" = 0 ] && [ "$c" = 
     echo "cli: $s samples in 5 s at 1 kHz, 0 gaps, 0 CRC-8 errors, $r results back on vcan0"
 else
     echo "cli: FAILED: samples $s gaps $g crc $c results $r"; status=1
+fi
+echo "== gyrobridge replay --serve can: the recorded session as a board on vcan0"
+gyrobridge replay /tmp/s.mcap --serve can --iface vcan0 --once 2>/tmp/serve.err >/dev/null &
+sleep 0.5
+gyrobridge run --can vcan0 --seconds 7 --json-stats --quiet --output /tmp/run2.jsonl 2>/tmp/run2.err || status=1
+wait
+s2=$(num /tmp/run2.err samples)
+if [ "${s2:-0}" = "$s" ]; then
+    echo "replay --serve can: all $s2 recorded samples served again"
+else
+    echo "replay --serve can: FAILED: $s2 of $s samples"; tail -n 3 /tmp/serve.err; status=1
 fi
 echo "exit status $status"
 printf "\\$(printf %o $status)" | dd of=/dev/port bs=1 seek=244 count=1 2>/dev/null
