@@ -64,6 +64,9 @@ pub struct RunArgs {
     /// Write samples here instead of stdout.
     #[arg(long, value_name = "FILE")]
     pub output: Option<PathBuf>,
+    /// JSON lines to FILE, or to stdout with `-` (the same as `--out jsonl [--output FILE]`).
+    #[arg(long, value_name = "FILE|-", conflicts_with_all = ["output", "out"])]
+    pub jsonl: Option<PathBuf>,
     /// Add the raw ADC counts to every sample.
     #[arg(long)]
     pub raw: bool,
@@ -173,7 +176,7 @@ trait Link: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
 impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T {}
 
 /// Runs the bridge.
-pub async fn main(a: RunArgs) -> anyhow::Result<()> {
+pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     let board_file = a
         .board
         .as_deref()
@@ -221,6 +224,10 @@ pub async fn main(a: RunArgs) -> anyhow::Result<()> {
             }
             (None, None, None) => anyhow::bail!("give --uart, --slcan or --can"),
         };
+    if let Some(j) = a.jsonl.take() {
+        a.out = Format::Jsonl;
+        a.output = (j.as_os_str() != "-").then_some(j);
+    }
     let out: Box<dyn Write> = match &a.output {
         Some(p) => Box::new(
             std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
