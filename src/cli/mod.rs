@@ -32,7 +32,7 @@ pub enum Cmd {
     #[command(subcommand)]
     Sim(sim::SimCmd),
     /// Bridge a board: read, calibrate, timestamp and stream its samples.
-    Run(run::RunArgs),
+    Run(Box<run::RunArgs>),
     /// Allan deviation, IEEE 952 noise parameters and correlations of a rate record.
     Allan(allan::AllanArgs),
     /// Scale factor, null voltage and nonlinearity from a rate-table session (board.toml values).
@@ -54,7 +54,7 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Cmd::Demo(a) => demo::main(a).await,
         Cmd::Sim(c) => sim::main(c).await,
-        Cmd::Run(a) => run::main(a).await,
+        Cmd::Run(a) => run::main(*a).await,
         Cmd::Allan(a) => allan::main(a),
         Cmd::Calibrate(a) => calibrate::main(a),
         Cmd::Eval(a) => eval::main(a).await,
