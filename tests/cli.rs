@@ -106,6 +106,48 @@ fn faults_are_counted_and_every_frame_accounted_for() {
 }
 
 #[test]
+fn an_unplugged_board_is_reconnected_and_every_frame_accounted_for() {
+    // The pty closes at 1 s (the bridge sees a hang-up) and a new one appears under the same
+    // link path 0.5 s later; the bridge keeps running and opens it again.
+    let (sim, link, _dir) =
+        start_sim(&["--seed", "2", "--unplug-at", "1", "--replug-after", "0.5"]);
+    let out = bin()
+        .args(["run", "--quiet", "--json-stats", "--seconds", "3", "--uart"])
+        .arg(&link)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(
+        err.contains("link lost") && err.contains("link reconnected"),
+        "{err}"
+    );
+    let s = last_json(&out.stderr);
+    let sim_out = sim.wait_with_output().unwrap();
+    let sim_stats = last_json(&sim_out.stderr);
+    assert_eq!(s["reconnects"], 1);
+    assert!(s["error"].is_null(), "{s}");
+    // Frames sent while unplugged are counted lost (one gap), none go missing silently.
+    let (received, lost) = (
+        s["frames"].as_u64().unwrap(),
+        s["frames_lost"].as_u64().unwrap(),
+    );
+    assert_eq!(received + lost, sim_stats["frames_sent"].as_u64().unwrap());
+    assert!(
+        (400..=700).contains(&lost),
+        "{lost} frames lost in a 0.5 s unplug at 1 kHz"
+    );
+    assert_eq!(s["seq_gaps"], 1);
+    // A sample written right after the replug waits for the bridge to come back: the
+    // longest round trip bounds the time from the new device to the reconnection.
+    let worst_us = sim_stats["round_trip_us"]["max"].as_f64().unwrap();
+    assert!(
+        worst_us < 1e6,
+        "reconnected {worst_us} us after the new device appeared"
+    );
+}
+
+#[test]
 fn csv_output_to_a_file_has_a_header_with_channel_names() {
     let (sim, link, dir) = start_sim(&["--gyros", "2"]);
     let board = dir.path().join("board.toml");

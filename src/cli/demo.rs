@@ -91,7 +91,7 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
         seconds: Some(a.seconds),
         ..RunOptions::default()
     };
-    let stats = super::run_live(link, opts, &mut sink, false, None).await;
+    let stats = super::run_live(link, opts, &mut sink, false, None, None).await;
     let _ = stop_sim.send(true);
     let board = sim.await??;
     let truth = board.truth().mean_dps();

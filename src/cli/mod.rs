@@ -103,6 +103,9 @@ pub fn print_notice(n: &crate::pipeline::Notice) {
     use crate::pipeline::Notice;
     match n {
         Notice::Decode(_) | Notice::Board => {}
+        Notice::LinkLost(_) | Notice::Reconnected => {
+            eprintln!("gyrobridge: {}", crate::pipeline::notice_text(n));
+        }
         Notice::Status(s) => eprintln!(
             "gyrobridge: board status {:?} {}: {}",
             s.level, s.code, s.text
@@ -122,6 +125,7 @@ pub async fn run_live<L>(
     sink: &mut dyn crate::pipeline::SampleSink,
     quiet: bool,
     recorder: Option<&mut (dyn crate::pipeline::Recorder + '_)>,
+    reopen: Option<crate::pipeline::Reopen<'_, L>>,
 ) -> crate::pipeline::RunStats
 where
     L: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
@@ -144,6 +148,7 @@ where
         &mut print_notice,
         shutdown_on_signals(),
         recorder,
+        reopen,
     )
     .await;
     if tty && !quiet {

@@ -361,8 +361,10 @@ async fn serve(
             iface: (how == ServeLink::Can).then(|| a.iface.clone()),
             opts: crate::sim::serve::ServeOptions {
                 once: a.once,
-                seconds: None,
+                ..Default::default()
             },
+            unplug_at_s: Vec::new(),
+            replug_after_s: 0.0,
             json_stats: a.json_stats,
         },
     )

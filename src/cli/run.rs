@@ -309,6 +309,17 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         }
         None => &mut sink,
     };
+    // A serial link that goes away (USB unplugged, a pty whose simulator restarted) is
+    // opened again at the same path; SocketCAN interfaces report bus-off instead.
+    let serial = a.uart.clone().or_else(|| a.slcan.clone());
+    let mut reopen = move || -> std::io::Result<Box<dyn Link>> {
+        match &serial {
+            Some(spec) => Ok(Box::new(uart::open(spec)?)),
+            None => Err(std::io::Error::other("not a serial link")),
+        }
+    };
+    let reopen: Option<crate::pipeline::Reopen<'_, Box<dyn Link>>> =
+        (a.uart.is_some() || a.slcan.is_some()).then_some(&mut reopen);
     let stats = super::run_live(
         link,
         opts,
@@ -317,6 +328,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         recorder
             .as_mut()
             .map(|r| r as &mut dyn crate::pipeline::Recorder),
+        reopen,
     )
     .await;
     if let Some(r) = recorder.as_mut() {

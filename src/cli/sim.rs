@@ -197,6 +197,13 @@ pub struct SimUartArgs {
     /// Print the final counters as one JSON object on stderr.
     #[arg(long)]
     pub json_stats: bool,
+    /// Unplug the board at this time, s since start (repeatable): the pty closes (the host
+    /// sees a hang-up) and the board keeps running, its frames lost on the way.
+    #[arg(long, value_name = "SECONDS")]
+    pub unplug_at: Vec<f64>,
+    /// Plug it back in after this long, s: a new pty behind the same --link path.
+    #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
+    pub replug_after: f64,
 }
 
 /// Runs the simulator command.
@@ -235,7 +242,10 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         opts: ServeOptions {
             once: a.once,
             seconds: a.seconds,
+            ..Default::default()
         },
+        unplug_at_s: a.unplug_at.clone(),
+        replug_after_s: a.replug_after,
         json_stats: a.json_stats,
     };
     serve(cfg, serving).await
@@ -251,6 +261,10 @@ pub(crate) struct Serving {
     pub iface: Option<String>,
     /// When to stop.
     pub opts: ServeOptions,
+    /// Unplug times (pty only), s since start.
+    pub unplug_at_s: Vec<f64>,
+    /// Time until the replug, s.
+    pub replug_after_s: f64,
     /// Final counters as JSON on stderr.
     pub json_stats: bool,
 }
@@ -287,28 +301,69 @@ pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
             crate::sim::serve::serve_stream(board, stream, s.opts, shutdown).await?
         }
         None => {
-            let pty = Pty::open().context("cannot open a pseudo-tty")?;
-            let _link = match &s.link {
-                Some(l) => Some(
-                    Link::create(l, pty.path())
-                        .with_context(|| format!("cannot create link {}", l.display()))?,
-                ),
-                None => None,
-            };
-            println!("{}", pty.path().display());
-            eprintln!(
-                "gyrobridge sim: {gyros} gyros at {rate} Hz{} on {}{}",
-                s.can_base.map_or(String::new(), |b| format!(
-                    " behind an SLCAN adapter (CAN ids {b:#05x}..)"
-                )),
-                pty.path().display(),
-                s.link
-                    .as_ref()
-                    .map(|l| format!(" (link {})", l.display()))
-                    .unwrap_or_default()
-            );
             let shutdown = super::shutdown_on_signals();
-            serve_pty(board, &pty, s.opts, shutdown).await?
+            let epoch = tokio::time::Instant::now();
+            let mut unplugs: Vec<f64> = s.unplug_at_s.clone();
+            unplugs.sort_by(f64::total_cmp);
+            let mut unplugs = unplugs.into_iter();
+            let mut board = board;
+            let mut lost_frames = 0u64;
+            let mut unplugged = 0u32;
+            loop {
+                let pty = Pty::open().context("cannot open a pseudo-tty")?;
+                let link = match &s.link {
+                    Some(l) => Some(
+                        Link::create(l, pty.path())
+                            .with_context(|| format!("cannot create link {}", l.display()))?,
+                    ),
+                    None => None,
+                };
+                println!("{}", pty.path().display());
+                eprintln!(
+                    "gyrobridge sim: {gyros} gyros at {rate} Hz{} on {}{}",
+                    s.can_base.map_or(String::new(), |b| format!(
+                        " behind an SLCAN adapter (CAN ids {b:#05x}..)"
+                    )),
+                    pty.path().display(),
+                    s.link
+                        .as_ref()
+                        .map(|l| format!(" (link {})", l.display()))
+                        .unwrap_or_default()
+                );
+                let until_s = unplugs.next();
+                let opts = ServeOptions {
+                    epoch: Some(epoch),
+                    until_s,
+                    ..s.opts
+                };
+                board = serve_pty(board, &pty, opts, shutdown.clone()).await?;
+                let at = epoch.elapsed().as_secs_f64();
+                if !until_s.is_some_and(|u| at >= u) || *shutdown.borrow() {
+                    break;
+                }
+                // Unplugged: the pty and its link go away; the board runs on, unheard.
+                drop(link);
+                drop(pty);
+                unplugged += 1;
+                let frames_before = board.stats().frames_sent;
+                let back = at + s.replug_after_s;
+                while epoch.elapsed().as_secs_f64() < back && !*shutdown.borrow() {
+                    tokio::time::sleep(std::time::Duration::from_millis(1)).await;
+                    board.advance(epoch.elapsed().as_secs_f64());
+                    board.output().clear();
+                }
+                lost_frames += board.stats().frames_sent - frames_before;
+                eprintln!(
+                    "gyrobridge sim: unplugged at {at:.3} s for {:.3} s",
+                    s.replug_after_s
+                );
+            }
+            if unplugged > 0 {
+                eprintln!(
+                    "gyrobridge sim: unplugged {unplugged} times; {lost_frames} frames sent while unplugged (lost)"
+                );
+            }
+            board
         }
     };
     report(&board, s.json_stats)

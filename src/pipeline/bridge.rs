@@ -66,6 +66,10 @@ pub enum Notice {
     NoAnswer(&'static str),
     /// Board info received (or changed).
     Board,
+    /// The link went away (unplugged, hung up); the text says how.
+    LinkLost(String),
+    /// The link is back (the same path opened again) and the handshake restarts.
+    Reconnected,
 }
 
 /// Retry period for commands, s.
@@ -209,6 +213,18 @@ impl Bridge {
         self.phase = Phase::Info;
         self.attempts = 1;
         self.command(Command::RequestInfo, now_s);
+    }
+
+    /// The link was opened again after a loss: forget unanswered commands and handshake
+    /// again (board info, then start), keeping the counters, the calibration and the time
+    /// mapping (samples go on being accepted meanwhile).
+    pub fn reconnect(&mut self, now_s: f64) {
+        if matches!(self.phase, Phase::Stop | Phase::Done) {
+            return;
+        }
+        self.pending_cmd.clear();
+        self.out.clear();
+        self.begin(now_s);
     }
 
     /// Requests the end: sends stop and drains until it is acknowledged.

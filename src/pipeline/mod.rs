@@ -138,6 +138,8 @@ pub struct RunStats {
     pub board_serial: Option<String>,
     /// Board sample rate, Hz, once known.
     pub board_rate_hz: Option<u32>,
+    /// Times the link was lost and opened again.
+    pub reconnects: u64,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
 }
@@ -333,6 +335,7 @@ fn stats_of(b: &Bridge, t0: Instant, rate_hz: f64) -> RunStats {
         clock_drift_ppm: b.clock().drift_ppm(),
         board_serial: b.board().map(|x| x.serial.clone()),
         board_rate_hz: b.board().map(|x| x.sample_rate_hz),
+        reconnects: 0,
         error: None,
     }
 }
@@ -351,11 +354,23 @@ pub async fn run<L>(
 where
     L: AsyncRead + AsyncWrite + Unpin,
 {
-    run_recorded(link, opts, sink, on_stats, on_notice, shutdown, None).await
+    run_recorded(link, opts, sink, on_stats, on_notice, shutdown, None, None).await
 }
 
+/// How to open the link again after it was lost (an unplugged USB adapter, a pty whose
+/// simulator restarted): called with backoff (50 ms doubling to 250 ms) until it succeeds,
+/// the deadline passes or a shutdown is asked for.
+pub type Reopen<'a, L> = &'a mut (dyn FnMut() -> std::io::Result<L> + Send);
+
+/// Longest wait between two attempts to open a lost link again, s.
+pub const REOPEN_MAX_WAIT_S: f64 = 0.25;
+
 /// [`run`], recording the session into `recorder`: every read from the link (for an exact
-/// replay), every sample, notice, result and the statistics.
+/// replay), every sample, notice, result and the statistics; and, with `reopen`, surviving
+/// the loss of the link (EOF, EIO, hang-up): it is opened again with backoff, the handshake
+/// restarts, the counters and the time mapping go on, and the frames sent meanwhile are
+/// counted lost by their sequence numbers.
+#[allow(clippy::too_many_arguments)] // each is a different role: link, config, outputs, hooks
 pub async fn run_recorded<L>(
     mut link: L,
     opts: RunOptions,
@@ -364,10 +379,12 @@ pub async fn run_recorded<L>(
     on_notice: &mut dyn FnMut(&Notice),
     mut shutdown: watch::Receiver<bool>,
     mut recorder: Option<&mut (dyn Recorder + '_)>,
+    mut reopen: Option<Reopen<'_, L>>,
 ) -> RunStats
 where
     L: AsyncRead + AsyncWrite + Unpin,
 {
+    let mut reconnects = 0u64;
     let t0 = Instant::now();
     let mono = |t: Instant| t.duration_since(t0).as_secs_f64();
     let mut p = Processor::new(&opts);
@@ -445,16 +462,22 @@ where
             .flatten()
             .min()
             .expect("stats tick always set");
+        let mut lost: Option<String> = None;
         tokio::select! {
             r = link.read(&mut buf) => {
                 let n = match r {
                     // After a stop, the board going away is the end of the run, not a fault.
                     Ok(0) if p.bridge.phase() == Phase::Stop => break,
                     Err(_) if p.bridge.phase() == Phase::Stop => break,
+                    Ok(0) if reopen.is_some() => { lost = Some("end of file".to_string()); 0 }
+                    Err(e) if reopen.is_some() => { lost = Some(e.to_string()); 0 }
                     Ok(0) => { error = Some("link closed (end of file)".into()); break; }
                     Ok(n) => n,
                     Err(e) => { error = Some(format!("link read failed: {e}")); break; }
                 };
+                if n == 0 {
+                    // Lost: handled below, once the read is no longer borrowing the link.
+                } else {
                 let rx_ns = host_now_ns();
                 let now = mono(Instant::now());
                 if let Some(r) = recorder.as_deref_mut()
@@ -487,6 +510,7 @@ where
                 if p.fatal.is_some() {
                     break;
                 }
+                }
             }
             _ = tokio::time::sleep_until(wake) => {
                 let now_i = Instant::now();
@@ -505,7 +529,8 @@ where
                     last_stats_t = now_i;
                     next_stats = now_i + Duration::from_secs(1);
                     let _ = sink.flush();
-                    let st = stats_of(&p.bridge, t0, rate);
+                    let mut st = stats_of(&p.bridge, t0, rate);
+                    st.reconnects = reconnects;
                     if let Some(r) = recorder.as_deref_mut() {
                         let _ = r.stats(host_now_ns(), &st);
                     }
@@ -515,6 +540,42 @@ where
             _ = shutdown.changed(), if !shutdown_seen => {
                 shutdown_seen = true;
                 p.bridge.finish(mono(Instant::now()));
+            }
+        }
+        if let (Some(why), Some(open)) = (lost, reopen.as_deref_mut()) {
+            let n = Notice::LinkLost(why.clone());
+            on_notice(&n);
+            notice_log(&mut recorder, &n);
+            let mut wait_s = 0.05;
+            let back = loop {
+                let past_deadline = deadline.is_some_and(|d| Instant::now() >= d);
+                if shutdown_seen || *shutdown.borrow() || past_deadline {
+                    break None;
+                }
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_secs_f64(wait_s)) => {}
+                    _ = shutdown.changed() => { shutdown_seen = true; }
+                }
+                match open() {
+                    Ok(l) => break Some(l),
+                    Err(_) => wait_s = (wait_s * 2.0).min(REOPEN_MAX_WAIT_S),
+                }
+            };
+            match back {
+                Some(l) => {
+                    link = l;
+                    reconnects += 1;
+                    p.bridge.reconnect(mono(Instant::now()));
+                    on_notice(&Notice::Reconnected);
+                    notice_log(&mut recorder, &Notice::Reconnected);
+                }
+                None => {
+                    // Ended while the link was away: the stop cannot be sent.
+                    if !shutdown_seen && deadline.is_none_or(|d| Instant::now() < d) {
+                        error = Some(format!("link lost: {why}"));
+                    }
+                    break;
+                }
             }
         }
     }
@@ -539,6 +600,7 @@ where
         p.bridge.samples() as f64 / streamed.max(1e-9),
     );
     stats.error = p.fatal.take().or(error);
+    stats.reconnects = reconnects;
     if let Some(r) = recorder {
         let _ = r.stats(host_now_ns(), &stats);
     }
@@ -553,5 +615,7 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::Nack(c, st) => format!("board refused command {c}: {st:?}"),
         Notice::NoAnswer(what) => format!("board did not answer {what} after every retry"),
         Notice::Board => "board info received".into(),
+        Notice::LinkLost(why) => format!("link lost ({why}); reconnecting"),
+        Notice::Reconnected => "link reconnected; handshake again".into(),
     }
 }

@@ -13,6 +13,12 @@ pub struct ServeOptions {
     pub once: bool,
     /// Stop after this many seconds.
     pub seconds: Option<f64>,
+    /// The board's time zero (its clock keeps running over several calls, e.g. across an
+    /// unplug); default: now.
+    pub epoch: Option<Instant>,
+    /// Return at this time since `epoch`, s, with the board still running (an unplug: the
+    /// caller closes the pty).
+    pub until_s: Option<f64>,
 }
 
 /// Output queued beyond this many bytes while nobody reads is dropped (the board's FIFO
@@ -29,7 +35,7 @@ pub async fn serve_pty(
     opts: ServeOptions,
     mut shutdown: watch::Receiver<bool>,
 ) -> std::io::Result<SimBoard> {
-    let t0 = Instant::now();
+    let t0 = opts.epoch.unwrap_or_else(Instant::now);
     let mut rx = vec![0u8; 4096];
     // When the session ended (with `once`): the board lingers a moment so the bridge reads
     // everything before the pty hangs up (a hang-up discards unread input).
@@ -55,7 +61,12 @@ pub async fn serve_pty(
         if opts.seconds.is_some_and(|s| now >= s) || *shutdown.borrow() {
             break;
         }
+        if opts.until_s.is_some_and(|u| now >= u) {
+            // Unplugged: nothing more is read or written here.
+            return Ok(board);
+        }
         let wake = board.next_due_s().map_or(now + 0.05, |d| d.min(now + 0.05));
+        let wake = opts.until_s.map_or(wake, |u| wake.min(u));
         let wake = t0 + Duration::from_secs_f64(wake.max(now));
         tokio::select! {
             r = pty.readable() => {
