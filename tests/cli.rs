@@ -148,6 +148,33 @@ fn an_unplugged_board_is_reconnected_and_every_frame_accounted_for() {
 }
 
 #[test]
+fn a_stalled_link_trips_the_watchdog_and_the_bridge_goes_on() {
+    // The board falls silent for 2.5 s with the pty open: after 2 s without a byte the
+    // watchdog reopens the link and handshakes again; the stream resumes.
+    let (sim, link, _dir) = start_sim(&["--seed", "3", "--stall-at", "0.5", "--stall-for", "2.5"]);
+    let out = bin()
+        .args(["run", "--quiet", "--json-stats", "--seconds", "4", "--uart"])
+        .arg(&link)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("stalled: no data for 2.0 s"), "{err}");
+    let s = last_json(&out.stderr);
+    let sim_stats = last_json(&sim.wait_with_output().unwrap().stderr);
+    assert_eq!(s["reconnects"], 1, "{s}");
+    let (received, lost) = (
+        s["frames"].as_u64().unwrap(),
+        s["frames_lost"].as_u64().unwrap(),
+    );
+    assert_eq!(received + lost, sim_stats["frames_sent"].as_u64().unwrap());
+    assert!(
+        s["samples"].as_u64().unwrap() > 1000,
+        "the stream resumed: {s}"
+    );
+}
+
+#[test]
 fn csv_output_to_a_file_has_a_header_with_channel_names() {
     let (sim, link, dir) = start_sim(&["--gyros", "2"]);
     let board = dir.path().join("board.toml");

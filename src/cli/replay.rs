@@ -365,6 +365,8 @@ async fn serve(
             },
             unplug_at_s: Vec::new(),
             replug_after_s: 0.0,
+            stall_at_s: Vec::new(),
+            stall_for_s: 0.0,
             json_stats: a.json_stats,
         },
     )

@@ -204,6 +204,13 @@ pub struct SimUartArgs {
     /// Plug it back in after this long, s: a new pty behind the same --link path.
     #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
     pub replug_after: f64,
+    /// Stall at this time, s since start (repeatable): the board goes silent (the pty stays
+    /// open), its frames lost, for --stall-for.
+    #[arg(long, value_name = "SECONDS")]
+    pub stall_at: Vec<f64>,
+    /// How long a stall lasts, s.
+    #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
+    pub stall_for: f64,
 }
 
 /// Runs the simulator command.
@@ -246,6 +253,8 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         },
         unplug_at_s: a.unplug_at.clone(),
         replug_after_s: a.replug_after,
+        stall_at_s: a.stall_at.clone(),
+        stall_for_s: a.stall_for,
         json_stats: a.json_stats,
     };
     serve(cfg, serving).await
@@ -265,6 +274,10 @@ pub(crate) struct Serving {
     pub unplug_at_s: Vec<f64>,
     /// Time until the replug, s.
     pub replug_after_s: f64,
+    /// Stall times (pty only), s since start.
+    pub stall_at_s: Vec<f64>,
+    /// Length of a stall, s.
+    pub stall_for_s: f64,
     /// Final counters as JSON on stderr.
     pub json_stats: bool,
 }
@@ -303,64 +316,84 @@ pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
         None => {
             let shutdown = super::shutdown_on_signals();
             let epoch = tokio::time::Instant::now();
-            let mut unplugs: Vec<f64> = s.unplug_at_s.clone();
-            unplugs.sort_by(f64::total_cmp);
-            let mut unplugs = unplugs.into_iter();
+            // Unplugs (the pty goes away, a new one comes) and stalls (the board goes silent
+            // on the same pty), in time order.
+            let mut events: Vec<(f64, bool)> = s
+                .unplug_at_s
+                .iter()
+                .map(|&t| (t, true))
+                .chain(s.stall_at_s.iter().map(|&t| (t, false)))
+                .collect();
+            events.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut events = events.into_iter().peekable();
             let mut board = board;
-            let mut lost_frames = 0u64;
-            let mut unplugged = 0u32;
+            let (mut lost_frames, mut unplugged, mut stalled) = (0u64, 0u32, 0u32);
+            let mut plugged: Option<(Pty, Option<Link>)> = None;
             loop {
-                let pty = Pty::open().context("cannot open a pseudo-tty")?;
-                let link = match &s.link {
-                    Some(l) => Some(
-                        Link::create(l, pty.path())
-                            .with_context(|| format!("cannot create link {}", l.display()))?,
-                    ),
-                    None => None,
+                let (pty, _) = match &plugged {
+                    Some(p) => p,
+                    None => {
+                        let pty = Pty::open().context("cannot open a pseudo-tty")?;
+                        let link = match &s.link {
+                            Some(l) => {
+                                Some(Link::create(l, pty.path()).with_context(|| {
+                                    format!("cannot create link {}", l.display())
+                                })?)
+                            }
+                            None => None,
+                        };
+                        println!("{}", pty.path().display());
+                        eprintln!(
+                            "gyrobridge sim: {gyros} gyros at {rate} Hz{} on {}{}",
+                            s.can_base.map_or(String::new(), |b| format!(
+                                " behind an SLCAN adapter (CAN ids {b:#05x}..)"
+                            )),
+                            pty.path().display(),
+                            s.link
+                                .as_ref()
+                                .map(|l| format!(" (link {})", l.display()))
+                                .unwrap_or_default()
+                        );
+                        plugged.insert((pty, link))
+                    }
                 };
-                println!("{}", pty.path().display());
-                eprintln!(
-                    "gyrobridge sim: {gyros} gyros at {rate} Hz{} on {}{}",
-                    s.can_base.map_or(String::new(), |b| format!(
-                        " behind an SLCAN adapter (CAN ids {b:#05x}..)"
-                    )),
-                    pty.path().display(),
-                    s.link
-                        .as_ref()
-                        .map(|l| format!(" (link {})", l.display()))
-                        .unwrap_or_default()
-                );
-                let until_s = unplugs.next();
+                let next = events.peek().copied();
                 let opts = ServeOptions {
                     epoch: Some(epoch),
-                    until_s,
+                    until_s: next.map(|e| e.0),
                     ..s.opts
                 };
-                board = serve_pty(board, &pty, opts, shutdown.clone()).await?;
+                board = serve_pty(board, pty, opts, shutdown.clone()).await?;
                 let at = epoch.elapsed().as_secs_f64();
-                if !until_s.is_some_and(|u| at >= u) || *shutdown.borrow() {
+                let Some((t, unplug)) = next.filter(|e| at >= e.0) else {
+                    break;
+                };
+                if *shutdown.borrow() {
                     break;
                 }
-                // Unplugged: the pty and its link go away; the board runs on, unheard.
-                drop(link);
-                drop(pty);
-                unplugged += 1;
+                events.next();
+                let (what, gap_s) = if unplug {
+                    // The pty and its link go away; the board runs on, unheard.
+                    plugged = None;
+                    unplugged += 1;
+                    ("unplugged", s.replug_after_s)
+                } else {
+                    stalled += 1;
+                    ("stalled", s.stall_for_s)
+                };
                 let frames_before = board.stats().frames_sent;
-                let back = at + s.replug_after_s;
+                let back = t.max(at) + gap_s;
                 while epoch.elapsed().as_secs_f64() < back && !*shutdown.borrow() {
                     tokio::time::sleep(std::time::Duration::from_millis(1)).await;
                     board.advance(epoch.elapsed().as_secs_f64());
                     board.output().clear();
                 }
                 lost_frames += board.stats().frames_sent - frames_before;
-                eprintln!(
-                    "gyrobridge sim: unplugged at {at:.3} s for {:.3} s",
-                    s.replug_after_s
-                );
+                eprintln!("gyrobridge sim: {what} at {at:.3} s for {gap_s:.3} s");
             }
-            if unplugged > 0 {
+            if unplugged + stalled > 0 {
                 eprintln!(
-                    "gyrobridge sim: unplugged {unplugged} times; {lost_frames} frames sent while unplugged (lost)"
+                    "gyrobridge sim: unplugged {unplugged} times, stalled {stalled} times; {lost_frames} frames sent meanwhile (lost)"
                 );
             }
             board

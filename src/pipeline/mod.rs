@@ -362,6 +362,10 @@ where
 /// the deadline passes or a shutdown is asked for.
 pub type Reopen<'a, L> = &'a mut (dyn FnMut() -> std::io::Result<L> + Send);
 
+/// A streaming link silent this long (at least; 20 sample periods for slow boards) is
+/// treated as lost when it can be reopened, s.
+pub const STALL_S: f64 = 2.0;
+
 /// Longest wait between two attempts to open a lost link again, s.
 pub const REOPEN_MAX_WAIT_S: f64 = 0.25;
 
@@ -372,7 +376,7 @@ pub const REOPEN_MAX_WAIT_S: f64 = 0.25;
 /// counted lost by their sequence numbers.
 #[allow(clippy::too_many_arguments)] // each is a different role: link, config, outputs, hooks
 pub async fn run_recorded<L>(
-    mut link: L,
+    link: L,
     opts: RunOptions,
     sink: &mut dyn SampleSink,
     on_stats: &mut dyn FnMut(&RunStats),
@@ -385,6 +389,10 @@ where
     L: AsyncRead + AsyncWrite + Unpin,
 {
     let mut reconnects = 0u64;
+    let mut last_rx = Instant::now();
+    // None only while a lost link is being opened again (its old handle closed first: a
+    // serial port is opened for exclusive use).
+    let mut link = Some(link);
     let t0 = Instant::now();
     let mono = |t: Instant| t.duration_since(t0).as_secs_f64();
     let mut p = Processor::new(&opts);
@@ -417,7 +425,8 @@ where
     };
     loop {
         if !p.bridge.output().is_empty() {
-            if let Err(e) = link.write_all(p.bridge.output()).await {
+            let Some(l) = link.as_mut() else { break };
+            if let Err(e) = l.write_all(p.bridge.output()).await {
                 error = Some(format!("link write failed: {e}"));
                 break;
             }
@@ -457,14 +466,21 @@ where
             .bridge
             .next_timer_s()
             .map(|s| t0 + Duration::from_secs_f64(s.max(0.0)));
-        let wake = [Some(next_stats), deadline, timer]
+        // Stall watchdog: streaming, and nothing at all arrived for STALL_S (or 20 sample
+        // periods of a slow board): the link is treated as lost when it can be reopened.
+        let stall_s = p.bridge.board().map_or(STALL_S, |b| {
+            STALL_S.max(20.0 / f64::from(b.sample_rate_hz.max(1)))
+        });
+        let stall_at = (reopen.is_some() && p.bridge.phase() == Phase::Stream)
+            .then(|| last_rx + Duration::from_secs_f64(stall_s));
+        let wake = [Some(next_stats), deadline, timer, stall_at]
             .into_iter()
             .flatten()
             .min()
             .expect("stats tick always set");
         let mut lost: Option<String> = None;
         tokio::select! {
-            r = link.read(&mut buf) => {
+            r = link.as_mut().expect("open while running").read(&mut buf) => {
                 let n = match r {
                     // After a stop, the board going away is the end of the run, not a fault.
                     Ok(0) if p.bridge.phase() == Phase::Stop => break,
@@ -479,6 +495,7 @@ where
                     // Lost: handled below, once the read is no longer borrowing the link.
                 } else {
                 let rx_ns = host_now_ns();
+                last_rx = Instant::now();
                 let now = mono(Instant::now());
                 if let Some(r) = recorder.as_deref_mut()
                     && let Err(e) = r.raw(rx_ns, now, &buf[..n])
@@ -515,6 +532,9 @@ where
             _ = tokio::time::sleep_until(wake) => {
                 let now_i = Instant::now();
                 let now = mono(now_i);
+                if stall_at.is_some_and(|d| now_i >= d) {
+                    lost = Some(format!("stalled: no data for {stall_s:.1} s"));
+                }
                 if let Some(n) = p.bridge.tick(now) {
                     on_notice(&n);
                     notice_log(&mut recorder, &n);
@@ -544,6 +564,7 @@ where
         }
         if let (Some(why), Some(open)) = (lost, reopen.as_deref_mut()) {
             let n = Notice::LinkLost(why.clone());
+            link = None;
             on_notice(&n);
             notice_log(&mut recorder, &n);
             let mut wait_s = 0.05;
@@ -563,8 +584,9 @@ where
             };
             match back {
                 Some(l) => {
-                    link = l;
+                    link = Some(l);
                     reconnects += 1;
+                    last_rx = Instant::now();
                     p.bridge.reconnect(mono(Instant::now()));
                     on_notice(&Notice::Reconnected);
                     notice_log(&mut recorder, &Notice::Reconnected);
@@ -582,7 +604,9 @@ where
     let _ = sink.flush();
     // Everything queued goes out before the link is let go (the last results; on SocketCAN
     // the pump task's queue).
-    let _ = tokio::time::timeout(Duration::from_secs(1), link.shutdown()).await;
+    if let Some(l) = link.as_mut() {
+        let _ = tokio::time::timeout(Duration::from_secs(1), l.shutdown()).await;
+    }
     if let Some(c) = candump.as_mut() {
         let t = host_now_ns();
         for (_, f) in p.bridge.take_can_log() {
