@@ -143,25 +143,8 @@ pub fn oadev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
     // floating-point accumulator forces a serial chain).
     let (a, b, c) = (&s[2 * m..2 * m + terms], &s[m..m + terms], &s[..terms]);
     let mut lanes = [0.0f64; 8];
-    let mut ca = a.chunks_exact(8);
-    let mut cb = b.chunks_exact(8);
-    let mut cc = c.chunks_exact(8);
-    for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
-        for l in 0..8 {
-            let d = x[l] - 2.0 * y[l] + z[l];
-            lanes[l] += d * d;
-        }
-    }
-    let mut acc: f64 = lanes.iter().sum();
-    for ((x, y), z) in ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .zip(cc.remainder())
-    {
-        let d = x - 2.0 * y + z;
-        acc += d * d;
-    }
+    let rest = sum_d2(a, b, c, &mut lanes);
+    let acc: f64 = lanes.iter().sum::<f64>() + rest;
     let avar = acc / (2.0 * (m * m) as f64 * terms as f64);
     Some(AdevPoint {
         tau_s: m as f64 * dt_s,
@@ -255,6 +238,33 @@ pub fn oadev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<AdevPoint
         .collect()
 }
 
+/// Adds the squared second differences `(a_i - 2 b_i + c_i)^2` of equal-length windows
+/// into eight lanes (element i into lane i mod 8: independent sums the compiler can keep in
+/// vector registers) and returns the sum over the remainder past the last multiple of 8.
+#[inline(always)]
+fn sum_d2(a: &[f64], b: &[f64], c: &[f64], lanes: &mut [f64; 8]) -> f64 {
+    let mut ca = a.chunks_exact(8);
+    let mut cb = b.chunks_exact(8);
+    let mut cc = c.chunks_exact(8);
+    for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
+        for i in 0..8 {
+            let d = x[i] - 2.0 * y[i] + z[i];
+            lanes[i] += d * d;
+        }
+    }
+    let mut rest = 0.0;
+    for ((x, y), z) in ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .zip(cc.remainder())
+    {
+        let d = x - 2.0 * y + z;
+        rest += d * d;
+    }
+    rest
+}
+
 /// The arguments of [`blocked_pass`], for `pulp`'s dispatch (a closure would not be inlined
 /// into the function compiled with the wider features).
 struct Pass<'a> {
@@ -290,26 +300,8 @@ fn blocked_pass(s: &[f64], n: usize, valid: &[usize], lanes: &mut [[f64; 8]], re
                 &s[k0 + m..end + m],
                 &s[k0..end],
             );
-            let l = &mut lanes[j];
-            let mut ca = a.chunks_exact(8);
-            let mut cb = b.chunks_exact(8);
-            let mut cc = c.chunks_exact(8);
-            for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
-                for i in 0..8 {
-                    let d = x[i] - 2.0 * y[i] + z[i];
-                    l[i] += d * d;
-                }
-            }
             // Only the last block of a size has a remainder (BLOCK is a multiple of 8).
-            for ((x, y), z) in ca
-                .remainder()
-                .iter()
-                .zip(cb.remainder())
-                .zip(cc.remainder())
-            {
-                let d = x - 2.0 * y + z;
-                rest[j] += d * d;
-            }
+            rest[j] += sum_d2(a, b, c, &mut lanes[j]);
         }
         k0 += BLOCK;
     }
@@ -372,26 +364,9 @@ pub fn totdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
     // Centres whose both neighbours lie inside the record need no reflection.
     let (lo, hi) = (m.max(1), last - m);
     let mut acc: f64 = (1..lo).map(term).sum();
-    let mut lanes = [0.0f64; 4];
+    let mut lanes = [0.0f64; 8];
     let (a, b, c) = (&s[lo - m..=hi - m], &s[lo..=hi], &s[lo + m..=hi + m]);
-    let mut ca = a.chunks_exact(4);
-    let mut cb = b.chunks_exact(4);
-    let mut cc = c.chunks_exact(4);
-    for ((x, y), z) in (&mut ca).zip(&mut cb).zip(&mut cc) {
-        for l in 0..4 {
-            let d = x[l] - 2.0 * y[l] + z[l];
-            lanes[l] += d * d;
-        }
-    }
-    for ((x, y), z) in ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .zip(cc.remainder())
-    {
-        let d = x - 2.0 * y + z;
-        acc += d * d;
-    }
+    acc += sum_d2(a, b, c, &mut lanes);
     acc += lanes.iter().sum::<f64>();
     acc += (hi + 1..last).map(term).sum::<f64>();
     let terms = big_n - 2;
