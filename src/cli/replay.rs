@@ -102,7 +102,18 @@ pub struct ExportArgs {
 }
 
 fn load(path: &Path) -> anyhow::Result<(Session, session::SessionMeta)> {
-    let s = session::read(path).map_err(anyhow::Error::msg)?;
+    // A bar on a terminal only (indicatif draws nothing when stderr is not one).
+    let bar = indicatif::ProgressBar::new(0);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("reading {bar:40} {bytes}/{total_bytes}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let s = session::read_with_progress(path, &mut |done, total| {
+        bar.set_length(total);
+        bar.set_position(done);
+    })
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
     if s.recovered {
         eprintln!(
             "gyrobridge: {} was not finished (recovered {} link reads{})",

@@ -396,37 +396,57 @@ pub struct Session {
 /// Reads a session; an unfinished file gives everything up to its last whole chunk
 /// (`recovered` says so).
 pub fn read(path: &Path) -> Result<Session, String> {
+    read_with_progress(path, &mut |_, _| {})
+}
+
+/// [`read`], calling `progress(bytes_done, bytes_total)` after each chunk (for a progress bar
+/// on long files).
+pub fn read_with_progress(
+    path: &Path,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<Session, String> {
     let buf = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let total = buf.len() as u64;
+    let done = std::cell::Cell::new(0u64);
     let mut s = Session::default();
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
     let mut saw_footer = false;
-    s.stopped_at = walk(&buf, path, &mut |rec| {
-        match rec {
-            mcap::records::Record::Channel(c) => {
-                channels.insert(c.id, c.topic.clone());
-            }
-            mcap::records::Record::Metadata(m) => {
-                if m.name == "gyrobridge" {
-                    s.meta = m
-                        .metadata
-                        .get("session")
-                        .and_then(|j| serde_json::from_str(j).ok());
-                } else if m.name == "board" {
-                    s.board_json = m.metadata.get("board").cloned();
+    s.stopped_at = walk(
+        &buf,
+        path,
+        &mut |rec| {
+            match rec {
+                mcap::records::Record::Channel(c) => {
+                    channels.insert(c.id, c.topic.clone());
                 }
+                mcap::records::Record::Metadata(m) => {
+                    if m.name == "gyrobridge" {
+                        s.meta = m
+                            .metadata
+                            .get("session")
+                            .and_then(|j| serde_json::from_str(j).ok());
+                    } else if m.name == "board" {
+                        s.board_json = m.metadata.get("board").cloned();
+                    }
+                }
+                mcap::records::Record::Message { header, data } => {
+                    let topic = channels
+                        .get(&header.channel_id)
+                        .cloned()
+                        .unwrap_or_default();
+                    take(&mut s, &topic, header.log_time, &data);
+                }
+                mcap::records::Record::Footer(_) => saw_footer = true,
+                mcap::records::Record::MessageIndex(_) => {
+                    // One follows each chunk: a good moment to say how far the file is read.
+                    progress(done.get().min(total), total);
+                }
+                _ => {}
             }
-            mcap::records::Record::Message { header, data } => {
-                let topic = channels
-                    .get(&header.channel_id)
-                    .cloned()
-                    .unwrap_or_default();
-                take(&mut s, &topic, header.log_time, &data);
-            }
-            mcap::records::Record::Footer(_) => saw_footer = true,
-            _ => {}
-        }
-        Ok(())
-    })?;
+            Ok(())
+        },
+        &mut |chunk_bytes| done.set(done.get() + chunk_bytes),
+    )?;
     s.recovered = !saw_footer;
     Ok(s)
 }
@@ -438,6 +458,7 @@ fn walk(
     buf: &[u8],
     path: &Path,
     f: &mut dyn FnMut(mcap::records::Record<'_>) -> Result<(), String>,
+    chunk_done: &mut dyn FnMut(u64),
 ) -> Result<Option<String>, String> {
     let stream = mcap::read::LinearReader::new_with_options(
         buf,
@@ -453,6 +474,7 @@ fn walk(
             f(rec)?;
             continue;
         };
+        chunk_done(header.compressed_size + 40);
         let inner = match mcap::read::ChunkReader::new(header, &data) {
             Ok(r) => r,
             Err(e) => return Ok(Some(e.to_string())),
@@ -486,40 +508,45 @@ pub fn recover(input: &Path, output: &Path) -> Result<u64, String> {
     let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
     let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
     let mut copied = 0u64;
-    walk(&buf, input, &mut |rec| {
-        let e = |e: mcap::McapError| e.to_string();
-        match rec {
-            mcap::records::Record::Schema { header, data } => {
-                let id = w
-                    .add_schema(&header.name, &header.encoding, &data)
-                    .map_err(e)?;
-                schemas.insert(header.id, id);
-            }
-            mcap::records::Record::Channel(c) => {
-                let schema = schemas.get(&c.schema_id).copied().unwrap_or(0);
-                let id = w
-                    .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
-                    .map_err(e)?;
-                channels.insert(c.id, id);
-            }
-            mcap::records::Record::Metadata(m) => w.write_metadata(&m).map_err(e)?,
-            mcap::records::Record::Message { header, data } => {
-                if let Some(&id) = channels.get(&header.channel_id) {
-                    w.write_to_known_channel(
-                        &mcap::records::MessageHeader {
-                            channel_id: id,
-                            ..header
-                        },
-                        &data,
-                    )
-                    .map_err(e)?;
-                    copied += 1;
+    walk(
+        &buf,
+        input,
+        &mut |rec| {
+            let e = |e: mcap::McapError| e.to_string();
+            match rec {
+                mcap::records::Record::Schema { header, data } => {
+                    let id = w
+                        .add_schema(&header.name, &header.encoding, &data)
+                        .map_err(e)?;
+                    schemas.insert(header.id, id);
                 }
+                mcap::records::Record::Channel(c) => {
+                    let schema = schemas.get(&c.schema_id).copied().unwrap_or(0);
+                    let id = w
+                        .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
+                        .map_err(e)?;
+                    channels.insert(c.id, id);
+                }
+                mcap::records::Record::Metadata(m) => w.write_metadata(&m).map_err(e)?,
+                mcap::records::Record::Message { header, data } => {
+                    if let Some(&id) = channels.get(&header.channel_id) {
+                        w.write_to_known_channel(
+                            &mcap::records::MessageHeader {
+                                channel_id: id,
+                                ..header
+                            },
+                            &data,
+                        )
+                        .map_err(e)?;
+                        copied += 1;
+                    }
+                }
+                _ => {}
             }
-            _ => {}
-        }
-        Ok(())
-    })?;
+            Ok(())
+        },
+        &mut |_| {},
+    )?;
     w.finish().map_err(|e| e.to_string())?;
     Ok(copied)
 }
