@@ -98,6 +98,27 @@ pub fn stats_line(s: &crate::pipeline::RunStats) -> String {
     )
 }
 
+/// The sample output of `run` and `replay`: `format` text into `output`, or stdout, through
+/// a 64 KiB buffer.
+pub fn text_sink(
+    output: Option<&std::path::Path>,
+    format: crate::sink::Format,
+    raw: bool,
+) -> anyhow::Result<crate::sink::TextSink<std::io::BufWriter<Box<dyn std::io::Write>>>> {
+    use anyhow::Context;
+    let out: Box<dyn std::io::Write> = match output {
+        Some(p) => Box::new(
+            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
+        ),
+        None => Box::new(std::io::stdout().lock()),
+    };
+    Ok(crate::sink::TextSink::new(
+        std::io::BufWriter::with_capacity(1 << 16, out),
+        format,
+        raw,
+    ))
+}
+
 /// Prints a notice from the bridge on stderr, except per-frame decode errors (counted).
 pub fn print_notice(n: &crate::pipeline::Notice) {
     use crate::pipeline::Notice;

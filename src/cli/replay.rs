@@ -402,17 +402,7 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         return serve(&a, &s, &opts, how).await;
     }
     let opts = options(&meta, Some(&a))?;
-    let out: Box<dyn Write> = match &a.output {
-        Some(p) => Box::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-        ),
-        None => Box::new(std::io::stdout().lock()),
-    };
-    let mut sink = TextSink::new(
-        std::io::BufWriter::with_capacity(1 << 16, out),
-        a.out,
-        a.raw,
-    );
+    let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
     let p = play(&s, &opts, &mut sink, None, a.speed)?;
     let stats = serde_json::json!({
         "samples": p.bridge.samples(),

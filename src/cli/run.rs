@@ -2,11 +2,10 @@
 
 use crate::board::BoardFile;
 use crate::pipeline::RunOptions;
-use crate::sink::{Format, TextSink};
+use crate::sink::Format;
 use crate::transport::uart::{self, UartSpec};
 use anyhow::Context;
 use clap::Args;
-use std::io::Write;
 use std::path::PathBuf;
 
 /// `run` arguments.
@@ -228,17 +227,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         a.out = Format::Jsonl;
         a.output = (j.as_os_str() != "-").then_some(j);
     }
-    let out: Box<dyn Write> = match &a.output {
-        Some(p) => Box::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-        ),
-        None => Box::new(std::io::stdout().lock()),
-    };
-    let mut sink = TextSink::new(
-        std::io::BufWriter::with_capacity(1 << 16, out),
-        a.out,
-        a.raw,
-    );
+    let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
     if a.estimator.estimator != "none"
         && !crate::estimate::LIVE.contains(&a.estimator.estimator.as_str())
     {

@@ -491,42 +491,42 @@ where
                     Ok(n) => n,
                     Err(e) => { error = Some(format!("link read failed: {e}")); break; }
                 };
-                if n == 0 {
-                    // Lost: handled below, once the read is no longer borrowing the link.
-                } else {
-                let rx_ns = host_now_ns();
-                last_rx = Instant::now();
-                let now = mono(Instant::now());
-                if let Some(r) = recorder.as_deref_mut()
-                    && let Err(e) = r.raw(rx_ns, now, &buf[..n])
-                {
-                    p.sink_error.get_or_insert(e);
-                }
-                let mut notices = Vec::new();
-                p.receive(&buf[..n], rx_ns, now, sink, recorder.as_deref_mut(), &mut |n| {
-                    notices.push(n.clone())
-                });
-                for n in &notices {
-                    on_notice(n);
-                    notice_log(&mut recorder, n);
-                }
-                if let Some(c) = candump.as_mut() {
-                    // Received frames carry the time their bytes arrived; frames sent in
-                    // answer the time they were queued.
-                    let t_tx = host_now_ns();
-                    for (sent, f) in p.bridge.take_can_log() {
-                        if let Err(e) = c.write(if sent { t_tx } else { rx_ns }, &f) {
-                            p.fatal = Some(format!("candump write failed: {e}"));
+                // n == 0: the link was lost, handled after the select (the read no longer
+                // borrows the link there).
+                if n > 0 {
+                    let rx_ns = host_now_ns();
+                    last_rx = Instant::now();
+                    let now = mono(Instant::now());
+                    if let Some(r) = recorder.as_deref_mut()
+                        && let Err(e) = r.raw(rx_ns, now, &buf[..n])
+                    {
+                        p.sink_error.get_or_insert(e);
+                    }
+                    let mut notices = Vec::new();
+                    p.receive(&buf[..n], rx_ns, now, sink, recorder.as_deref_mut(), &mut |n| {
+                        notices.push(n.clone())
+                    });
+                    for n in &notices {
+                        on_notice(n);
+                        notice_log(&mut recorder, n);
+                    }
+                    if let Some(c) = candump.as_mut() {
+                        // Received frames carry the time their bytes arrived; frames sent in
+                        // answer the time they were queued.
+                        let t_tx = host_now_ns();
+                        for (sent, f) in p.bridge.take_can_log() {
+                            if let Err(e) = c.write(if sent { t_tx } else { rx_ns }, &f) {
+                                p.fatal = Some(format!("candump write failed: {e}"));
+                            }
                         }
                     }
-                }
-                if let Some(e) = p.sink_error.take() {
-                    error = Some(format!("output failed: {e}"));
-                    p.bridge.finish(now);
-                }
-                if p.fatal.is_some() {
-                    break;
-                }
+                    if let Some(e) = p.sink_error.take() {
+                        error = Some(format!("output failed: {e}"));
+                        p.bridge.finish(now);
+                    }
+                    if p.fatal.is_some() {
+                        break;
+                    }
                 }
             }
             _ = tokio::time::sleep_until(wake) => {

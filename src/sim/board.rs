@@ -499,12 +499,33 @@ impl SimBoard {
         }
     }
 
-    /// The next recorded sample, at the board's own tick (a recording's gaps are not
-    /// replayed: the new host sees a board that lost nothing).
-    fn play_back(&mut self, now_s: f64) {
+    /// The board tick of the next sample of the current streaming segment.
+    fn next_tick(&mut self) -> u64 {
         let rate = u64::from(self.rate_hz);
         let ticks = self.seg_ticks + self.seg_j * u64::from(self.cfg.tick_rate_hz) / rate;
         self.seg_j += 1;
+        ticks
+    }
+
+    /// Takes the UART FIFO room `sample` needs on the wire; false (a tx overrun, counted)
+    /// when it does not fit.
+    fn take_credit(&mut self, sample: &Sample) -> bool {
+        let len = self
+            .codec
+            .sample_wire_bytes(sample.counts.len(), sample.temperature_centi_c.is_some())
+            as f64;
+        if self.tx_credit < len {
+            self.stats.tx_overruns += 1;
+            return false;
+        }
+        self.tx_credit -= len;
+        true
+    }
+
+    /// The next recorded sample, at the board's own tick (a recording's gaps are not
+    /// replayed: the new host sees a board that lost nothing).
+    fn play_back(&mut self, now_s: f64) {
+        let ticks = self.next_tick();
         let Some(p) = self
             .cfg
             .playback
@@ -519,15 +540,9 @@ impl SimBoard {
             counts: p.counts,
             temperature_centi_c: p.temperature_centi_c.filter(|_| self.cfg.temperature),
         };
-        let len = self
-            .codec
-            .sample_wire_bytes(p.counts.len(), sample.temperature_centi_c.is_some())
-            as f64;
-        if self.tx_credit < len {
-            self.stats.tx_overruns += 1;
+        if !self.take_credit(&sample) {
             return;
         }
-        self.tx_credit -= len;
         self.played += 1;
         self.stats.samples_sent += 1;
         let (seq, _) = self.send(&Message::Sample(sample));
@@ -543,12 +558,10 @@ impl SimBoard {
             return;
         }
         let n = self.cfg.gyros();
-        let rate = u64::from(self.rate_hz);
-        let ticks = self.seg_ticks + self.seg_j * u64::from(self.cfg.tick_rate_hz) / rate;
-        self.seg_j += 1;
+        let ticks = self.next_tick();
         let board_time_s =
             (ticks - u64::from(self.cfg.initial_tick)) as f64 / f64::from(self.cfg.tick_rate_hz);
-        let dt = 1.0 / rate as f64;
+        let dt = 1.0 / f64::from(self.rate_hz);
         self.noise
             .step(dt, &mut self.noise_rng, &mut self.bias, &mut self.white);
         let omega = self.cfg.profile.rate_dps(board_time_s);
@@ -578,14 +591,9 @@ impl SimBoard {
                 .temperature
                 .then(|| (self.temperature_c * 100.0).round() as i16),
         };
-        let len = self
-            .codec
-            .sample_wire_bytes(n, sample.temperature_centi_c.is_some()) as f64;
-        if self.tx_credit < len {
-            self.stats.tx_overruns += 1;
+        if !self.take_credit(&sample) {
             return;
         }
-        self.tx_credit -= len;
         self.truth.count += 1;
         for i in 0..n {
             self.truth.sensed_dps[i] += omega + self.bias[i];
