@@ -62,6 +62,7 @@ fn options(rrw_dphsh: f64) -> RunOptions {
                 rrw_dphsh,
             },
             tuning: gyrobridge::estimate::Tuning::default(),
+            isolate: true,
         }),
         send_results_hz: Some(0.0),
         ..RunOptions::default()
@@ -102,6 +103,8 @@ fn bench(c: &mut Criterion) {
         counts: Counts::from_slice(&[1, 2, 3]).unwrap(),
         temperature_c: None,
         estimate: None,
+        lost_before: 0,
+        late: false,
     };
     let with_estimate = CalibratedSample {
         estimate: Some(gyrobridge::estimate::Estimate {
@@ -110,6 +113,7 @@ fn bench(c: &mut Criterion) {
             drift_dps: vec![0.001234567, -0.002345678, 0.003456789],
             drift_sigma_dps: vec![0.0001234567, 0.0001234567, 0.0001234567],
             nis: Some(2.87654321),
+            isolated_mask: 0,
         }),
         ..sample.clone()
     };

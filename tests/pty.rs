@@ -223,6 +223,7 @@ async fn results_go_back_to_the_board_for_every_sample() {
                 rrw_dphsh: 10.0,
             },
             tuning: gyrobridge::estimate::Tuning::default(),
+            isolate: true,
         }),
         ..RunOptions::default()
     };

@@ -33,6 +33,7 @@ fn estimator() -> Option<gyrobridge::pipeline::EstimatorConfig> {
             rrw_dphsh: 10.0,
         },
         tuning: gyrobridge::estimate::Tuning::default(),
+        isolate: true,
     })
 }
 

@@ -35,9 +35,28 @@ impl TickUnwrapper {
     /// Board time in ns since the first sample seen.
     pub fn board_time_ns(&mut self, tick: u32) -> u64 {
         let t = self.unwrap_ticks(tick);
+        self.ns_of(t)
+    }
+
+    fn ns_of(&self, t: u64) -> u64 {
         let secs = t / self.tick_rate_hz;
         let rem = t % self.tick_rate_hz;
         secs * 1_000_000_000 + rem * 1_000_000_000 / self.tick_rate_hz
+    }
+
+    /// Board time in ns of a tick at or before the last one (a sample that arrived late),
+    /// without moving the counter on.
+    pub fn earlier_ns(&self, tick: u32) -> u64 {
+        let back = self.last.map_or(0, |l| u64::from(l.wrapping_sub(tick)));
+        self.ns_of(self.total_ticks.saturating_sub(back))
+    }
+
+    /// The counter started again (a board reset): the next tick seen is board time
+    /// `board_ns`, and time goes on from there.
+    pub fn restart_at_ns(&mut self, board_ns: u64) {
+        self.last = None;
+        self.total_ticks = (u128::from(board_ns) * u128::from(self.tick_rate_hz)
+            / 1_000_000_000) as u64;
     }
 }
 

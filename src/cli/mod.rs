@@ -124,7 +124,7 @@ pub fn print_notice(n: &crate::pipeline::Notice) {
     use crate::pipeline::Notice;
     match n {
         Notice::Decode(_) | Notice::Board => {}
-        Notice::LinkLost(_) | Notice::Reconnected => {
+        Notice::LinkLost(_) | Notice::Reconnected | Notice::Isolation(_) | Notice::BoardReset => {
             eprintln!("gyrobridge: {}", crate::pipeline::notice_text(n));
         }
         Notice::Status(s) => eprintln!(

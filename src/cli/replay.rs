@@ -21,6 +21,9 @@ pub struct ReplayArgs {
     /// Another noise model (as `allan --model` writes it) for the estimator.
     #[arg(long, value_name = "FILE")]
     pub noise_model: Option<PathBuf>,
+    /// Detect and isolate failing gyros (true) or not (false); default: as recorded.
+    #[arg(long, value_name = "BOOL")]
+    pub isolate: Option<bool>,
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub out: Format,
@@ -161,10 +164,14 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
                         rrw_dphsh: 10.0,
                     },
                     tuning: crate::estimate::Tuning::default(),
+                    isolate: true,
                 });
                 e.name = name.clone();
                 Some(e)
             };
+        }
+        if let (Some(on), Some(e)) = (a.isolate, estimator.as_mut()) {
+            e.isolate = on;
         }
         if let Some(p) = &a.noise_model {
             let m = crate::noise::model::NoiseModelFile::load(p).map_err(anyhow::Error::msg)?;

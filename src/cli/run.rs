@@ -129,6 +129,10 @@ pub struct EstimatorArgs {
     /// sample).
     #[arg(long, value_name = "HZ")]
     pub send_results: Option<f64>,
+    /// Do not detect and isolate failing gyros (by default a gyro that disagrees with the
+    /// others is left out of the fusion until it behaves again; see `estimate::isolate`).
+    #[arg(long)]
+    pub no_isolate: bool,
 }
 
 impl EstimatorArgs {
@@ -164,6 +168,7 @@ impl EstimatorArgs {
                     static_until_s: self.static_start,
                     drift_prior_dps: self.drift_prior,
                 },
+                isolate: !self.no_isolate,
             }),
             self.send_results,
         ))

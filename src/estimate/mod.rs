@@ -13,12 +13,14 @@
 //! | `paper-dynamic` | eq 12-16 difference drift identifier, then eq 17-19 smoother | as written |
 //! | `optimal` | joint filter `[phi, omega, alpha, b_1..b_N]`, correlated R and Q | steady-state gain once converged |
 
+pub mod isolate;
 mod kalman;
 mod optimal;
 mod paper;
 mod steady;
 pub mod wavelet;
 
+pub use isolate::{FaultDetector, IsolationEvent, Isolating};
 pub use optimal::{Optimal, OptimalConfig, rts_smooth};
 pub use paper::{PaperDynamic, PaperStatic};
 
@@ -38,6 +40,8 @@ pub struct Estimate {
     /// Normalised innovation squared of this update (dimensionless; mean = measurement
     /// dimension when the filter's covariance is honest), if the estimator has innovations.
     pub nis: Option<f64>,
+    /// Gyros left out as failing (bit i: gyro i), by [`Isolating`]; 0 otherwise.
+    pub isolated_mask: u32,
 }
 
 /// An array estimator.
@@ -46,6 +50,10 @@ pub trait Estimator: Send {
     fn name(&self) -> &'static str;
     /// Feeds one sample: `t_s` board time in seconds, `rates_dps` one rate per gyro.
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate;
+    /// Gyros isolated or taken back since the last call (only [`Isolating`] has any).
+    fn take_isolation_events(&mut self) -> Vec<IsolationEvent> {
+        Vec::new()
+    }
 }
 
 /// The noise the estimators assume, per sample at period `dt_s`.

@@ -27,6 +27,12 @@ pub struct CalibratedSample {
     pub temperature_c: Option<f64>,
     /// The array estimator's output for this sample, when one runs.
     pub estimate: Option<crate::estimate::Estimate>,
+    /// Sequence numbers found missing just before this sample (frames lost on the link;
+    /// never filled in).
+    pub lost_before: u32,
+    /// The sample arrived after a later one (reordered on the link): it is delivered with
+    /// its own board time, out of order, and the estimator skips it.
+    pub late: bool,
 }
 
 /// What the bridge delivers downstream, in order.
@@ -70,6 +76,11 @@ pub enum Notice {
     LinkLost(String),
     /// The link is back (the same path opened again) and the handshake restarts.
     Reconnected,
+    /// The board started again (its sequence numbers and ticks restarted): the time mapping
+    /// restarts and the handshake runs again.
+    BoardReset,
+    /// A gyro was isolated as failing, or taken back.
+    Isolation(crate::estimate::IsolationEvent),
 }
 
 /// Retry period for commands, s.
@@ -102,6 +113,14 @@ pub struct Bridge {
     samples_link_timed: u64,
     channel_mismatch: u64,
     set_rate_hz: Option<u32>,
+    /// The codec's `seq_resets` already handled.
+    resets_seen: u64,
+    /// Board resets handled.
+    board_resets: u64,
+    /// The next sample's tick starts the counter again (after a reset).
+    reanchor: bool,
+    /// Board time and receive time of the last sample delivered in order, ns.
+    last_times_ns: Option<(u64, i64)>,
 }
 
 impl Bridge {
@@ -136,6 +155,10 @@ impl Bridge {
             samples_link_timed: 0,
             channel_mismatch: 0,
             set_rate_hz,
+            resets_seen: 0,
+            board_resets: 0,
+            reanchor: false,
+            last_times_ns: None,
         }
     }
 
@@ -179,6 +202,11 @@ impl Bridge {
     /// Samples refused because their channel count differs from the board's.
     pub fn channel_mismatch(&self) -> u64 {
         self.channel_mismatch
+    }
+
+    /// Board resets detected (the sequence numbers started again).
+    pub fn board_resets(&self) -> u64 {
+        self.board_resets
     }
 
     /// The host clock map.
@@ -318,6 +346,9 @@ impl Bridge {
                     }
                     None => rx_ns,
                 };
+                if self.codec.counters().seq_resets > self.resets_seen {
+                    self.board_reset(now_s, notify);
+                }
                 self.deliver(seq, &s, rx, emit);
                 continue;
             }
@@ -328,6 +359,9 @@ impl Bridge {
                     continue;
                 }
             };
+            if self.codec.counters().seq_resets > self.resets_seen {
+                self.board_reset(now_s, notify);
+            }
             match f.message {
                 Message::BoardInfo(info) => {
                     self.set_board(&info)?;
@@ -387,6 +421,21 @@ impl Bridge {
         Ok(())
     }
 
+    /// The board started again: the tick counter is re-anchored at the next sample (board
+    /// time goes on from the last sample plus the host time since), the host-clock map
+    /// starts over, and board info and start are asked for again.
+    fn board_reset(&mut self, now_s: f64, notify: &mut dyn FnMut(Notice)) {
+        self.resets_seen = self.codec.counters().seq_resets;
+        self.board_resets += 1;
+        self.reanchor = true;
+        self.clock = HostClock::new();
+        notify(Notice::BoardReset);
+        if matches!(self.phase, Phase::Start | Phase::Stream) {
+            self.pending_cmd.clear();
+            self.begin(now_s);
+        }
+    }
+
     fn deliver(&mut self, seq: u32, s: &Sample, rx_ns: i64, emit: &mut dyn FnMut(Output<'_>)) {
         let cal = self.cal.as_ref().expect("calibration known");
         if s.counts.len() != cal.len() {
@@ -394,8 +443,22 @@ impl Bridge {
             self.channel_mismatch += 1;
             return;
         }
-        let board_time_ns = self.ticks.board_time_ns(s.tick);
-        self.clock.observe(board_time_ns, rx_ns);
+        let status = self.codec.seq_status();
+        let late = status == crate::protocol::seq::SeqStatus::Late;
+        let board_time_ns = if late {
+            self.ticks.earlier_ns(s.tick)
+        } else {
+            if std::mem::take(&mut self.reanchor)
+                && let Some((b, r)) = self.last_times_ns
+            {
+                self.ticks
+                    .restart_at_ns(b + u64::try_from(rx_ns - r).unwrap_or(0));
+            }
+            let t = self.ticks.board_time_ns(s.tick);
+            self.clock.observe(t, rx_ns);
+            self.last_times_ns = Some((t, rx_ns));
+            t
+        };
         // The rate buffer is lent to the output and taken back: no allocation per sample.
         let mut rates_dps = std::mem::take(&mut self.rates_buf);
         rates_dps.resize(cal.len(), 0.0);
@@ -410,6 +473,8 @@ impl Bridge {
             counts: s.counts,
             temperature_c: s.temperature_centi_c.map(|t| f64::from(t) / 100.0),
             estimate: None,
+            lost_before: status.lost_before(),
+            late,
         };
         emit(Output::Sample(&out));
         self.rates_buf = out.rates_dps;

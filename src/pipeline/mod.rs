@@ -37,6 +37,10 @@ pub struct EstimatorConfig {
     pub default_gyro: crate::noise::model::GyroParams,
     /// Tuning (paper rho, jerk PSD, zero-rate period, drift prior).
     pub tuning: crate::estimate::Tuning,
+    /// Detect failing gyros and leave them out ([`crate::estimate::Isolating`]). Sessions
+    /// recorded before this existed ran without: they read as `false`.
+    #[serde(default)]
+    pub isolate: bool,
 }
 
 impl EstimatorConfig {
@@ -69,7 +73,15 @@ impl EstimatorConfig {
             &mat(model.drift()),
             f64::from(board.sample_rate_hz),
         );
-        crate::estimate::build(&self.name, &noise, &self.tuning)
+        if self.isolate {
+            Ok(Box::new(crate::estimate::Isolating::new(
+                &self.name,
+                &noise,
+                &self.tuning,
+            )?))
+        } else {
+            crate::estimate::build(&self.name, &noise, &self.tuning)
+        }
     }
 }
 
@@ -140,6 +152,12 @@ pub struct RunStats {
     pub board_rate_hz: Option<u32>,
     /// Times the link was lost and opened again.
     pub reconnects: u64,
+    /// Times a gyro was isolated as failing.
+    pub gyro_isolations: u64,
+    /// Times an isolated gyro was taken back.
+    pub gyro_readmissions: u64,
+    /// Gyros isolated now (indices).
+    pub gyros_isolated: Vec<usize>,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
 }
@@ -197,6 +215,14 @@ pub struct Processor {
     pub fatal: Option<String>,
     /// The first sink error.
     pub sink_error: Option<std::io::Error>,
+    /// Isolation events not yet handed on.
+    isolation: Vec<crate::estimate::IsolationEvent>,
+    /// Gyros isolated so far (events), and taken back.
+    pub isolations: u64,
+    /// Gyros taken back so far.
+    pub readmissions: u64,
+    /// Gyros isolated now (bit i: gyro i).
+    pub isolated_mask: u32,
 }
 
 /// The codec of a framing.
@@ -232,6 +258,10 @@ impl Processor {
             },
             fatal: None,
             sink_error: None,
+            isolation: Vec::new(),
+            isolations: 0,
+            readmissions: 0,
+            isolated_mask: 0,
         }
     }
 
@@ -255,6 +285,8 @@ impl Processor {
             result_period_ns,
             fatal,
             sink_error,
+            isolation,
+            ..
         } = self;
         let mut emit = |o: Output<'_>| match o {
             Output::Board(b) => {
@@ -274,7 +306,8 @@ impl Processor {
             Output::Sample(s) => {
                 let mut owned;
                 let s = match estimator.as_mut() {
-                    Some(est) => {
+                    // A late sample is older than what the estimator has seen: skipped.
+                    Some(est) if !s.late => {
                         owned = s.clone();
                         let e = est.update(s.board_time_ns as f64 * 1e-9, &s.rates_dps);
                         let due = result_period_ns.is_some_and(|p| {
@@ -285,9 +318,10 @@ impl Processor {
                             results.push(result_msg(s.seq, e));
                         }
                         owned.estimate = Some(e.clone());
+                        isolation.extend(est.take_isolation_events());
                         &owned
                     }
-                    None => s,
+                    _ => s,
                 };
                 if sink_error.is_none()
                     && let Err(e) = sink.sample(s)
@@ -304,6 +338,16 @@ impl Processor {
         if let Err(e) = bridge.receive(bytes, rx_ns, now_s, &mut emit, &mut |n| on_notice(&n)) {
             *fatal = Some(e.to_string());
         }
+        for ev in std::mem::take(isolation) {
+            if ev.isolated {
+                self.isolations += 1;
+                self.isolated_mask |= 1 << ev.gyro;
+            } else {
+                self.readmissions += 1;
+                self.isolated_mask &= !(1 << ev.gyro);
+            }
+            on_notice(&Notice::Isolation(ev));
+        }
         let rs = std::mem::take(results);
         for r in rs {
             if let Some(rec) = recorder.as_deref_mut()
@@ -313,6 +357,15 @@ impl Processor {
             }
             bridge.send_result(r);
         }
+    }
+}
+
+impl Processor {
+    /// Puts the isolation counts into `st`.
+    pub fn isolation_stats(&self, st: &mut RunStats) {
+        st.gyro_isolations = self.isolations;
+        st.gyro_readmissions = self.readmissions;
+        st.gyros_isolated = (0..32).filter(|i| self.isolated_mask >> i & 1 == 1).collect();
     }
 }
 
@@ -336,6 +389,9 @@ fn stats_of(b: &Bridge, t0: Instant, rate_hz: f64) -> RunStats {
         board_serial: b.board().map(|x| x.serial.clone()),
         board_rate_hz: b.board().map(|x| x.sample_rate_hz),
         reconnects: 0,
+        gyro_isolations: 0,
+        gyro_readmissions: 0,
+        gyros_isolated: Vec::new(),
         error: None,
     }
 }
@@ -551,6 +607,7 @@ where
                     let _ = sink.flush();
                     let mut st = stats_of(&p.bridge, t0, rate);
                     st.reconnects = reconnects;
+                    p.isolation_stats(&mut st);
                     if let Some(r) = recorder.as_deref_mut() {
                         let _ = r.stats(host_now_ns(), &st);
                     }
@@ -625,6 +682,7 @@ where
     );
     stats.error = p.fatal.take().or(error);
     stats.reconnects = reconnects;
+    p.isolation_stats(&mut stats);
     if let Some(r) = recorder {
         let _ = r.stats(host_now_ns(), &stats);
     }
@@ -641,5 +699,22 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::Board => "board info received".into(),
         Notice::LinkLost(why) => format!("link lost ({why}); reconnecting"),
         Notice::Reconnected => "link reconnected; handshake again".into(),
+        Notice::BoardReset => {
+            "board reset (sequence numbers started again): time mapping restarted; handshake again"
+                .into()
+        }
+        Notice::Isolation(e) if e.isolated => format!(
+            "gyro {} isolated at board time {:.3} s: {} test at {:.1} x its threshold",
+            e.gyro,
+            e.t_s,
+            e.test.name(),
+            e.ratio
+        ),
+        Notice::Isolation(e) => format!(
+            "gyro {} taken back at board time {:.3} s: every test passed for {} s",
+            e.gyro,
+            e.t_s,
+            crate::estimate::isolate::READMIT_S
+        ),
     }
 }

@@ -316,8 +316,8 @@ pub struct CanDecoder {
     cur: Option<Assembly>,
     info: Vec<u8>,
     info_have: u64,
-    /// Last full (unwrapped) sample sequence number.
-    seq_last: Option<u32>,
+    /// The samples' (unwrapped) sequence numbers.
+    seq: super::seq::SeqTracker,
     frames_in: u64,
     counters: LinkCounters,
 }
@@ -330,7 +330,7 @@ impl CanDecoder {
             cur: None,
             info: Vec::new(),
             info_have: 0,
-            seq_last: None,
+            seq: super::seq::SeqTracker::default(),
             frames_in: 0,
             counters: LinkCounters::default(),
         }
@@ -562,35 +562,30 @@ impl CanDecoder {
         }))
     }
 
-    /// Unwraps the 16-bit sequence number and counts gaps, duplicates and restarts; `None`
-    /// for a duplicate.
+    /// Unwraps the 16-bit sequence number and counts gaps, duplicates, late frames and
+    /// restarts ([`super::seq::SeqTracker`]); `None` for a duplicate.
     fn track(&mut self, seq16: u16) -> Option<u32> {
-        let c = &mut self.counters;
-        let full = match self.seq_last {
-            None => {
-                c.seq_first = Some(u32::from(seq16));
-                u32::from(seq16)
-            }
+        let full = match self.seq.last() {
+            None => u32::from(seq16),
             Some(last) => {
                 let d = seq16.wrapping_sub(last as u16);
-                if d == 0 {
-                    c.duplicates += 1;
-                    return None;
-                } else if d < 0x8000 {
-                    if d > 1 {
-                        c.seq_gaps += 1;
-                        c.frames_lost += u64::from(d - 1);
-                    }
+                let back = 0x1_0000 - u32::from(d);
+                if d < 0x8000 {
                     last.wrapping_add(u32::from(d))
+                } else if back < super::seq::WINDOW {
+                    last.wrapping_sub(back)
                 } else {
-                    c.seq_resets += 1;
+                    // Far behind: the board started again; its counter starts here.
                     u32::from(seq16)
                 }
             }
         };
-        self.seq_last = Some(full);
-        c.seq_last = Some(full);
-        Some(full)
+        self.seq.track(full, &mut self.counters).then_some(full)
+    }
+
+    /// What the last sample's sequence number said (in order, after a gap, late, restart).
+    pub fn seq_status(&self) -> super::seq::SeqStatus {
+        self.seq.status()
     }
 }
 

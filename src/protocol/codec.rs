@@ -36,6 +36,11 @@ pub trait Codec: Send {
     fn event_rx_ns(&self) -> Option<i64> {
         None
     }
+    /// What the sequence number of the last sample (UART: of the last frame) said: in order,
+    /// after a gap, late, or a restart of the board.
+    fn seq_status(&self) -> super::seq::SeqStatus {
+        super::seq::SeqStatus::InOrder
+    }
     /// CAN frames seen since the last call, received (`false`) or sent (`true`), in order;
     /// empty on a UART. For raw captures.
     fn take_can_log(&mut self) -> Vec<(bool, CanFrame)> {
@@ -72,6 +77,9 @@ impl Codec for UartCodec {
     }
     fn counters(&self) -> &LinkCounters {
         self.dec.counters()
+    }
+    fn seq_status(&self) -> super::seq::SeqStatus {
+        self.dec.seq_status()
     }
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize {
         // Header 6, payload 6 + 3 N (+ 2), CRC 2, COBS 1 (N <= 32), delimiter 1.
@@ -257,6 +265,9 @@ impl Codec for SlcanHost {
 
     fn counters(&self) -> &LinkCounters {
         &self.rx.counters
+    }
+    fn seq_status(&self) -> super::seq::SeqStatus {
+        self.rx.can.seq_status()
     }
 
     fn link_output(&mut self, out: &mut Vec<u8>) {

@@ -186,8 +186,11 @@ pub struct LinkCounters {
     pub frames_lost: u64,
     /// Frames repeating the previous sequence number (dropped).
     pub duplicates: u64,
-    /// Times the sequence counter went backwards (sender restarted or reordered).
+    /// Times the sequence counter went far backwards: the sender restarted (a board reset).
     pub seq_resets: u64,
+    /// Frames that arrived after a later one (within the last 64 sequence numbers): taken
+    /// back from `frames_lost`.
+    pub reordered: u64,
     /// First sequence number seen, if any.
     pub seq_first: Option<u32>,
     /// Last sequence number seen, if any.
@@ -220,6 +223,7 @@ pub struct Decoder {
     /// The last decoded frame, parsed in place.
     frame: Frame,
     counters: LinkCounters,
+    seq: super::seq::SeqTracker,
 }
 
 impl Default for Decoder {
@@ -242,6 +246,7 @@ impl Decoder {
                 message: Message::Sample(Sample::EMPTY),
             },
             counters: LinkCounters::default(),
+            seq: super::seq::SeqTracker::default(),
         }
     }
 
@@ -356,25 +361,12 @@ impl Decoder {
     /// Sequence bookkeeping; returns false for a duplicate.
     #[inline(always)]
     fn track_seq(&mut self, seq: u32) -> bool {
-        let c = &mut self.counters;
-        if let Some(last) = c.seq_last {
-            let d = seq.wrapping_sub(last);
-            if d == 0 {
-                c.duplicates += 1;
-                return false;
-            } else if d < 0x8000_0000 {
-                if d > 1 {
-                    c.seq_gaps += 1;
-                    c.frames_lost += u64::from(d - 1);
-                }
-            } else {
-                c.seq_resets += 1;
-            }
-        } else {
-            c.seq_first = Some(seq);
-        }
-        c.seq_last = Some(seq);
-        true
+        self.seq.track(seq, &mut self.counters)
+    }
+
+    /// What the last frame's sequence number said (in order, after a gap, late, restart).
+    pub fn seq_status(&self) -> super::seq::SeqStatus {
+        self.seq.status()
     }
 }
 

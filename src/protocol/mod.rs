@@ -18,6 +18,7 @@ pub mod codec;
 mod decoder;
 mod encoder;
 mod message;
+pub mod seq;
 pub mod slcan;
 
 pub use decoder::{DecodeError, DecodeErrorKind, Decoder, Event, EventRef, Frame, LinkCounters};

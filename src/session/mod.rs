@@ -32,8 +32,8 @@ const CHUNK_BYTES: u64 = 1 << 20;
 const CHUNK_NS: i64 = 500_000_000;
 
 const RAW_SCHEMA: &str = r#"{"type":"object","properties":{"rx_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"now_s":{"type":"number","description":"run time, s"},"data_b64":{"type":"string","contentEncoding":"base64","description":"the bytes read from the link"}},"required":["rx_ns","now_s","data_b64"]}"#;
-const SAMPLE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number"},"board_time_ns":{"type":"integer","description":"board time since the first sample, ns"},"host_time_ns":{"type":"integer","description":"board time mapped to host time, ns since the UNIX epoch"},"rx_time_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"rate_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"rate per gyro by name, deg/s"},"temperature_c":{"type":["number","null"],"description":"board temperature, deg C"}},"required":["seq","board_time_ns","host_time_ns","rx_time_ns","rate_dps"]}"#;
-const ESTIMATE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number of the sample"},"host_time_ns":{"type":"integer","description":"the sample's board time mapped to host time, ns since the UNIX epoch"},"fused_dps":{"type":["number","null"],"description":"fused rate, deg/s"},"fused_sigma_dps":{"type":["number","null"],"description":"its one-sigma, deg/s"},"drift_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"drift per gyro by name, deg/s"},"drift_sigma_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"one-sigma of each drift, deg/s"},"nis":{"type":["number","null"],"description":"normalised innovation squared"}},"required":["seq","host_time_ns","fused_dps","drift_dps"]}"#;
+const SAMPLE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number"},"board_time_ns":{"type":"integer","description":"board time since the first sample, ns"},"host_time_ns":{"type":"integer","description":"board time mapped to host time, ns since the UNIX epoch"},"rx_time_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"rate_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"rate per gyro by name, deg/s"},"temperature_c":{"type":["number","null"],"description":"board temperature, deg C"},"lost_before":{"type":"integer","description":"sequence numbers missing just before this sample (frames lost on the link)"},"late":{"type":"boolean","description":"arrived after a later sample (reordered on the link)"}},"required":["seq","board_time_ns","host_time_ns","rx_time_ns","rate_dps"]}"#;
+const ESTIMATE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number of the sample"},"host_time_ns":{"type":"integer","description":"the sample's board time mapped to host time, ns since the UNIX epoch"},"fused_dps":{"type":["number","null"],"description":"fused rate, deg/s"},"fused_sigma_dps":{"type":["number","null"],"description":"its one-sigma, deg/s"},"drift_dps":{"type":"object","additionalProperties":{"type":["number","null"]},"description":"drift per gyro by name, deg/s (null: the gyro is isolated)"},"drift_sigma_dps":{"type":"object","additionalProperties":{"type":["number","null"]},"description":"one-sigma of each drift, deg/s"},"nis":{"type":["number","null"],"description":"normalised innovation squared"},"isolated":{"type":"array","items":{"type":"integer"},"description":"gyros left out of the fusion as failing (indices)"}},"required":["seq","host_time_ns","fused_dps","drift_dps"]}"#;
 const STATS_SCHEMA: &str = r#"{"type":"object","properties":{"samples":{"type":"integer"},"frames":{"type":"integer"},"crc_errors":{"type":"integer"},"seq_gaps":{"type":"integer"},"frames_lost":{"type":"integer"}},"required":["samples"]}"#;
 const LOG_SCHEMA: &str =
     r#"{"type":"object","properties":{"text":{"type":"string"}},"required":["text"]}"#;
@@ -288,7 +288,9 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
         self.named(&mut j, &s.rates_dps);
         j.push_str(",\"temperature_c\":");
         num(&mut j, s.temperature_c);
-        j.push('}');
+        j.push_str(",\"lost_before\":");
+        j.push_str(int.format(s.lost_before));
+        j.push_str(if s.late { ",\"late\":true}" } else { ",\"late\":false}" });
         let r = self.put(
             self.samples,
             s.seq,
@@ -314,7 +316,16 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
             self.named(&mut j, &e.drift_sigma_dps);
             j.push_str(",\"nis\":");
             num(&mut j, e.nis);
-            j.push('}');
+            j.push_str(",\"isolated\":[");
+            let mut first = true;
+            for i in (0..32).filter(|i| e.isolated_mask >> i & 1 == 1) {
+                if !first {
+                    j.push(',');
+                }
+                j.push_str(int.format(i));
+                first = false;
+            }
+            j.push_str("]}");
             let r = self.put(
                 self.estimates,
                 s.seq,

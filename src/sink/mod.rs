@@ -18,9 +18,11 @@ pub enum Format {
 /// Writes samples as JSON lines or CSV to any writer.
 ///
 /// JSON line keys: `seq`, `board_time_ns`, `host_time_ns`, `rx_time_ns`, `rate_dps` (array,
-/// one per gyro, deg/s), `temperature_c` (when present); with an estimator `fused_dps`,
-/// `fused_sigma_dps`, `drift_dps`, `drift_sigma_dps` (arrays, deg/s) and `nis`; `counts`
-/// (with `raw`).
+/// one per gyro, deg/s), `temperature_c` (when present), `lost_before` (sequence numbers
+/// missing just before this sample, when any), `late` (true when it arrived after a later
+/// one); with an estimator `fused_dps`, `fused_sigma_dps`, `drift_dps`, `drift_sigma_dps`
+/// (arrays, deg/s; null for an isolated gyro), `nis` and `isolated` (indices of the gyros
+/// left out as failing, when any); `counts` (with `raw`).
 /// CSV columns: `seq,board_time_ns,host_time_ns,rx_time_ns,<name>_dps...[,temperature_c]`.
 pub struct TextSink<W: Write> {
     out: W,
@@ -64,6 +66,12 @@ impl<W: Write> SampleSink for TextSink<W> {
                 if let Some(t) = s.temperature_c {
                     let _ = write!(l, ",\"temperature_c\":{t}");
                 }
+                if s.lost_before > 0 {
+                    let _ = write!(l, ",\"lost_before\":{}", s.lost_before);
+                }
+                if s.late {
+                    l.push_str(",\"late\":true");
+                }
                 if let Some(e) = &s.estimate {
                     let _ = write!(
                         l,
@@ -81,6 +89,15 @@ impl<W: Write> SampleSink for TextSink<W> {
                     l.push(']');
                     if let Some(nis) = e.nis {
                         let _ = write!(l, ",\"nis\":{}", json_num(nis));
+                    }
+                    if e.isolated_mask != 0 {
+                        l.push_str(",\"isolated\":[");
+                        let mut first = true;
+                        for i in (0..32).filter(|i| e.isolated_mask >> i & 1 == 1) {
+                            let _ = write!(l, "{}{i}", if first { "" } else { "," });
+                            first = false;
+                        }
+                        l.push(']');
                     }
                 }
                 if self.raw {

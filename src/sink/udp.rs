@@ -101,6 +101,10 @@ impl SampleSink for UdpJsonSink {
             o["fused_dps"] = num(e.rate_dps);
             o["fused_sigma_dps"] = num(e.rate_sigma_dps);
             o["drift_dps"] = serde_json::Value::Object(drift);
+            let healthy: serde_json::Map<_, _> = (0..e.drift_dps.len())
+                .map(|i| (name(i), u8::from(e.isolated_mask >> i & 1 == 0).into()))
+                .collect();
+            o["healthy"] = serde_json::Value::Object(healthy);
         }
         let text = o.to_string();
         if self.bytes + text.len() + 2 > MAX_DATAGRAM {
