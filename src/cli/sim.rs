@@ -211,6 +211,12 @@ pub struct SimUartArgs {
     /// How long a stall lasts, s.
     #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
     pub stall_for: f64,
+    /// A scheduled fault, KIND@START[+DURATION][:GYRO][=VALUE] (repeatable; times in s since
+    /// start): garbage (VALUE bytes, 64), duplicate, reorder, reset, bus-off (CAN links;
+    /// 0.2 s), stuck (1 s), bias-jump (VALUE deg/s, 1; for good), noise-burst (VALUE deg/s
+    /// one sigma, 1; 1 s), dead (1 s). Example: --fault stuck@10+2:1 --fault reset@20
+    #[arg(long, value_name = "SPEC", value_parser = crate::sim::fault::Fault::parse)]
+    pub fault: Vec<crate::sim::fault::Fault>,
 }
 
 /// Runs the simulator command.
@@ -233,6 +239,15 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
     cfg.corrupt_per_byte = a.corrupt;
     cfg.drop_per_frame = a.drop;
     cfg.autostart = a.autostart;
+    cfg.faults = a.fault.clone();
+    if can_base.is_none()
+        && let Some(f) = a
+            .fault
+            .iter()
+            .find(|f| f.kind == crate::sim::fault::FaultKind::BusOff)
+    {
+        anyhow::bail!("fault {f}: a bus-off needs a CAN link (sim slcan or sim can)");
+    }
     let (need, have) = cfg.byte_budget(cfg.rate_hz);
     if need > have && can_base.is_none() {
         eprintln!(
@@ -416,6 +431,26 @@ fn report(board: &SimBoard, json_stats: bool) -> anyhow::Result<()> {
         s.commands,
         s.results_received
     );
+    for (f, seq) in board.fault_log() {
+        eprintln!(
+            "gyrobridge sim: fault {f} started before sample seq {}",
+            seq.map_or("-".to_string(), |s| s.to_string())
+        );
+    }
+    let i = &s.injected;
+    if *i != crate::sim::fault::Injected::default() {
+        eprintln!(
+            "gyrobridge sim: scheduled faults: {} garbage bursts ({} bytes), {} frames duplicated, {} reordered, {} resets, {} bus-off ({} frames lost), {} gyro faults",
+            i.garbage_bursts,
+            i.garbage_bytes,
+            i.duplicated,
+            i.reordered,
+            i.resets,
+            i.bus_off,
+            i.bus_off_frames,
+            i.gyro_faults
+        );
+    }
     match &s.round_trip_us {
         Some(p) => eprintln!(
             "gyrobridge sim: round trip sample -> result over {} results: p50 {:.0} us, p99 {:.0} us, max {:.0} us",

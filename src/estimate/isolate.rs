@@ -205,8 +205,9 @@ impl FaultDetector {
         let c = (centred / var / dof - 1.0) / (self.chi2_thr - 1.0);
         let d2_expected = 2.0 * self.white_var[i] * (w - 1.0);
         let stuck = if d2_expected > 0.0 && self.sum_d2[i] < STUCK_FRACTION * d2_expected {
-            // As far past the threshold as the power is below it (at least 1).
-            (STUCK_FRACTION * d2_expected / self.sum_d2[i].max(f64::MIN_POSITIVE)).max(1.0)
+            // As far past the threshold as the power is below it (at least 1; at most 1e6,
+            // for a frozen output with no change at all).
+            (STUCK_FRACTION * d2_expected / self.sum_d2[i].max(f64::MIN_POSITIVE)).clamp(1.0, 1e6)
         } else {
             0.0
         };
@@ -254,11 +255,11 @@ impl FaultDetector {
             .filter_map(|i| results[i].map(|r| (i, r)))
             .max_by(|a, b| a.1.1.total_cmp(&b.1.1));
         let mut changed = false;
-        let mut alarm = false;
         if let Some((i, (test, ratio))) = worst
             && ratio > 1.0
         {
-            alarm = true;
+            // With two healthy gyros a disagreement cannot say which is wrong: nobody is
+            // isolated and the offsets go on adapting (a lasting difference is drift).
             if m >= 3 || test == Test::Stuck {
                 self.healthy[i] = false;
                 self.passing[i] = 0;
@@ -281,7 +282,8 @@ impl FaultDetector {
             };
             let mean = self.sum_r[i] / w;
             if self.healthy[i] {
-                if !alarm {
+                // The window that isolated a gyro holds its fault in everyone's residual.
+                if !changed {
                     let var = (self.sum_r2[i] - self.sum_r[i] * mean).max(0.0) / (w - 1.0);
                     self.offset_dps[i] += a_ref * mean * share(i, &self.healthy);
                     self.var_r[i] += a_var * (var - self.var_r[i]);

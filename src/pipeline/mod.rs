@@ -223,6 +223,8 @@ pub struct Processor {
     pub readmissions: u64,
     /// Gyros isolated now (bit i: gyro i).
     pub isolated_mask: u32,
+    /// Gyro count and sample rate (Hz) the estimator was built for.
+    built_for: Option<(usize, u32)>,
 }
 
 /// The codec of a framing.
@@ -262,6 +264,7 @@ impl Processor {
             isolations: 0,
             readmissions: 0,
             isolated_mask: 0,
+            built_for: None,
         }
     }
 
@@ -286,6 +289,7 @@ impl Processor {
             fatal,
             sink_error,
             isolation,
+            built_for,
             ..
         } = self;
         let mut emit = |o: Output<'_>| match o {
@@ -296,7 +300,13 @@ impl Processor {
                 {
                     sink_error.get_or_insert(e);
                 }
-                if let Some(cfg) = estimator_cfg {
+                // Built again only when the array changed: board info repeated after a reset
+                // or a reconnection keeps the drift estimates (the same gyros).
+                let shape = (b.channels.len(), b.sample_rate_hz);
+                if let Some(cfg) = estimator_cfg
+                    && (estimator.is_none() || *built_for != Some(shape))
+                {
+                    *built_for = Some(shape);
                     match cfg.build(b) {
                         Ok(e) => *estimator = Some(e),
                         Err(e) => *fatal = Some(format!("estimator {}: {e}", cfg.name)),

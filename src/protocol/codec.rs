@@ -41,6 +41,13 @@ pub trait Codec: Send {
     fn seq_status(&self) -> super::seq::SeqStatus {
         super::seq::SeqStatus::InOrder
     }
+    /// The sender's numbering starts again (a board reset: the next frame is sequence 0).
+    fn restart_sequence(&mut self) {}
+    /// Appends a CAN controller error frame of `class` (linux/can/error.h bits: bus-off
+    /// 0x40, restarted 0x100) to `out`; false where the link has no such thing (a UART).
+    fn bus_error(&mut self, _class: u32, _out: &mut Vec<u8>) -> bool {
+        false
+    }
     /// CAN frames seen since the last call, received (`false`) or sent (`true`), in order;
     /// empty on a UART. For raw captures.
     fn take_can_log(&mut self) -> Vec<(bool, CanFrame)> {
@@ -71,6 +78,9 @@ impl Codec for UartCodec {
     }
     fn encode(&mut self, msg: &Message, out: &mut Vec<u8>) -> u32 {
         self.enc.encode(msg, out)
+    }
+    fn restart_sequence(&mut self) {
+        self.enc = Encoder::new();
     }
     fn skip(&mut self, _msg: &Message) -> u32 {
         self.enc.skip()
@@ -410,6 +420,17 @@ impl Codec for SlcanAdapter {
             }
         }
         seq
+    }
+
+    fn restart_sequence(&mut self) {
+        self.enc = CanEncoder::new(self.enc.base());
+    }
+
+    fn bus_error(&mut self, class: u32, out: &mut Vec<u8>) -> bool {
+        if self.open {
+            slcan::write_error_frame(class, &[0; 8], out);
+        }
+        true
     }
 
     fn skip(&mut self, msg: &Message) -> u32 {

@@ -57,12 +57,16 @@ pub struct SimConfig {
     /// Recorded samples to send instead of simulated ones, in order (a session played back
     /// as a board); after the last one the board stops streaming and is done.
     pub playback: Option<std::sync::Arc<[Playback]>>,
+    /// Scheduled faults (times: s since power-up, the `now_s` of [`SimBoard::advance`]).
+    pub faults: Vec<super::fault::Fault>,
 }
 
 /// The paper's scale factor, mV per deg/s.
 pub const DEFAULT_SCALE_FACTOR_MV_PER_DPS: f64 = 4.3759;
 /// UART FIFO of the simulated board, bytes: bursts beyond it overrun.
 pub const TX_FIFO_BYTES: f64 = 4096.0;
+/// Status code of the status frame a board sends when it powers up after a reset.
+pub const STATUS_POWER_UP: u16 = 1;
 /// Highest rate accepted by a set-rate command, Hz.
 pub const MAX_RATE_HZ: u32 = 100_000;
 
@@ -92,6 +96,7 @@ impl SimConfig {
             autostart: false,
             record: false,
             playback: None,
+            faults: Vec::new(),
         }
     }
 
@@ -176,6 +181,8 @@ pub struct SimStats {
     pub round_trip_us: Option<Percentiles>,
     /// The simulator's own receive counters (host -> board).
     pub rx: LinkCounters,
+    /// Scheduled faults injected.
+    pub injected: super::fault::Injected,
 }
 
 /// Percentiles of a set of values.
@@ -271,6 +278,21 @@ pub struct SimBoard {
     round_trip_us: Vec<f64>,
     /// Playback samples sent so far.
     played: usize,
+    /// Index of the next scheduled fault not yet started.
+    fault_next: usize,
+    /// Send the next frame twice.
+    dup_next: bool,
+    /// Hold the next sample frame back until the one after it is sent.
+    reorder_next: bool,
+    held: Option<Vec<u8>>,
+    /// Bus-off until this time, s.
+    bus_off_until: Option<f64>,
+    /// Counts a stuck gyro repeats.
+    stuck_counts: Vec<Option<i32>>,
+    /// Real time of the last power-up (0, or the last reset), s.
+    power_on_s: f64,
+    /// Faults started, with the sequence number of the first sample sent after (once sent).
+    fault_log: Vec<(super::fault::Fault, Option<u32>)>,
 }
 
 impl SimBoard {
@@ -331,8 +353,20 @@ impl SimBoard {
             sent_at: std::collections::VecDeque::new(),
             round_trip_us: Vec::new(),
             played: 0,
+            fault_next: 0,
+            dup_next: false,
+            reorder_next: false,
+            held: None,
+            bus_off_until: None,
+            stuck_counts: vec![None; n],
+            power_on_s: 0.0,
+            fault_log: Vec::new(),
             cfg,
         };
+        b.cfg.faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        if let Some(f) = b.cfg.faults.iter().find(|f| f.gyro.is_some_and(|g| g >= n)) {
+            return Err(format!("fault {f}: the board has {n} gyros"));
+        }
         if b.cfg.autostart {
             b.start(0.0);
         }
@@ -372,6 +406,12 @@ impl SimBoard {
         self.streaming
     }
 
+    /// The scheduled faults started so far, each with the sequence number of the first
+    /// sample the board sent after it started (`None` until one is sent).
+    pub fn fault_log(&self) -> &[(super::fault::Fault, Option<u32>)] {
+        &self.fault_log
+    }
+
     /// Commands received so far.
     pub fn commands(&self) -> u64 {
         self.stats.commands
@@ -397,7 +437,9 @@ impl SimBoard {
 
     /// Board tick counter (unwrapped) at real time `now_s`.
     fn ticks_at(&self, now_s: f64) -> u64 {
-        let t = now_s * (1.0 + self.cfg.clock_ppm * 1e-6) * f64::from(self.cfg.tick_rate_hz);
+        let t = (now_s - self.power_on_s)
+            * (1.0 + self.cfg.clock_ppm * 1e-6)
+            * f64::from(self.cfg.tick_rate_hz);
         u64::from(self.cfg.initial_tick) + t as u64
     }
 
@@ -479,8 +521,108 @@ impl SimBoard {
         self.codec.link_output(&mut self.out);
     }
 
+    /// Starts the scheduled faults due by `now_s` (the instant ones act here).
+    fn start_faults(&mut self, now_s: f64) {
+        use super::fault::FaultKind;
+        if self.bus_off_until.is_some_and(|t| now_s >= t) {
+            self.bus_off_until = None;
+            self.codec
+                .bus_error(crate::protocol::slcan::CAN_ERR_RESTARTED, &mut self.out);
+        }
+        while let Some(f) = self.cfg.faults.get(self.fault_next).copied() {
+            if f.at_s > now_s {
+                break;
+            }
+            self.fault_next += 1;
+            self.fault_log.push((f, None));
+            let inj = &mut self.stats.injected;
+            match f.kind {
+                FaultKind::Garbage { bytes } => {
+                    inj.garbage_bursts += 1;
+                    inj.garbage_bytes += bytes as u64;
+                    for _ in 0..bytes {
+                        let b: u8 = self.fault_rng.random();
+                        self.out.push(b);
+                    }
+                    self.stats.bytes_written += bytes as u64;
+                }
+                FaultKind::Duplicate => self.dup_next = true,
+                FaultKind::Reorder => self.reorder_next = true,
+                FaultKind::Reset => {
+                    inj.resets += 1;
+                    self.reset(now_s);
+                }
+                FaultKind::BusOff => {
+                    if self
+                        .codec
+                        .bus_error(crate::protocol::slcan::CAN_ERR_BUSOFF, &mut self.out)
+                    {
+                        inj.bus_off += 1;
+                        self.bus_off_until = Some(now_s + f.for_s);
+                    }
+                }
+                _ => inj.gyro_faults += 1,
+            }
+        }
+    }
+
+    /// Power-up again at `now_s`: sequence numbers from 0, the tick counter from its
+    /// power-up value, not streaming (unless autostart), and a status saying so.
+    fn reset(&mut self, now_s: f64) {
+        // A frame held back for reordering goes out first: it was sent before the reset.
+        if let Some(h) = self.held.take() {
+            self.stats.bytes_written += h.len() as u64;
+            self.out.extend_from_slice(&h);
+        }
+        self.codec.restart_sequence();
+        self.power_on_s = now_s;
+        self.streaming = false;
+        self.dup_next = false;
+        self.reorder_next = false;
+        self.sent_at.clear();
+        self.send(&Message::Status(crate::protocol::Status {
+            level: crate::protocol::Level::Warning,
+            code: STATUS_POWER_UP,
+            text: "power-up after a reset".into(),
+        }));
+        if self.cfg.autostart {
+            self.start(now_s);
+        }
+    }
+
+    /// The gyro faults active at `now_s` on gyro `i`: (added rate, deg/s; counts override).
+    fn gyro_fault(&mut self, i: usize, now_s: f64, counts: i32) -> (f64, Option<i32>) {
+        use super::fault::FaultKind;
+        let (mut add, mut over, mut stuck) = (0.0, None, false);
+        for k in 0..self.fault_next {
+            let f = self.cfg.faults[k];
+            if f.gyro != Some(i) || !f.active(now_s) {
+                continue;
+            }
+            match f.kind {
+                FaultKind::BiasJump { dps } => add += dps,
+                FaultKind::NoiseBurst { sigma_dps } => {
+                    let z: f64 = self.fault_rng.sample(rand_distr::StandardNormal);
+                    add += sigma_dps * z;
+                }
+                FaultKind::Stuck => stuck = true,
+                FaultKind::Dead => over = Some(0),
+                _ => {}
+            }
+        }
+        if stuck {
+            over = Some(*self.stuck_counts[i].get_or_insert(counts));
+        } else {
+            self.stuck_counts[i] = None;
+        }
+        (add, over)
+    }
+
     /// Generates and frames every sample due by real time `now_s`.
     pub fn advance(&mut self, now_s: f64) {
+        if !self.cfg.faults.is_empty() {
+            self.start_faults(now_s);
+        }
         let dt = now_s - self.credit_at_s;
         if dt > 0.0 {
             self.tx_credit =
@@ -577,10 +719,16 @@ impl SimBoard {
             ),
         };
         let mut counts = [0i32; crate::protocol::MAX_GYROS];
+        let faulty = self.fault_next > 0;
         for (i, c) in counts.iter_mut().enumerate().take(n) {
             let sensed = omega + self.bias[i] + self.white[i];
             let v = self.cfg.null_v[i] + self.cfg.scale_factor_mv_per_dps[i] / 1000.0 * sensed;
             *c = ((v / lsb).round() as i64).clamp(lo, hi) as i32;
+            if faulty {
+                let (add, over) = self.gyro_fault(i, now_s, *c);
+                let v = v + self.cfg.scale_factor_mv_per_dps[i] / 1000.0 * add;
+                *c = over.unwrap_or(((v / lsb).round() as i64).clamp(lo, hi) as i32);
+            }
         }
         self.temperature_c += 0.001 * self.noise_rng.sample::<f64, _>(rand_distr::StandardNormal);
         let sample = Sample {
@@ -601,6 +749,12 @@ impl SimBoard {
         self.stats.samples_sent += 1;
         let (seq, damaged) = self.send(&Message::Sample(sample));
         self.sent_at.push_back((seq, now_s));
+        for (_, s) in self.fault_log.iter_mut().rev() {
+            if s.is_some() {
+                break;
+            }
+            *s = Some(seq);
+        }
         if self.cfg.record {
             self.record.push(SentSample {
                 seq,
@@ -616,6 +770,11 @@ impl SimBoard {
     /// Frames `msg`, applies the faults, queues it; returns (seq, damaged).
     fn send(&mut self, msg: &Message) -> (u32, bool) {
         self.stats.frames_sent += 1;
+        if self.bus_off_until.is_some() {
+            // Bus-off: the controller sends nothing.
+            self.stats.injected.bus_off_frames += 1;
+            return (self.codec.skip(msg), true);
+        }
         if self.cfg.drop_per_frame > 0.0 && self.fault_rng.random_bool(self.cfg.drop_per_frame) {
             self.stats.frames_dropped += 1;
             return (self.codec.skip(msg), true);
@@ -635,8 +794,24 @@ impl SimBoard {
                 self.stats.frames_corrupted += 1;
             }
         }
+        if self.reorder_next && matches!(msg, Message::Sample(_)) {
+            // Held back; it goes out right after the next frame.
+            self.reorder_next = false;
+            self.stats.injected.reordered += 1;
+            self.held = Some(self.frame.clone());
+            return (seq, damaged);
+        }
         self.stats.bytes_written += self.frame.len() as u64;
         self.out.extend_from_slice(&self.frame);
+        if std::mem::take(&mut self.dup_next) {
+            self.stats.injected.duplicated += 1;
+            self.stats.bytes_written += self.frame.len() as u64;
+            self.out.extend_from_slice(&self.frame);
+        }
+        if let Some(h) = self.held.take() {
+            self.stats.bytes_written += h.len() as u64;
+            self.out.extend_from_slice(&h);
+        }
         (seq, damaged)
     }
 }

@@ -4,9 +4,11 @@
 //! - [`profile`]: true-rate profiles;
 //! - [`preset`]: gyro grades;
 //! - [`board`]: the board itself, sans-IO (bytes and time in, bytes out);
+//! - [`fault`]: scheduled faults on the link and in the gyros;
 //! - [`serve`]: the board on a pseudo-tty (`gyrobridge sim uart`).
 
 pub mod board;
+pub mod fault;
 pub mod noise;
 pub mod preset;
 pub mod profile;

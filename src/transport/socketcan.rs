@@ -158,12 +158,22 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
                 };
                 parser.push(&buf[..n]);
                 while let Some(l) = parser.poll() {
-                    if let Ok(Line::Frame { frame, .. }) = l
-                        && let Some(k) = to_kernel(&frame)
-                    {
-                        // A full transmit queue (ENOBUFS) drops the frame: the sequence numbers
-                        // show it at the other end.
-                        let _ = sock.write_frame(k).await;
+                    match l {
+                        Ok(Line::Frame { frame, .. }) => {
+                            if let Some(k) = to_kernel(&frame) {
+                                // A full transmit queue (ENOBUFS) drops the frame: the sequence
+                                // numbers show it at the other end.
+                                let _ = sock.write_frame(k).await;
+                            }
+                        }
+                        // An error frame written (the simulator's injected bus-off): onto
+                        // the interface, where vcan loops it back to every reader.
+                        Ok(Line::ErrorFrame { class, data }) => {
+                            if let Ok(e) = socketcan::CanErrorFrame::new_error(class, &data) {
+                                let _ = sock.write_frame(socketcan::CanFrame::Error(e)).await;
+                            }
+                        }
+                        _ => {}
                     }
                 }
             }
