@@ -468,3 +468,132 @@ fn calibrate_recovers_scale_factor_and_null_from_a_rate_table_session() {
         assert!(c["nonlinearity_pct_fs"].as_f64().unwrap() < 0.05);
     }
 }
+
+/// Every fault kind of a UART link over 60 s (bus-off is CAN's: tests/can.rs): the bridge
+/// keeps running, received + counted lost = sent, every gyro fault is isolated within 1 s of
+/// its first faulty sample and taken back after, and the events are in the output and the
+/// session.
+#[test]
+fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
+    // Random damage is kept rare: a frame lost right before the board reset cannot be seen
+    // by anyone (the sequence numbers start again), so accounting is exact only without one.
+    let faults = [
+        "garbage@3",
+        "duplicate@5",
+        "reorder@7",
+        "reset@16",
+        "stuck@24+2:1",
+        "bias-jump@32:2=0.5",
+        "noise-burst@40+2:3=1",
+        "dead@48+2:0",
+    ];
+    let mut args: Vec<&str> = vec!["--gyros", "4", "--seed", "5", "--corrupt", "2e-6"];
+    args.extend(["--drop", "2e-4", "--stall-at", "9", "--stall-for", "2.5"]);
+    args.extend(["--unplug-at", "13", "--replug-after", "0.5"]);
+    for f in &faults {
+        args.extend(["--fault", f]);
+    }
+    let (sim, link, dir) = start_sim(&args);
+    let jsonl = dir.path().join("out.jsonl");
+    let session = dir.path().join("faults.mcap");
+    let out = bin()
+        .args(["run", "--quiet", "--json-stats", "--seconds", "58", "--uart"])
+        .arg(&link)
+        .arg("--jsonl")
+        .arg(&jsonl)
+        .arg("--record")
+        .arg(&session)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let s = last_json(&out.stderr);
+    let sim_out = sim.wait_with_output().unwrap();
+    let sim_err = String::from_utf8_lossy(&sim_out.stderr).to_string();
+    let sim_stats = last_json(&sim_out.stderr);
+    assert!(s["error"].is_null(), "{s}");
+    // Accounting: every sequence number the board used was received or counted lost.
+    let (received, lost) = (
+        s["frames"].as_u64().unwrap(),
+        s["frames_lost"].as_u64().unwrap(),
+    );
+    assert_eq!(
+        received + lost,
+        sim_stats["frames_sent"].as_u64().unwrap(),
+        "{s}\n{sim_stats}"
+    );
+    let inj = &sim_stats["injected"];
+    for k in ["garbage_bursts", "duplicated", "reordered", "resets"] {
+        assert_eq!(inj[k], 1, "{k}: {inj}");
+    }
+    assert_eq!(inj["gyro_faults"], 4, "{inj}");
+    assert_eq!((s["duplicates"].as_u64(), s["reordered"].as_u64()), (Some(1), Some(1)));
+    assert_eq!(s["seq_resets"], 1, "{s}");
+    assert_eq!(s["reconnects"], 2, "stall and unplug: {s}");
+    assert!(s["framing_errors"].as_u64().unwrap() >= 1, "the garbage: {s}");
+    assert_eq!(s["gyro_isolations"], 4, "{s}\n{err}");
+    assert_eq!(s["gyro_readmissions"], 4, "{s}\n{err}");
+    assert_eq!(s["gyros_isolated"], serde_json::json!([]), "{s}");
+    // Lines: gaps flagged where they are, the late sample marked, board time forward.
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&jsonl)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len() as u64, s["samples"].as_u64().unwrap());
+    let late: Vec<&serde_json::Value> = lines.iter().filter(|l| l["late"] == true).collect();
+    assert_eq!(late.len(), 1);
+    assert!(late[0].get("fused_dps").is_none(), "no estimate for a late sample");
+    let flagged: u64 = lines
+        .iter()
+        .map(|l| l["lost_before"].as_u64().unwrap_or(0))
+        .sum();
+    assert!(flagged >= 2500, "the stall and the unplug lose ~3000 frames: {flagged}");
+    let mut last: Option<&serde_json::Value> = None;
+    for l in lines.iter().filter(|l| l["late"] != true) {
+        let t = l["board_time_ns"].as_u64().unwrap();
+        if let Some(p) = last {
+            let t0 = p["board_time_ns"].as_u64().unwrap();
+            assert!(t > t0, "board time went back from {p}\nto {l}\n{err}");
+        }
+        last = Some(l);
+    }
+    // Isolation within 1 s of the first faulty sample (the sim names its sequence number;
+    // every gyro fault comes after the reset, so the last line with that seq is the one).
+    for (gyro, spec) in [(1, "stuck@24+2:1"), (2, "bias-jump@32:2"), (3, "noise-burst@40+2:3"), (0, "dead@48+2:0")] {
+        let seq: u64 = sim_err
+            .lines()
+            .find_map(|l| l.split(&format!("fault {spec} started before sample seq ")).nth(1))
+            .unwrap_or_else(|| panic!("{spec} not logged: {sim_err}"))
+            .trim()
+            .parse()
+            .unwrap();
+        let start = lines
+            .iter()
+            .rposition(|l| l["seq"].as_u64() == Some(seq))
+            .unwrap_or_else(|| panic!("seq {seq} not received"));
+        let t0 = lines[start]["board_time_ns"].as_u64().unwrap();
+        let isolated = lines[start..]
+            .iter()
+            .find(|l| {
+                l["isolated"]
+                    .as_array()
+                    .is_some_and(|a| a.contains(&serde_json::json!(gyro)))
+            })
+            .unwrap_or_else(|| panic!("gyro {gyro} never isolated"));
+        let dt = (isolated["board_time_ns"].as_u64().unwrap() - t0) as f64 * 1e-9;
+        assert!(dt < 1.0, "gyro {gyro} ({spec}) isolated {dt} s after its fault");
+        assert!(isolated["drift_dps"][gyro].is_null());
+    }
+    // The events are in the session's log.
+    let bytes = std::fs::read(&session).unwrap();
+    let log: Vec<String> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .filter_map(|m| m.ok())
+        .filter(|m| m.channel.topic == "/log")
+        .map(|m| String::from_utf8_lossy(&m.data).to_string())
+        .collect();
+    for what in ["isolated", "taken back", "board reset", "link lost"] {
+        assert!(log.iter().any(|l| l.contains(what)), "{what} not in /log: {log:?}");
+    }
+}

@@ -121,6 +121,9 @@ pub struct Bridge {
     reanchor: bool,
     /// Board time and receive time of the last sample delivered in order, ns.
     last_times_ns: Option<(u64, i64)>,
+    /// Frames found missing before other frames since the last sample (a gap seen at the
+    /// handshake after a reconnection): flagged on the next sample.
+    lost_pending: u32,
 }
 
 impl Bridge {
@@ -159,6 +162,7 @@ impl Bridge {
             board_resets: 0,
             reanchor: false,
             last_times_ns: None,
+            lost_pending: 0,
         }
     }
 
@@ -362,6 +366,9 @@ impl Bridge {
             if self.codec.counters().seq_resets > self.resets_seen {
                 self.board_reset(now_s, notify);
             }
+            if !matches!(f.message, Message::Sample(_)) {
+                self.lost_pending += self.codec.seq_status().lost_before();
+            }
             match f.message {
                 Message::BoardInfo(info) => {
                     self.set_board(&info)?;
@@ -473,7 +480,7 @@ impl Bridge {
             counts: s.counts,
             temperature_c: s.temperature_centi_c.map(|t| f64::from(t) / 100.0),
             estimate: None,
-            lost_before: status.lost_before(),
+            lost_before: status.lost_before() + std::mem::take(&mut self.lost_pending),
             late,
         };
         emit(Output::Sample(&out));

@@ -277,7 +277,11 @@ impl Codec for SlcanHost {
         &self.rx.counters
     }
     fn seq_status(&self) -> super::seq::SeqStatus {
-        self.rx.can.seq_status()
+        // Only samples carry tracked sequence numbers on CAN.
+        match self.rx.slot.message {
+            Message::Sample(_) => self.rx.can.seq_status(),
+            _ => super::seq::SeqStatus::InOrder,
+        }
     }
 
     fn link_output(&mut self, out: &mut Vec<u8>) {
