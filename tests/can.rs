@@ -321,3 +321,76 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         "the capture holds the counts the bridge printed"
     );
 }
+
+/// CAN faults through an SLCAN adapter: garbage on the serial line, a duplicated sample, a
+/// reordered one, a bus-off (error frames from the adapter, 0.2 s of frames lost, a
+/// restart), a board reset and a stuck gyro: every sample accounted for, the reset's time
+/// mapping restarted, the gyro isolated and taken back.
+#[test]
+fn can_faults_over_slcan_are_counted_and_survived() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("slcan0");
+    let bin = env!("CARGO_BIN_EXE_gyrobridge");
+    let mut args = vec!["sim", "slcan", "--gyros", "4", "--seed", "6", "--once"];
+    args.extend(["--json-stats", "--drop", "2e-4"]);
+    for f in [
+        "garbage@1",
+        "duplicate@1.5",
+        "reorder@2",
+        "bus-off@2.5+0.2",
+        "reset@3.5",
+        "stuck@5+1:1",
+    ] {
+        args.extend(["--fault", f]);
+    }
+    let sim = Proc::new(bin)
+        .args(&args)
+        .arg("--link")
+        .arg(&link)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    for _ in 0..100 {
+        if link.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let out = Proc::new(bin)
+        .args(["run", "--quiet", "--json-stats", "--seconds", "7.5"])
+        .args(["--can-bitrate", "1000000", "--out", "jsonl", "--slcan"])
+        .arg(&link)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let s: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+    let sim_err = String::from_utf8_lossy(&sim.wait_with_output().unwrap().stderr).to_string();
+    let sim_stats: serde_json::Value =
+        serde_json::from_str(sim_err.lines().last().unwrap()).unwrap();
+    // On CAN only samples are numbered: received + counted lost = sent.
+    assert_eq!(
+        s["samples"].as_u64().unwrap() + s["frames_lost"].as_u64().unwrap(),
+        sim_stats["samples_sent"].as_u64().unwrap(),
+        "{s}\n{sim_stats}"
+    );
+    assert_eq!((s["bus_off"].as_u64(), s["bus_restarts"].as_u64()), (Some(1), Some(1)));
+    assert!(s["frames_lost"].as_u64().unwrap() >= 150, "0.2 s bus-off: {s}");
+    assert_eq!((s["duplicates"].as_u64(), s["reordered"].as_u64()), (Some(1), Some(1)));
+    assert_eq!(s["seq_resets"], 1, "{s}");
+    assert!(s["framing_errors"].as_u64().unwrap() >= 1, "garbage lines: {s}");
+    assert_eq!((s["gyro_isolations"].as_u64(), s["gyro_readmissions"].as_u64()), (Some(1), Some(1)), "{s}");
+    assert!(err.contains("board reset"), "{err}");
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let in_order: Vec<u64> = lines
+        .iter()
+        .filter(|l| l["late"] != true)
+        .map(|l| l["board_time_ns"].as_u64().unwrap())
+        .collect();
+    assert!(in_order.windows(2).all(|w| w[1] > w[0]), "board time always forward");
+    assert_eq!(lines.iter().filter(|l| l["late"] == true).count(), 1);
+}

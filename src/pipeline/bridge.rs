@@ -363,7 +363,8 @@ impl Bridge {
                     continue;
                 }
             };
-            if self.codec.counters().seq_resets > self.resets_seen {
+            let seq_restart = self.codec.counters().seq_resets > self.resets_seen;
+            if seq_restart {
                 self.board_reset(now_s, notify);
             }
             if !matches!(f.message, Message::Sample(_)) {
@@ -421,7 +422,16 @@ impl Bridge {
                         _ => {}
                     }
                 }
-                Message::Status(s) => notify(Notice::Status(s)),
+                Message::Status(s) => {
+                    // A board that says it powered up was reset, whether or not its sequence
+                    // numbers showed it yet (on CAN only samples carry them): the restart they
+                    // show next is this one.
+                    if s.code == crate::protocol::STATUS_POWER_UP && !seq_restart {
+                        self.board_reset(now_s, notify);
+                        self.resets_seen += 1;
+                    }
+                    notify(Notice::Status(s));
+                }
                 Message::Result(_) | Message::Command(_) => {}
             }
         }

@@ -40,5 +40,8 @@ pub const MAX_DECODED: usize = HEADER_LEN + MAX_PAYLOAD + CRC_LEN;
 /// Largest encoded frame on the wire without its delimiter, in bytes (COBS adds one byte per
 /// 254 bytes, plus one).
 pub const MAX_ENCODED: usize = MAX_DECODED + MAX_DECODED / 254 + 1;
+/// Status code a board sends when it powers up (after a reset, a watchdog, a brown-out):
+/// the host restarts its time mapping and its handshake (SPEC.md, 0x06 status).
+pub const STATUS_POWER_UP: u16 = 1;
 
 pub use checksum::{crc8, crc16};

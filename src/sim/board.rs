@@ -65,8 +65,7 @@ pub struct SimConfig {
 pub const DEFAULT_SCALE_FACTOR_MV_PER_DPS: f64 = 4.3759;
 /// UART FIFO of the simulated board, bytes: bursts beyond it overrun.
 pub const TX_FIFO_BYTES: f64 = 4096.0;
-/// Status code of the status frame a board sends when it powers up after a reset.
-pub const STATUS_POWER_UP: u16 = 1;
+pub use crate::protocol::STATUS_POWER_UP;
 /// Highest rate accepted by a set-rate command, Hz.
 pub const MAX_RATE_HZ: u32 = 100_000;
 
