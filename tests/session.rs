@@ -417,3 +417,68 @@ fn a_session_served_back_as_a_board_gives_the_recorded_samples_again() {
     assert!(a[0].0.is_array(), "raw counts in the output");
     assert_eq!(a, b, "the played-back board sent other samples");
 }
+
+/// SIGINT and SIGTERM end a run the normal way: the board is stopped and the link drained,
+/// so every sample the board sent is in the output and in the session, and the file is
+/// finished.
+#[test]
+fn nothing_received_is_lost_on_sigint_or_sigterm() {
+    for (i, sig) in ["INT", "TERM"].into_iter().enumerate() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("sig.mcap");
+        let jsonl = dir.path().join("out.jsonl");
+        let link = dir.path().join(format!("g{i}"));
+        let sim = bin()
+            .args(["sim", "uart", "--seed", "8", "--once", "--json-stats", "--link"])
+            .arg(&link)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        for _ in 0..100 {
+            if link.exists() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let run = bin()
+            .args(["run", "--quiet", "--json-stats", "--seconds", "60", "--uart"])
+            .arg(&link)
+            .arg("--record")
+            .arg(&file)
+            .arg("--jsonl")
+            .arg(&jsonl)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(2500));
+        let k = Command::new("kill")
+            .arg(format!("-{sig}"))
+            .arg(run.id().to_string())
+            .status()
+            .unwrap();
+        assert!(k.success());
+        let out = run.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "SIG{sig}: {err}");
+        let stats: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+        let sim_out = sim.wait_with_output().unwrap();
+        let sim_err = String::from_utf8_lossy(&sim_out.stderr);
+        let sim_stats: serde_json::Value =
+            serde_json::from_str(sim_err.lines().last().unwrap()).unwrap();
+        let samples = stats["samples"].as_u64().unwrap();
+        assert!(samples > 1500, "SIG{sig}: {samples}");
+        assert_eq!(sim_stats["samples_sent"].as_u64(), Some(samples), "SIG{sig}");
+        let lines = std::fs::read_to_string(&jsonl).unwrap().lines().count() as u64;
+        assert_eq!(lines, samples, "SIG{sig}: every sample in the output");
+        let info = bin().arg("info").arg(&file).arg("--json").output().unwrap();
+        let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+        assert_eq!(info["recovered"], false, "SIG{sig}: the file was finished");
+        assert_eq!(
+            info["messages"]["/gyro/samples"].as_u64(),
+            Some(samples),
+            "SIG{sig}: every sample in the session"
+        );
+    }
+}
