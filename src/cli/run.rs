@@ -11,7 +11,9 @@ use std::path::PathBuf;
 /// `run` arguments.
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// Serial port and optional line speed in bit/s (default 921600).
+    /// Serial port and optional line speed in bit/s (default 921600); `usb:SERIAL` finds the
+    /// port by its USB adapter's serial number (again at every reconnection, whatever
+    /// /dev/ttyUSB* name it comes back under).
     #[arg(
         long,
         value_name = "PATH[@BAUD]",
@@ -22,7 +24,8 @@ pub struct RunArgs {
     /// A SocketCAN interface (vcan0, can0, ...) with the board on its bus.
     #[arg(long, value_name = "IFACE", conflicts_with = "slcan")]
     pub can: Option<String>,
-    /// An SLCAN (Lawicel) adapter on this serial port, with the board on its CAN bus.
+    /// An SLCAN (Lawicel) adapter on this serial port, with the board on its CAN bus
+    /// (`usb:SERIAL` as for --uart).
     #[arg(long, value_name = "PATH[@BAUD]")]
     pub slcan: Option<UartSpec>,
     /// CAN bitrate, bit/s: 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or
