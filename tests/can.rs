@@ -375,12 +375,31 @@ fn can_faults_over_slcan_are_counted_and_survived() {
         sim_stats["samples_sent"].as_u64().unwrap(),
         "{s}\n{sim_stats}"
     );
-    assert_eq!((s["bus_off"].as_u64(), s["bus_restarts"].as_u64()), (Some(1), Some(1)));
-    assert!(s["frames_lost"].as_u64().unwrap() >= 150, "0.2 s bus-off: {s}");
-    assert_eq!((s["duplicates"].as_u64(), s["reordered"].as_u64()), (Some(1), Some(1)));
+    assert_eq!(
+        (s["bus_off"].as_u64(), s["bus_restarts"].as_u64()),
+        (Some(1), Some(1))
+    );
+    assert!(
+        s["frames_lost"].as_u64().unwrap() >= 150,
+        "0.2 s bus-off: {s}"
+    );
+    assert_eq!(
+        (s["duplicates"].as_u64(), s["reordered"].as_u64()),
+        (Some(1), Some(1))
+    );
     assert_eq!(s["seq_resets"], 1, "{s}");
-    assert!(s["framing_errors"].as_u64().unwrap() >= 1, "garbage lines: {s}");
-    assert_eq!((s["gyro_isolations"].as_u64(), s["gyro_readmissions"].as_u64()), (Some(1), Some(1)), "{s}");
+    assert!(
+        s["framing_errors"].as_u64().unwrap() >= 1,
+        "garbage lines: {s}"
+    );
+    assert_eq!(
+        (
+            s["gyro_isolations"].as_u64(),
+            s["gyro_readmissions"].as_u64()
+        ),
+        (Some(1), Some(1)),
+        "{s}"
+    );
     assert!(err.contains("board reset"), "{err}");
     let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
         .lines()
@@ -391,6 +410,9 @@ fn can_faults_over_slcan_are_counted_and_survived() {
         .filter(|l| l["late"] != true)
         .map(|l| l["board_time_ns"].as_u64().unwrap())
         .collect();
-    assert!(in_order.windows(2).all(|w| w[1] > w[0]), "board time always forward");
+    assert!(
+        in_order.windows(2).all(|w| w[1] > w[0]),
+        "board time always forward"
+    );
     assert_eq!(lines.iter().filter(|l| l["late"] == true).count(), 1);
 }

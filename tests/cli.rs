@@ -497,7 +497,14 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
     let jsonl = dir.path().join("out.jsonl");
     let session = dir.path().join("faults.mcap");
     let out = bin()
-        .args(["run", "--quiet", "--json-stats", "--seconds", "58", "--uart"])
+        .args([
+            "run",
+            "--quiet",
+            "--json-stats",
+            "--seconds",
+            "58",
+            "--uart",
+        ])
         .arg(&link)
         .arg("--jsonl")
         .arg(&jsonl)
@@ -527,10 +534,16 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
         assert_eq!(inj[k], 1, "{k}: {inj}");
     }
     assert_eq!(inj["gyro_faults"], 4, "{inj}");
-    assert_eq!((s["duplicates"].as_u64(), s["reordered"].as_u64()), (Some(1), Some(1)));
+    assert_eq!(
+        (s["duplicates"].as_u64(), s["reordered"].as_u64()),
+        (Some(1), Some(1))
+    );
     assert_eq!(s["seq_resets"], 1, "{s}");
     assert_eq!(s["reconnects"], 2, "stall and unplug: {s}");
-    assert!(s["framing_errors"].as_u64().unwrap() >= 1, "the garbage: {s}");
+    assert!(
+        s["framing_errors"].as_u64().unwrap() >= 1,
+        "the garbage: {s}"
+    );
     assert_eq!(s["gyro_isolations"], 4, "{s}\n{err}");
     assert_eq!(s["gyro_readmissions"], 4, "{s}\n{err}");
     assert_eq!(s["gyros_isolated"], serde_json::json!([]), "{s}");
@@ -543,12 +556,18 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
     assert_eq!(lines.len() as u64, s["samples"].as_u64().unwrap());
     let late: Vec<&serde_json::Value> = lines.iter().filter(|l| l["late"] == true).collect();
     assert_eq!(late.len(), 1);
-    assert!(late[0].get("fused_dps").is_none(), "no estimate for a late sample");
+    assert!(
+        late[0].get("fused_dps").is_none(),
+        "no estimate for a late sample"
+    );
     let flagged: u64 = lines
         .iter()
         .map(|l| l["lost_before"].as_u64().unwrap_or(0))
         .sum();
-    assert!(flagged >= 2500, "the stall and the unplug lose ~3000 frames: {flagged}");
+    assert!(
+        flagged >= 2500,
+        "the stall and the unplug lose ~3000 frames: {flagged}"
+    );
     let mut last: Option<&serde_json::Value> = None;
     for l in lines.iter().filter(|l| l["late"] != true) {
         let t = l["board_time_ns"].as_u64().unwrap();
@@ -560,10 +579,18 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
     }
     // Isolation within 1 s of the first faulty sample (the sim names its sequence number;
     // every gyro fault comes after the reset, so the last line with that seq is the one).
-    for (gyro, spec) in [(1, "stuck@24+2:1"), (2, "bias-jump@32:2"), (3, "noise-burst@40+2:3"), (0, "dead@48+2:0")] {
+    for (gyro, spec) in [
+        (1, "stuck@24+2:1"),
+        (2, "bias-jump@32:2"),
+        (3, "noise-burst@40+2:3"),
+        (0, "dead@48+2:0"),
+    ] {
         let seq: u64 = sim_err
             .lines()
-            .find_map(|l| l.split(&format!("fault {spec} started before sample seq ")).nth(1))
+            .find_map(|l| {
+                l.split(&format!("fault {spec} started before sample seq "))
+                    .nth(1)
+            })
             .unwrap_or_else(|| panic!("{spec} not logged: {sim_err}"))
             .trim()
             .parse()
@@ -582,7 +609,10 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
             })
             .unwrap_or_else(|| panic!("gyro {gyro} never isolated"));
         let dt = (isolated["board_time_ns"].as_u64().unwrap() - t0) as f64 * 1e-9;
-        assert!(dt < 1.0, "gyro {gyro} ({spec}) isolated {dt} s after its fault");
+        assert!(
+            dt < 1.0,
+            "gyro {gyro} ({spec}) isolated {dt} s after its fault"
+        );
         assert!(isolated["drift_dps"][gyro].is_null());
     }
     // The events are in the session's log.
@@ -594,6 +624,9 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
         .map(|m| String::from_utf8_lossy(&m.data).to_string())
         .collect();
     for what in ["isolated", "taken back", "board reset", "link lost"] {
-        assert!(log.iter().any(|l| l.contains(what)), "{what} not in /log: {log:?}");
+        assert!(
+            log.iter().any(|l| l.contains(what)),
+            "{what} not in /log: {log:?}"
+        );
     }
 }

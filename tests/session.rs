@@ -429,7 +429,15 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
         let jsonl = dir.path().join("out.jsonl");
         let link = dir.path().join(format!("g{i}"));
         let sim = bin()
-            .args(["sim", "uart", "--seed", "8", "--once", "--json-stats", "--link"])
+            .args([
+                "sim",
+                "uart",
+                "--seed",
+                "8",
+                "--once",
+                "--json-stats",
+                "--link",
+            ])
             .arg(&link)
             .stdout(Stdio::null())
             .stderr(Stdio::piped())
@@ -442,7 +450,14 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
             std::thread::sleep(Duration::from_millis(20));
         }
         let run = bin()
-            .args(["run", "--quiet", "--json-stats", "--seconds", "60", "--uart"])
+            .args([
+                "run",
+                "--quiet",
+                "--json-stats",
+                "--seconds",
+                "60",
+                "--uart",
+            ])
             .arg(&link)
             .arg("--record")
             .arg(&file)
@@ -469,7 +484,11 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
             serde_json::from_str(sim_err.lines().last().unwrap()).unwrap();
         let samples = stats["samples"].as_u64().unwrap();
         assert!(samples > 1500, "SIG{sig}: {samples}");
-        assert_eq!(sim_stats["samples_sent"].as_u64(), Some(samples), "SIG{sig}");
+        assert_eq!(
+            sim_stats["samples_sent"].as_u64(),
+            Some(samples),
+            "SIG{sig}"
+        );
         let lines = std::fs::read_to_string(&jsonl).unwrap().lines().count() as u64;
         assert_eq!(lines, samples, "SIG{sig}: every sample in the output");
         let info = bin().arg("info").arg(&file).arg("--json").output().unwrap();

@@ -55,8 +55,8 @@ impl TickUnwrapper {
     /// `board_ns`, and time goes on from there.
     pub fn restart_at_ns(&mut self, board_ns: u64) {
         self.last = None;
-        self.total_ticks = (u128::from(board_ns) * u128::from(self.tick_rate_hz)
-            / 1_000_000_000) as u64;
+        self.total_ticks =
+            (u128::from(board_ns) * u128::from(self.tick_rate_hz) / 1_000_000_000) as u64;
     }
 }
 

@@ -213,7 +213,9 @@ impl FaultDetector {
         };
         [(Test::Mean, z), (Test::Chi2, c), (Test::Stuck, stuck)]
             .into_iter()
-            .fold((Test::Mean, f64::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a })
+            .fold((Test::Mean, f64::NEG_INFINITY), |a, b| {
+                if b.1 > a.1 { b } else { a }
+            })
     }
 
     fn decide(&mut self, t_s: f64, m: usize) -> bool {
@@ -406,7 +408,10 @@ impl Estimator for Isolating {
         self.out.rate_sigma_dps = e.rate_sigma_dps;
         self.out.nis = e.nis;
         self.out.drift_dps.iter_mut().for_each(|d| *d = f64::NAN);
-        self.out.drift_sigma_dps.iter_mut().for_each(|d| *d = f64::NAN);
+        self.out
+            .drift_sigma_dps
+            .iter_mut()
+            .for_each(|d| *d = f64::NAN);
         self.out.isolated_mask = 0;
         for (i, h) in self.detector.healthy().iter().enumerate() {
             if !h {
@@ -550,7 +555,11 @@ mod tests {
         }
         assert_eq!(last.isolated_mask, 0b010);
         // The fused rate is the BLUE of the two gyros left: their mean.
-        assert!(fused_err.iter().all(|e| e.abs() < 1e-9), "{:?}", &fused_err[..3]);
+        assert!(
+            fused_err.iter().all(|e| e.abs() < 1e-9),
+            "{:?}",
+            &fused_err[..3]
+        );
         assert!(last.drift_dps[1].is_nan() && !last.drift_dps[0].is_nan());
     }
 }

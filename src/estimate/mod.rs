@@ -20,7 +20,7 @@ mod paper;
 mod steady;
 pub mod wavelet;
 
-pub use isolate::{FaultDetector, IsolationEvent, Isolating};
+pub use isolate::{FaultDetector, Isolating, IsolationEvent};
 pub use optimal::{Optimal, OptimalConfig, rts_smooth};
 pub use paper::{PaperDynamic, PaperStatic};
 

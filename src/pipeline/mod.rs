@@ -375,7 +375,9 @@ impl Processor {
     pub fn isolation_stats(&self, st: &mut RunStats) {
         st.gyro_isolations = self.isolations;
         st.gyro_readmissions = self.readmissions;
-        st.gyros_isolated = (0..32).filter(|i| self.isolated_mask >> i & 1 == 1).collect();
+        st.gyros_isolated = (0..32)
+            .filter(|i| self.isolated_mask >> i & 1 == 1)
+            .collect();
     }
 }
 

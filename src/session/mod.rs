@@ -290,7 +290,11 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
         num(&mut j, s.temperature_c);
         j.push_str(",\"lost_before\":");
         j.push_str(int.format(s.lost_before));
-        j.push_str(if s.late { ",\"late\":true}" } else { ",\"late\":false}" });
+        j.push_str(if s.late {
+            ",\"late\":true}"
+        } else {
+            ",\"late\":false}"
+        });
         let r = self.put(
             self.samples,
             s.seq,

@@ -113,7 +113,10 @@ impl Fault {
         let (rest, gyro) = match rest.split_once(':') {
             Some((r, g)) => (
                 r,
-                Some(g.parse::<usize>().map_err(|_| bad("GYRO is not an index"))?),
+                Some(
+                    g.parse::<usize>()
+                        .map_err(|_| bad("GYRO is not an index"))?,
+                ),
             ),
             None => (rest, None),
         };

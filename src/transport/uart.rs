@@ -54,9 +54,10 @@ pub fn find_usb_serial(sys_tty: &Path, serial: &str) -> std::io::Result<PathBuf>
         let Ok(dev) = std::fs::canonicalize(e.path().join("device")) else {
             continue;
         };
-        let found = dev.ancestors().take(6).any(|a| {
-            std::fs::read_to_string(a.join("serial")).is_ok_and(|s| s.trim() == serial)
-        });
+        let found = dev
+            .ancestors()
+            .take(6)
+            .any(|a| std::fs::read_to_string(a.join("serial")).is_ok_and(|s| s.trim() == serial));
         if found {
             return Ok(Path::new("/dev").join(e.file_name()));
         }

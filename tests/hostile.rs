@@ -1,0 +1,150 @@
+//! T0: hostile input as property tests (the stable-toolchain half of tools/fuzz): the SLCAN
+//! link, the CAN decoder, board.toml, the noise-model file and the rate CSV never panic and
+//! name the place of an error; sequence accounting stays exact under drops, duplicates and
+//! reordering.
+
+use gyrobridge::protocol::LinkCounters;
+use gyrobridge::protocol::can::{CanDecoder, CanFrame};
+use gyrobridge::protocol::codec::{Codec, SlcanHost};
+use gyrobridge::protocol::seq::SeqTracker;
+use proptest::prelude::*;
+use std::path::Path;
+
+/// Edits a valid text: replace, delete or insert characters at random places.
+fn mangle(text: &str, edits: &[(prop::sample::Index, u8, char)]) -> String {
+    let mut s: Vec<char> = text.chars().collect();
+    for (at, op, c) in edits {
+        let i = at.index(s.len() + 1);
+        match op % 3 {
+            0 if i < s.len() => s[i] = *c,
+            1 if i < s.len() => {
+                s.remove(i);
+            }
+            _ => s.insert(i.min(s.len()), *c),
+        }
+    }
+    s.into_iter().collect()
+}
+
+const BOARD: &str = include_str!("../board.toml");
+const MODEL: &str = "rate_hz = 1000.0\nwhite_correlation = [[1.0, 0.2], [0.2, 1.0]]\n\n[[gyro]]\nname = \"a\"\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n\n[[gyro]]\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n";
+
+fn csv() -> String {
+    let mut s = String::from("time_s,g0,g1\n");
+    for k in 0..20 {
+        s.push_str(&format!(
+            "{},{},{}\n",
+            k as f64 * 0.001,
+            0.01 * k as f64,
+            -0.5
+        ));
+    }
+    s
+}
+
+fn edits() -> impl Strategy<Value = Vec<(prop::sample::Index, u8, char)>> {
+    prop::collection::vec(
+        (
+            any::<prop::sample::Index>(),
+            any::<u8>(),
+            prop::sample::select(vec![
+                '=', '[', ']', '"', '\n', ',', '-', '1', 'e', '.', ' ', 'x', '\u{e9}',
+            ]),
+        ),
+        0..12,
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    #[test]
+    fn sequence_accounting_is_exact_under_drops_duplicates_and_reordering(
+        n in 2u32..400,
+        start in any::<u32>(),
+        ops in prop::collection::vec((any::<prop::sample::Index>(), 0u8..3), 0..40),
+    ) {
+        // In-order numbers from `start`; then drop, duplicate or swap with the next one
+        // (never the first or the last, so the span is known).
+        let mut seqs: Vec<u32> = (0..n).map(|k| start.wrapping_add(k)).collect();
+        for (at, op) in &ops {
+            let i = 1 + at.index(seqs.len().saturating_sub(2).max(1));
+            if i + 1 >= seqs.len() { continue; }
+            let (first, last) = (start, start.wrapping_add(n - 1));
+            match op {
+                0 if seqs[i] == first || seqs[i] == last => {}
+                0 => { let s = seqs[i]; seqs.retain(|&x| x != s); }
+                1 => { let s = seqs[i]; seqs.insert(i, s); }
+                _ if seqs[i + 1] == last || seqs[i] == first => {}
+                _ => seqs.swap(i, i + 1),
+            }
+        }
+        let distinct = seqs.iter().collect::<std::collections::BTreeSet<_>>().len() as u64;
+        let (dups, dropped) = (seqs.len() as u64 - distinct, u64::from(n) - distinct);
+        let mut t = SeqTracker::default();
+        let mut c = LinkCounters::default();
+        let mut received = 0u64;
+        for &s in &seqs {
+            if t.track(s, &mut c) { received += 1; }
+        }
+        prop_assert_eq!(c.seq_resets, 0);
+        prop_assert_eq!(received + c.frames_lost, u64::from(n), "{:?}", c);
+        prop_assert_eq!(c.frames_lost, dropped);
+        prop_assert_eq!(c.duplicates, dups);
+    }
+
+    #[test]
+    fn the_slcan_link_survives_any_bytes(
+        bytes in prop::collection::vec(any::<u8>(), 0..3000),
+        cut in 1usize..64,
+    ) {
+        let mut host = SlcanHost::new(0x100, Some(6), true);
+        for chunk in bytes.chunks(cut) {
+            host.push(chunk);
+            while let Some(ev) = host.poll_ref() {
+                let _ = ev.to_event();
+            }
+        }
+        prop_assert_eq!(host.counters().bytes, bytes.len() as u64);
+    }
+
+    #[test]
+    fn the_can_decoder_survives_any_frames(
+        frames in prop::collection::vec((0u32..0x60, any::<[u8; 8]>(), 0u8..9), 0..300),
+    ) {
+        let mut dec = CanDecoder::new(0x100);
+        for (off, data, len) in &frames {
+            let f = CanFrame::new(0x100 + off, &data[..usize::from(*len)]).unwrap();
+            let _ = dec.result_part(&f);
+            let _ = dec.push(&f);
+        }
+        let c = dec.counters();
+        prop_assert!(c.frames <= frames.len() as u64);
+    }
+
+    #[test]
+    fn board_toml_errors_name_the_file(e in edits()) {
+        let text = mangle(BOARD, &e);
+        if let Err(err) = gyrobridge::board::BoardFile::parse(Path::new("board.toml"), &text) {
+            prop_assert!(err.to_string().starts_with("board.toml:"), "{}", err);
+        }
+    }
+
+    #[test]
+    fn noise_model_errors_name_the_file(e in edits()) {
+        let text = mangle(MODEL, &e);
+        match gyrobridge::noise::model::NoiseModelFile::parse(Path::new("m.toml"), &text) {
+            Ok(m) => { let _ = gyrobridge::sim::noise::NoiseModel::from_file(&m); }
+            Err(err) => prop_assert!(err.starts_with("m.toml"), "{}", err),
+        }
+    }
+
+    #[test]
+    fn rate_csv_errors_name_the_file(e in edits()) {
+        let text = mangle(&csv(), &e);
+        match gyrobridge::noise::csv::parse(Path::new("r.csv"), &text) {
+            Ok(r) => prop_assert!(r.dt_s > 0.0 && r.dt_s.is_finite()),
+            Err(err) => prop_assert!(err.starts_with("r.csv"), "{}", err),
+        }
+    }
+}
