@@ -211,7 +211,7 @@ pub struct SimUartArgs {
     /// How long a stall lasts, s.
     #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
     pub stall_for: f64,
-    /// A scheduled fault, KIND@START[+DURATION][:GYRO][=VALUE] (repeatable; times in s since
+    /// A scheduled fault, `KIND@START[+DURATION][:GYRO][=VALUE]` (repeatable; times in s since
     /// start): garbage (VALUE bytes, 64), duplicate, reorder, reset, bus-off (CAN links;
     /// 0.2 s), stuck (1 s), bias-jump (VALUE deg/s, 1; for good), noise-burst (VALUE deg/s
     /// one sigma, 1; 1 s), dead (1 s). Example: --fault stuck@10+2:1 --fault reset@20

@@ -26,6 +26,9 @@
 //! [`READMIT_S`] of consecutive windows passing every test. Decisions need time: isolation
 //! comes one to two windows after the fault (0.1-0.2 s at 1 kHz).
 
+// The per-gyro state is a set of parallel arrays indexed by gyro.
+#![allow(clippy::needless_range_loop)]
+
 use super::{ArrayNoise, Estimate, Estimator, Tuning};
 use nalgebra::DMatrix;
 
