@@ -3,7 +3,8 @@
 # modules; this machine's own kernel has no CAN) under QEMU/TCG with a busybox initramfs, and
 # runs inside it, as root on vcan0:
 #   1. the SocketCAN test binary (tests/socketcan.rs, static musl build, `--ignored`);
-#   2. `gyrobridge sim can --iface vcan0` with `gyrobridge run --can vcan0 --seconds 5`.
+#   2. `gyrobridge sim can --iface vcan0` with `gyrobridge run --can vcan0 --seconds 5`,
+#      and again with injected faults (bus-off, reorder, duplicate, reset).
 # Results come back on a second serial port, the exit status through isa-debug-exit.
 # Needs: qemu-system-x86, busybox-static, the x86_64-unknown-linux-musl target (.ci/run installs
 # them). Usage: tools/vm_can_test.sh   (from the repository root)
@@ -84,6 +85,21 @@ if [ "${s2:-0}" = "$s" ]; then
     echo "replay --serve can: all $s2 recorded samples served again"
 else
     echo "replay --serve can: FAILED: $s2 of $s samples"; tail -n 3 /tmp/serve.err; status=1
+fi
+echo "== faults on vcan0: bus-off (an error frame on the interface), reorder, duplicate, reset"
+gyrobridge sim can --iface vcan0 --rate 1000 --seed 2 --once --json-stats --fault bus-off@1+0.2 --fault reorder@2 --fault duplicate@2.5 --fault reset@3 2>/tmp/sim3.err >/dev/null &
+sleep 0.5
+gyrobridge run --can vcan0 --seconds 5 --json-stats --quiet --output /tmp/run3.jsonl 2>/tmp/run3.err || status=1
+wait
+tail -n 1 /tmp/run3.err
+s3=$(num /tmp/run3.err samples); l3=$(num /tmp/run3.err frames_lost)
+bo=$(num /tmp/run3.err bus_off); br=$(num /tmp/run3.err bus_restarts); ro=$(num /tmp/run3.err reordered)
+du=$(num /tmp/run3.err duplicates); rs=$(num /tmp/run3.err seq_resets)
+sent3=$(grep -o '"samples_sent":[0-9]*' /tmp/sim3.err | tail -n 1 | cut -d: -f2)
+if [ "$((s3 + l3))" = "$sent3" ] && [ "$bo" = 1 ] && [ "$br" = 1 ] && [ "$ro" = 1 ] && [ "$du" = 1 ] && [ "$rs" = 1 ] && [ "${l3:-0}" -ge 150 ]; then
+    echo "faults: $s3 received + $l3 lost = $sent3 sent; bus-off $bo, restart $br, reordered $ro, duplicates $du, resets $rs"
+else
+    echo "faults: FAILED: received $s3 lost $l3 sent $sent3 bus-off $bo restart $br reordered $ro duplicates $du resets $rs"; status=1
 fi
 echo "exit status $status"
 printf "\\$(printf %o $status)" | dd of=/dev/port bs=1 seek=244 count=1 2>/dev/null
