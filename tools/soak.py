@@ -99,8 +99,18 @@ def main():
     sent = sim_stats["samples_sent"]
     print(f"loss: {samples} samples received of {sent} sent, {lost} frames lost, {damaged} "
           f"damaged, {sim_stats['tx_overruns']} simulator tx overruns, error {stats['error']}")
-    ok = (lost == 0 and damaged == 0 and samples == sent and sim_stats["tx_overruns"] == 0
-          and stats["error"] is None and growth <= a.max_rss_growth_kb)
+    checks = {
+        "no frame lost or damaged on the link": lost == 0 and damaged == 0,
+        "every sample sent was received": samples == sent,
+        "the simulator kept pace (no tx overrun: a sample the simulated board could not "
+        "send because its process was held up longer than its 4 KiB FIFO lasts)":
+            sim_stats["tx_overruns"] == 0,
+        "no error": stats["error"] is None,
+        f"RSS growth at most {a.max_rss_growth_kb:.0f} kB": growth <= a.max_rss_growth_kb,
+    }
+    for what, good in checks.items():
+        print(f"  {'ok  ' if good else 'FAIL'} {what}")
+    ok = all(checks.values())
     print("soak: " + ("PASS" if ok else "FAIL"))
     return 0 if ok else 1
 
