@@ -1,10 +1,11 @@
 //! ns per sample of each live estimator at N = 3, 8 and 32 (`optimal` and `paper-dynamic` in
-//! their steady state). The input is seeded white noise around a small rate, cycled from a
+//! their steady state), and of `optimal` behind the failing-gyro detector
+//! (`optimal+isolate`, what `run` uses by default). The input is seeded white noise around a small rate, cycled from a
 //! 4096-sample buffer: a constant input would let the states decay into subnormal numbers and
 //! measure the FPU's slow path instead of the filter.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gyrobridge::estimate::{ArrayNoise, Tuning, build};
+use gyrobridge::estimate::{ArrayNoise, Estimator, Isolating, Tuning, build};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -17,8 +18,12 @@ fn bench(c: &mut Criterion) {
         let noise = ArrayNoise::from_ieee952(&vec![0.3; n], &vec![5e4; n], &corr, &corr, 1000.0);
         let tuning = Tuning::default();
         let mut g = c.benchmark_group(format!("estimator_n{n}"));
-        for name in ["mean", "blue", "paper-static", "paper-dynamic", "optimal"] {
-            let mut e = build(name, &noise, &tuning).unwrap();
+        let names = ["mean", "blue", "paper-static", "paper-dynamic", "optimal"];
+        for name in names.into_iter().chain(["optimal+isolate"]) {
+            let mut e: Box<dyn Estimator> = match name.strip_suffix("+isolate") {
+                Some(inner) => Box::new(Isolating::new(inner, &noise, &tuning).unwrap()),
+                None => build(name, &noise, &tuning).unwrap(),
+            };
             let mut rng = rand::rngs::StdRng::seed_from_u64(7);
             let ys: Vec<Vec<f64>> = (0..4096)
                 .map(|_| {

@@ -403,27 +403,37 @@ impl Estimator for Isolating {
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
         if self.detector.update(t_s, rates_dps) {
             self.rebuild();
+            self.out.isolated_mask = 0;
+            for (i, h) in self.detector.healthy().iter().enumerate() {
+                if !h {
+                    self.out.isolated_mask |= 1 << i;
+                }
+            }
         }
-        self.sub.clear();
-        self.sub.extend(self.members.iter().map(|&i| rates_dps[i]));
-        let e = self.inner.update(t_s, &self.sub);
+        let all = self.members.len() == rates_dps.len();
+        let e = if all {
+            self.inner.update(t_s, rates_dps)
+        } else {
+            self.sub.clear();
+            self.sub.extend(self.members.iter().map(|&i| rates_dps[i]));
+            self.inner.update(t_s, &self.sub)
+        };
         self.out.rate_dps = e.rate_dps;
         self.out.rate_sigma_dps = e.rate_sigma_dps;
         self.out.nis = e.nis;
-        self.out.drift_dps.iter_mut().for_each(|d| *d = f64::NAN);
-        self.out
-            .drift_sigma_dps
-            .iter_mut()
-            .for_each(|d| *d = f64::NAN);
-        self.out.isolated_mask = 0;
-        for (i, h) in self.detector.healthy().iter().enumerate() {
-            if !h {
-                self.out.isolated_mask |= 1 << i;
+        if all {
+            self.out.drift_dps.copy_from_slice(&e.drift_dps);
+            self.out.drift_sigma_dps.copy_from_slice(&e.drift_sigma_dps);
+        } else {
+            self.out.drift_dps.iter_mut().for_each(|d| *d = f64::NAN);
+            self.out
+                .drift_sigma_dps
+                .iter_mut()
+                .for_each(|d| *d = f64::NAN);
+            for (k, &i) in self.members.iter().enumerate() {
+                self.out.drift_dps[i] = e.drift_dps[k];
+                self.out.drift_sigma_dps[i] = e.drift_sigma_dps[k];
             }
-        }
-        for (k, &i) in self.members.iter().enumerate() {
-            self.out.drift_dps[i] = e.drift_dps[k];
-            self.out.drift_sigma_dps[i] = e.drift_sigma_dps[k];
         }
         &self.out
     }
