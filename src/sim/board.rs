@@ -622,21 +622,30 @@ impl SimBoard {
         if !self.cfg.faults.is_empty() {
             self.start_faults(now_s);
         }
-        let dt = now_s - self.credit_at_s;
-        if dt > 0.0 {
-            self.tx_credit =
-                (self.tx_credit + dt * f64::from(self.cfg.baud) / 10.0).min(TX_FIFO_BYTES);
-            self.credit_at_s = now_s;
-        }
+        // The UART drains its FIFO in board time: each sample meets the FIFO as it is at the
+        // sample's own due time, however late this process woke up to make it.
         while let Some(due) = self.next_due_s() {
             if due > now_s {
                 break;
             }
+            self.credit_to(due);
             self.sample(now_s);
         }
+        self.credit_to(now_s);
         // Keep 2 s of send times for the round-trip lookup.
         while self.sent_at.front().is_some_and(|&(_, t)| t < now_s - 2.0) {
             self.sent_at.pop_front();
+        }
+    }
+
+    /// The FIFO room at time `t_s`: what the line sent since the last update, up to the
+    /// FIFO's size.
+    fn credit_to(&mut self, t_s: f64) {
+        let dt = t_s - self.credit_at_s;
+        if dt > 0.0 {
+            self.tx_credit =
+                (self.tx_credit + dt * f64::from(self.cfg.baud) / 10.0).min(TX_FIFO_BYTES);
+            self.credit_at_s = t_s;
         }
     }
 
@@ -812,5 +821,41 @@ impl SimBoard {
             self.out.extend_from_slice(&h);
         }
         (seq, damaged)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn board(rate_hz: u32, baud: u32) -> SimBoard {
+        let noise = NoiseModel::uniform(3, crate::sim::Preset::Mpu6000.noise(f64::from(rate_hz)));
+        let mut cfg = SimConfig::new(noise);
+        cfg.rate_hz = rate_hz;
+        cfg.baud = baud;
+        cfg.autostart = true;
+        SimBoard::new(cfg).unwrap()
+    }
+
+    #[test]
+    fn the_fifo_drains_in_board_time_not_at_the_simulators_wake_ups() {
+        // 1 kHz of 27-byte frames on 921600 baud (92 160 B/s): 29 % of the line. Woken only
+        // every 200 ms (a loaded host: 5400 bytes due, more than the 4 KiB FIFO holds), the
+        // board still sends every sample.
+        let mut b = board(1000, 921_600);
+        for k in 1..=10 {
+            b.advance(k as f64 * 0.2);
+        }
+        let s = b.stats();
+        assert_eq!(s.tx_overruns, 0);
+        assert_eq!(s.samples_sent, 2001);
+        // Twice what the line carries: about half the samples cannot be sent.
+        let mut b = board(2 * 92_160 / 27, 921_600);
+        for k in 1..=2000 {
+            b.advance(k as f64 * 1e-3);
+        }
+        let s = b.stats();
+        let share = s.tx_overruns as f64 / (s.tx_overruns + s.samples_sent) as f64;
+        assert!((0.45..0.55).contains(&share), "{share}: {s:?}");
     }
 }
