@@ -13,9 +13,17 @@ fuzz_target!(|data: &[u8]| {
         let mut d = [0u8; 8];
         d.copy_from_slice(&c[4..12]);
         // Mostly the board's own identifiers, sometimes anything.
-        let id = if flags & 0x80 == 0 { 0x100 + id % 0x60 } else { id & 0x7FF };
+        let id = if flags & 0x80 == 0 {
+            0x100 + id % 0x60
+        } else {
+            id & 0x7FF
+        };
         let f = CanFrame {
-            id: if flags & 1 != 0 { id | (u32::from(c[1]) << 11) } else { id },
+            id: if flags & 1 != 0 {
+                id | (u32::from(c[1]) << 11)
+            } else {
+                id
+            },
             extended: flags & 1 != 0,
             remote: flags & 2 != 0,
             len,
