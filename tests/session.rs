@@ -9,14 +9,25 @@ fn bin() -> Command {
 }
 
 fn sim(dir: &std::path::Path, name: &str) -> (std::process::Child, std::path::PathBuf) {
+    sim_with(dir, name, &["--seed", "4"], Stdio::null())
+}
+
+/// `sim uart --rate 1000 --once` with `extra` arguments on a fresh link under `dir`, once the
+/// link exists.
+fn sim_with(
+    dir: &std::path::Path,
+    name: &str,
+    extra: &[&str],
+    stderr: Stdio,
+) -> (std::process::Child, std::path::PathBuf) {
     let link = dir.join(name);
     let child = bin()
-        .args([
-            "sim", "uart", "--rate", "1000", "--seed", "4", "--once", "--link",
-        ])
+        .args(["sim", "uart", "--rate", "1000", "--once"])
+        .args(extra)
+        .arg("--link")
         .arg(&link)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(stderr)
         .spawn()
         .unwrap();
     for _ in 0..100 {
@@ -427,28 +438,12 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("sig.mcap");
         let jsonl = dir.path().join("out.jsonl");
-        let link = dir.path().join(format!("g{i}"));
-        let sim = bin()
-            .args([
-                "sim",
-                "uart",
-                "--seed",
-                "8",
-                "--once",
-                "--json-stats",
-                "--link",
-            ])
-            .arg(&link)
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        for _ in 0..100 {
-            if link.exists() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        let (sim, link) = sim_with(
+            dir.path(),
+            &format!("g{i}"),
+            &["--seed", "8", "--json-stats"],
+            Stdio::piped(),
+        );
         let run = bin()
             .args([
                 "run",
