@@ -540,10 +540,8 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
     );
     assert_eq!(s["seq_resets"], 1, "{s}");
     assert_eq!(s["reconnects"], 2, "stall and unplug: {s}");
-    assert!(
-        s["framing_errors"].as_u64().unwrap() >= 1,
-        "the garbage: {s}"
-    );
+    // The garbage fails COBS or the CRC (whichever), and the decoder resyncs.
+    assert!(s["resyncs"].as_u64().unwrap() >= 1, "the garbage: {s}");
     assert_eq!(s["gyro_isolations"], 4, "{s}\n{err}");
     assert_eq!(s["gyro_readmissions"], 4, "{s}\n{err}");
     assert_eq!(s["gyros_isolated"], serde_json::json!([]), "{s}");
