@@ -492,12 +492,22 @@ where
         }
     };
     loop {
+        // Set when the link went away (a read or a write failed, or the watchdog fired):
+        // handled after the select, where nothing borrows the link.
+        let mut lost: Option<String> = None;
         if !p.bridge.output().is_empty() {
             let Some(l) = link.as_mut() else { break };
-            if let Err(e) = l.write_all(p.bridge.output()).await {
-                error = Some(format!("link write failed: {e}"));
-                break;
+            match l.write_all(p.bridge.output()).await {
+                Ok(()) => {}
+                // After a stop, the board going away is the end of the run, not a fault.
+                Err(_) if p.bridge.phase() == Phase::Stop => break,
+                Err(e) if reopen.is_some() => lost = Some(format!("write failed: {e}")),
+                Err(e) => {
+                    error = Some(format!("link write failed: {e}"));
+                    break;
+                }
             }
+            // What could not be written was for a board that is gone.
             p.bridge.output().clear();
         }
         if let Some(c) = candump.as_mut() {
@@ -546,89 +556,90 @@ where
             .flatten()
             .min()
             .expect("stats tick always set");
-        let mut lost: Option<String> = None;
-        tokio::select! {
-            r = link.as_mut().expect("open while running").read(&mut buf) => {
-                let n = match r {
-                    // After a stop, the board going away is the end of the run, not a fault.
-                    Ok(0) if p.bridge.phase() == Phase::Stop => break,
-                    Err(_) if p.bridge.phase() == Phase::Stop => break,
-                    Ok(0) if reopen.is_some() => { lost = Some("end of file".to_string()); 0 }
-                    Err(e) if reopen.is_some() => { lost = Some(e.to_string()); 0 }
-                    Ok(0) => { error = Some("link closed (end of file)".into()); break; }
-                    Ok(n) => n,
-                    Err(e) => { error = Some(format!("link read failed: {e}")); break; }
-                };
-                // n == 0: the link was lost, handled after the select (the read no longer
-                // borrows the link there).
-                if n > 0 {
-                    let rx_ns = host_now_ns();
-                    last_rx = Instant::now();
-                    let now = mono(Instant::now());
-                    if let Some(r) = recorder.as_deref_mut()
-                        && let Err(e) = r.raw(rx_ns, now, &buf[..n])
-                    {
-                        p.sink_error.get_or_insert(e);
-                    }
-                    let mut notices = Vec::new();
-                    p.receive(&buf[..n], rx_ns, now, sink, recorder.as_deref_mut(), &mut |n| {
-                        notices.push(n.clone())
-                    });
-                    for n in &notices {
-                        on_notice(n);
-                        notice_log(&mut recorder, n);
-                    }
-                    if let Some(c) = candump.as_mut() {
-                        // Received frames carry the time their bytes arrived; frames sent in
-                        // answer the time they were queued.
-                        let t_tx = host_now_ns();
-                        for (sent, f) in p.bridge.take_can_log() {
-                            if let Err(e) = c.write(if sent { t_tx } else { rx_ns }, &f) {
-                                p.fatal = Some(format!("candump write failed: {e}"));
+        if lost.is_none() {
+            tokio::select! {
+                r = link.as_mut().expect("open while running").read(&mut buf) => {
+                    let n = match r {
+                        // After a stop, the board going away is the end of the run, not a fault.
+                        Ok(0) if p.bridge.phase() == Phase::Stop => break,
+                        Err(_) if p.bridge.phase() == Phase::Stop => break,
+                        Ok(0) if reopen.is_some() => { lost = Some("end of file".to_string()); 0 }
+                        Err(e) if reopen.is_some() => { lost = Some(e.to_string()); 0 }
+                        Ok(0) => { error = Some("link closed (end of file)".into()); break; }
+                        Ok(n) => n,
+                        Err(e) => { error = Some(format!("link read failed: {e}")); break; }
+                    };
+                    // n == 0: the link was lost, handled after the select (the read no longer
+                    // borrows the link there).
+                    if n > 0 {
+                        let rx_ns = host_now_ns();
+                        last_rx = Instant::now();
+                        let now = mono(Instant::now());
+                        if let Some(r) = recorder.as_deref_mut()
+                            && let Err(e) = r.raw(rx_ns, now, &buf[..n])
+                        {
+                            p.sink_error.get_or_insert(e);
+                        }
+                        let mut notices = Vec::new();
+                        p.receive(&buf[..n], rx_ns, now, sink, recorder.as_deref_mut(), &mut |n| {
+                            notices.push(n.clone())
+                        });
+                        for n in &notices {
+                            on_notice(n);
+                            notice_log(&mut recorder, n);
+                        }
+                        if let Some(c) = candump.as_mut() {
+                            // Received frames carry the time their bytes arrived; frames sent in
+                            // answer the time they were queued.
+                            let t_tx = host_now_ns();
+                            for (sent, f) in p.bridge.take_can_log() {
+                                if let Err(e) = c.write(if sent { t_tx } else { rx_ns }, &f) {
+                                    p.fatal = Some(format!("candump write failed: {e}"));
+                                }
                             }
                         }
+                        if let Some(e) = p.sink_error.take() {
+                            error = Some(format!("output failed: {e}"));
+                            p.bridge.finish(now);
+                        }
+                        if p.fatal.is_some() {
+                            break;
+                        }
                     }
-                    if let Some(e) = p.sink_error.take() {
-                        error = Some(format!("output failed: {e}"));
+                }
+                _ = tokio::time::sleep_until(wake) => {
+                    let now_i = Instant::now();
+                    let now = mono(now_i);
+                    if stall_at.is_some_and(|d| now_i >= d) {
+                        lost = Some(format!("stalled: no data for {stall_s:.1} s"));
+                    }
+                    if let Some(n) = p.bridge.tick(now) {
+                        on_notice(&n);
+                        notice_log(&mut recorder, &n);
+                    }
+                    if deadline.is_some_and(|d| now_i >= d) {
                         p.bridge.finish(now);
                     }
-                    if p.fatal.is_some() {
-                        break;
+                    if now_i >= next_stats {
+                        let dt = now_i.duration_since(last_stats_t).as_secs_f64();
+                        let rate = (p.bridge.samples() - last_samples) as f64 / dt.max(1e-9);
+                        last_samples = p.bridge.samples();
+                        last_stats_t = now_i;
+                        next_stats = now_i + Duration::from_secs(1);
+                        let _ = sink.flush();
+                        let mut st = stats_of(&p.bridge, t0, rate);
+                        st.reconnects = reconnects;
+                        p.isolation_stats(&mut st);
+                        if let Some(r) = recorder.as_deref_mut() {
+                            let _ = r.stats(host_now_ns(), &st);
+                        }
+                        on_stats(&st);
                     }
                 }
-            }
-            _ = tokio::time::sleep_until(wake) => {
-                let now_i = Instant::now();
-                let now = mono(now_i);
-                if stall_at.is_some_and(|d| now_i >= d) {
-                    lost = Some(format!("stalled: no data for {stall_s:.1} s"));
+                _ = shutdown.changed(), if !shutdown_seen => {
+                    shutdown_seen = true;
+                    p.bridge.finish(mono(Instant::now()));
                 }
-                if let Some(n) = p.bridge.tick(now) {
-                    on_notice(&n);
-                    notice_log(&mut recorder, &n);
-                }
-                if deadline.is_some_and(|d| now_i >= d) {
-                    p.bridge.finish(now);
-                }
-                if now_i >= next_stats {
-                    let dt = now_i.duration_since(last_stats_t).as_secs_f64();
-                    let rate = (p.bridge.samples() - last_samples) as f64 / dt.max(1e-9);
-                    last_samples = p.bridge.samples();
-                    last_stats_t = now_i;
-                    next_stats = now_i + Duration::from_secs(1);
-                    let _ = sink.flush();
-                    let mut st = stats_of(&p.bridge, t0, rate);
-                    st.reconnects = reconnects;
-                    p.isolation_stats(&mut st);
-                    if let Some(r) = recorder.as_deref_mut() {
-                        let _ = r.stats(host_now_ns(), &st);
-                    }
-                    on_stats(&st);
-                }
-            }
-            _ = shutdown.changed(), if !shutdown_seen => {
-                shutdown_seen = true;
-                p.bridge.finish(mono(Instant::now()));
             }
         }
         if let (Some(why), Some(open)) = (lost, reopen.as_deref_mut()) {
