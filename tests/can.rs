@@ -9,6 +9,16 @@ use gyrobridge::protocol::{
 use std::collections::HashMap;
 use std::process::{Command as Proc, Stdio};
 
+/// Waits (up to 2 s) for the simulator's link to appear.
+fn wait_for(link: &std::path::Path) {
+    for _ in 0..100 {
+        if link.exists() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 fn dbc() -> can_dbc::Dbc {
     let text = std::fs::read_to_string(concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -227,12 +237,7 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    for _ in 0..100 {
-        if link.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for(&link);
     let out = Proc::new(bin)
         .args(["run", "--slcan"])
         .arg(&link)
@@ -351,12 +356,7 @@ fn can_faults_over_slcan_are_counted_and_survived() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    for _ in 0..100 {
-        if link.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
+    wait_for(&link);
     let out = Proc::new(bin)
         .args(["run", "--quiet", "--json-stats", "--seconds", "7.5"])
         .args(["--can-bitrate", "1000000", "--out", "jsonl", "--slcan"])
