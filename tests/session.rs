@@ -496,3 +496,146 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
         );
     }
 }
+
+/// Sessions recorded by gyrobridge 0.1 before the event-stream rebuild (tests/fixtures: a
+/// UART and an SLCAN session of 1 s at 200 Hz, with what that version's `replay` and
+/// `export` wrote) read, replay and export the same today.
+#[test]
+fn sessions_recorded_by_the_earlier_version_replay_and_export_the_same() {
+    let fx = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let dir = tempfile::tempdir().unwrap();
+    // Numbers compared as numbers (`25` and `25.0` are one temperature).
+    fn numbers(v: serde_json::Value) -> serde_json::Value {
+        match v {
+            serde_json::Value::Number(n) => serde_json::json!(n.as_f64().unwrap()),
+            serde_json::Value::Array(a) => a.into_iter().map(numbers).collect(),
+            serde_json::Value::Object(o) => o.into_iter().map(|(k, v)| (k, numbers(v))).collect(),
+            v => v,
+        }
+    }
+    let lines = |text: &str| -> Vec<serde_json::Value> {
+        text.lines()
+            .map(|l| numbers(serde_json::from_str(l).unwrap()))
+            .collect()
+    };
+    for kind in ["uart", "slcan"] {
+        let session = fx.join(format!("{kind}-v0.1.mcap"));
+        let out = bin().arg("replay").arg(&session).output().unwrap();
+        assert!(out.status.success(), "{kind}: replay failed");
+        let want = std::fs::read_to_string(fx.join(format!("{kind}-replay.jsonl"))).unwrap();
+        let got = lines(&String::from_utf8(out.stdout).unwrap());
+        assert_eq!(got.len(), want.lines().count(), "{kind}: sample count");
+        assert_eq!(got, lines(&want), "{kind}: replayed lines");
+        let csv = dir.path().join(format!("{kind}.csv"));
+        let mut export = bin();
+        export.arg("export").arg(&session).arg("--csv").arg(&csv);
+        let log = dir.path().join(format!("{kind}.log"));
+        if kind == "slcan" {
+            export.arg("--candump").arg(&log);
+        }
+        assert!(export.status().unwrap().success(), "{kind}: export failed");
+        assert_eq!(
+            std::fs::read_to_string(&csv).unwrap(),
+            std::fs::read_to_string(fx.join(format!("{kind}.csv"))).unwrap(),
+            "{kind}: exported CSV"
+        );
+        if kind == "slcan" {
+            assert_eq!(
+                std::fs::read_to_string(&log).unwrap(),
+                std::fs::read_to_string(fx.join("slcan.log")).unwrap(),
+                "exported candump log"
+            );
+        }
+        let info = bin()
+            .arg("info")
+            .arg(&session)
+            .arg("--json")
+            .output()
+            .unwrap();
+        let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+        assert_eq!(info["recovered"], false, "{kind}");
+        assert_eq!(
+            info["messages"]["/gyro/samples"].as_u64().unwrap() as usize,
+            got.len(),
+            "{kind}: info counts the replayed samples"
+        );
+    }
+}
+
+/// The fields of a recorded session's messages are the ones the README lists for each
+/// topic (names with their units), no more, and every listed field is in the channel's
+/// schema.
+#[test]
+fn recorded_fields_are_the_ones_the_readme_lists() {
+    let readme = include_str!("../README.md");
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("s.mcap");
+    let (mut s, link) = sim_with(
+        dir.path(),
+        "gf",
+        &["--seed", "9", "--fault", "reorder@0.5", "--drop", "0.01"],
+        Stdio::null(),
+    );
+    let ok = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "1.5", "--quiet", "--record"])
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(ok.success());
+    s.wait().unwrap();
+    // README: "- `/gyro/samples` fields: `seq`, `board_time_ns` (ns), ..."
+    let listed = |topic: &str| -> Vec<String> {
+        let line = readme
+            .lines()
+            .find(|l| l.starts_with(&format!("- `{topic}` fields:")))
+            .unwrap_or_else(|| panic!("README lists no fields for {topic}"));
+        line.split('`')
+            .skip(3)
+            .step_by(2)
+            .map(str::to_string)
+            .collect()
+    };
+    let bytes = std::fs::read(&rec).unwrap();
+    let mut seen: std::collections::BTreeMap<String, std::collections::BTreeSet<String>> =
+        Default::default();
+    let mut schemas = std::collections::BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let keys = seen.entry(m.channel.topic.clone()).or_default();
+        keys.extend(v.as_object().unwrap().keys().cloned());
+        if let Some(s) = &m.channel.schema {
+            schemas.insert(
+                m.channel.topic.clone(),
+                serde_json::from_slice::<serde_json::Value>(&s.data).unwrap(),
+            );
+        }
+    }
+    for topic in [
+        "/gyro/samples",
+        "/estimate",
+        "/results",
+        "/link/raw",
+        "/log",
+    ] {
+        let list = listed(topic);
+        let keys = &seen[topic];
+        for k in keys {
+            assert!(list.contains(k), "{topic}: field {k} is not in the README");
+        }
+        for k in &list {
+            assert!(
+                schemas[topic]["properties"].get(k).is_some(),
+                "{topic}: README field {k} is not in the schema"
+            );
+        }
+    }
+    let samples = &seen["/gyro/samples"];
+    assert!(
+        samples.contains("late") && samples.contains("lost_before"),
+        "{samples:?}"
+    );
+}

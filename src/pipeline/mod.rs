@@ -5,6 +5,7 @@
 //! deadline or on shutdown stops the board and drains the link before returning.
 
 pub mod bridge;
+pub mod record;
 
 pub use bridge::{Bridge, CalibratedSample, Notice, Output, Phase};
 
@@ -127,7 +128,7 @@ pub struct RunOptions {
 }
 
 /// Counters and rates of a run.
-#[derive(Debug, Clone, Default, serde::Serialize)]
+#[derive(Debug, Clone, Default, serde::Serialize, schemars::JsonSchema)]
 pub struct RunStats {
     /// Calibrated samples delivered.
     pub samples: u64,

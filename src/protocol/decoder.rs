@@ -158,7 +158,7 @@ impl EventRef<'_> {
 }
 
 /// Everything the decoder counted. All counts since creation.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
 pub struct LinkCounters {
     /// Bytes pushed.
     pub bytes: u64,

@@ -20,6 +20,9 @@
 mod rotate;
 pub use rotate::{RotatingRecorder, Rotation};
 
+use crate::pipeline::record::{
+    EstimateFields, EstimateRecord, LinkReadRecord, LogRecord, Named, ResultRecord, SampleRecord,
+};
 use crate::pipeline::{CalibratedSample, EstimatorConfig, LinkFraming, Recorder, RunStats};
 use base64::Engine as _;
 use std::collections::BTreeMap;
@@ -30,14 +33,6 @@ use std::path::{Path, PathBuf};
 const CHUNK_BYTES: u64 = 1 << 20;
 /// Longest a chunk stays open, ns: what a crash can lose (half a second).
 const CHUNK_NS: i64 = 500_000_000;
-
-const RAW_SCHEMA: &str = r#"{"type":"object","properties":{"rx_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"now_s":{"type":"number","description":"run time, s"},"data_b64":{"type":"string","contentEncoding":"base64","description":"the bytes read from the link"}},"required":["rx_ns","now_s","data_b64"]}"#;
-const SAMPLE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number"},"board_time_ns":{"type":"integer","description":"board time since the first sample, ns"},"host_time_ns":{"type":"integer","description":"board time mapped to host time, ns since the UNIX epoch"},"rx_time_ns":{"type":"integer","description":"host receive time, ns since the UNIX epoch"},"rate_dps":{"type":"object","additionalProperties":{"type":"number"},"description":"rate per gyro by name, deg/s"},"temperature_c":{"type":["number","null"],"description":"board temperature, deg C"},"lost_before":{"type":"integer","description":"sequence numbers missing just before this sample (frames lost on the link)"},"late":{"type":"boolean","description":"arrived after a later sample (reordered on the link)"}},"required":["seq","board_time_ns","host_time_ns","rx_time_ns","rate_dps"]}"#;
-const ESTIMATE_SCHEMA: &str = r#"{"type":"object","properties":{"seq":{"type":"integer","description":"board sequence number of the sample"},"host_time_ns":{"type":"integer","description":"the sample's board time mapped to host time, ns since the UNIX epoch"},"fused_dps":{"type":["number","null"],"description":"fused rate, deg/s"},"fused_sigma_dps":{"type":["number","null"],"description":"its one-sigma, deg/s"},"drift_dps":{"type":"object","additionalProperties":{"type":["number","null"]},"description":"drift per gyro by name, deg/s (null: the gyro is isolated)"},"drift_sigma_dps":{"type":"object","additionalProperties":{"type":["number","null"]},"description":"one-sigma of each drift, deg/s"},"nis":{"type":["number","null"],"description":"normalised innovation squared"},"isolated":{"type":"array","items":{"type":"integer"},"description":"gyros left out of the fusion as failing (indices)"}},"required":["seq","host_time_ns","fused_dps","drift_dps"]}"#;
-const STATS_SCHEMA: &str = r#"{"type":"object","properties":{"samples":{"type":"integer"},"frames":{"type":"integer"},"crc_errors":{"type":"integer"},"seq_gaps":{"type":"integer"},"frames_lost":{"type":"integer"}},"required":["samples"]}"#;
-const LOG_SCHEMA: &str =
-    r#"{"type":"object","properties":{"text":{"type":"string"}},"required":["text"]}"#;
-const RESULT_SCHEMA: &str = r#"{"type":"object","properties":{"sample_seq":{"type":"integer"},"fused_rate_dps":{"type":"number"},"fused_sigma_dps":{"type":"number"},"drift_dps":{"type":"array","items":{"type":"number"}},"drift_sigma_dps":{"type":"array","items":{"type":"number"}}},"required":["sample_seq","fused_rate_dps"]}"#;
 
 /// The session's file name for a start time: `gyro-YYYY-MM-DD_HHMMSS.mcap` (UTC).
 pub fn file_name(unix_s: i64) -> String {
@@ -103,9 +98,7 @@ pub struct McapRecorder<W: Write + Seek> {
     log: u16,
     results: u16,
     names: Vec<String>,
-    /// JSON keys of the gyros, escaped and quoted.
-    keys: Vec<String>,
-    line: String,
+    buf: Vec<u8>,
     chunk_start_ns: Option<i64>,
     /// Messages written.
     pub messages: u64,
@@ -137,19 +130,20 @@ impl<W: Write + Seek> McapRecorder<W> {
             .compression_threads(0)
             .create(out)
             .map_err(io)?;
-        let mut channel = |topic: &str, name: &str, schema: &str| -> std::io::Result<u16> {
+        // Schemas generated from the record types (`pipeline::record`), one per channel.
+        let mut ids = Vec::new();
+        for (topic, name, schema) in crate::pipeline::record::channels() {
             let s = w
                 .add_schema(name, "jsonschema", schema.as_bytes())
                 .map_err(io)?;
-            w.add_channel(s, topic, "json", &BTreeMap::new())
-                .map_err(io)
+            ids.push(
+                w.add_channel(s, topic, "json", &BTreeMap::new())
+                    .map_err(io)?,
+            );
+        }
+        let [raw, samples, estimates, stats, log, results] = ids[..] else {
+            unreachable!("six channels")
         };
-        let raw = channel("/link/raw", "gyrobridge.LinkRead", RAW_SCHEMA)?;
-        let samples = channel("/gyro/samples", "gyrobridge.Sample", SAMPLE_SCHEMA)?;
-        let estimates = channel("/estimate", "gyrobridge.Estimate", ESTIMATE_SCHEMA)?;
-        let stats = channel("/link/stats", "gyrobridge.Stats", STATS_SCHEMA)?;
-        let log = channel("/log", "gyrobridge.Log", LOG_SCHEMA)?;
-        let results = channel("/results", "gyrobridge.Result", RESULT_SCHEMA)?;
         let mut m = BTreeMap::new();
         m.insert(
             "session".to_string(),
@@ -169,8 +163,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             log,
             results,
             names: Vec::new(),
-            keys: Vec::new(),
-            line: String::with_capacity(512),
+            buf: Vec::with_capacity(512),
             chunk_start_ns: None,
             messages: 0,
             path: path.to_path_buf(),
@@ -208,24 +201,22 @@ impl<W: Write + Seek> McapRecorder<W> {
         Ok(())
     }
 
-    /// `{"name": value, ...}` for one value per gyro.
-    fn named(&self, j: &mut String, v: &[f64]) {
-        j.push('{');
-        for (i, x) in v.iter().enumerate() {
-            if i > 0 {
-                j.push(',');
-            }
-            match self.keys.get(i) {
-                Some(k) => j.push_str(k),
-                None => {
-                    use std::fmt::Write as _;
-                    let _ = write!(j, "\"g{i}\"");
-                }
-            }
-            j.push(':');
-            num(j, Some(*x));
-        }
-        j.push('}');
+    /// Writes `record` on `channel` (serialised into a reused buffer: the hot path).
+    fn put_record<T: serde::Serialize>(
+        &mut self,
+        channel: u16,
+        seq: u32,
+        log_ns: i64,
+        pub_ns: i64,
+        record: &T,
+    ) -> std::io::Result<()> {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        let r = serde_json::to_writer(&mut buf, record)
+            .map_err(std::io::Error::other)
+            .and_then(|()| self.put(channel, seq, log_ns, pub_ns, &buf));
+        self.buf = buf;
+        r
     }
 
     /// Writes the summary and closes the file.
@@ -240,22 +231,16 @@ impl<W: Write + Seek> McapRecorder<W> {
 
 impl<W: Write + Seek> Recorder for McapRecorder<W> {
     fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()> {
-        let v = serde_json::json!({
-            "rx_ns": rx_ns,
-            "now_s": now_s,
-            "data_b64": base64::engine::general_purpose::STANDARD.encode(bytes),
-        });
-        let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
-        self.put(self.raw, 0, rx_ns, rx_ns, &data)
+        let r = LinkReadRecord {
+            rx_ns,
+            now_s,
+            data_b64: base64::engine::general_purpose::STANDARD.encode(bytes),
+        };
+        self.put_record(self.raw, 0, rx_ns, rx_ns, &r)
     }
 
     fn board(&mut self, b: &crate::board::Board) -> std::io::Result<()> {
         self.names = b.channels.iter().map(|c| c.name.clone()).collect();
-        self.keys = self
-            .names
-            .iter()
-            .map(|n| serde_json::to_string(n).unwrap_or_else(|_| "\"?\"".into()))
-            .collect();
         let mut m = BTreeMap::new();
         m.insert(
             "board".to_string(),
@@ -272,107 +257,48 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
     }
 
     fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        // Written by hand into a reused buffer: the hot path of a recording.
-        let mut j = std::mem::take(&mut self.line);
-        j.clear();
-        let mut int = itoa::Buffer::new();
-        j.push_str("{\"seq\":");
-        j.push_str(int.format(s.seq));
-        j.push_str(",\"board_time_ns\":");
-        j.push_str(int.format(s.board_time_ns));
-        j.push_str(",\"host_time_ns\":");
-        j.push_str(int.format(s.host_time_ns));
-        j.push_str(",\"rx_time_ns\":");
-        j.push_str(int.format(s.rx_time_ns));
-        j.push_str(",\"rate_dps\":");
-        self.named(&mut j, &s.rates_dps);
-        j.push_str(",\"temperature_c\":");
-        num(&mut j, s.temperature_c);
-        j.push_str(",\"lost_before\":");
-        j.push_str(int.format(s.lost_before));
-        j.push_str(if s.late {
-            ",\"late\":true}"
-        } else {
-            ",\"late\":false}"
-        });
-        let r = self.put(
+        let names = std::mem::take(&mut self.names);
+        let named = |v| Named {
+            names: &names,
+            values: v,
+        };
+        let mut r = self.put_record(
             self.samples,
             s.seq,
             s.rx_time_ns,
             s.host_time_ns,
-            j.as_bytes(),
+            &SampleRecord::of(s, named),
         );
         if r.is_ok()
             && let Some(e) = s.estimate.as_ref()
         {
-            j.clear();
-            j.push_str("{\"seq\":");
-            j.push_str(int.format(s.seq));
-            j.push_str(",\"host_time_ns\":");
-            j.push_str(int.format(s.host_time_ns));
-            j.push_str(",\"fused_dps\":");
-            num(&mut j, Some(e.rate_dps));
-            j.push_str(",\"fused_sigma_dps\":");
-            num(&mut j, Some(e.rate_sigma_dps));
-            j.push_str(",\"drift_dps\":");
-            self.named(&mut j, &e.drift_dps);
-            j.push_str(",\"drift_sigma_dps\":");
-            self.named(&mut j, &e.drift_sigma_dps);
-            j.push_str(",\"nis\":");
-            num(&mut j, e.nis);
-            j.push_str(",\"isolated\":[");
-            let mut first = true;
-            for i in (0..32).filter(|i| e.isolated_mask >> i & 1 == 1) {
-                if !first {
-                    j.push(',');
-                }
-                j.push_str(int.format(i));
-                first = false;
-            }
-            j.push_str("]}");
-            let r = self.put(
-                self.estimates,
-                s.seq,
-                s.rx_time_ns,
-                s.host_time_ns,
-                j.as_bytes(),
-            );
-            self.line = j;
-            return r;
+            let rec = EstimateRecord {
+                seq: s.seq,
+                host_time_ns: s.host_time_ns,
+                estimate: EstimateFields::of(e, named),
+            };
+            r = self.put_record(self.estimates, s.seq, s.rx_time_ns, s.host_time_ns, &rec);
         }
-        self.line = j;
+        self.names = names;
         r
     }
 
     fn stats(&mut self, rx_ns: i64, s: &RunStats) -> std::io::Result<()> {
-        let data = serde_json::to_vec(s).map_err(std::io::Error::other)?;
-        self.put(self.stats, 0, rx_ns, rx_ns, &data)
+        self.put_record(self.stats, 0, rx_ns, rx_ns, s)
     }
 
     fn notice(&mut self, rx_ns: i64, text: &str) -> std::io::Result<()> {
-        let data = serde_json::to_vec(&serde_json::json!({ "text": text }))
-            .map_err(std::io::Error::other)?;
-        self.put(self.log, 0, rx_ns, rx_ns, &data)
+        self.put_record(self.log, 0, rx_ns, rx_ns, &LogRecord { text })
     }
 
     fn result(&mut self, rx_ns: i64, r: &crate::protocol::ResultMsg) -> std::io::Result<()> {
-        let v = serde_json::json!({
-            "sample_seq": r.sample_seq,
-            "fused_rate_dps": r.fused_rate_dps,
-            "fused_sigma_dps": r.fused_sigma_dps,
-            "drift_dps": r.gyros.iter().map(|g| g.drift_dps).collect::<Vec<_>>(),
-            "drift_sigma_dps": r.gyros.iter().map(|g| g.drift_sigma_dps).collect::<Vec<_>>(),
-        });
-        let data = serde_json::to_vec(&v).map_err(std::io::Error::other)?;
-        self.put(self.results, r.sample_seq, rx_ns, rx_ns, &data)
-    }
-}
-
-/// A JSON number, or `null` (also for NaN and infinities, which JSON cannot carry).
-fn num(j: &mut String, v: Option<f64>) {
-    match v {
-        Some(x) if x.is_finite() => j.push_str(ryu::Buffer::new().format_finite(x)),
-        _ => j.push_str("null"),
+        self.put_record(
+            self.results,
+            r.sample_seq,
+            rx_ns,
+            rx_ns,
+            &ResultRecord::of(r),
+        )
     }
 }
 
@@ -570,13 +496,12 @@ fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) {
     *s.counts.entry(topic.to_string()).or_default() += 1;
     match topic {
         "/link/raw" => {
-            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(data)
-                && let Some(b) = v["data_b64"].as_str()
-                && let Ok(bytes) = base64::engine::general_purpose::STANDARD.decode(b)
+            if let Ok(r) = serde_json::from_slice::<LinkReadRecord>(data)
+                && let Ok(bytes) = base64::engine::general_purpose::STANDARD.decode(&r.data_b64)
             {
                 s.raw.push(RawRead {
-                    rx_ns: v["rx_ns"].as_i64().unwrap_or(0),
-                    now_s: v["now_s"].as_f64().unwrap_or(0.0),
+                    rx_ns: r.rx_ns,
+                    now_s: r.now_s,
                     data: bytes,
                 });
             }

@@ -3,6 +3,7 @@
 pub mod candump;
 pub mod udp;
 
+use crate::pipeline::record::SampleLine;
 use crate::pipeline::{CalibratedSample, SampleSink};
 use std::io::Write;
 
@@ -31,6 +32,7 @@ pub struct TextSink<W: Write> {
     raw: bool,
     header_done: bool,
     line: String,
+    json: Vec<u8>,
 }
 
 impl<W: Write> TextSink<W> {
@@ -43,6 +45,7 @@ impl<W: Write> TextSink<W> {
             raw,
             header_done: false,
             line: String::with_capacity(256),
+            json: Vec::with_capacity(256),
         }
     }
 }
@@ -54,60 +57,12 @@ impl<W: Write> SampleSink for TextSink<W> {
         l.clear();
         match self.format {
             Format::Jsonl => {
-                let _ = write!(
-                    l,
-                    "{{\"seq\":{},\"board_time_ns\":{},\"host_time_ns\":{},\"rx_time_ns\":{},\"rate_dps\":[",
-                    s.seq, s.board_time_ns, s.host_time_ns, s.rx_time_ns
-                );
-                for (i, r) in s.rates_dps.iter().enumerate() {
-                    let _ = write!(l, "{}{}", if i > 0 { "," } else { "" }, r);
-                }
-                l.push(']');
-                if let Some(t) = s.temperature_c {
-                    let _ = write!(l, ",\"temperature_c\":{t}");
-                }
-                if s.lost_before > 0 {
-                    let _ = write!(l, ",\"lost_before\":{}", s.lost_before);
-                }
-                if s.late {
-                    l.push_str(",\"late\":true");
-                }
-                if let Some(e) = &s.estimate {
-                    let _ = write!(
-                        l,
-                        ",\"fused_dps\":{},\"fused_sigma_dps\":{},\"drift_dps\":[",
-                        json_num(e.rate_dps),
-                        json_num(e.rate_sigma_dps)
-                    );
-                    for (i, d) in e.drift_dps.iter().enumerate() {
-                        let _ = write!(l, "{}{}", if i > 0 { "," } else { "" }, json_num(*d));
-                    }
-                    l.push_str("],\"drift_sigma_dps\":[");
-                    for (i, d) in e.drift_sigma_dps.iter().enumerate() {
-                        let _ = write!(l, "{}{}", if i > 0 { "," } else { "" }, json_num(*d));
-                    }
-                    l.push(']');
-                    if let Some(nis) = e.nis {
-                        let _ = write!(l, ",\"nis\":{}", json_num(nis));
-                    }
-                    if e.isolated_mask != 0 {
-                        l.push_str(",\"isolated\":[");
-                        let mut first = true;
-                        for i in (0..32).filter(|i| e.isolated_mask >> i & 1 == 1) {
-                            let _ = write!(l, "{}{i}", if first { "" } else { "," });
-                            first = false;
-                        }
-                        l.push(']');
-                    }
-                }
-                if self.raw {
-                    l.push_str(",\"counts\":[");
-                    for (i, c) in s.counts.as_slice().iter().enumerate() {
-                        let _ = write!(l, "{}{}", if i > 0 { "," } else { "" }, c);
-                    }
-                    l.push(']');
-                }
-                l.push_str("}\n");
+                // The record every output shares (`pipeline::record`), one line of JSON.
+                self.json.clear();
+                serde_json::to_writer(&mut self.json, &SampleLine::of(s, self.raw))
+                    .map_err(std::io::Error::other)?;
+                self.json.push(b'\n');
+                return self.out.write_all(&self.json);
             }
             Format::Csv => {
                 if !self.header_done {
@@ -177,15 +132,6 @@ impl<W: Write> SampleSink for TextSink<W> {
 
     fn board(&mut self, board: &crate::board::Board) {
         self.names = board.channels.iter().map(|c| c.name.clone()).collect();
-    }
-}
-
-/// A finite number as JSON, `null` otherwise (a diverged filter says so, not `NaN`).
-fn json_num(x: f64) -> String {
-    if x.is_finite() {
-        x.to_string()
-    } else {
-        "null".into()
     }
 }
 

@@ -4,6 +4,7 @@
 //! of up to `batch` samples per datagram at high rates (PlotJuggler reads arrays since
 //! PR #1285; `batch` 1 sends bare objects for older versions).
 
+use crate::pipeline::record::{EstimateFields, Named, PlotRecord, SampleRecord};
 use crate::pipeline::{CalibratedSample, SampleSink};
 use std::net::{ToSocketAddrs, UdpSocket};
 
@@ -67,46 +68,27 @@ impl UdpJsonSink {
     }
 }
 
-fn num(v: f64) -> serde_json::Value {
-    if v.is_finite() {
-        serde_json::json!(v)
-    } else {
-        serde_json::Value::Null
-    }
-}
-
 impl SampleSink for UdpJsonSink {
     fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        let name = |i: usize| {
-            self.names
-                .get(i)
-                .cloned()
-                .unwrap_or_else(|| format!("g{i}"))
-        };
-        let mut rates = serde_json::Map::new();
-        for (i, r) in s.rates_dps.iter().enumerate() {
-            rates.insert(name(i), num(*r));
-        }
-        let mut o = serde_json::json!({
-            "timestamp": s.host_time_ns as f64 * 1e-9,
-            "seq": s.seq,
-            "board_time_s": s.board_time_ns as f64 * 1e-9,
-            "rate_dps": rates,
+        let names = &self.names;
+        let named = |v| Named { names, values: v };
+        let healthy: Vec<u8> = s.estimate.as_ref().map_or_else(Vec::new, |e| {
+            (0..e.drift_dps.len())
+                .map(|i| u8::from(e.isolated_mask >> i & 1 == 0))
+                .collect()
         });
-        if let Some(e) = &s.estimate {
-            let mut drift = serde_json::Map::new();
-            for (i, d) in e.drift_dps.iter().enumerate() {
-                drift.insert(name(i), num(*d));
-            }
-            o["fused_dps"] = num(e.rate_dps);
-            o["fused_sigma_dps"] = num(e.rate_sigma_dps);
-            o["drift_dps"] = serde_json::Value::Object(drift);
-            let healthy: serde_json::Map<_, _> = (0..e.drift_dps.len())
-                .map(|i| (name(i), u8::from(e.isolated_mask >> i & 1 == 0).into()))
-                .collect();
-            o["healthy"] = serde_json::Value::Object(healthy);
-        }
-        let text = o.to_string();
+        let record = PlotRecord {
+            timestamp: s.host_time_ns as f64 * 1e-9,
+            board_time_s: s.board_time_ns as f64 * 1e-9,
+            sample: SampleRecord::of(s, named),
+            estimate: s.estimate.as_ref().map(|e| EstimateFields::of(e, named)),
+            healthy: s.estimate.is_some().then_some(Named {
+                names,
+                values: &healthy,
+            }),
+        };
+        let text = serde_json::to_string(&record).map_err(std::io::Error::other)?;
+
         if self.bytes + text.len() + 2 > MAX_DATAGRAM {
             self.send();
         }
