@@ -2,10 +2,11 @@
 //! estimator, no sinks) and the MCAP write path, samples per second, N = 3.
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use gyrobridge::pipeline::{CalibratedSample, EstimatorConfig, Processor, Recorder, RunOptions};
+use gyrobridge::pipeline::{
+    CalibratedSample, Discard, EstimatorConfig, Event, Output, Processor, RunOptions,
+};
 use gyrobridge::protocol::*;
 use gyrobridge::session::{McapRecorder, SessionMeta};
-use gyrobridge::sink::NullSink;
 use std::hint::black_box;
 
 const SAMPLES: usize = 200_000;
@@ -85,10 +86,10 @@ fn bench(c: &mut Criterion) {
         g.bench_function(name, |b| {
             b.iter(|| {
                 let mut p = Processor::new(&opts);
-                let mut sink = NullSink;
+                let mut sink = Discard;
                 for (k, chunk) in bytes.chunks(4096).enumerate() {
                     let t = k as i64 * 1_000_000;
-                    p.receive(chunk, t, t as f64 * 1e-9, &mut sink, None, &mut |_| {});
+                    p.receive(chunk, t, t as f64 * 1e-9, &mut sink);
                 }
                 black_box(p.bridge.samples())
             })
@@ -141,7 +142,7 @@ fn bench(c: &mut Criterion) {
                     s.seq = k;
                     s.rx_time_ns += 1_000_000;
                     s.host_time_ns += 1_000_000;
-                    r.sample(&s).unwrap();
+                    r.event(&Event::Sample(&s)).unwrap();
                 }
                 r.finish().unwrap();
                 black_box(r.messages)

@@ -2,7 +2,7 @@
 //! tokio-serial code path.
 
 use gyrobridge::board::BoardFile;
-use gyrobridge::pipeline::{CalibratedSample, RunOptions, RunStats, SampleSink, run};
+use gyrobridge::pipeline::{CalibratedSample, Event, Output, RunOptions, RunStats, run};
 use gyrobridge::sim::noise::NoiseModel;
 use gyrobridge::sim::serve::{ServeOptions, serve_pty};
 use gyrobridge::sim::{Preset, Profile, SimBoard, SimConfig};
@@ -12,12 +12,11 @@ use std::path::Path;
 #[derive(Default)]
 struct Collect(Vec<CalibratedSample>);
 
-impl SampleSink for Collect {
-    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        self.0.push(s.clone());
-        Ok(())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
+impl Output for Collect {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        if let Event::Sample(s) = ev {
+            self.0.push((*s).clone());
+        }
         Ok(())
     }
 }
@@ -44,7 +43,7 @@ async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSa
     .unwrap();
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
-    let stats = run(link, opts, &mut sink, &mut |_| {}, &mut |_| {}, shutdown).await;
+    let stats = run(link, opts, &mut sink, shutdown).await;
     // The board reads what the bridge wrote last (the results of the last samples) before it
     // is stopped.
     tokio::time::sleep(std::time::Duration::from_millis(100)).await;
@@ -196,15 +195,7 @@ async fn a_silent_port_is_an_error_not_an_empty_success() {
     .unwrap();
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
-    let stats = run(
-        link,
-        secs(1.0),
-        &mut sink,
-        &mut |_| {},
-        &mut |_| {},
-        shutdown,
-    )
-    .await;
+    let stats = run(link, secs(1.0), &mut sink, shutdown).await;
     let e = stats.error.expect("an error");
     assert!(e.contains("no board answered"), "{e}");
 }

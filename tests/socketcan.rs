@@ -74,7 +74,7 @@ async fn sim_on_vcan_read_by_run_with_results_back_error_frames_and_a_restart() 
     };
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
-    let stats = run(link, opts, &mut sink, &mut |_| {}, &mut |_| {}, shutdown).await;
+    let stats = run(link, opts, &mut sink, shutdown).await;
     faults.await.unwrap();
     stop.send(true).unwrap();
     let board = sim.await.unwrap().unwrap();
@@ -116,13 +116,12 @@ async fn sim_on_vcan_read_by_run_with_results_back_error_frames_and_a_restart() 
 #[derive(Default)]
 struct Collect(u64, Vec<i64>);
 
-impl gyrobridge::pipeline::SampleSink for Collect {
-    fn sample(&mut self, s: &gyrobridge::pipeline::CalibratedSample) -> std::io::Result<()> {
-        self.0 += 1;
-        self.1.push(s.rx_time_ns);
-        Ok(())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
+impl gyrobridge::pipeline::Output for Collect {
+    fn event(&mut self, ev: &gyrobridge::pipeline::Event<'_>) -> std::io::Result<()> {
+        if let gyrobridge::pipeline::Event::Sample(s) = ev {
+            self.0 += 1;
+            self.1.push(s.rx_time_ns);
+        }
         Ok(())
     }
 }

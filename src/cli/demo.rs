@@ -1,7 +1,7 @@
 //! `gyrobridge demo`: the simulator on a real pty in-process, the bridge on its path.
 
 use super::sim::BoardArgs;
-use crate::pipeline::{CalibratedSample, RunOptions, SampleSink};
+use crate::pipeline::{Event, Output, RunOptions};
 use crate::sim::SimBoard;
 use crate::sim::serve::{ServeOptions, serve_pty};
 use crate::transport::{pty::Pty, uart};
@@ -31,25 +31,25 @@ struct Moments {
     m2: Vec<f64>,
 }
 
-impl SampleSink for Moments {
-    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        if self.mean.len() != s.rates_dps.len() {
-            self.mean = vec![0.0; s.rates_dps.len()];
-            self.m2 = vec![0.0; s.rates_dps.len()];
-        }
-        self.n += 1;
-        for (i, &x) in s.rates_dps.iter().enumerate() {
-            let d = x - self.mean[i];
-            self.mean[i] += d / self.n as f64;
-            self.m2[i] += d * (x - self.mean[i]);
+impl Output for Moments {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        match ev {
+            Event::Board(b) => self.names = b.channels.iter().map(|c| c.name.clone()).collect(),
+            Event::Sample(s) => {
+                if self.mean.len() != s.rates_dps.len() {
+                    self.mean = vec![0.0; s.rates_dps.len()];
+                    self.m2 = vec![0.0; s.rates_dps.len()];
+                }
+                self.n += 1;
+                for (i, &x) in s.rates_dps.iter().enumerate() {
+                    let d = x - self.mean[i];
+                    self.mean[i] += d / self.n as f64;
+                    self.m2[i] += d * (x - self.mean[i]);
+                }
+            }
+            _ => {}
         }
         Ok(())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
-    }
-    fn board(&mut self, b: &crate::board::Board) {
-        self.names = b.channels.iter().map(|c| c.name.clone()).collect();
     }
 }
 
@@ -91,7 +91,7 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
         seconds: Some(a.seconds),
         ..RunOptions::default()
     };
-    let stats = super::run_live(link, opts, &mut sink, false, None, None).await;
+    let stats = super::run_live(link, opts, &mut sink, false).await;
     let _ = stop_sim.send(true);
     let board = sim.await??;
     let truth = board.truth().mean_dps();

@@ -119,61 +119,77 @@ pub fn text_sink(
     ))
 }
 
-/// Prints a notice from the bridge on stderr, except per-frame decode errors (counted).
-pub fn print_notice(n: &crate::pipeline::Notice) {
-    use crate::pipeline::Notice;
-    match n {
-        Notice::Decode(_) | Notice::Board => {}
-        Notice::LinkLost(_) | Notice::Reconnected | Notice::Isolation(_) | Notice::BoardReset => {
-            eprintln!("gyrobridge: {}", crate::pipeline::notice_text(n));
-        }
-        Notice::Status(s) => eprintln!(
-            "gyrobridge: board status {:?} {}: {}",
-            s.level, s.code, s.text
-        ),
-        Notice::Nack(c, st) => eprintln!("gyrobridge: board refused command {c}: {st:?}"),
-        Notice::NoAnswer(what) => {
-            eprintln!("gyrobridge: board did not answer {what} after every retry")
+/// The terminal's view of a run, an output like any other: notices on stderr (except
+/// per-frame decode errors, which are counted), and the statistics once a second (one
+/// updating line on a terminal, a line a second otherwise; none when `quiet`).
+pub struct StatusLine {
+    quiet: bool,
+    tty: bool,
+    drawn: bool,
+}
+
+impl StatusLine {
+    /// A status line on stderr.
+    pub fn new(quiet: bool) -> StatusLine {
+        use std::io::IsTerminal;
+        StatusLine {
+            quiet,
+            tty: std::io::stderr().is_terminal(),
+            drawn: false,
         }
     }
 }
 
-/// Runs the pipeline on `link` with live statistics on stderr (one updating line on a
-/// terminal, a line a second otherwise; none when `quiet`) and Ctrl-C / SIGTERM handling.
+impl crate::pipeline::Output for StatusLine {
+    fn event(&mut self, ev: &crate::pipeline::Event<'_>) -> std::io::Result<()> {
+        use crate::pipeline::{Event, Notice};
+        match ev {
+            Event::Notice {
+                notice: Notice::Decode(_) | Notice::Board,
+                ..
+            } => {}
+            Event::Notice { .. } | Event::LinkLost { .. } | Event::LinkUp { .. } => {
+                if let Some(t) = ev.log_text() {
+                    eprintln!("gyrobridge: {t}");
+                }
+            }
+            Event::Stats {
+                stats, last: false, ..
+            } if !self.quiet => {
+                if self.tty {
+                    eprint!("\r{}", stats_line(stats));
+                    self.drawn = true;
+                } else {
+                    eprintln!("{}", stats_line(stats));
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> std::io::Result<()> {
+        if self.drawn {
+            eprintln!();
+        }
+        Ok(())
+    }
+}
+
+/// Runs the pipeline on `link` with `out` and the terminal's [`StatusLine`] (statistics,
+/// notices), stopping on Ctrl-C / SIGTERM.
 pub async fn run_live<L>(
     link: L,
     opts: crate::pipeline::RunOptions,
-    sink: &mut dyn crate::pipeline::SampleSink,
+    out: &mut dyn crate::pipeline::Output,
     quiet: bool,
-    recorder: Option<&mut (dyn crate::pipeline::Recorder + '_)>,
-    reopen: Option<crate::pipeline::Reopen<'_, L>>,
 ) -> crate::pipeline::RunStats
 where
     L: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin,
 {
-    use std::io::IsTerminal;
-    let tty = std::io::stderr().is_terminal();
-    let mut on_stats = |s: &crate::pipeline::RunStats| {
-        if quiet {
-        } else if tty {
-            eprint!("\r{}", stats_line(s));
-        } else {
-            eprintln!("{}", stats_line(s));
-        }
-    };
-    let stats = crate::pipeline::run_recorded(
-        link,
-        opts,
-        sink,
-        &mut on_stats,
-        &mut print_notice,
-        shutdown_on_signals(),
-        recorder,
-        reopen,
-    )
-    .await;
-    if tty && !quiet {
-        eprintln!();
-    }
-    stats
+    let mut fan = crate::pipeline::Fanout::new();
+    fan.add(out).add(StatusLine::new(quiet));
+    crate::pipeline::Run::new(&opts, &mut fan)
+        .live(link, None, shutdown_on_signals())
+        .await
 }

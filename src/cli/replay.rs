@@ -1,6 +1,6 @@
 //! `gyrobridge replay`, `info` and `export`: recorded sessions.
 
-use crate::pipeline::{Processor, RunOptions};
+use crate::pipeline::RunOptions;
 use crate::session::{self, Session};
 use crate::sink::{Format, TextSink};
 use anyhow::Context;
@@ -189,54 +189,46 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
     })
 }
 
-/// Feeds every recorded link read through a fresh pipeline into `sink`.
-///
-/// `speed`: pace the reads at this multiple of their recorded run times (flushing `sink`
-/// before each wait), else as fast as possible.
+/// Feeds every recorded link read through a fresh pipeline (the run driver over the
+/// recording) into `out`. `speed`: pace the reads at this multiple of their recorded run
+/// times, else as fast as possible. Returns the final statistics; a fault is an error.
 fn play(
     s: &Session,
     opts: &RunOptions,
-    sink: &mut dyn crate::pipeline::SampleSink,
-    mut candump: Option<&mut crate::sink::candump::Candump<std::io::BufWriter<std::fs::File>>>,
+    out: &mut dyn crate::pipeline::Output,
     speed: Option<f64>,
-) -> anyhow::Result<crate::pipeline::Processor> {
-    let mut p = Processor::new(opts);
-    p.bridge.begin(0.0);
-    p.bridge.output().clear();
+) -> anyhow::Result<crate::pipeline::RunStats> {
     let bar = indicatif::ProgressBar::new(s.raw.len() as u64);
-    let start = std::time::Instant::now();
-    let first_s = s.raw.first().map_or(0.0, |r| r.now_s);
-    for (k, r) in s.raw.iter().enumerate() {
-        if let Some(f) = speed {
-            let due = std::time::Duration::from_secs_f64(((r.now_s - first_s) / f).max(0.0));
-            if let Some(wait) = due.checked_sub(start.elapsed())
-                && !wait.is_zero()
-            {
-                sink.flush()?;
-                std::thread::sleep(wait);
-            }
-        }
-        p.receive(&r.data, r.rx_ns, r.now_s, sink, None, &mut |_| {});
-        // What the bridge would have sent is not sent anywhere.
-        p.bridge.output().clear();
-        if let Some(c) = candump.as_deref_mut() {
-            for (_, f) in p.bridge.take_can_log() {
-                c.write(r.rx_ns, &f)?;
-            }
-        }
-        if let Some(e) = p.sink_error.take() {
-            anyhow::bail!("output failed: {e}");
-        }
-        if let Some(e) = p.fatal.take() {
-            anyhow::bail!("{e}");
-        }
-        if k % 4096 == 0 {
-            bar.set_position(k as u64);
-        }
-    }
+    let mut progress = Progress {
+        bar: &bar,
+        reads: 0,
+    };
+    let mut fan = crate::pipeline::Fanout::new();
+    fan.add(out).add(&mut progress);
+    let stats = crate::pipeline::Run::new(opts, &mut fan).replay(&s.raw, speed);
     bar.finish_and_clear();
-    sink.flush()?;
-    Ok(p)
+    match stats.error {
+        Some(e) => anyhow::bail!("{e}"),
+        None => Ok(stats),
+    }
+}
+
+/// A progress bar over the link reads of a replay (drawn on a terminal only).
+struct Progress<'a> {
+    bar: &'a indicatif::ProgressBar,
+    reads: u64,
+}
+
+impl crate::pipeline::Output for Progress<'_> {
+    fn event(&mut self, ev: &crate::pipeline::Event<'_>) -> std::io::Result<()> {
+        if let crate::pipeline::Event::LinkRead { .. } = ev {
+            self.reads += 1;
+            if self.reads.is_multiple_of(4096) {
+                self.bar.set_position(self.reads);
+            }
+        }
+        Ok(())
+    }
 }
 
 /// The calibrated rates of a session as a rate record (for `allan`): the recorded link reads
@@ -247,23 +239,24 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
         t_ns: Vec<u64>,
         channels: Vec<Vec<f64>>,
     }
-    impl crate::pipeline::SampleSink for Collect {
-        fn sample(&mut self, s: &crate::pipeline::CalibratedSample) -> std::io::Result<()> {
-            if self.channels.len() != s.rates_dps.len() {
-                self.channels = vec![Vec::new(); s.rates_dps.len()];
-                self.t_ns.clear();
-            }
-            self.t_ns.push(s.board_time_ns);
-            for (c, r) in self.channels.iter_mut().zip(&s.rates_dps) {
-                c.push(*r);
+    impl crate::pipeline::Output for Collect {
+        fn event(&mut self, ev: &crate::pipeline::Event<'_>) -> std::io::Result<()> {
+            use crate::pipeline::Event;
+            match ev {
+                Event::Board(b) => self.names = b.channels.iter().map(|c| c.name.clone()).collect(),
+                Event::Sample(s) => {
+                    if self.channels.len() != s.rates_dps.len() {
+                        self.channels = vec![Vec::new(); s.rates_dps.len()];
+                        self.t_ns.clear();
+                    }
+                    self.t_ns.push(s.board_time_ns);
+                    for (c, r) in self.channels.iter_mut().zip(&s.rates_dps) {
+                        c.push(*r);
+                    }
+                }
+                _ => {}
             }
             Ok(())
-        }
-        fn flush(&mut self) -> std::io::Result<()> {
-            Ok(())
-        }
-        fn board(&mut self, b: &crate::board::Board) {
-            self.names = b.channels.iter().map(|c| c.name.clone()).collect();
         }
     }
     let (s, meta) = load(path)?;
@@ -274,7 +267,7 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
         t_ns: Vec::new(),
         channels: Vec::new(),
     };
-    play(&s, &opts, &mut c, None, None)?;
+    play(&s, &opts, &mut c, None)?;
     let n = c.t_ns.len();
     anyhow::ensure!(
         n >= crate::noise::csv::MIN_ROWS,
@@ -299,28 +292,24 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
 
 /// The recorded board and ADC counts of a session as a simulated board's configuration.
 fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim::board::SimConfig> {
-    struct Counts(Vec<crate::sim::board::Playback>);
-    impl crate::pipeline::SampleSink for Counts {
-        fn sample(&mut self, s: &crate::pipeline::CalibratedSample) -> std::io::Result<()> {
-            self.0.push(crate::sim::board::Playback {
-                counts: s.counts,
-                temperature_centi_c: s.temperature_c.map(|t| (t * 100.0).round() as i16),
-            });
-            Ok(())
-        }
-        fn flush(&mut self) -> std::io::Result<()> {
-            Ok(())
-        }
-    }
+    let mut counts = Vec::new();
+    let mut board = None;
+    let mut c = |ev: &crate::pipeline::Event<'_>| match ev {
+        crate::pipeline::Event::Board(b) => board = Some((*b).clone()),
+        crate::pipeline::Event::Sample(s) => counts.push(crate::sim::board::Playback {
+            counts: s.counts,
+            temperature_centi_c: s.temperature_c.map(|t| (t * 100.0).round() as i16),
+        }),
+        _ => {}
+    };
     let mut opts = opts.clone();
     opts.estimator = None;
-    let mut c = Counts(Vec::new());
-    let p = play(s, &opts, &mut c, None, None)?;
-    let board = p
-        .bridge
-        .board()
-        .context("the session has no board info (nothing to play back)")?;
-    anyhow::ensure!(!c.0.is_empty(), "the session has no samples to play back");
+    play(s, &opts, &mut crate::pipeline::OnEvent(&mut c), None)?;
+    let board = board.context("the session has no board info (nothing to play back)")?;
+    anyhow::ensure!(
+        !counts.is_empty(),
+        "the session has no samples to play back"
+    );
     let n = board.channels.len();
     let mut cfg = crate::sim::board::SimConfig::new(crate::sim::noise::NoiseModel::uniform(
         n,
@@ -344,7 +333,7 @@ fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim:
         .map(|ch| ch.scale_factor_mv_per_dps)
         .collect();
     cfg.null_v = board.channels.iter().map(|ch| ch.null_v).collect();
-    cfg.playback = Some(c.0.into());
+    cfg.playback = Some(counts.into());
     Ok(cfg)
 }
 
@@ -410,14 +399,14 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     }
     let opts = options(&meta, Some(&a))?;
     let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
-    let p = play(&s, &opts, &mut sink, None, a.speed)?;
+    let st = play(&s, &opts, &mut sink, a.speed)?;
     let stats = serde_json::json!({
-        "samples": p.bridge.samples(),
-        "link": p.bridge.counters(),
+        "samples": st.samples,
+        "link": st.link,
     });
     eprintln!(
         "gyrobridge replay: {} samples from {} link reads",
-        p.bridge.samples(),
+        st.samples,
         s.raw.len()
     );
     if a.json_stats {
@@ -506,7 +495,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
     }
     let (s, meta) = load(&a.session)?;
     let mut opts = options(&meta, None)?;
-    let mut candump = match &a.candump {
+    let candump = match &a.candump {
         None => None,
         Some(p) => {
             anyhow::ensure!(
@@ -514,7 +503,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
                 "--candump: {} is a UART session",
                 a.session.display()
             );
-            opts.candump = Some((p.clone(), String::new()));
+            opts.log_can_frames = true;
             let iface = match meta.framing {
                 crate::pipeline::LinkFraming::Slcan { .. } => "slcan0",
                 _ => "can0",
@@ -534,11 +523,16 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         ),
         None => Box::new(std::io::sink()),
     };
-    let mut sink = TextSink::new(std::io::BufWriter::new(out), Format::Csv, false);
-    let p = play(&s, &opts, &mut sink, candump.as_mut(), None)?;
-    if let Some(c) = candump.as_mut() {
-        c.flush()?;
+    let mut fan = crate::pipeline::Fanout::new();
+    fan.add(TextSink::new(
+        std::io::BufWriter::new(out),
+        Format::Csv,
+        false,
+    ));
+    if let Some(c) = candump {
+        fan.add(c);
     }
-    eprintln!("gyrobridge export: {} samples", p.bridge.samples());
+    let st = play(&s, &opts, &mut fan, None)?;
+    eprintln!("gyrobridge export: {} samples", st.samples);
     Ok(())
 }

@@ -178,6 +178,43 @@ impl EstimatorArgs {
     }
 }
 
+/// The session recorder of `--record PATH` (with its rotation).
+fn recorder(
+    a: &RunArgs,
+    p: &std::path::Path,
+    opts: &RunOptions,
+) -> anyhow::Result<crate::session::RotatingRecorder> {
+    let meta = crate::session::SessionMeta {
+        version: env!("CARGO_PKG_VERSION").into(),
+        framing: opts.framing,
+        estimator: opts.estimator.clone(),
+        send_results_hz: opts.send_results_hz,
+        board_toml: match &a.board {
+            Some(b) => Some(std::fs::read_to_string(b)?),
+            None => None,
+        },
+    };
+    for (name, v) in [("--rotate-mb", a.rotate_mb), ("--rotate-s", a.rotate_s)] {
+        anyhow::ensure!(
+            v.is_none_or(|v| v > 0.0 && v.is_finite()),
+            "{name} must be a positive number"
+        );
+    }
+    let rotation = crate::session::Rotation {
+        max_bytes: a.rotate_mb.map(|mb| (mb * 1e6) as u64),
+        max_ns: a.rotate_s.map(|s| (s * 1e9) as i64),
+    };
+    let r = crate::session::RotatingRecorder::create(
+        p,
+        crate::pipeline::host_now_ns() / 1_000_000_000,
+        meta,
+        rotation,
+    )
+    .with_context(|| format!("cannot record into {}", p.display()))?;
+    eprintln!("gyrobridge run: recording to {}", r.path().display());
+    Ok(r)
+}
+
 /// Any link the pipeline can run over.
 trait Link: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
 impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T {}
@@ -235,7 +272,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         a.out = Format::Jsonl;
         a.output = (j.as_os_str() != "-").then_some(j);
     }
-    let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
+    let sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
     if a.estimator.estimator != "none"
         && !crate::estimate::LIVE.contains(&a.estimator.estimator.as_str())
     {
@@ -250,7 +287,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;
     let opts = RunOptions {
         framing,
-        candump: a.candump.clone().map(|p| (p, iface.to_string())),
+        log_can_frames: a.candump.is_some(),
         seconds: a.seconds,
         board_file,
         set_rate_hz: a.set_rate,
@@ -259,37 +296,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     };
     let mut recorder = match &a.record {
         None => None,
-        Some(p) => {
-            let meta = crate::session::SessionMeta {
-                version: env!("CARGO_PKG_VERSION").into(),
-                framing: opts.framing,
-                estimator: opts.estimator.clone(),
-                send_results_hz: opts.send_results_hz,
-                board_toml: match &a.board {
-                    Some(b) => Some(std::fs::read_to_string(b)?),
-                    None => None,
-                },
-            };
-            for (name, v) in [("--rotate-mb", a.rotate_mb), ("--rotate-s", a.rotate_s)] {
-                anyhow::ensure!(
-                    v.is_none_or(|v| v > 0.0 && v.is_finite()),
-                    "{name} must be a positive number"
-                );
-            }
-            let rotation = crate::session::Rotation {
-                max_bytes: a.rotate_mb.map(|mb| (mb * 1e6) as u64),
-                max_ns: a.rotate_s.map(|s| (s * 1e9) as i64),
-            };
-            let r = crate::session::RotatingRecorder::create(
-                p,
-                crate::pipeline::host_now_ns() / 1_000_000_000,
-                meta,
-                rotation,
-            )
-            .with_context(|| format!("cannot record into {}", p.display()))?;
-            eprintln!("gyrobridge run: recording to {}", r.path().display());
-            Some(r)
-        }
+        Some(p) => Some(recorder(&a, p, &opts)?),
     };
     let mut udp = match &a.udp_json {
         Some(t) => Some(
@@ -298,14 +305,29 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         ),
         None => None,
     };
-    let mut tee;
-    let sink: &mut dyn crate::pipeline::SampleSink = match udp.as_mut() {
-        Some(u) => {
-            tee = crate::sink::udp::Tee { a: &mut sink, b: u };
-            &mut tee
-        }
-        None => &mut sink,
+    let candump = match &a.candump {
+        Some(p) => Some(crate::sink::candump::Candump::new(
+            std::io::BufWriter::new(
+                std::fs::File::create(p)
+                    .with_context(|| format!("cannot create {}", p.display()))?,
+            ),
+            iface,
+        )),
+        None => None,
     };
+    // The outputs: one line each.
+    let mut out = crate::pipeline::Fanout::new();
+    out.add(sink);
+    out.add(super::StatusLine::new(a.quiet));
+    if let Some(r) = recorder.as_mut() {
+        out.add(r);
+    }
+    if let Some(u) = udp.as_mut() {
+        out.add(u);
+    }
+    if let Some(c) = candump {
+        out.add(c);
+    }
     // A serial link that goes away (USB unplugged, a pty whose simulator restarted) is
     // opened again at the same path; SocketCAN interfaces report bus-off instead.
     let serial = a.uart.clone().or_else(|| a.slcan.clone());
@@ -317,32 +339,23 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     };
     let reopen: Option<crate::pipeline::Reopen<'_, Box<dyn Link>>> =
         (a.uart.is_some() || a.slcan.is_some()).then_some(&mut reopen);
-    let stats = super::run_live(
-        link,
-        opts,
-        sink,
-        a.quiet,
-        recorder
-            .as_mut()
-            .map(|r| r as &mut dyn crate::pipeline::Recorder),
-        reopen,
-    )
-    .await;
-    if let Some(r) = recorder.as_mut() {
-        r.finish()
-            .with_context(|| format!("cannot finish {}", r.path().display()))?;
-        if r.files.len() > 1 {
-            eprintln!(
-                "gyrobridge run: recorded {} messages in {} files: {}",
-                r.messages(),
-                r.files.len(),
-                r.files
-                    .iter()
-                    .map(|f| f.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(" ")
-            );
-        }
+    let stats = crate::pipeline::Run::new(&opts, &mut out)
+        .live(link, reopen, super::shutdown_on_signals())
+        .await;
+    drop(out);
+    if let Some(r) = recorder.as_ref()
+        && r.files.len() > 1
+    {
+        eprintln!(
+            "gyrobridge run: recorded {} messages in {} files: {}",
+            r.messages(),
+            r.files.len(),
+            r.files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
     }
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));
     if let Some(u) = &udp {

@@ -5,7 +5,8 @@ use crate::board::{Board, BoardFile, BoardFileError};
 use crate::calibrate::{Calibration, HostClock, TickUnwrapper};
 use crate::protocol::codec::{Codec, UartCodec};
 use crate::protocol::{
-    AckStatus, Command, Counts, DecodeError, Event, EventRef, Frame, LinkCounters, Message, Sample,
+    AckStatus, Command, CommandKind, Counts, DecodeError, Event, EventRef, Frame, LinkCounters,
+    Message, Sample,
 };
 
 /// A calibrated, timestamped sample: what every sink receives.
@@ -37,11 +38,13 @@ pub struct CalibratedSample {
 
 /// What the bridge delivers downstream, in order.
 #[derive(Debug, Clone, Copy)]
-pub enum Output<'a> {
+pub enum Delivery<'a> {
     /// The board description (first, and again whenever it changes).
     Board(&'a Board),
     /// A calibrated sample.
     Sample(&'a CalibratedSample),
+    /// Something the caller should know about.
+    Notice(&'a Notice),
 }
 
 /// Where the bridge is in its conversation with the board.
@@ -72,10 +75,6 @@ pub enum Notice {
     NoAnswer(&'static str),
     /// Board info received (or changed).
     Board,
-    /// The link went away (unplugged, hung up); the text says how.
-    LinkLost(String),
-    /// The link is back (the same path opened again) and the handshake restarts.
-    Reconnected,
     /// The board started again (its sequence numbers and ticks restarted): the time mapping
     /// restarts and the handshake runs again.
     BoardReset,
@@ -322,15 +321,14 @@ impl Bridge {
     }
 
     /// Bytes received at host time `rx_ns` (UNIX ns) and monotonic time `now_s`. Calibrated
-    /// samples go to `emit`; notices to `notify`. Fails only on a board file that does not
+    /// samples and notices go to `emit`, in order. Fails only on a board file that does not
     /// fit the board.
     pub fn receive(
         &mut self,
         bytes: &[u8],
         rx_ns: i64,
         now_s: f64,
-        emit: &mut dyn FnMut(Output<'_>),
-        notify: &mut dyn FnMut(Notice),
+        emit: &mut dyn FnMut(Delivery<'_>),
     ) -> Result<(), BoardFileError> {
         self.codec.push(bytes);
         while let Some(ev) = self.codec.poll_ref() {
@@ -351,7 +349,7 @@ impl Bridge {
                     None => rx_ns,
                 };
                 if self.codec.counters().seq_resets > self.resets_seen {
-                    self.board_reset(now_s, notify);
+                    self.board_reset(now_s, emit);
                 }
                 self.deliver(seq, &s, rx, emit);
                 continue;
@@ -359,101 +357,117 @@ impl Bridge {
             let f = match ev.to_event() {
                 Event::Frame(f) => f,
                 Event::Error(e) => {
-                    notify(Notice::Decode(e));
+                    emit(Delivery::Notice(&Notice::Decode(e)));
                     continue;
                 }
             };
             let seq_restart = self.codec.counters().seq_resets > self.resets_seen;
             if seq_restart {
-                self.board_reset(now_s, notify);
+                self.board_reset(now_s, emit);
             }
             if !matches!(f.message, Message::Sample(_)) {
                 self.lost_pending += self.codec.seq_status().lost_before();
             }
-            match f.message {
-                Message::BoardInfo(info) => {
-                    self.set_board(&info)?;
-                    notify(Notice::Board);
-                    emit(Output::Board(self.board.as_ref().expect("just set")));
-                    if self.phase == Phase::Info {
-                        self.phase = Phase::Start;
-                        self.attempts = 1;
-                        self.pending_cmd.clear();
-                        let c = self.start_command();
-                        self.command(c, now_s);
-                        for (seq, s, rx) in std::mem::take(&mut self.early) {
-                            self.deliver(seq, &s, rx, emit);
-                        }
-                    }
-                }
-                Message::Sample(s) => {
-                    if self.cal.is_some() {
-                        self.deliver(f.seq, &s, rx_ns, emit);
-                    } else if self.early.len() < MAX_EARLY_SAMPLES {
-                        self.early.push((f.seq, s, rx_ns));
-                    } else {
-                        self.samples_dropped_early += 1;
-                    }
-                }
-                Message::Ack(a) => {
-                    if !self.pending_cmd.contains(&a.command_seq) {
-                        continue;
-                    }
-                    if a.status != AckStatus::Ok {
-                        notify(Notice::Nack(a.command, a.status));
-                    }
-                    match (self.phase, a.command) {
-                        (Phase::Start, 3) => {
-                            // Rate set; now start.
-                            self.set_rate_hz = None;
-                            self.pending_cmd.clear();
-                            self.command(Command::Start, now_s);
-                            // Board info changes with the rate.
-                            self.command(Command::RequestInfo, now_s);
-                        }
-                        (Phase::Start, 1) => {
-                            self.phase = Phase::Stream;
-                            self.pending_cmd.clear();
-                        }
-                        (Phase::Stop, 2) => {
-                            self.phase = Phase::Done;
-                            self.pending_cmd.clear();
-                        }
-                        _ => {}
-                    }
-                }
-                Message::Status(s) => {
-                    // A board that says it powered up was reset, whether or not its sequence
-                    // numbers showed it yet (on CAN only samples carry them): the restart they
-                    // show next is this one.
-                    if s.code == crate::protocol::STATUS_POWER_UP && !seq_restart {
-                        self.board_reset(now_s, notify);
-                        self.resets_seen += 1;
-                    }
-                    notify(Notice::Status(s));
-                }
-                Message::Result(_) | Message::Command(_) => {}
-            }
+            self.on_frame(f, seq_restart, rx_ns, now_s, emit)?;
         }
         Ok(())
+    }
+
+    /// A frame other than a calibrated sample on the hot path.
+    fn on_frame(
+        &mut self,
+        f: Frame,
+        seq_restart: bool,
+        rx_ns: i64,
+        now_s: f64,
+        emit: &mut dyn FnMut(Delivery<'_>),
+    ) -> Result<(), BoardFileError> {
+        match f.message {
+            Message::BoardInfo(info) => {
+                self.set_board(&info)?;
+                emit(Delivery::Notice(&Notice::Board));
+                emit(Delivery::Board(self.board.as_ref().expect("just set")));
+                if self.phase == Phase::Info {
+                    self.phase = Phase::Start;
+                    self.attempts = 1;
+                    self.pending_cmd.clear();
+                    let c = self.start_command();
+                    self.command(c, now_s);
+                    for (seq, s, rx) in std::mem::take(&mut self.early) {
+                        self.deliver(seq, &s, rx, emit);
+                    }
+                }
+            }
+            Message::Sample(s) => {
+                if self.cal.is_some() {
+                    self.deliver(f.seq, &s, rx_ns, emit);
+                } else if self.early.len() < MAX_EARLY_SAMPLES {
+                    self.early.push((f.seq, s, rx_ns));
+                } else {
+                    self.samples_dropped_early += 1;
+                }
+            }
+            Message::Ack(a) => self.on_ack(&a, now_s, emit),
+            Message::Status(s) => {
+                // A board that says it powered up was reset, whether or not its sequence
+                // numbers showed it yet (on CAN only samples carry them): the restart they
+                // show next is this one.
+                if s.code == crate::protocol::STATUS_POWER_UP && !seq_restart {
+                    self.board_reset(now_s, emit);
+                    self.resets_seen += 1;
+                }
+                emit(Delivery::Notice(&Notice::Status(s)));
+            }
+            Message::Result(_) | Message::Command(_) => {}
+        }
+        Ok(())
+    }
+
+    /// An acknowledgement: the handshake moves on when it answers what the phase waits for.
+    fn on_ack(&mut self, a: &crate::protocol::Ack, now_s: f64, emit: &mut dyn FnMut(Delivery<'_>)) {
+        if !self.pending_cmd.contains(&a.command_seq) {
+            return;
+        }
+        if a.status != AckStatus::Ok {
+            emit(Delivery::Notice(&Notice::Nack(a.command, a.status)));
+        }
+        match (self.phase, a.answers()) {
+            (Phase::Start, Some(CommandKind::SetRate)) => {
+                // Rate set; now start.
+                self.set_rate_hz = None;
+                self.pending_cmd.clear();
+                self.command(Command::Start, now_s);
+                // Board info changes with the rate.
+                self.command(Command::RequestInfo, now_s);
+            }
+            (Phase::Start, Some(CommandKind::Start)) => {
+                self.phase = Phase::Stream;
+                self.pending_cmd.clear();
+            }
+            (Phase::Stop, Some(CommandKind::Stop)) => {
+                self.phase = Phase::Done;
+                self.pending_cmd.clear();
+            }
+            _ => {}
+        }
     }
 
     /// The board started again: the tick counter is re-anchored at the next sample (board
     /// time goes on from the last sample plus the host time since), the host-clock map
     /// starts over, and board info and start are asked for again.
-    fn board_reset(&mut self, now_s: f64, notify: &mut dyn FnMut(Notice)) {
+    fn board_reset(&mut self, now_s: f64, emit: &mut dyn FnMut(Delivery<'_>)) {
         self.resets_seen = self.codec.counters().seq_resets;
         self.board_resets += 1;
         self.reanchor = true;
         self.clock = HostClock::new();
-        notify(Notice::BoardReset);
+        emit(Delivery::Notice(&Notice::BoardReset));
         if matches!(self.phase, Phase::Start | Phase::Stream) {
             self.pending_cmd.clear();
             self.begin(now_s);
         }
     }
 
-    fn deliver(&mut self, seq: u32, s: &Sample, rx_ns: i64, emit: &mut dyn FnMut(Output<'_>)) {
+    fn deliver(&mut self, seq: u32, s: &Sample, rx_ns: i64, emit: &mut dyn FnMut(Delivery<'_>)) {
         let cal = self.cal.as_ref().expect("calibration known");
         if s.counts.len() != cal.len() {
             // The board changed its channel count without new board info: counted.
@@ -493,7 +507,7 @@ impl Bridge {
             lost_before: status.lost_before() + std::mem::take(&mut self.lost_pending),
             late,
         };
-        emit(Output::Sample(&out));
+        emit(Delivery::Sample(&out));
         self.rates_buf = out.rates_dps;
     }
 }

@@ -195,14 +195,12 @@ impl Output for Discard {
     }
 }
 
-/// Calls `f` for every sample (a collector for tests, summaries and offline analysis).
-pub struct OnSample<F>(pub F);
+/// Calls `f` for every event (a collector for tests, summaries and offline analysis).
+pub struct OnEvent<F>(pub F);
 
-impl<F: FnMut(&CalibratedSample)> Output for OnSample<F> {
+impl<F: FnMut(&Event<'_>)> Output for OnEvent<F> {
     fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
-        if let Event::Sample(s) = ev {
-            (self.0)(s);
-        }
+        (self.0)(ev);
         Ok(())
     }
 }

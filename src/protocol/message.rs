@@ -207,6 +207,32 @@ impl Command {
     }
 }
 
+/// Which command an [`Ack`] answers, by its code on the wire.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandKind {
+    /// [`Command::Start`] (code 1).
+    Start,
+    /// [`Command::Stop`] (code 2).
+    Stop,
+    /// [`Command::SetRate`] (code 3).
+    SetRate,
+    /// [`Command::RequestInfo`] (code 4).
+    RequestInfo,
+}
+
+impl CommandKind {
+    /// The command of a wire code, if it is one.
+    pub fn from_code(c: u8) -> Option<CommandKind> {
+        Some(match c {
+            1 => CommandKind::Start,
+            2 => CommandKind::Stop,
+            3 => CommandKind::SetRate,
+            4 => CommandKind::RequestInfo,
+            _ => return None,
+        })
+    }
+}
+
 /// Outcome of a command in an [`Ack`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AckStatus {
@@ -249,6 +275,13 @@ pub struct Ack {
     pub command: u8,
     /// Outcome.
     pub status: AckStatus,
+}
+
+impl Ack {
+    /// The command answered, when its code is one of ours.
+    pub fn answers(&self) -> Option<CommandKind> {
+        CommandKind::from_code(self.command)
+    }
 }
 
 /// Severity of a [`Status`] report.

@@ -23,7 +23,7 @@ pub use rotate::{RotatingRecorder, Rotation};
 use crate::pipeline::record::{
     EstimateFields, EstimateRecord, LinkReadRecord, LogRecord, Named, ResultRecord, SampleRecord,
 };
-use crate::pipeline::{CalibratedSample, EstimatorConfig, LinkFraming, Recorder, RunStats};
+use crate::pipeline::{CalibratedSample, EstimatorConfig, Event, LinkFraming, RunStats};
 use base64::Engine as _;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
@@ -229,7 +229,7 @@ impl<W: Write + Seek> McapRecorder<W> {
     }
 }
 
-impl<W: Write + Seek> Recorder for McapRecorder<W> {
+impl<W: Write + Seek> McapRecorder<W> {
     fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()> {
         let r = LinkReadRecord {
             rx_ns,
@@ -299,6 +299,34 @@ impl<W: Write + Seek> Recorder for McapRecorder<W> {
             rx_ns,
             &ResultRecord::of(r),
         )
+    }
+}
+
+impl<W: Write + Seek> crate::pipeline::Output for McapRecorder<W> {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        match *ev {
+            Event::LinkRead {
+                rx_ns,
+                now_s,
+                bytes,
+            } => self.raw(rx_ns, now_s, bytes),
+            Event::Board(b) => self.board(b),
+            Event::Sample(s) => self.sample(s),
+            Event::Result { t_ns, result } => self.result(t_ns, result),
+            Event::Stats { t_ns, stats, .. } => self.stats(t_ns, stats),
+            Event::Notice { t_ns, .. } | Event::LinkLost { t_ns, .. } | Event::LinkUp { t_ns } => {
+                match ev.log_text() {
+                    Some(text) => self.notice(t_ns, &text),
+                    None => Ok(()),
+                }
+            }
+            Event::CanFrame { .. } => Ok(()),
+        }
+    }
+
+    fn finish(&mut self) -> std::io::Result<()> {
+        McapRecorder::finish(self)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display())))
     }
 }
 

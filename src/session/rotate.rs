@@ -7,7 +7,7 @@
 //! whole run again.
 
 use super::{McapRecorder, SessionMeta};
-use crate::pipeline::{CalibratedSample, Recorder, RunStats};
+use crate::pipeline::{Event, Output};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
@@ -67,11 +67,6 @@ impl RotatingRecorder {
         self.done_messages + self.current.messages
     }
 
-    /// Finishes the current file.
-    pub fn finish(&mut self) -> std::io::Result<()> {
-        self.current.finish()
-    }
-
     fn due(&self, rx_ns: i64) -> bool {
         let Some(start) = self.file_start_ns else {
             return false;
@@ -107,7 +102,7 @@ impl RotatingRecorder {
         let path = self.next_path(rx_ns)?;
         let mut next = McapRecorder::create(&path, &self.meta)?;
         if let Some(b) = &self.board {
-            next.board(b)?;
+            next.event(&Event::Board(b))?;
         }
         self.current.finish()?;
         let old = std::mem::replace(&mut self.current, next);
@@ -118,28 +113,22 @@ impl RotatingRecorder {
     }
 }
 
-impl Recorder for RotatingRecorder {
-    fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()> {
-        if self.due(rx_ns) {
-            self.rotate(rx_ns)?;
+impl Output for RotatingRecorder {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        match ev {
+            Event::LinkRead { rx_ns, .. } => {
+                if self.due(*rx_ns) {
+                    self.rotate(*rx_ns)?;
+                }
+                self.file_start_ns.get_or_insert(*rx_ns);
+            }
+            Event::Board(b) => self.board = Some((*b).clone()),
+            _ => {}
         }
-        self.file_start_ns.get_or_insert(rx_ns);
-        self.current.raw(rx_ns, now_s, bytes)
+        self.current.event(ev)
     }
-    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        self.current.sample(s)
-    }
-    fn board(&mut self, b: &crate::board::Board) -> std::io::Result<()> {
-        self.board = Some(b.clone());
-        self.current.board(b)
-    }
-    fn stats(&mut self, rx_ns: i64, s: &RunStats) -> std::io::Result<()> {
-        self.current.stats(rx_ns, s)
-    }
-    fn notice(&mut self, rx_ns: i64, text: &str) -> std::io::Result<()> {
-        self.current.notice(rx_ns, text)
-    }
-    fn result(&mut self, rx_ns: i64, r: &crate::protocol::ResultMsg) -> std::io::Result<()> {
-        self.current.result(rx_ns, r)
+
+    fn finish(&mut self) -> std::io::Result<()> {
+        Output::finish(&mut self.current)
     }
 }

@@ -54,9 +54,17 @@ impl<W: Write> Candump<W> {
         self.frames += 1;
         self.out.write_all(self.line.as_bytes())
     }
+}
 
-    /// Flushes the writer.
-    pub fn flush(&mut self) -> std::io::Result<()> {
+impl<W: Write> crate::pipeline::Output for Candump<W> {
+    fn event(&mut self, ev: &crate::pipeline::Event<'_>) -> std::io::Result<()> {
+        match ev {
+            crate::pipeline::Event::CanFrame { t_ns, frame, .. } => self.write(*t_ns, frame),
+            _ => Ok(()),
+        }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
     }
 }

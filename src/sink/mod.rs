@@ -1,10 +1,11 @@
-//! Outputs for calibrated samples: JSON lines and CSV; raw CAN captures (`candump`).
+//! Outputs ([`crate::pipeline::Output`]): JSON lines and CSV (here), the UDP JSON stream
+//! (`udp`), raw CAN captures (`candump`).
 
 pub mod candump;
 pub mod udp;
 
 use crate::pipeline::record::SampleLine;
-use crate::pipeline::{CalibratedSample, SampleSink};
+use crate::pipeline::{CalibratedSample, Event, Output};
 use std::io::Write;
 
 /// Output format of `run`.
@@ -50,11 +51,8 @@ impl<W: Write> TextSink<W> {
     }
 }
 
-impl<W: Write> SampleSink for TextSink<W> {
+impl<W: Write> TextSink<W> {
     fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        use std::fmt::Write as _;
-        let l = &mut self.line;
-        l.clear();
         match self.format {
             Format::Jsonl => {
                 // The record every output shares (`pipeline::record`), one line of JSON.
@@ -62,87 +60,98 @@ impl<W: Write> SampleSink for TextSink<W> {
                 serde_json::to_writer(&mut self.json, &SampleLine::of(s, self.raw))
                     .map_err(std::io::Error::other)?;
                 self.json.push(b'\n');
-                return self.out.write_all(&self.json);
+                self.out.write_all(&self.json)
             }
             Format::Csv => {
                 if !self.header_done {
                     self.header_done = true;
-                    let mut h = String::from("seq,board_time_ns,host_time_ns,rx_time_ns");
-                    for i in 0..s.rates_dps.len() {
-                        let name = self.names.get(i).cloned().unwrap_or(format!("g{i}"));
-                        let _ = write!(h, ",{name}_dps");
-                    }
-                    if s.temperature_c.is_some() {
-                        h.push_str(",temperature_c");
-                    }
-                    if s.estimate.is_some() {
-                        h.push_str(",fused_dps,fused_sigma_dps");
-                        for i in 0..s.rates_dps.len() {
-                            let name = self.names.get(i).cloned().unwrap_or(format!("g{i}"));
-                            let _ = write!(h, ",{name}_drift_dps");
-                        }
-                        h.push_str(",nis");
-                    }
-                    if self.raw {
-                        for i in 0..s.rates_dps.len() {
-                            let name = self.names.get(i).cloned().unwrap_or(format!("g{i}"));
-                            let _ = write!(h, ",{name}_counts");
-                        }
-                    }
-                    h.push('\n');
+                    let h = self.csv_header(s);
                     self.out.write_all(h.as_bytes())?;
                 }
-                let _ = write!(
-                    l,
-                    "{},{},{},{}",
-                    s.seq, s.board_time_ns, s.host_time_ns, s.rx_time_ns
-                );
-                for r in &s.rates_dps {
-                    let _ = write!(l, ",{r}");
-                }
-                if let Some(t) = s.temperature_c {
-                    let _ = write!(l, ",{t}");
-                }
-                if let Some(e) = &s.estimate {
-                    let _ = write!(l, ",{},{}", e.rate_dps, e.rate_sigma_dps);
-                    for d in &e.drift_dps {
-                        let _ = write!(l, ",{d}");
-                    }
-                    match e.nis {
-                        Some(n) => {
-                            let _ = write!(l, ",{n}");
-                        }
-                        None => l.push(','),
-                    }
-                }
-                if self.raw {
-                    for c in s.counts.as_slice() {
-                        let _ = write!(l, ",{c}");
-                    }
-                }
-                l.push('\n');
+                self.csv_row(s);
+                self.out.write_all(self.line.as_bytes())
             }
         }
-        self.out.write_all(self.line.as_bytes())
+    }
+
+    /// The CSV header for samples shaped like `s` (units in the column names).
+    fn csv_header(&self, s: &CalibratedSample) -> String {
+        let n = s.rates_dps.len();
+        let names = |suffix: &str| -> String {
+            (0..n)
+                .map(|i| match self.names.get(i) {
+                    Some(name) => format!(",{name}{suffix}"),
+                    None => format!(",g{i}{suffix}"),
+                })
+                .collect()
+        };
+        let mut h = String::from("seq,board_time_ns,host_time_ns,rx_time_ns");
+        h += &names("_dps");
+        if s.temperature_c.is_some() {
+            h.push_str(",temperature_c");
+        }
+        if s.estimate.is_some() {
+            h.push_str(",fused_dps,fused_sigma_dps");
+            h += &names("_drift_dps");
+            h.push_str(",nis");
+        }
+        if self.raw {
+            h += &names("_counts");
+        }
+        h.push('\n');
+        h
+    }
+
+    /// One CSV row of `s` into `self.line`.
+    fn csv_row(&mut self, s: &CalibratedSample) {
+        use std::fmt::Write as _;
+        let l = &mut self.line;
+        l.clear();
+        let _ = write!(
+            l,
+            "{},{},{},{}",
+            s.seq, s.board_time_ns, s.host_time_ns, s.rx_time_ns
+        );
+        for r in &s.rates_dps {
+            let _ = write!(l, ",{r}");
+        }
+        if let Some(t) = s.temperature_c {
+            let _ = write!(l, ",{t}");
+        }
+        if let Some(e) = &s.estimate {
+            let _ = write!(l, ",{},{}", e.rate_dps, e.rate_sigma_dps);
+            for d in &e.drift_dps {
+                let _ = write!(l, ",{d}");
+            }
+            match e.nis {
+                Some(n) => {
+                    let _ = write!(l, ",{n}");
+                }
+                None => l.push(','),
+            }
+        }
+        if self.raw {
+            for c in s.counts.as_slice() {
+                let _ = write!(l, ",{c}");
+            }
+        }
+        l.push('\n');
+    }
+}
+
+impl<W: Write> Output for TextSink<W> {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        match ev {
+            Event::Board(b) => {
+                self.names = b.channels.iter().map(|c| c.name.clone()).collect();
+                Ok(())
+            }
+            Event::Sample(s) => self.sample(s),
+            _ => Ok(()),
+        }
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
-    }
-
-    fn board(&mut self, board: &crate::board::Board) {
-        self.names = board.channels.iter().map(|c| c.name.clone()).collect();
-    }
-}
-
-/// A sink that keeps nothing (for the demo, which only summarises).
-pub struct NullSink;
-
-impl SampleSink for NullSink {
-    fn sample(&mut self, _: &CalibratedSample) -> std::io::Result<()> {
-        Ok(())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
     }
 }

@@ -5,7 +5,7 @@
 //! PR #1285; `batch` 1 sends bare objects for older versions).
 
 use crate::pipeline::record::{EstimateFields, Named, PlotRecord, SampleRecord};
-use crate::pipeline::{CalibratedSample, SampleSink};
+use crate::pipeline::{CalibratedSample, Event, Output};
 use std::net::{ToSocketAddrs, UdpSocket};
 
 /// Largest datagram payload sent, bytes (a batch is cut earlier when it would exceed it).
@@ -68,8 +68,8 @@ impl UdpJsonSink {
     }
 }
 
-impl SampleSink for UdpJsonSink {
-    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
+impl UdpJsonSink {
+    fn sample(&mut self, s: &CalibratedSample) {
         let names = &self.names;
         let named = |v| Named { names, values: v };
         let healthy: Vec<u8> = s.estimate.as_ref().map_or_else(Vec::new, |e| {
@@ -87,8 +87,10 @@ impl SampleSink for UdpJsonSink {
                 values: &healthy,
             }),
         };
-        let text = serde_json::to_string(&record).map_err(std::io::Error::other)?;
-
+        let Ok(text) = serde_json::to_string(&record) else {
+            self.send_errors += 1;
+            return;
+        };
         if self.bytes + text.len() + 2 > MAX_DATAGRAM {
             self.send();
         }
@@ -97,38 +99,21 @@ impl SampleSink for UdpJsonSink {
         if self.pending.len() >= self.batch {
             self.send();
         }
+    }
+}
+
+impl Output for UdpJsonSink {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        match ev {
+            Event::Board(b) => self.names = b.channels.iter().map(|c| c.name.clone()).collect(),
+            Event::Sample(s) => self.sample(s),
+            _ => {}
+        }
         Ok(())
     }
 
     fn flush(&mut self) -> std::io::Result<()> {
         self.send();
         Ok(())
-    }
-
-    fn board(&mut self, board: &crate::board::Board) {
-        self.names = board.channels.iter().map(|c| c.name.clone()).collect();
-    }
-}
-
-/// Two sinks as one (the output file and a live stream).
-pub struct Tee<'a> {
-    /// First sink; its errors end the run.
-    pub a: &'a mut dyn SampleSink,
-    /// Second sink.
-    pub b: &'a mut dyn SampleSink,
-}
-
-impl SampleSink for Tee<'_> {
-    fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
-        self.a.sample(s)?;
-        self.b.sample(s)
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        self.a.flush()?;
-        self.b.flush()
-    }
-    fn board(&mut self, board: &crate::board::Board) {
-        self.a.board(board);
-        self.b.board(board);
     }
 }

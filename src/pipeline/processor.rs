@@ -1,0 +1,246 @@
+//! What happens to received bytes, the same live and in replay: the bridge, the live
+//! estimator, the results due back to the board, and the events they make.
+
+use super::bridge::{Bridge, Delivery, Notice};
+use super::event::{Event, Output};
+use super::{EstimatorConfig, RunOptions, RunStats};
+use crate::estimate::{Estimate, Estimator};
+use crate::protocol::{GyroEstimate, MAX_GYROS, ResultMsg};
+
+/// Bytes waiting to be written to the board beyond which new result frames are dropped
+/// (and counted) rather than queued: a board that stops reading cannot grow the queue or
+/// hold up the run. Commands are always queued (a few, retried by the bridge).
+pub const TX_BACKLOG_MAX: usize = 8 * 1024;
+
+/// The bridge, the live estimator and the results due back to the board.
+pub struct Processor {
+    /// The sans-IO bridge.
+    pub bridge: Bridge,
+    /// Everything downstream of the bridge.
+    pub live: Live,
+}
+
+/// The live estimator, the results due and the processor's counts.
+pub struct Live {
+    estimator_cfg: Option<EstimatorConfig>,
+    estimator: Option<Box<dyn Estimator>>,
+    /// Gyro count and sample rate (Hz) the estimator was built for.
+    built_for: Option<(usize, u32)>,
+    last_result_ns: Option<u64>,
+    /// Board time between results, ns: `Some(0)` every sample, `None` never.
+    result_period_ns: Option<u64>,
+    /// Bytes written by the caller's link but not yet taken by it (set before each read).
+    pub tx_backlog: usize,
+    /// A fault that ends the run (a board file that does not fit, an estimator that cannot
+    /// be built).
+    pub fatal: Option<String>,
+    /// The first output error.
+    pub output_error: Option<std::io::Error>,
+    /// Gyros isolated so far (events).
+    pub isolations: u64,
+    /// Gyros taken back so far.
+    pub readmissions: u64,
+    /// Gyros isolated now (bit i: gyro i).
+    pub isolated_mask: u32,
+    /// Result frames not queued because the link's write queue was full.
+    pub results_dropped: u64,
+}
+
+fn result_msg(seq: u32, e: &Estimate) -> ResultMsg {
+    ResultMsg {
+        sample_seq: seq,
+        fused_rate_dps: e.rate_dps as f32,
+        fused_sigma_dps: e.rate_sigma_dps as f32,
+        gyros: e
+            .drift_dps
+            .iter()
+            .zip(&e.drift_sigma_dps)
+            .take(MAX_GYROS)
+            .map(|(&d, &s)| GyroEstimate {
+                drift_dps: d as f32,
+                drift_sigma_dps: s as f32,
+            })
+            .collect(),
+    }
+}
+
+impl Processor {
+    /// A processor for `opts` (framing, board file, rate, estimator, results).
+    pub fn new(opts: &RunOptions) -> Processor {
+        Processor {
+            bridge: Bridge::with_codec(
+                super::codec_for(opts.framing, opts.log_can_frames),
+                opts.board_file.clone(),
+                opts.set_rate_hz,
+            ),
+            live: Live::new(opts),
+        }
+    }
+
+    /// Bytes read at UNIX time `rx_ns` and run time `now_s`: the board, samples (with
+    /// estimates), notices, results and CAN frames go to `out` as events, in order; results
+    /// are queued on the bridge.
+    pub fn receive(&mut self, bytes: &[u8], rx_ns: i64, now_s: f64, out: &mut dyn Output) {
+        let Processor { bridge, live } = self;
+        let mut results = Vec::new();
+        let r = bridge.receive(bytes, rx_ns, now_s, &mut |d| match d {
+            Delivery::Board(b) => {
+                live.board_known(b);
+                live.emit(out, &Event::Board(b));
+            }
+            Delivery::Sample(s) => live.sample(s, &mut results, out),
+            Delivery::Notice(n) => live.emit(
+                out,
+                &Event::Notice {
+                    t_ns: rx_ns,
+                    notice: n,
+                },
+            ),
+        });
+        if let Err(e) = r {
+            live.fatal = Some(e.to_string());
+        }
+        for r in results {
+            if bridge.output().len() + live.tx_backlog > TX_BACKLOG_MAX {
+                live.results_dropped += 1;
+                continue;
+            }
+            live.emit(
+                out,
+                &Event::Result {
+                    t_ns: rx_ns,
+                    result: &r,
+                },
+            );
+            bridge.send_result(r);
+        }
+        self.can_frames(rx_ns, out);
+    }
+
+    /// The CAN frames received and sent since the last call, as events at `t_ns`.
+    pub fn can_frames(&mut self, t_ns: i64, out: &mut dyn Output) {
+        for (sent, frame) in self.bridge.take_can_log() {
+            self.live.emit(
+                out,
+                &Event::CanFrame {
+                    t_ns,
+                    sent,
+                    frame: &frame,
+                },
+            );
+        }
+    }
+
+    /// The run's statistics now: the bridge's counters and the processor's own.
+    pub fn stats(&self, elapsed_s: f64, rate_hz: f64) -> RunStats {
+        let b = &self.bridge;
+        let mut st = RunStats {
+            samples: b.samples(),
+            link: *b.counters(),
+            channel_mismatch: b.channel_mismatch(),
+            samples_dropped_early: b.samples_dropped_early(),
+            samples_kernel_timed: b.samples_link_timed(),
+            elapsed_s,
+            rate_hz,
+            clock_drift_ppm: b.clock().drift_ppm(),
+            board_serial: b.board().map(|x| x.serial.clone()),
+            board_rate_hz: b.board().map(|x| x.sample_rate_hz),
+            ..RunStats::default()
+        };
+        self.live.fill_stats(&mut st);
+        st
+    }
+}
+
+impl Live {
+    fn new(opts: &RunOptions) -> Live {
+        Live {
+            estimator_cfg: opts.estimator.clone(),
+            estimator: None,
+            built_for: None,
+            last_result_ns: None,
+            result_period_ns: match opts.send_results_hz {
+                None => Some(0u64),
+                Some(hz) if hz > 0.0 => Some((1e9 / hz) as u64),
+                Some(_) => None,
+            },
+            tx_backlog: 0,
+            fatal: None,
+            output_error: None,
+            isolations: 0,
+            readmissions: 0,
+            isolated_mask: 0,
+            results_dropped: 0,
+        }
+    }
+
+    fn emit(&mut self, out: &mut dyn Output, ev: &Event<'_>) {
+        if let Err(e) = out.event(ev) {
+            self.output_error.get_or_insert(e);
+        }
+    }
+
+    /// Builds the estimator for a board, again only when the array changed: board info
+    /// repeated after a reset or a reconnection keeps the drift estimates (the same gyros).
+    fn board_known(&mut self, b: &crate::board::Board) {
+        let shape = (b.channels.len(), b.sample_rate_hz);
+        if let Some(cfg) = &self.estimator_cfg
+            && (self.estimator.is_none() || self.built_for != Some(shape))
+        {
+            self.built_for = Some(shape);
+            match cfg.build(b) {
+                Ok(e) => self.estimator = Some(e),
+                Err(e) => self.fatal = Some(format!("estimator {}: {e}", cfg.name)),
+            }
+        }
+    }
+
+    fn sample(
+        &mut self,
+        s: &super::CalibratedSample,
+        results: &mut Vec<ResultMsg>,
+        out: &mut dyn Output,
+    ) {
+        // A late sample is older than what the estimator has seen: skipped.
+        let Some(est) = self.estimator.as_mut().filter(|_| !s.late) else {
+            return self.emit(out, &Event::Sample(s));
+        };
+        let mut owned = s.clone();
+        let e = est.update(s.board_time_ns as f64 * 1e-9, &s.rates_dps);
+        let due = self
+            .result_period_ns
+            .is_some_and(|p| self.last_result_ns.is_none_or(|l| s.board_time_ns >= l + p));
+        if due {
+            self.last_result_ns = Some(s.board_time_ns);
+            results.push(result_msg(s.seq, e));
+        }
+        owned.estimate = Some(e.clone());
+        let events = est.take_isolation_events();
+        self.emit(out, &Event::Sample(&owned));
+        for ev in events {
+            if ev.isolated {
+                self.isolations += 1;
+                self.isolated_mask |= 1 << ev.gyro;
+            } else {
+                self.readmissions += 1;
+                self.isolated_mask &= !(1 << ev.gyro);
+            }
+            let notice = Notice::Isolation(ev);
+            self.emit(
+                out,
+                &Event::Notice {
+                    t_ns: s.rx_time_ns,
+                    notice: &notice,
+                },
+            );
+        }
+    }
+
+    /// Puts the processor's own counts (isolation, dropped results) into `st`.
+    pub fn fill_stats(&self, st: &mut RunStats) {
+        st.gyro_isolations = self.isolations;
+        st.gyro_readmissions = self.readmissions;
+        st.gyros_isolated = super::record::Mask(self.isolated_mask).indices().collect();
+        st.results_dropped = self.results_dropped;
+    }
+}

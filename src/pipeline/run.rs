@@ -1,0 +1,437 @@
+//! The run loop: a [`Processor`] driven over a live link (reads, writes, timers, shutdown,
+//! reconnection) or over a recording, emitting events to an [`Output`].
+
+use super::event::{Event, Output};
+use super::{Phase, Processor, RunOptions, RunStats, bridge, host_now_ns};
+use std::time::Duration;
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt, ReadHalf, WriteHalf};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+/// How to open the link again after it was lost (an unplugged USB adapter, a pty whose
+/// simulator restarted): called with backoff (50 ms doubling to 250 ms) until it succeeds,
+/// the deadline passes or a shutdown is asked for.
+pub type Reopen<'a, L> = &'a mut (dyn FnMut() -> std::io::Result<L> + Send);
+
+/// A streaming link silent this long (at least; 20 sample periods for slow boards) is
+/// treated as lost when it can be reopened, s.
+pub const STALL_S: f64 = 2.0;
+
+/// Longest wait between two attempts to open a lost link again, s.
+pub const REOPEN_MAX_WAIT_S: f64 = 0.25;
+
+/// Longest wait for the last bytes to reach the link at the end of a run, s.
+const CLOSE_WAIT_S: f64 = 1.0;
+
+/// Runs the bridge over `link` until the deadline, `shutdown`, or a link failure, with
+/// every event to `out`. Returns the final statistics in every case; `error` says why a run
+/// ended early.
+pub async fn run<L>(
+    link: L,
+    opts: RunOptions,
+    out: &mut dyn Output,
+    shutdown: watch::Receiver<bool>,
+) -> RunStats
+where
+    L: AsyncRead + AsyncWrite + Unpin,
+{
+    Run::new(&opts, out).live(link, None, shutdown).await
+}
+
+/// The link of a live run.
+pub enum LinkState<L> {
+    /// Open: its read and write halves.
+    Up(ReadHalf<L>, WriteHalf<L>),
+    /// Lost, being opened again (the old handle closed first: a serial port is opened for
+    /// exclusive use).
+    Lost,
+}
+
+/// What the loop does after a step.
+enum Flow {
+    /// Go on.
+    Go,
+    /// The link went away (the text says how): open it again, or end.
+    Lost(String),
+    /// The run is over.
+    End,
+}
+
+/// The run loop's state: the processor, the outputs, the clocks and counters around them.
+pub struct Run<'o> {
+    /// The bridge, the estimator and the results.
+    pub processor: Processor,
+    out: &'o mut dyn Output,
+    seconds: Option<f64>,
+    t0: Instant,
+    stream_start: Option<Instant>,
+    next_stats: Instant,
+    last_stats: (Instant, u64),
+    last_rx: Instant,
+    reconnects: u64,
+    error: Option<String>,
+    shutdown_seen: bool,
+    /// Bytes for the link not yet written.
+    tx: Vec<u8>,
+}
+
+/// When the loop must next wake, and why.
+struct Wake {
+    at: Instant,
+    deadline: Option<Instant>,
+    stall: Option<(Instant, f64)>,
+}
+
+impl<'o> Run<'o> {
+    /// A run of `opts` with every event to `out`.
+    pub fn new(opts: &RunOptions, out: &'o mut dyn Output) -> Run<'o> {
+        let t0 = Instant::now();
+        Run {
+            processor: Processor::new(opts),
+            out,
+            seconds: opts.seconds,
+            t0,
+            stream_start: None,
+            next_stats: t0 + Duration::from_secs(1),
+            last_stats: (t0, 0),
+            last_rx: t0,
+            reconnects: 0,
+            error: None,
+            shutdown_seen: false,
+            tx: Vec::new(),
+        }
+    }
+
+    fn now_s(&self) -> f64 {
+        self.t0.elapsed().as_secs_f64()
+    }
+
+    fn emit(&mut self, ev: &Event<'_>) {
+        if let Err(e) = self.out.event(ev) {
+            self.processor.live.output_error.get_or_insert(e);
+        }
+    }
+
+    /// Runs over a live `link` (and, with `reopen`, survives its loss: it is opened again
+    /// with backoff, the handshake restarts, the counters and the time mapping go on, and
+    /// the frames sent meanwhile are counted lost by their sequence numbers).
+    pub async fn live<L>(
+        mut self,
+        link: L,
+        mut reopen: Option<Reopen<'_, L>>,
+        mut shutdown: watch::Receiver<bool>,
+    ) -> RunStats
+    where
+        L: AsyncRead + AsyncWrite + Unpin,
+    {
+        let (r, w) = tokio::io::split(link);
+        let mut link = LinkState::Up(r, w);
+        let mut buf = vec![0u8; 64 * 1024];
+        self.processor.bridge.begin(0.0);
+        let can_reopen = reopen.is_some();
+        loop {
+            if let Flow::End = self.after_step() {
+                break;
+            }
+            let LinkState::Up(r, w) = &mut link else {
+                unreachable!("the link is up between steps")
+            };
+            let wake = self.wake(can_reopen);
+            let flow = tokio::select! {
+                res = r.read(&mut buf) => self.on_read(res, &buf, can_reopen),
+                res = w.write(&self.tx), if !self.tx.is_empty() => self.on_write(res, can_reopen),
+                _ = tokio::time::sleep_until(wake.at) => self.on_timer(&wake),
+                _ = shutdown.changed(), if !self.shutdown_seen => self.on_shutdown(),
+            };
+            let why = match flow {
+                Flow::Go => continue,
+                Flow::End => break,
+                Flow::Lost(why) => why,
+            };
+            link = LinkState::Lost;
+            match self
+                .reconnect(&why, &mut reopen, &mut shutdown, wake.deadline)
+                .await
+            {
+                Some(l) => {
+                    let (r, w) = tokio::io::split(l);
+                    link = LinkState::Up(r, w);
+                }
+                None => break,
+            }
+        }
+        if let LinkState::Up(_, w) = &mut link {
+            self.close(w).await;
+        }
+        self.end()
+    }
+
+    /// Runs over a recording: each read fed in order with its recorded times, nothing sent
+    /// (the board is not there), no timers. `pace`: wait for each read's recorded run time
+    /// divided by this factor (outputs flushed before each wait); `None`: as fast as
+    /// possible.
+    pub fn replay(mut self, reads: &[crate::session::RawRead], pace: Option<f64>) -> RunStats {
+        self.processor.bridge.begin(0.0);
+        self.processor.bridge.output().clear();
+        let start = std::time::Instant::now();
+        let first_s = reads.first().map_or(0.0, |r| r.now_s);
+        for r in reads {
+            if let Some(f) = pace {
+                let due = Duration::from_secs_f64(((r.now_s - first_s) / f).max(0.0));
+                if let Some(wait) = due.checked_sub(start.elapsed())
+                    && !wait.is_zero()
+                {
+                    let _ = self.out.flush();
+                    std::thread::sleep(wait);
+                }
+            }
+            self.receive(&r.data, r.rx_ns, r.now_s);
+            // What the bridge would have sent is not sent anywhere.
+            self.processor.bridge.output().clear();
+            if self.processor.live.fatal.is_some() || self.error.is_some() {
+                break;
+            }
+        }
+        self.end()
+    }
+
+    /// Bytes read: recorded, then through the processor.
+    fn receive(&mut self, bytes: &[u8], rx_ns: i64, now_s: f64) {
+        self.emit(&Event::LinkRead {
+            rx_ns,
+            now_s,
+            bytes,
+        });
+        self.processor.live.tx_backlog = self.tx.len();
+        self.processor.receive(bytes, rx_ns, now_s, self.out);
+        if let Some(e) = self.processor.live.output_error.take() {
+            self.error.get_or_insert(format!("output failed: {e}"));
+            self.processor.bridge.finish(now_s);
+        }
+    }
+
+    /// Between steps: what the bridge queued goes to the write queue, its CAN frames to the
+    /// outputs; the run ends when the bridge is done or a fault ends it.
+    fn after_step(&mut self) -> Flow {
+        let out = self.processor.bridge.output();
+        self.tx.extend_from_slice(out);
+        out.clear();
+        self.processor.can_frames(host_now_ns(), self.out);
+        if self.processor.live.fatal.is_some() {
+            return Flow::End;
+        }
+        let phase = self.processor.bridge.phase();
+        if phase == Phase::Done {
+            if self.processor.bridge.board().is_none() && self.error.is_none() {
+                self.error = Some(format!(
+                    "no board answered: no board info after {} requests over {:.1} s (is a board connected, at this line speed?)",
+                    bridge::INFO_ATTEMPTS,
+                    f64::from(bridge::INFO_ATTEMPTS) * bridge::RETRY_S
+                ));
+            }
+            return Flow::End;
+        }
+        if self.stream_start.is_none() && matches!(phase, Phase::Start | Phase::Stream) {
+            self.stream_start = Some(Instant::now());
+        }
+        Flow::Go
+    }
+
+    /// The next wake-up: statistics, the deadline, the bridge's retries, the stall
+    /// watchdog (streaming, and nothing at all arrived for [`STALL_S`] or 20 sample
+    /// periods of a slow board: the link is treated as lost when it can be reopened).
+    fn wake(&self, can_reopen: bool) -> Wake {
+        let bridge = &self.processor.bridge;
+        let deadline = match (self.seconds, self.stream_start) {
+            (Some(s), Some(st)) if bridge.phase() != Phase::Stop => {
+                Some(st + Duration::from_secs_f64(s))
+            }
+            _ => None,
+        };
+        let timer = bridge
+            .next_timer_s()
+            .map(|s| self.t0 + Duration::from_secs_f64(s.max(0.0)));
+        let stall_s = bridge.board().map_or(STALL_S, |b| {
+            STALL_S.max(20.0 / f64::from(b.sample_rate_hz.max(1)))
+        });
+        let stall = (can_reopen && bridge.phase() == Phase::Stream)
+            .then(|| (self.last_rx + Duration::from_secs_f64(stall_s), stall_s));
+        let at = [Some(self.next_stats), deadline, timer, stall.map(|s| s.0)]
+            .into_iter()
+            .flatten()
+            .min()
+            .unwrap_or(self.next_stats);
+        Wake {
+            at,
+            deadline,
+            stall,
+        }
+    }
+
+    fn on_read(&mut self, res: std::io::Result<usize>, buf: &[u8], can_reopen: bool) -> Flow {
+        let stopping = self.processor.bridge.phase() == Phase::Stop;
+        let n = match res {
+            // After a stop, the board going away is the end of the run, not a fault.
+            Ok(0) | Err(_) if stopping => return Flow::End,
+            Ok(0) if can_reopen => return Flow::Lost("end of file".into()),
+            Err(e) if can_reopen => return Flow::Lost(e.to_string()),
+            Ok(0) => return self.fail("link closed (end of file)".into()),
+            Err(e) => return self.fail(format!("link read failed: {e}")),
+            Ok(n) => n,
+        };
+        self.last_rx = Instant::now();
+        let now_s = self.now_s();
+        self.receive(&buf[..n], host_now_ns(), now_s);
+        Flow::Go
+    }
+
+    fn on_write(&mut self, res: std::io::Result<usize>, can_reopen: bool) -> Flow {
+        match res {
+            Ok(n) => {
+                self.tx.drain(..n);
+                Flow::Go
+            }
+            // After a stop, the board going away is the end of the run, not a fault.
+            Err(_) if self.processor.bridge.phase() == Phase::Stop => Flow::End,
+            Err(e) if can_reopen => Flow::Lost(format!("write failed: {e}")),
+            Err(e) => self.fail(format!("link write failed: {e}")),
+        }
+    }
+
+    fn fail(&mut self, why: String) -> Flow {
+        self.error.get_or_insert(why);
+        Flow::End
+    }
+
+    fn on_timer(&mut self, wake: &Wake) -> Flow {
+        let now_i = Instant::now();
+        let now_s = self.now_s();
+        if let Some(n) = self.processor.bridge.tick(now_s) {
+            self.emit(&Event::Notice {
+                t_ns: host_now_ns(),
+                notice: &n,
+            });
+        }
+        if wake.deadline.is_some_and(|d| now_i >= d) {
+            self.processor.bridge.finish(now_s);
+        }
+        if now_i >= self.next_stats {
+            self.stats_tick(now_i);
+        }
+        match wake.stall {
+            Some((at, s)) if now_i >= at => Flow::Lost(format!("stalled: no data for {s:.1} s")),
+            _ => Flow::Go,
+        }
+    }
+
+    fn stats_tick(&mut self, now_i: Instant) {
+        let (t, n) = self.last_stats;
+        let samples = self.processor.bridge.samples();
+        let rate = (samples - n) as f64 / now_i.duration_since(t).as_secs_f64().max(1e-9);
+        self.last_stats = (now_i, samples);
+        self.next_stats = now_i + Duration::from_secs(1);
+        let st = self.stats(rate);
+        self.emit(&Event::Stats {
+            t_ns: host_now_ns(),
+            stats: &st,
+            last: false,
+        });
+        let _ = self.out.flush();
+    }
+
+    fn on_shutdown(&mut self) -> Flow {
+        self.shutdown_seen = true;
+        let now = self.now_s();
+        self.processor.bridge.finish(now);
+        Flow::Go
+    }
+
+    fn stats(&self, rate_hz: f64) -> RunStats {
+        let mut st = self
+            .processor
+            .stats(self.t0.elapsed().as_secs_f64(), rate_hz);
+        st.reconnects = self.reconnects;
+        st
+    }
+
+    /// The link was lost: it is opened again with backoff until it comes back (the
+    /// handshake restarts), or the run ends (no way to reopen, shutdown, the deadline).
+    async fn reconnect<L>(
+        &mut self,
+        why: &str,
+        reopen: &mut Option<Reopen<'_, L>>,
+        shutdown: &mut watch::Receiver<bool>,
+        deadline: Option<Instant>,
+    ) -> Option<L> {
+        let open = reopen.as_mut()?;
+        self.emit(&Event::LinkLost {
+            t_ns: host_now_ns(),
+            why,
+        });
+        // What was queued was for a board that is gone.
+        self.tx.clear();
+        let mut wait_s = 0.05;
+        loop {
+            let past_deadline = deadline.is_some_and(|d| Instant::now() >= d);
+            if self.shutdown_seen || *shutdown.borrow() || past_deadline {
+                // Ended while the link was away: the stop cannot be sent.
+                if !self.shutdown_seen && !past_deadline && !*shutdown.borrow() {
+                    self.error = Some(format!("link lost: {why}"));
+                }
+                return None;
+            }
+            tokio::select! {
+                _ = tokio::time::sleep(Duration::from_secs_f64(wait_s)) => {}
+                _ = shutdown.changed() => { self.shutdown_seen = true; }
+            }
+            match open() {
+                Ok(l) => {
+                    self.reconnects += 1;
+                    self.last_rx = Instant::now();
+                    let now = self.now_s();
+                    self.processor.bridge.reconnect(now);
+                    self.emit(&Event::LinkUp {
+                        t_ns: host_now_ns(),
+                    });
+                    return Some(l);
+                }
+                Err(_) => wait_s = (wait_s * 2.0).min(REOPEN_MAX_WAIT_S),
+            }
+        }
+    }
+
+    /// Everything queued goes out before the link is let go (the last results; on
+    /// SocketCAN the pump task's queue), within [`CLOSE_WAIT_S`].
+    async fn close<W: AsyncWrite + Unpin>(&mut self, w: &mut W) {
+        let out = self.processor.bridge.output();
+        self.tx.extend_from_slice(out);
+        out.clear();
+        let tx = std::mem::take(&mut self.tx);
+        let _ = tokio::time::timeout(Duration::from_secs_f64(CLOSE_WAIT_S), async {
+            w.write_all(&tx).await?;
+            w.shutdown().await
+        })
+        .await;
+    }
+
+    /// The final statistics to the outputs, which are then finished.
+    fn end(mut self) -> RunStats {
+        self.processor.can_frames(host_now_ns(), self.out);
+        let streamed = self
+            .stream_start
+            .map_or(self.t0.elapsed(), |s| s.elapsed())
+            .as_secs_f64();
+        let mut st = self.stats(self.processor.bridge.samples() as f64 / streamed.max(1e-9));
+        st.error = self.processor.live.fatal.take().or(self.error.take());
+        self.emit(&Event::Stats {
+            t_ns: host_now_ns(),
+            stats: &st,
+            last: true,
+        });
+        let finished = self.out.finish();
+        if let Some(e) = self.processor.live.output_error.take().or(finished.err()) {
+            st.error.get_or_insert(format!("output failed: {e}"));
+        }
+        st
+    }
+}
