@@ -5,7 +5,7 @@
 //! measure the FPU's slow path instead of the filter.
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use gyrobridge::estimate::{ArrayNoise, Estimator, Isolating, Tuning, build};
+use gyrobridge::estimate::{ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning, build};
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -20,9 +20,10 @@ fn bench(c: &mut Criterion) {
         let mut g = c.benchmark_group(format!("estimator_n{n}"));
         let names = ["mean", "blue", "paper-static", "paper-dynamic", "optimal"];
         for name in names.into_iter().chain(["optimal+isolate"]) {
+            let kind = |s: &str| s.parse::<EstimatorKind>().unwrap();
             let mut e: Box<dyn Estimator> = match name.strip_suffix("+isolate") {
-                Some(inner) => Box::new(Isolating::new(inner, &noise, &tuning).unwrap()),
-                None => build(name, &noise, &tuning).unwrap(),
+                Some(inner) => Box::new(Isolating::new(kind(inner), &noise, &tuning).unwrap()),
+                None => build(kind(name), &noise, &tuning).unwrap(),
             };
             let mut rng = rand::rngs::StdRng::seed_from_u64(7);
             let ys: Vec<Vec<f64>> = (0..4096)

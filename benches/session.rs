@@ -54,7 +54,7 @@ fn link_bytes() -> Vec<u8> {
 fn options(rrw_dphsh: f64) -> RunOptions {
     RunOptions {
         estimator: Some(EstimatorConfig {
-            name: "optimal".into(),
+            kind: gyrobridge::estimate::EstimatorKind::Optimal,
             model: None,
             default_gyro: gyrobridge::noise::model::GyroParams {
                 name: None,

@@ -40,4 +40,5 @@ pub mod protocol;
 pub mod session;
 pub mod sim;
 pub mod sink;
+pub mod stats;
 pub mod transport;

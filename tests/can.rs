@@ -9,15 +9,8 @@ use gyrobridge::protocol::{
 use std::collections::HashMap;
 use std::process::{Command as Proc, Stdio};
 
-/// Waits (up to 2 s) for the simulator's link to appear.
-fn wait_for(link: &std::path::Path) {
-    for _ in 0..100 {
-        if link.exists() {
-            break;
-        }
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-}
+mod common;
+use common::wait_for;
 
 fn dbc() -> can_dbc::Dbc {
     let text = std::fs::read_to_string(concat!(
@@ -256,11 +249,7 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         .arg(&cap)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let sim_out = sim.wait_with_output().unwrap();
     let stats: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();

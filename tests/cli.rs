@@ -1,11 +1,10 @@
 //! CLI tests on the built binary: the commands as a user types them.
 
 use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
-}
+mod common;
+use common::{bin, last_json};
 
 /// Starts `sim uart` on a fresh link path; returns the child and the path.
 fn start_sim(extra: &[&str]) -> (std::process::Child, std::path::PathBuf, tempfile::TempDir) {
@@ -28,12 +27,6 @@ fn start_sim(extra: &[&str]) -> (std::process::Child, std::path::PathBuf, tempfi
     (child, link, dir)
 }
 
-fn last_json(stderr: &[u8]) -> serde_json::Value {
-    let text = String::from_utf8_lossy(stderr);
-    let line = text.lines().last().unwrap_or_default();
-    serde_json::from_str(line).unwrap_or_else(|e| panic!("{e}: {text}"))
-}
-
 #[test]
 fn sim_and_run_stream_calibrated_jsonl_with_exact_accounting() {
     let (sim, link, _dir) = start_sim(&["--rate", "1000", "--seed", "1"]);
@@ -43,11 +36,7 @@ fn sim_and_run_stream_calibrated_jsonl_with_exact_accounting() {
         .args(["--seconds", "3", "--out", "jsonl", "--json-stats"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let stats = last_json(&out.stderr);
     let samples = stats["samples"].as_u64().unwrap();
     assert!((2970..=3030).contains(&samples), "{samples}");
@@ -87,11 +76,7 @@ fn faults_are_counted_and_every_frame_accounted_for() {
         .arg(&link)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let s = last_json(&out.stderr);
     let sim_stats = last_json(&sim.wait_with_output().unwrap().stderr);
     let received = s["frames"].as_u64().unwrap();
@@ -203,11 +188,7 @@ fn csv_output_to_a_file_has_a_header_with_channel_names() {
         .arg(&csv)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     sim.wait_with_output().unwrap();
     let text = std::fs::read_to_string(&csv).unwrap();
     let mut lines = text.lines();
@@ -253,11 +234,7 @@ fn bad_usage_exits_2_and_a_missing_port_exits_1_with_one_line() {
 #[test]
 fn demo_prints_its_summary() {
     let out = bin().args(["demo", "--seconds", "1"]).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(
         text.contains("truth: every channel's mean is within 4 standard errors"),
@@ -285,11 +262,7 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
         .arg(&csv)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let model = dir.path().join("model.toml");
     let out = bin()
         .arg("allan")
@@ -299,11 +272,7 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
         .arg(&model)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let g = &v["gyros"][0];
     for k in [
@@ -338,11 +307,7 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
         .arg(dir.path().join("again.csv"))
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     // Octave curve with the total deviation; a PNG plot (and SVG); another name is refused.
     let png = dir.path().join("allan.png");
     let svg = dir.path().join("allan.svg");
@@ -353,11 +318,7 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
         .arg(&png)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let curve = v["gyros"][0]["curve"].as_array().unwrap();
     assert!(curve.len() >= 10, "{} octave points", curve.len());
@@ -429,11 +390,7 @@ fn calibrate_recovers_scale_factor_and_null_from_a_rate_table_session() {
         .arg(&csv)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     sim.wait_with_output().unwrap();
     let out = bin()
         .arg("calibrate")
@@ -448,11 +405,7 @@ fn calibrate_recovers_scale_factor_and_null_from_a_rate_table_session() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let ch = v["channels"].as_array().unwrap();
     assert_eq!(ch.len(), 3);

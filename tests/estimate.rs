@@ -215,8 +215,9 @@ fn dc_gain_is_one_for_every_live_estimator() {
         ..Tuning::default()
     };
     let rate = 10.0;
-    for name in LIVE {
-        let mut e = build(name, &noise, &tuning).unwrap();
+    for kind in EstimatorKind::ALL {
+        let name = kind.name();
+        let mut e = build(kind, &noise, &tuning).unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let sigma = noise.white_cov_dps2[(0, 0)].sqrt();
         let mut sum = 0.0;

@@ -1,10 +1,10 @@
 //! The evaluation on a short run: the metric names, and the claims the README makes.
 
-use std::process::Command;
+mod common;
 
 #[test]
 fn eval_json_has_every_metric_and_the_bounds() {
-    let out = Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
+    let out = common::bin()
         .args([
             "eval",
             "--scenario",
@@ -17,11 +17,7 @@ fn eval_json_has_every_metric_and_the_bounds() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let sc = &v["scenarios"][0];
     assert_eq!(sc["scenario"]["name"], "ramp");
@@ -78,7 +74,7 @@ fn eval_json_has_every_metric_and_the_bounds() {
 /// the rate within 20 % of 1) and it beats the plain mean.
 #[test]
 fn optimal_is_consistent_where_the_truth_is_its_model() {
-    let out = Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
+    let out = common::bin()
         .args([
             "eval",
             "--scenario",
@@ -91,11 +87,7 @@ fn optimal_is_consistent_where_the_truth_is_its_model() {
         ])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let rows = v["scenarios"][0]["rows"].as_array().unwrap();
     let metric = |est: &str, key: &str| {

@@ -205,7 +205,7 @@ async fn results_go_back_to_the_board_for_every_sample() {
     let opts = RunOptions {
         seconds: Some(1.0),
         estimator: Some(gyrobridge::pipeline::EstimatorConfig {
-            name: "optimal".into(),
+            kind: gyrobridge::estimate::EstimatorKind::Optimal,
             model: None,
             default_gyro: gyrobridge::noise::model::GyroParams {
                 name: None,

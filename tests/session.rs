@@ -4,9 +4,8 @@
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_gyrobridge"))
-}
+mod common;
+use common::bin;
 
 fn sim(dir: &std::path::Path, name: &str) -> (std::process::Child, std::path::PathBuf) {
     sim_with(dir, name, &["--seed", "4"], Stdio::null())
@@ -21,22 +20,11 @@ fn sim_with(
     stderr: Stdio,
 ) -> (std::process::Child, std::path::PathBuf) {
     let link = dir.join(name);
-    let child = bin()
-        .args(["sim", "uart", "--rate", "1000", "--once"])
-        .args(extra)
-        .arg("--link")
-        .arg(&link)
-        .stdout(Stdio::null())
-        .stderr(stderr)
-        .spawn()
-        .unwrap();
-    for _ in 0..100 {
-        if link.exists() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    (child, link)
+    let args: Vec<&str> = ["--rate", "1000"]
+        .into_iter()
+        .chain(extra.iter().copied())
+        .collect();
+    (common::sim("uart", &link, &args, stderr), link)
 }
 
 fn mcap_in(dir: &std::path::Path) -> std::path::PathBuf {
@@ -62,14 +50,9 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         .arg(&live)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     s.wait().unwrap();
-    let stats: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
+    let stats: serde_json::Value = common::last_json(&out.stderr);
     let file = mcap_in(&rec);
     let name = file.file_name().unwrap().to_string_lossy().to_string();
     assert!(
@@ -85,11 +68,7 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         .arg(&replayed)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let a = std::fs::read_to_string(&live).unwrap();
     let b = std::fs::read_to_string(&replayed).unwrap();
     assert!(a.lines().count() >= 2900);
@@ -140,11 +119,7 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         .args(["--json", "--bootstrap", "2"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["gyros"].as_array().unwrap().len(), 3);
     let arw = v["gyros"][0]["arw_dpsh"].as_f64().unwrap();
@@ -161,11 +136,7 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         .arg(&csv)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let text = std::fs::read_to_string(&csv).unwrap();
     assert!(text.lines().next().unwrap().contains("_dps"));
     assert_eq!(
@@ -201,11 +172,7 @@ fn after_kill_9_the_file_is_recovered_up_to_its_last_chunk() {
     s.kill().unwrap();
     s.wait().unwrap();
     let out = bin().arg("info").arg(&file).arg("--json").output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(info["recovered"], true);
     let samples = info["messages"]["/gyro/samples"].as_u64().unwrap();
@@ -221,15 +188,10 @@ fn after_kill_9_the_file_is_recovered_up_to_its_last_chunk() {
         .args(["--json-stats"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let replayed = String::from_utf8_lossy(&out.stdout).lines().count() as u64;
     assert!(replayed >= samples, "{replayed} < {samples}");
-    let stats: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
+    let stats: serde_json::Value = common::last_json(&out.stderr);
     assert_eq!(stats["link"]["crc_errors"], 0);
 }
 
@@ -262,8 +224,7 @@ fn the_udp_json_stream_carries_every_sample_with_a_timestamp_and_named_fields() 
     }
     let out = run.wait_with_output().unwrap();
     s.wait().unwrap();
-    let stats: serde_json::Value =
-        serde_json::from_str(String::from_utf8_lossy(&out.stderr).lines().last().unwrap()).unwrap();
+    let stats: serde_json::Value = common::last_json(&out.stderr);
     assert_eq!(objects.len() as u64, stats["samples"].as_u64().unwrap());
     assert!(
         datagrams * 10 < objects.len(),
@@ -328,11 +289,7 @@ fn a_rotated_recording_loses_no_sample_and_its_parts_replay_as_the_live_run() {
     let mut samples = 0;
     for f in &files {
         let out = bin().arg("info").arg(f).arg("--json").output().unwrap();
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
+        common::assert_ok(&out);
         let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(info["recovered"], false);
         assert!(
@@ -345,11 +302,7 @@ fn a_rotated_recording_loses_no_sample_and_its_parts_replay_as_the_live_run() {
     assert_eq!(samples, stats["samples"].as_u64().unwrap());
     // The parts in order replay as the live run, line for line.
     let out = bin().arg("replay").args(&files).output().unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     assert_eq!(
         String::from_utf8_lossy(&out.stdout),
         std::fs::read_to_string(&live).unwrap()
@@ -371,11 +324,7 @@ fn a_session_served_back_as_a_board_gives_the_recorded_samples_again() {
         .arg(&live)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     s.wait().unwrap();
     // The recording as a board on a new pty; a fresh bridge reads it.
     let link2 = dir.path().join("played");
@@ -402,17 +351,9 @@ fn a_session_served_back_as_a_board_gives_the_recorded_samples_again() {
         .arg(&again)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::assert_ok(&out);
     let st = board.wait_with_output().unwrap();
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
-    );
+    common::assert_ok(&st);
     let fields = |path: &std::path::Path| -> Vec<(serde_json::Value, serde_json::Value)> {
         std::fs::read_to_string(path)
             .unwrap()

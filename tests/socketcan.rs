@@ -24,7 +24,7 @@ fn board(rate_hz: u32) -> SimBoard {
 
 fn estimator() -> Option<gyrobridge::pipeline::EstimatorConfig> {
     Some(gyrobridge::pipeline::EstimatorConfig {
-        name: "optimal".into(),
+        kind: gyrobridge::estimate::EstimatorKind::Optimal,
         model: None,
         default_gyro: gyrobridge::noise::model::GyroParams {
             name: None,

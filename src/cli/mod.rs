@@ -11,6 +11,46 @@ pub mod sim;
 pub mod svg;
 
 use clap::{Parser, Subcommand};
+
+/// `clap::ValueEnum` for a library enum (clap stays in the CLI): each variant with its
+/// command-line name and help.
+macro_rules! value_enum {
+    ($ty:ty { $($v:ident => $name:literal: $help:literal),* $(,)? }) => {
+        impl clap::ValueEnum for $ty {
+            fn value_variants<'a>() -> &'a [Self] {
+                &[$(<$ty>::$v),*]
+            }
+            fn to_possible_value(&self) -> Option<clap::builder::PossibleValue> {
+                Some(match self {
+                    $(<$ty>::$v => clap::builder::PossibleValue::new($name).help($help)),*
+                })
+            }
+        }
+    };
+}
+
+value_enum!(crate::sim::Preset {
+    Ideal => "ideal": "no noise at all (quantisation only)",
+    Mpu6000 => "mpu6000": "InvenSense MPU-6000: ARW 0.30 deg/sqrt(h), BI 4.6 deg/h, RRW 10 deg/h/sqrt(h) assumed",
+    Stim300 => "stim300": "Sensonor STIM300: ARW 0.15 deg/sqrt(h), BI 0.5 deg/h, RRW 0.3 assumed",
+    Adis16448 => "adis16448": "ADIS16448: ARW 0.81 deg/sqrt(h), BI 14.5 deg/h, RRW 5 assumed",
+    Low => "low": "gnss-ins-sim low grade: ARW 0.75 deg/sqrt(h), BI 10 deg/h",
+    Mid => "mid": "gnss-ins-sim mid grade: ARW 0.25 deg/sqrt(h), BI 3.5 deg/h",
+    High => "high": "gnss-ins-sim high grade: ARW 0.002 deg/sqrt(h), BI 0.1 deg/h",
+    Array => "array": "single gyros of array papers: ARW 6 deg/sqrt(h), BI 60 deg/h, RRW 60 assumed",
+    Paper => "paper": "the paper's gyros: 22.1 deg/h per-sample standard deviation",
+});
+
+value_enum!(crate::noise::analyse::Taus {
+    Dense => "dense": "every distinct size on a grid of 20 per decade (what the fit uses)",
+    Octave => "octave": "1, 2, 4, ...",
+    All => "all": "every cluster size 1 ..= n / 2 (O(n^2); no modified or total deviation)",
+});
+
+value_enum!(crate::sink::Format {
+    Jsonl => "jsonl": "one JSON object per line",
+    Csv => "csv": "comma-separated values with a header line",
+});
 use tokio::sync::watch;
 
 /// gyrobridge: hardware-in-the-loop acquisition bridge for MEMS gyro arrays.

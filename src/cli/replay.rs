@@ -16,8 +16,8 @@ pub struct ReplayArgs {
     #[arg(required = true, num_args = 1..)]
     pub session: Vec<PathBuf>,
     /// Another live estimator instead of the recorded one (or `none`).
-    #[arg(long)]
-    pub estimator: Option<String>,
+    #[arg(long, value_enum)]
+    pub estimator: Option<super::run::EstimatorArg>,
     /// Another noise model (as `allan --model` writes it) for the estimator.
     #[arg(long, value_name = "FILE")]
     pub noise_model: Option<PathBuf>,
@@ -145,17 +145,10 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
     };
     let mut estimator = meta.estimator.clone();
     if let Some(a) = a {
-        if let Some(name) = &a.estimator {
-            estimator = if name == "none" {
-                None
-            } else {
-                anyhow::ensure!(
-                    crate::estimate::LIVE.contains(&name.as_str()),
-                    "unknown estimator {name:?} (live: {}, or none)",
-                    crate::estimate::LIVE.join(", ")
-                );
+        if let Some(choice) = a.estimator {
+            estimator = choice.kind().map(|kind| {
                 let mut e = estimator.unwrap_or_else(|| crate::pipeline::EstimatorConfig {
-                    name: name.clone(),
+                    kind,
                     model: None,
                     default_gyro: crate::noise::model::GyroParams {
                         name: None,
@@ -166,9 +159,9 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
                     tuning: crate::estimate::Tuning::default(),
                     isolate: true,
                 });
-                e.name = name.clone();
-                Some(e)
-            };
+                e.kind = kind;
+                e
+            });
         }
         if let (Some(on), Some(e)) = (a.isolate, estimator.as_mut()) {
             e.isolate = on;
@@ -448,9 +441,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
     println!("  gyrobridge {}, link {:?}", meta.version, meta.framing);
     println!(
         "  estimator: {}",
-        meta.estimator
-            .as_ref()
-            .map_or("none".into(), |e| e.name.clone())
+        meta.estimator.as_ref().map_or("none", |e| e.kind.name())
     );
     println!("  duration {duration_s:.3} s of samples");
     for (topic, n) in &s.counts {

@@ -1,6 +1,7 @@
 //! `gyrobridge run`: bridge a board over a serial line.
 
 use crate::board::BoardFile;
+use crate::estimate::EstimatorKind;
 use crate::pipeline::RunOptions;
 use crate::sink::Format;
 use crate::transport::uart::{self, UartSpec};
@@ -103,12 +104,43 @@ pub fn parse_can_id(s: &str) -> Result<u16, String> {
     Ok(v)
 }
 
+/// The live estimator on the command line: one of [`EstimatorKind`], or none.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EstimatorArg {
+    /// The plain mean of the gyros.
+    Mean,
+    /// The best linear unbiased combination of each sample.
+    Blue,
+    /// The paper's static array Kalman filter.
+    PaperStatic,
+    /// The paper's dynamic drift identifier.
+    PaperDynamic,
+    /// The statistically optimal joint filter.
+    Optimal,
+    /// No estimator: calibrated samples only, no results back.
+    None,
+}
+
+impl EstimatorArg {
+    /// The estimator, `None` for `none`.
+    pub fn kind(self) -> Option<EstimatorKind> {
+        Some(match self {
+            EstimatorArg::Mean => EstimatorKind::Mean,
+            EstimatorArg::Blue => EstimatorKind::Blue,
+            EstimatorArg::PaperStatic => EstimatorKind::PaperStatic,
+            EstimatorArg::PaperDynamic => EstimatorKind::PaperDynamic,
+            EstimatorArg::Optimal => EstimatorKind::Optimal,
+            EstimatorArg::None => return None,
+        })
+    }
+}
+
 /// The live estimator and the noise model it assumes.
 #[derive(clap::Args, Debug, Clone)]
 pub struct EstimatorArgs {
-    /// Array estimator: mean, blue, paper-static, paper-dynamic, optimal, or none.
-    #[arg(long, default_value = "optimal")]
-    pub estimator: String,
+    /// Array estimator (`none`: calibrated samples only, no results back).
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Optimal)]
+    pub estimator: EstimatorArg,
     /// Gyro grade whose noise the estimator assumes (see `sim --preset`).
     #[arg(long, value_enum, default_value_t = crate::sim::Preset::Mpu6000)]
     pub noise_preset: crate::sim::Preset,
@@ -145,9 +177,9 @@ impl EstimatorArgs {
         &self,
         rate_hz: f64,
     ) -> anyhow::Result<(Option<crate::pipeline::EstimatorConfig>, Option<f64>)> {
-        if self.estimator == "none" {
+        let Some(kind) = self.estimator.kind() else {
             return Ok((None, Some(0.0)));
-        }
+        };
         let g = self.noise_preset.noise(rate_hz);
         let model = self
             .noise_model
@@ -157,7 +189,7 @@ impl EstimatorArgs {
             .map_err(anyhow::Error::msg)?;
         Ok((
             Some(crate::pipeline::EstimatorConfig {
-                name: self.estimator.clone(),
+                kind,
                 model,
                 default_gyro: crate::noise::model::GyroParams {
                     name: None,
@@ -273,15 +305,6 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         a.output = (j.as_os_str() != "-").then_some(j);
     }
     let sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
-    if a.estimator.estimator != "none"
-        && !crate::estimate::LIVE.contains(&a.estimator.estimator.as_str())
-    {
-        anyhow::bail!(
-            "unknown estimator {:?} (live: {}, or none)",
-            a.estimator.estimator,
-            crate::estimate::LIVE.join(", ")
-        );
-    }
     // The paper preset's noise depends on the rate; the board's rate is the one asked for
     // or, until the board says, 1000 Hz.
     let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;

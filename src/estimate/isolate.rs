@@ -132,8 +132,8 @@ impl FaultDetector {
             has_prev: false,
             windows: 0,
             passing: vec![0; n],
-            z_thr: crate::noise::allan::chi2_quantile(1.0, 1.0 - FALSE_ALARM).sqrt(),
-            chi2_thr: crate::noise::allan::chi2_quantile(dof, 1.0 - FALSE_ALARM) / dof,
+            z_thr: crate::stats::chi2_quantile(1.0, 1.0 - FALSE_ALARM).sqrt(),
+            chi2_thr: crate::stats::chi2_quantile(dof, 1.0 - FALSE_ALARM) / dof,
             events: Vec::new(),
         }
     }
@@ -340,7 +340,7 @@ impl FaultDetector {
 /// [`Estimate::isolated_mask`] names it.
 pub struct Isolating {
     name: &'static str,
-    est_name: String,
+    kind: super::EstimatorKind,
     noise: ArrayNoise,
     tuning: Tuning,
     detector: FaultDetector,
@@ -352,13 +352,17 @@ pub struct Isolating {
 }
 
 impl Isolating {
-    /// The estimator `name` (see [`super::build`]) behind a fault detector.
-    pub fn new(name: &str, noise: &ArrayNoise, tuning: &Tuning) -> Result<Isolating, String> {
-        let inner = super::build(name, noise, tuning)?;
+    /// The estimator `kind` (see [`super::build`]) behind a fault detector.
+    pub fn new(
+        kind: super::EstimatorKind,
+        noise: &ArrayNoise,
+        tuning: &Tuning,
+    ) -> Result<Isolating, super::EstimateError> {
+        let inner = super::build(kind, noise, tuning)?;
         let n = noise.n();
         Ok(Isolating {
             name: inner.name(),
-            est_name: name.to_string(),
+            kind,
             noise: noise.clone(),
             tuning: tuning.clone(),
             detector: FaultDetector::new(noise),
@@ -389,7 +393,7 @@ impl Isolating {
         };
         // The same estimator over fewer gyros cannot fail where the full one was built,
         // except for a singular subset: then the plain mean of the healthy gyros.
-        self.inner = super::build(&self.est_name, &noise, &self.tuning)
+        self.inner = super::build(self.kind, &noise, &self.tuning)
             .unwrap_or_else(|_| Box::new(super::Mean::new(&noise)));
         self.members = members;
     }
@@ -552,7 +556,12 @@ mod tests {
     #[test]
     fn the_fused_rate_leaves_an_isolated_gyro_out() {
         let nz = noise(3);
-        let mut est = Isolating::new("blue", &nz, &Tuning::default()).unwrap();
+        let mut est = Isolating::new(
+            crate::estimate::EstimatorKind::Blue,
+            &nz,
+            &Tuning::default(),
+        )
+        .unwrap();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let g = Normal::new(0.0, nz.white_cov_dps2[(0, 0)].sqrt()).unwrap();
         let mut last = Estimate::default();

@@ -43,7 +43,7 @@ pub struct Meas {
 
 impl Meas {
     /// Prepares `h`, `r`; fails when R is not positive definite.
-    pub fn new(h: DMatrix<f64>, r: DMatrix<f64>) -> Result<Meas, String> {
+    pub fn new(h: DMatrix<f64>, r: DMatrix<f64>) -> Result<Meas, super::EstimateError> {
         let l = r
             .clone()
             .cholesky()
@@ -101,7 +101,7 @@ pub struct Kf {
 
 impl Kf {
     /// A filter at `x0`, `p0`.
-    pub fn new(m: Model, x0: DVector<f64>, p0: DMatrix<f64>) -> Result<Kf, String> {
+    pub fn new(m: Model, x0: DVector<f64>, p0: DMatrix<f64>) -> Result<Kf, super::EstimateError> {
         let n = x0.len();
         let mdim = m.h.nrows();
         let f_identity = m.f == DMatrix::identity(n, n);
@@ -161,7 +161,7 @@ impl Kf {
     }
 
     /// Measurement update with the main model; returns the NIS.
-    pub fn update(&mut self, y: &[f64]) -> Result<f64, String> {
+    pub fn update(&mut self, y: &[f64]) -> Result<f64, super::EstimateError> {
         let meas = std::mem::replace(&mut self.meas, Meas::placeholder());
         let r = self.update_impl(&meas, y);
         self.meas = meas;
@@ -169,14 +169,14 @@ impl Kf {
     }
 
     /// Measurement update with the alternative model; returns the NIS.
-    pub fn update_alt(&mut self, y: &[f64]) -> Result<f64, String> {
+    pub fn update_alt(&mut self, y: &[f64]) -> Result<f64, super::EstimateError> {
         let meas = self.alt.take().ok_or("no alternative measurement model")?;
         let r = self.update_impl(&meas, y);
         self.alt = Some(meas);
         r
     }
 
-    fn update_impl(&mut self, meas: &Meas, y: &[f64]) -> Result<f64, String> {
+    fn update_impl(&mut self, meas: &Meas, y: &[f64]) -> Result<f64, super::EstimateError> {
         let m = meas.hw.nrows();
         if self.yw.len() < m {
             self.yw = DVector::zeros(m);

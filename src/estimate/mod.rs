@@ -149,7 +149,7 @@ pub struct Blue {
 
 impl Blue {
     /// Weights `R^-1 1 / (1' R^-1 1)`; fails when R is singular.
-    pub fn new(noise: &ArrayNoise) -> Result<Blue, String> {
+    pub fn new(noise: &ArrayNoise) -> Result<Blue, EstimateError> {
         let n = noise.n();
         let rinv = noise
             .white_cov_dps2
@@ -185,8 +185,84 @@ impl Estimator for Blue {
     }
 }
 
-/// Names of the live estimators.
-pub const LIVE: [&str; 5] = ["mean", "blue", "paper-static", "paper-dynamic", "optimal"];
+/// The live estimators, by kind. Named on the command line and in session metadata in
+/// kebab case (`paper-static`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EstimatorKind {
+    /// The plain mean of the gyros.
+    Mean,
+    /// The best linear unbiased combination of one sample (no memory).
+    Blue,
+    /// The paper's static array Kalman filter.
+    PaperStatic,
+    /// The paper's dynamic, difference-based drift identifier.
+    PaperDynamic,
+    /// The statistically optimal joint filter (rate, jerk model, every gyro's drift).
+    Optimal,
+}
+
+impl EstimatorKind {
+    /// Every live estimator, in the order the tables list them.
+    pub const ALL: [EstimatorKind; 5] = [
+        EstimatorKind::Mean,
+        EstimatorKind::Blue,
+        EstimatorKind::PaperStatic,
+        EstimatorKind::PaperDynamic,
+        EstimatorKind::Optimal,
+    ];
+
+    /// Its name as on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            EstimatorKind::Mean => "mean",
+            EstimatorKind::Blue => "blue",
+            EstimatorKind::PaperStatic => "paper-static",
+            EstimatorKind::PaperDynamic => "paper-dynamic",
+            EstimatorKind::Optimal => "optimal",
+        }
+    }
+}
+
+impl std::fmt::Display for EstimatorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for EstimatorKind {
+    type Err = EstimateError;
+    fn from_str(s: &str) -> Result<EstimatorKind, EstimateError> {
+        EstimatorKind::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or_else(|| EstimateError::UnknownEstimator(s.to_string()))
+    }
+}
+
+/// Why an estimator could not be built or run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EstimateError {
+    /// No live estimator has this name.
+    #[error("unknown estimator {0:?} (live: mean, blue, paper-static, paper-dynamic, optimal)")]
+    UnknownEstimator(String),
+    /// The noise model or the tuning cannot make this filter (the text says why: a
+    /// covariance not positive definite, too few gyros, dimensions that disagree).
+    #[error("{0}")]
+    Model(String),
+}
+
+impl From<String> for EstimateError {
+    fn from(s: String) -> EstimateError {
+        EstimateError::Model(s)
+    }
+}
+
+impl From<&str> for EstimateError {
+    fn from(s: &str) -> EstimateError {
+        EstimateError::Model(s.to_string())
+    }
+}
 
 /// Tuning shared by the estimators that need it beyond the noise model.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -214,23 +290,21 @@ impl Default for Tuning {
     }
 }
 
-/// Builds a live estimator by name.
+/// Builds a live estimator.
 pub fn build(
-    name: &str,
+    kind: EstimatorKind,
     noise: &ArrayNoise,
     tuning: &Tuning,
-) -> Result<Box<dyn Estimator>, String> {
-    Ok(match name {
-        "mean" => Box::new(Mean::new(noise)),
-        "blue" => Box::new(Blue::new(noise)?),
-        "paper-static" => Box::new(PaperStatic::new(noise, tuning.paper_rho)?),
-        "paper-dynamic" => Box::new(PaperDynamic::new(noise, tuning.paper_rho, tuning.jerk_psd)?),
-        "optimal" => Box::new(Optimal::new(noise, &OptimalConfig::from_tuning(tuning))?),
-        _ => {
-            return Err(format!(
-                "unknown estimator {name:?} (live: {})",
-                LIVE.join(", ")
-            ));
+) -> Result<Box<dyn Estimator>, EstimateError> {
+    Ok(match kind {
+        EstimatorKind::Mean => Box::new(Mean::new(noise)),
+        EstimatorKind::Blue => Box::new(Blue::new(noise)?),
+        EstimatorKind::PaperStatic => Box::new(PaperStatic::new(noise, tuning.paper_rho)?),
+        EstimatorKind::PaperDynamic => {
+            Box::new(PaperDynamic::new(noise, tuning.paper_rho, tuning.jerk_psd)?)
+        }
+        EstimatorKind::Optimal => {
+            Box::new(Optimal::new(noise, &OptimalConfig::from_tuning(tuning))?)
         }
     })
 }

@@ -103,7 +103,7 @@ pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
 
 impl Optimal {
     /// The joint filter for `noise`.
-    pub fn new(noise: &ArrayNoise, cfg: &OptimalConfig) -> Result<Optimal, String> {
+    pub fn new(noise: &ArrayNoise, cfg: &OptimalConfig) -> Result<Optimal, super::EstimateError> {
         let n = noise.n();
         if noise.white_cov_dps2.clone().cholesky().is_none() {
             return Err("white-noise covariance is not positive definite".into());
@@ -234,7 +234,7 @@ pub fn rts_smooth(
     cfg: &OptimalConfig,
     times_s: &[f64],
     rates_dps: &[Vec<f64>],
-) -> Result<Vec<(f64, f64)>, String> {
+) -> Result<Vec<(f64, f64)>, super::EstimateError> {
     let mut c = cfg.clone();
     c.steady_state = false;
     let mut f = Optimal::new(noise, &c)?;

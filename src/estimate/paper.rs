@@ -44,7 +44,7 @@ pub struct PaperStatic {
 impl PaperStatic {
     /// The filter with assumed correlation `rho` (eq 20); fails when a gyro has no noise
     /// (R must be positive definite).
-    pub fn new(noise: &ArrayNoise, rho: f64) -> Result<PaperStatic, String> {
+    pub fn new(noise: &ArrayNoise, rho: f64) -> Result<PaperStatic, super::EstimateError> {
         let n = noise.n();
         let t = noise.dt_s;
         let (v, var_mean) = variances(noise);
@@ -199,7 +199,11 @@ impl Stage {
 impl PaperDynamic {
     /// The filter pair with assumed correlation `rho` and motion jerk PSD `jerk_psd`
     /// ((deg/s^3)^2/Hz); needs N >= 2.
-    pub fn new(noise: &ArrayNoise, rho: f64, jerk_psd: f64) -> Result<PaperDynamic, String> {
+    pub fn new(
+        noise: &ArrayNoise,
+        rho: f64,
+        jerk_psd: f64,
+    ) -> Result<PaperDynamic, super::EstimateError> {
         let n = noise.n();
         if n < 2 {
             return Err("paper-dynamic needs at least 2 gyros".into());

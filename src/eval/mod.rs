@@ -293,14 +293,19 @@ pub fn run(
             let rows: Vec<Vec<f64>> = (0..steps)
                 .map(|k| (0..n).map(|i| rec.channels[i][k]).collect())
                 .collect();
-            let s = rts_smooth(noise, &OptimalConfig::from_tuning(tuning), &times, &rows)?;
+            let s = rts_smooth(noise, &OptimalConfig::from_tuning(tuning), &times, &rows)
+                .map_err(|e| e.to_string())?;
             Ok(Output {
                 rate_dps: s.iter().map(|p| p.0).collect(),
                 sigma_dps: s.iter().map(|p| p.1).collect(),
             })
         }
         _ => {
-            let mut e: Box<dyn Estimator> = estimate::build(name, noise, tuning)?;
+            let kind: estimate::EstimatorKind = name
+                .parse()
+                .map_err(|e: estimate::EstimateError| e.to_string())?;
+            let mut e: Box<dyn Estimator> =
+                estimate::build(kind, noise, tuning).map_err(|e| e.to_string())?;
             let mut row = vec![0.0; n];
             let mut out = Output {
                 rate_dps: Vec::with_capacity(steps),

@@ -123,7 +123,7 @@ impl Default for Options {
 }
 
 /// Which cluster sizes a reported curve has.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Taus {
     /// Every distinct size on a grid of 20 per decade (what the fit uses).
     Dense,

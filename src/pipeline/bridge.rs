@@ -511,3 +511,280 @@ impl Bridge {
         self.rates_buf = out.rates_dps;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! The sans-IO bridge on plain inputs: bytes and times in, frames and deliveries out,
+    //! no pty, no clock.
+    use super::*;
+    use crate::protocol::{
+        Ack, BoardInfo, ChannelInfo, Decoder, Encoder, Level, Polarity, Sample, Status,
+    };
+
+    /// The board's end of the link: encodes what it says, decodes what the bridge sent.
+    struct Board {
+        enc: Encoder,
+        dec: Decoder,
+        tick: u32,
+    }
+
+    /// What one call of the bridge delivered.
+    #[derive(Default)]
+    struct Got {
+        boards: usize,
+        samples: Vec<(u32, u64, u32)>,
+        notices: Vec<String>,
+    }
+
+    impl Board {
+        fn new() -> Board {
+            Board {
+                enc: Encoder::new(),
+                dec: Decoder::new(),
+                tick: 0,
+            }
+        }
+        fn info() -> Message {
+            Message::BoardInfo(BoardInfo {
+                serial: "T-1".into(),
+                firmware: [1, 0, 0],
+                sample_rate_hz: 1000,
+                tick_rate_hz: 1_000_000,
+                adc_bits: 16,
+                polarity: Polarity::Bipolar,
+                has_temperature: false,
+                vref_v: 2.5,
+                channels: vec![
+                    ChannelInfo {
+                        scale_factor_mv_per_dps: 5.0,
+                        null_v: 0.0,
+                    };
+                    3
+                ],
+            })
+        }
+        /// The commands the bridge sent since the last call: (sequence, command).
+        fn commands(&mut self, b: &mut Bridge) -> Vec<(u32, Command)> {
+            self.dec.push(b.output());
+            b.output().clear();
+            let mut v = Vec::new();
+            while let Some(ev) = self.dec.poll() {
+                if let Event::Frame(Frame {
+                    seq,
+                    message: Message::Command(c),
+                }) = ev
+                {
+                    v.push((seq, c));
+                }
+            }
+            v
+        }
+        fn say(&mut self, m: &Message) -> Vec<u8> {
+            let mut out = Vec::new();
+            self.enc.encode(m, &mut out);
+            out
+        }
+        fn sample(&mut self) -> Vec<u8> {
+            self.tick = self.tick.wrapping_add(1000);
+            let s = Sample {
+                tick: self.tick,
+                counts: Counts::from_slice(&[100, -100, 0]).unwrap(),
+                temperature_centi_c: None,
+            };
+            self.say(&Message::Sample(s))
+        }
+        fn ack(&mut self, (seq, c): (u32, Command), status: AckStatus) -> Vec<u8> {
+            self.say(&Message::Ack(Ack {
+                command_seq: seq,
+                command: c.code(),
+                status,
+            }))
+        }
+    }
+
+    fn feed(b: &mut Bridge, bytes: &[u8], now_s: f64) -> Got {
+        let mut got = Got::default();
+        b.receive(bytes, (now_s * 1e9) as i64, now_s, &mut |d| match d {
+            Delivery::Board(_) => got.boards += 1,
+            Delivery::Sample(s) => got.samples.push((s.seq, s.board_time_ns, s.lost_before)),
+            Delivery::Notice(n) => got.notices.push(format!("{n:?}")),
+        })
+        .unwrap();
+        got
+    }
+
+    /// Bridge and board through the handshake to streaming.
+    fn streaming() -> (Bridge, Board) {
+        let mut b = Bridge::new(None, None);
+        let mut board = Board::new();
+        b.begin(0.0);
+        let sent = board.commands(&mut b);
+        assert_eq!(sent.len(), 1);
+        assert_eq!(sent[0].1, Command::RequestInfo);
+        let info = board.say(&Board::info());
+        let got = feed(&mut b, &info, 0.01);
+        assert_eq!(got.boards, 1);
+        assert_eq!(b.phase(), Phase::Start);
+        let start = board.commands(&mut b);
+        assert_eq!(start.len(), 1);
+        assert_eq!(start[0].1, Command::Start);
+        let ack = board.ack(start[0], AckStatus::Ok);
+        feed(&mut b, &ack, 0.02);
+        assert_eq!(b.phase(), Phase::Stream);
+        (b, board)
+    }
+
+    #[test]
+    fn the_handshake_asks_for_info_then_starts_and_samples_flow() {
+        let (mut b, mut board) = streaming();
+        let mut bytes = Vec::new();
+        for _ in 0..10 {
+            bytes.extend(board.sample());
+        }
+        let got = feed(&mut b, &bytes, 0.03);
+        assert_eq!(got.samples.len(), 10);
+        // Board time from the tick counter: 1 ms apart, from the first sample.
+        assert_eq!(got.samples[0].1, 0);
+        assert_eq!(got.samples[9].1, 9_000_000);
+        assert_eq!(b.samples(), 10);
+    }
+
+    #[test]
+    fn samples_before_board_info_are_kept_and_delivered_once_it_comes() {
+        let mut b = Bridge::new(None, None);
+        let mut board = Board::new();
+        b.begin(0.0);
+        board.commands(&mut b);
+        let early: Vec<u8> = (0..5).flat_map(|_| board.sample()).collect();
+        assert!(feed(&mut b, &early, 0.01).samples.is_empty());
+        let got = feed(&mut b, &board.say(&Board::info()), 0.02);
+        assert_eq!(got.samples.len(), 5);
+    }
+
+    #[test]
+    fn unanswered_commands_are_retried_on_the_timer_then_given_up() {
+        let mut b = Bridge::new(None, None);
+        let mut board = Board::new();
+        b.begin(0.0);
+        assert_eq!(board.commands(&mut b).len(), 1);
+        // Not yet due: nothing is sent.
+        assert!(b.tick(RETRY_S / 2.0).is_none());
+        assert!(board.commands(&mut b).is_empty());
+        let mut t = 0.0;
+        let mut sent = 1;
+        loop {
+            t += RETRY_S;
+            if let Some(n) = b.tick(t) {
+                assert!(matches!(n, Notice::NoAnswer("request-info")), "{n:?}");
+                break;
+            }
+            sent += board.commands(&mut b).len();
+        }
+        assert_eq!(sent as u32, INFO_ATTEMPTS);
+        assert_eq!(b.phase(), Phase::Done);
+        assert!(b.board().is_none());
+    }
+
+    #[test]
+    fn a_refused_start_is_told_and_an_ack_for_another_command_moves_nothing() {
+        let mut b = Bridge::new(None, None);
+        let mut board = Board::new();
+        b.begin(0.0);
+        board.commands(&mut b);
+        feed(&mut b, &board.say(&Board::info()), 0.01);
+        let start = board.commands(&mut b)[0];
+        // An ack for a command never sent (another sequence number) is ignored.
+        let stray = board.ack((start.0 + 7, Command::Start), AckStatus::Ok);
+        feed(&mut b, &stray, 0.02);
+        assert_eq!(b.phase(), Phase::Start);
+        // An ack of the right sequence number but another command moves nothing either.
+        let other = board.ack((start.0, Command::Stop), AckStatus::Ok);
+        feed(&mut b, &other, 0.03);
+        assert_eq!(b.phase(), Phase::Start);
+        let got = feed(&mut b, &board.ack(start, AckStatus::Busy), 0.04);
+        assert!(
+            got.notices.iter().any(|n| n.contains("Nack(1, Busy)")),
+            "{:?}",
+            got.notices
+        );
+    }
+
+    #[test]
+    fn a_set_rate_is_sent_before_start_and_board_info_asked_again() {
+        let mut b = Bridge::new(None, Some(500));
+        let mut board = Board::new();
+        b.begin(0.0);
+        board.commands(&mut b);
+        feed(&mut b, &board.say(&Board::info()), 0.01);
+        let set = board.commands(&mut b);
+        assert_eq!(set[0].1, Command::SetRate { hz: 500 });
+        feed(&mut b, &board.ack(set[0], AckStatus::Ok), 0.02);
+        let next: Vec<Command> = board.commands(&mut b).into_iter().map(|c| c.1).collect();
+        assert_eq!(next, vec![Command::Start, Command::RequestInfo]);
+    }
+
+    #[test]
+    fn a_power_up_status_is_a_reset_the_handshake_runs_again_and_time_goes_on() {
+        let (mut b, mut board) = streaming();
+        let bytes: Vec<u8> = (0..3).flat_map(|_| board.sample()).collect();
+        feed(&mut b, &bytes, 0.03);
+        let status = board.say(&Message::Status(Status {
+            level: Level::Info,
+            code: crate::protocol::STATUS_POWER_UP,
+            text: "power up".into(),
+        }));
+        let got = feed(&mut b, &status, 0.04);
+        assert!(
+            got.notices.iter().any(|n| n == "BoardReset"),
+            "{:?}",
+            got.notices
+        );
+        assert_eq!(b.board_resets(), 1);
+        assert_eq!(b.phase(), Phase::Info);
+        assert_eq!(board.commands(&mut b)[0].1, Command::RequestInfo);
+        // The board starts again from tick 0: board time goes on, never back.
+        board.tick = 0;
+        let got = feed(&mut b, &board.sample(), 0.05);
+        assert!(got.samples[0].1 > 2_000_000, "{:?}", got.samples);
+    }
+
+    #[test]
+    fn a_stop_drains_samples_until_its_ack_and_retries_then_gives_up() {
+        let (mut b, mut board) = streaming();
+        b.finish(1.0);
+        assert_eq!(b.phase(), Phase::Stop);
+        let stop = board.commands(&mut b);
+        assert_eq!(stop[0].1, Command::Stop);
+        // Samples still in flight are delivered while the stop is pending.
+        let got = feed(&mut b, &board.sample(), 1.01);
+        assert_eq!(got.samples.len(), 1);
+        feed(&mut b, &board.ack(stop[0], AckStatus::Ok), 1.02);
+        assert_eq!(b.phase(), Phase::Done);
+
+        // A board that never answers the stop: retried, then the bridge is done anyway.
+        let (mut b, mut board) = streaming();
+        b.finish(1.0);
+        let mut t = 1.0;
+        let mut stops = board.commands(&mut b).len();
+        while b.phase() == Phase::Stop {
+            t += RETRY_S;
+            let _ = b.tick(t);
+            stops += board.commands(&mut b).len();
+        }
+        assert_eq!(stops as u32, CMD_ATTEMPTS);
+        assert_eq!(b.phase(), Phase::Done);
+    }
+
+    #[test]
+    fn a_gap_in_sequence_numbers_is_flagged_on_the_next_sample() {
+        let (mut b, mut board) = streaming();
+        let mut bytes = board.sample();
+        board.enc.skip();
+        board.enc.skip();
+        bytes.extend(board.sample());
+        let got = feed(&mut b, &bytes, 0.03);
+        assert_eq!(got.samples.len(), 2);
+        assert_eq!(got.samples[1].2, 2, "{:?}", got.samples);
+        assert_eq!(b.counters().frames_lost, 2);
+    }
+}

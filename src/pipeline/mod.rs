@@ -15,6 +15,7 @@ mod run;
 pub use bridge::{Bridge, CalibratedSample, Delivery, Notice, Phase};
 pub use event::{Discard, Event, Fanout, OnEvent, Output};
 pub use processor::Processor;
+pub use record::RawRead;
 pub use run::{REOPEN_MAX_WAIT_S, Reopen, Run, STALL_S, run};
 
 use crate::board::BoardFile;
@@ -24,8 +25,9 @@ use std::time::{SystemTime, UNIX_EPOCH};
 /// Which array estimator runs live, and the noise model it assumes.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EstimatorConfig {
-    /// Estimator name (see [`crate::estimate::LIVE`]).
-    pub name: String,
+    /// Which estimator (recorded as `name`, its command-line name).
+    #[serde(rename = "name")]
+    pub kind: crate::estimate::EstimatorKind,
     /// The noise model the estimator assumes; `None`: `default_gyro` for every gyro,
     /// independent.
     pub model: Option<crate::noise::model::NoiseModelFile>,
@@ -44,14 +46,14 @@ impl EstimatorConfig {
     pub fn build(
         &self,
         board: &crate::board::Board,
-    ) -> Result<Box<dyn crate::estimate::Estimator>, String> {
+    ) -> Result<Box<dyn crate::estimate::Estimator>, crate::estimate::EstimateError> {
         let n = board.channels.len();
         let model = match &self.model {
             Some(m) if m.n() != n => {
-                return Err(format!(
+                return Err(crate::estimate::EstimateError::Model(format!(
                     "the noise model has {} gyros but the board has {n}",
                     m.n()
-                ));
+                )));
             }
             Some(m) => m.clone(),
             None => crate::noise::model::NoiseModelFile {
@@ -71,12 +73,12 @@ impl EstimatorConfig {
         );
         if self.isolate {
             Ok(Box::new(crate::estimate::Isolating::new(
-                &self.name,
+                self.kind,
                 &noise,
                 &self.tuning,
             )?))
         } else {
-            crate::estimate::build(&self.name, &noise, &self.tuning)
+            crate::estimate::build(self.kind, &noise, &self.tuning)
         }
     }
 }

@@ -190,7 +190,7 @@ impl Live {
             self.built_for = Some(shape);
             match cfg.build(b) {
                 Ok(e) => self.estimator = Some(e),
-                Err(e) => self.fatal = Some(format!("estimator {}: {e}", cfg.name)),
+                Err(e) => self.fatal = Some(format!("estimator {}: {e}", cfg.kind)),
             }
         }
     }

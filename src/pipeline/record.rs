@@ -308,6 +308,17 @@ impl ResultRecord {
     }
 }
 
+/// One read from the link, as recorded.
+#[derive(Debug, Clone)]
+pub struct RawRead {
+    /// Host receive time, ns since the UNIX epoch.
+    pub rx_ns: i64,
+    /// Run time, s.
+    pub now_s: f64,
+    /// The bytes.
+    pub data: Vec<u8>,
+}
+
 /// The recorded channels: topic, schema name and the JSON schema of its messages, generated
 /// from the record types.
 pub fn channels() -> Vec<(&'static str, &'static str, String)> {

@@ -170,7 +170,7 @@ impl<'o> Run<'o> {
     /// (the board is not there), no timers. `pace`: wait for each read's recorded run time
     /// divided by this factor (outputs flushed before each wait); `None`: as fast as
     /// possible.
-    pub fn replay(mut self, reads: &[crate::session::RawRead], pace: Option<f64>) -> RunStats {
+    pub fn replay(mut self, reads: &[super::RawRead], pace: Option<f64>) -> RunStats {
         self.processor.bridge.begin(0.0);
         self.processor.bridge.output().clear();
         let start = std::time::Instant::now();

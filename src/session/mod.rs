@@ -3,7 +3,7 @@
 //!
 //! Channels, JSON with a JSON schema each (named fields, units in the names):
 //! - `/link/raw`: every read from the link exactly as received (`data_b64`), with the UNIX
-//!   receive time `rx_ns` and the run time `now_s`: what [`replay`](crate::cli) feeds through
+//!   receive time `rx_ns` and the run time `now_s`: what `replay` feeds through
 //!   the pipeline again;
 //! - `/gyro/samples`: calibrated samples, rates per gyro by name;
 //! - `/estimate`: the live estimator's output for each sample (fused rate, drift per gyro by
@@ -330,16 +330,7 @@ impl<W: Write + Seek> crate::pipeline::Output for McapRecorder<W> {
     }
 }
 
-/// One read from the link, as recorded.
-#[derive(Debug, Clone)]
-pub struct RawRead {
-    /// Host receive time, ns since the UNIX epoch.
-    pub rx_ns: i64,
-    /// Run time, s.
-    pub now_s: f64,
-    /// The bytes.
-    pub data: Vec<u8>,
-}
+pub use crate::pipeline::RawRead;
 
 /// A session read back.
 #[derive(Debug, Clone, Default)]

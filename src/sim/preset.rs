@@ -3,7 +3,7 @@
 use super::noise::GyroNoise;
 
 /// A named gyro grade.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Preset {
     /// No noise at all (quantisation only).
     Ideal,

@@ -9,7 +9,7 @@ use crate::pipeline::{CalibratedSample, Event, Output};
 use std::io::Write;
 
 /// Output format of `run`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     /// One JSON object per line.
     Jsonl,
