@@ -581,3 +581,51 @@ fn every_fault_over_a_minute_is_survived_counted_and_isolated() {
         );
     }
 }
+
+/// A stdout whose reader stops (`run ... | sleep 30`, issue 14, item 1): SIGINT still ends
+/// the run at once, the session holds every sample, and what stdout did not take is counted
+/// (`output_dropped`), never a hang.
+#[test]
+fn a_stopped_stdout_reader_neither_hangs_the_run_nor_empties_the_recording() {
+    let (sim, link, dir) = start_sim(&["--seed", "5"]);
+    let rec = dir.path().join("s.mcap");
+    let mut run = bin()
+        .args(["run", "--quiet", "--json-stats", "--raw", "--uart"])
+        .arg(&link)
+        .arg("--record")
+        .arg(&rec)
+        // Piped and never read: the pipe fills within a second.
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let t0 = std::time::Instant::now();
+    let k = std::process::Command::new("kill")
+        .args(["-INT", &run.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(k.success());
+    let status = loop {
+        if let Some(s) = run.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(8),
+            "the bridge ignored SIGINT with its stdout full"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let took = t0.elapsed().as_secs_f64();
+    let out = run.wait_with_output().unwrap();
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(took < 4.0, "SIGINT took {took:.1} s");
+    let stats = last_json(&out.stderr);
+    assert!(stats["output_dropped"].as_u64().unwrap() > 0, "{stats}");
+    let _ = sim.wait_with_output();
+    let info = bin().arg("info").arg(&rec).arg("--json").output().unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let recorded = info["messages"]["/gyro/samples"].as_u64().unwrap();
+    assert_eq!(recorded, stats["samples"].as_u64().unwrap(), "{info}");
+    assert!(recorded > 2500, "{recorded} samples recorded in 3 s");
+}

@@ -234,3 +234,108 @@ async fn results_go_back_to_the_board_for_every_sample() {
         / tail.len() as f64;
     assert!((fused - 5.0).abs() < 0.05, "fused {fused}");
 }
+
+/// A board that streams but never reads what the bridge sends back (issue 14, item 1): the
+/// bridge neither hangs nor grows its write queue; the result frames it cannot send are
+/// dropped and counted, every sample is still delivered, and the run ends on its deadline.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample() {
+    use gyrobridge::protocol::{
+        BoardInfo, ChannelInfo, Counts, Encoder, Message, Polarity, Sample,
+    };
+    let n = 8;
+    let pty = Pty::open().unwrap();
+    let path = pty.path().to_path_buf();
+    let (done_tx, mut done) = tokio::sync::watch::channel(false);
+    let board = tokio::spawn(async move {
+        let mut enc = Encoder::new();
+        let mut out = Vec::new();
+        enc.encode(
+            &Message::BoardInfo(BoardInfo {
+                serial: "DEAF".into(),
+                firmware: [1, 0, 0],
+                sample_rate_hz: 1000,
+                tick_rate_hz: 1_000_000,
+                adc_bits: 24,
+                polarity: Polarity::Bipolar,
+                has_temperature: false,
+                vref_v: 2.5,
+                channels: vec![
+                    ChannelInfo {
+                        scale_factor_mv_per_dps: 5.0,
+                        null_v: 0.0,
+                    };
+                    n
+                ],
+            }),
+            &mut out,
+        );
+        let t0 = tokio::time::Instant::now();
+        let mut sent = 0u32;
+        // It writes samples at 1 kHz and never reads a byte.
+        while !*done.borrow() {
+            let due = (t0.elapsed().as_secs_f64() * 1000.0) as u32;
+            while sent < due {
+                let s = Sample {
+                    tick: sent * 1000,
+                    counts: Counts::from_slice(&vec![1000; n]).unwrap(),
+                    temperature_centi_c: None,
+                };
+                enc.encode(&Message::Sample(s), &mut out);
+                sent += 1;
+            }
+            tokio::select! {
+                r = pty.writable(), if !out.is_empty() => {
+                    r.unwrap();
+                    match pty.try_write(&out) {
+                        Ok(k) => drop(out.drain(..k)),
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+                        Err(e) => panic!("{e}"),
+                    }
+                }
+                _ = tokio::time::sleep(std::time::Duration::from_millis(2)) => {}
+                _ = done.changed() => {}
+            }
+        }
+        (sent, pty)
+    });
+    let link = uart::open(&uart::UartSpec {
+        path,
+        baud: 921_600,
+    })
+    .unwrap();
+    let opts = RunOptions {
+        seconds: Some(4.0),
+        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
+            kind: gyrobridge::estimate::EstimatorKind::Mean,
+            model: None,
+            default_gyro: gyrobridge::noise::model::GyroParams {
+                name: None,
+                arw_dpsh: 0.3,
+                bias_instability_dph: 4.6,
+                rrw_dphsh: 10.0,
+            },
+            tuning: gyrobridge::estimate::Tuning::default(),
+            isolate: false,
+        }),
+        ..RunOptions::default()
+    };
+    let mut sink = Collect::default();
+    let (_keep, shutdown) = tokio::sync::watch::channel(false);
+    let t0 = std::time::Instant::now();
+    let stats = tokio::time::timeout(
+        std::time::Duration::from_secs(30),
+        run(link, opts, &mut sink, shutdown),
+    )
+    .await
+    .expect("the bridge hung on a board that does not read");
+    let took = t0.elapsed().as_secs_f64();
+    done_tx.send(true).unwrap();
+    let (sent, _pty) = board.await.unwrap();
+    // 4 s of streaming, the stop retried (5 x 0.3 s) and the link closed (at most 1 s).
+    assert!(took < 4.0 + 1.5 + 1.0 + 1.5, "the run took {took:.1} s");
+    assert!(stats.results_dropped > 0, "{stats:?}");
+    assert!(stats.samples > 3500, "{} of {sent} samples", stats.samples);
+    assert_eq!(stats.samples as usize, sink.0.len());
+    assert_eq!(stats.link.crc_errors, 0);
+}

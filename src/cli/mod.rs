@@ -138,25 +138,36 @@ pub fn stats_line(s: &crate::pipeline::RunStats) -> String {
     )
 }
 
-/// The sample output of `run` and `replay`: `format` text into `output`, or stdout, through
-/// a 64 KiB buffer.
+/// The sample output of `run` and `replay`: `format` text into `output`, or stdout. A live
+/// run writes stdout from a thread of its own ([`crate::sink::Detached`]): a reader that
+/// stops cannot hold up the run, and what it does not take is dropped and counted. Offline
+/// (`replay`), stdout is written in place: a slow reader slows the replay, nothing is lost.
 pub fn text_sink(
     output: Option<&std::path::Path>,
     format: crate::sink::Format,
     raw: bool,
-) -> anyhow::Result<crate::sink::TextSink<std::io::BufWriter<Box<dyn std::io::Write>>>> {
+    live: bool,
+) -> anyhow::Result<Box<dyn crate::pipeline::Output>> {
+    use crate::sink::TextSink;
     use anyhow::Context;
-    let out: Box<dyn std::io::Write> = match output {
-        Some(p) => Box::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-        ),
-        None => Box::new(std::io::stdout().lock()),
-    };
-    Ok(crate::sink::TextSink::new(
-        std::io::BufWriter::with_capacity(1 << 16, out),
-        format,
-        raw,
-    ))
+    let buffered = |w: Box<dyn std::io::Write>| std::io::BufWriter::with_capacity(1 << 16, w);
+    Ok(match output {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("cannot create {}", p.display()))?;
+            Box::new(TextSink::new(buffered(Box::new(f)), format, raw))
+        }
+        None if live => Box::new(TextSink::new(
+            crate::sink::Detached::new(std::io::stdout()),
+            format,
+            raw,
+        )),
+        None => Box::new(TextSink::new(
+            buffered(Box::new(std::io::stdout().lock())),
+            format,
+            raw,
+        )),
+    })
 }
 
 /// The terminal's view of a run, an output like any other: notices on stderr (except

@@ -391,7 +391,7 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         return serve(&a, &s, &opts, how).await;
     }
     let opts = options(&meta, Some(&a))?;
-    let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
+    let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw, false)?;
     let st = play(&s, &opts, &mut sink, a.speed)?;
     let stats = serde_json::json!({
         "samples": st.samples,

@@ -304,7 +304,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         a.out = Format::Jsonl;
         a.output = (j.as_os_str() != "-").then_some(j);
     }
-    let sink = super::text_sink(a.output.as_deref(), a.out, a.raw)?;
+    let sink = super::text_sink(a.output.as_deref(), a.out, a.raw, true)?;
     // The paper preset's noise depends on the rate; the board's rate is the one asked for
     // or, until the board says, 1000 Hz.
     let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;

@@ -103,6 +103,10 @@ pub trait Output {
     fn finish(&mut self) -> std::io::Result<()> {
         self.flush()
     }
+    /// Records this output dropped rather than block the run (a stopped reader), so far.
+    fn dropped(&self) -> u64 {
+        0
+    }
 }
 
 impl<T: Output + ?Sized> Output for &mut T {
@@ -115,6 +119,9 @@ impl<T: Output + ?Sized> Output for &mut T {
     fn finish(&mut self) -> std::io::Result<()> {
         (**self).finish()
     }
+    fn dropped(&self) -> u64 {
+        (**self).dropped()
+    }
 }
 
 impl<T: Output + ?Sized> Output for Box<T> {
@@ -126,6 +133,9 @@ impl<T: Output + ?Sized> Output for Box<T> {
     }
     fn finish(&mut self) -> std::io::Result<()> {
         (**self).finish()
+    }
+    fn dropped(&self) -> u64 {
+        (**self).dropped()
     }
 }
 
@@ -183,6 +193,9 @@ impl Output for Fanout<'_> {
     }
     fn finish(&mut self) -> std::io::Result<()> {
         self.each(|o| o.finish())
+    }
+    fn dropped(&self) -> u64 {
+        self.outputs.iter().map(|o| o.dropped()).sum()
     }
 }
 

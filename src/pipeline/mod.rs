@@ -158,6 +158,8 @@ pub struct RunStats {
     /// Result frames not sent because the board was not taking what was written (the
     /// write queue to the link was full).
     pub results_dropped: u64,
+    /// Samples an output dropped rather than block the run (stdout whose reader stopped).
+    pub output_dropped: u64,
     /// Why the run ended early, if it did.
     pub error: Option<String>,
 }

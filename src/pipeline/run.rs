@@ -351,6 +351,7 @@ impl<'o> Run<'o> {
             .processor
             .stats(self.t0.elapsed().as_secs_f64(), rate_hz);
         st.reconnects = self.reconnects;
+        st.output_dropped = self.out.dropped();
         st
     }
 
@@ -429,6 +430,7 @@ impl<'o> Run<'o> {
             last: true,
         });
         let finished = self.out.finish();
+        st.output_dropped = self.out.dropped();
         if let Some(e) = self.processor.live.output_error.take().or(finished.err()) {
             st.error.get_or_insert(format!("output failed: {e}"));
         }

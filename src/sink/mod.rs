@@ -2,7 +2,10 @@
 //! (`udp`), raw CAN captures (`candump`).
 
 pub mod candump;
+pub mod detached;
 pub mod udp;
+
+pub use detached::{Detached, Drain};
 
 use crate::pipeline::record::SampleLine;
 use crate::pipeline::{CalibratedSample, Event, Output};
@@ -139,7 +142,7 @@ impl<W: Write> TextSink<W> {
     }
 }
 
-impl<W: Write> Output for TextSink<W> {
+impl<W: Write + Drain> Output for TextSink<W> {
     fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
         match ev {
             Event::Board(b) => {
@@ -153,5 +156,15 @@ impl<W: Write> Output for TextSink<W> {
 
     fn flush(&mut self) -> std::io::Result<()> {
         self.out.flush()
+    }
+
+    fn finish(&mut self) -> std::io::Result<()> {
+        self.out.flush()?;
+        // A reader that stopped does not hold up the end of the run for long.
+        self.out.drain(std::time::Duration::from_secs(1))
+    }
+
+    fn dropped(&self) -> u64 {
+        self.out.dropped()
     }
 }
