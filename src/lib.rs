@@ -6,12 +6,13 @@
 //!   v
 //! transport -> protocol (sans-IO decode, counters)
 //!   -> calibrate (counts -> deg/s; ticks -> board time -> host time)
-//!   -> sinks (JSON lines, CSV)
+//!   -> estimate (fused rate, drift per gyro) -> results back to the board
+//!   -> pipeline::Event stream -> Outputs (JSON lines, CSV, UDP JSON, MCAP, candump)
 //! sim: the same protocol encoder driven by a noise model, served on a pty
 //! ```
 //!
-//! Dependency rules: `cli -> pipeline -> {transport, protocol, calibrate, sink}`;
-//! `sim -> {protocol, transport}`; `protocol` imports nothing of the crate. Time is an input:
+//! Dependency rules: ARCHITECTURE.md's table, checked by `tools/check_imports.py`;
+//! `protocol` imports nothing of the crate. Time is an input:
 //! the sans-IO cores ([`protocol::Decoder`], [`sim::SimBoard`], [`pipeline::Bridge`]) never
 //! read a clock.
 //!
@@ -28,6 +29,36 @@
 //! ```
 
 #![forbid(unsafe_code)]
+
+/// An error type that carries one message naming the place (file, line, field) and what is
+/// wrong there: `message_error!(NoiseError, "doc")`.
+macro_rules! message_error {
+    ($(#[$doc:meta])* $name:ident) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+        #[error("{0}")]
+        pub struct $name(pub String);
+
+        impl From<String> for $name {
+            fn from(s: String) -> $name {
+                $name(s)
+            }
+        }
+
+        impl From<&str> for $name {
+            fn from(s: &str) -> $name {
+                $name(s.to_string())
+            }
+        }
+
+        impl std::ops::Deref for $name {
+            type Target = str;
+            fn deref(&self) -> &str {
+                &self.0
+            }
+        }
+    };
+}
 
 pub mod board;
 pub mod calibrate;

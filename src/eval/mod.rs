@@ -7,6 +7,11 @@
 //! `optimal` and of the paper's smoother) are chosen on a separate tuning seed, never on the
 //! evaluation seeds.
 
+message_error!(
+    /// An experiment that cannot run (an estimator that cannot be built for the scenario).
+    EvalError
+);
+
 use crate::estimate::{
     self, ArrayNoise, Estimator, OptimalConfig, Tuning, rts_smooth, wavelet::wavelet_mean,
 };
@@ -280,7 +285,7 @@ pub fn run(
     noise: &ArrayNoise,
     tuning: &Tuning,
     rec: &Record,
-) -> Result<Output, String> {
+) -> Result<Output, EvalError> {
     let steps = rec.truth_dps.len();
     let n = rec.channels.len();
     match name {
@@ -423,7 +428,7 @@ struct Responder<'a> {
 }
 
 impl Responder<'_> {
-    fn response(&mut self, profile: &Profile, seconds: f64) -> Result<Vec<f64>, String> {
+    fn response(&mut self, profile: &Profile, seconds: f64) -> Result<Vec<f64>, EvalError> {
         let mut s = self.sc.clone();
         s.seconds = seconds;
         let b = match self.noise_only.entry(seconds.to_bits()) {
@@ -452,7 +457,7 @@ pub fn response_metrics(
     noise: &ArrayNoise,
     tuning: &Tuning,
     sc: &Scenario,
-) -> Result<ResponseMetrics, String> {
+) -> Result<ResponseMetrics, EvalError> {
     let dt = 1.0 / sc.rate_hz;
     let mut resp = Responder {
         name,
@@ -625,7 +630,7 @@ pub fn evaluate(
     trials: u64,
     base: &Tuning,
     progress: &mut dyn FnMut(&str),
-) -> Result<ScenarioResult, String> {
+) -> Result<ScenarioResult, EvalError> {
     let noise = sc.assumed_noise();
     let base = &scenario_tuning(sc, base);
     let records: Vec<Record> = (1..=trials).map(|s| simulate(sc, s, true, None)).collect();

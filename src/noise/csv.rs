@@ -17,14 +17,14 @@ pub struct RateRecord {
 pub const MIN_ROWS: usize = 16;
 
 /// Reads a rate CSV; errors name the file, line and column.
-pub fn read(path: &Path) -> Result<RateRecord, String> {
+pub fn read(path: &Path) -> Result<RateRecord, super::NoiseError> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
     parse(path, &text)
 }
 
 /// Parses rate-CSV text (`path` only names the place in errors).
-pub fn parse(path: &Path, text: &str) -> Result<RateRecord, String> {
+pub fn parse(path: &Path, text: &str) -> Result<RateRecord, super::NoiseError> {
     parse_with_progress(path, text, &mut |_| {})
 }
 
@@ -33,7 +33,7 @@ pub fn parse_with_progress(
     path: &Path,
     text: &str,
     progress: &mut dyn FnMut(u64),
-) -> Result<RateRecord, String> {
+) -> Result<RateRecord, super::NoiseError> {
     let p = path.display();
     let mut done: u64 = 0;
     let mut lines = text.lines().enumerate();
@@ -45,10 +45,11 @@ pub fn parse_with_progress(
         return Err(format!(
             "{p}:1: column 1: header starts with {:?}, want `time_s`",
             cols.first().unwrap_or(&"")
-        ));
+        )
+        .into());
     }
     if cols.len() < 2 {
-        return Err(format!("{p}:1: no rate columns after `time_s`"));
+        return Err(format!("{p}:1: no rate columns after `time_s`").into());
     }
     let names: Vec<String> = cols[1..].iter().map(|s| s.to_string()).collect();
     let mut times = Vec::new();
@@ -73,7 +74,8 @@ pub fn parse_with_progress(
                 } else {
                     "extra columns".into()
                 }
-            ));
+            )
+            .into());
         }
         for (c, cell) in cells.iter().enumerate() {
             let v: f64 = cell.parse().map_err(|_| {
@@ -88,7 +90,8 @@ pub fn parse_with_progress(
                     "{p}:{ln}: column {} `{}`: {cell} is not finite",
                     c + 1,
                     cols[c]
-                ));
+                )
+                .into());
             }
             if c == 0 {
                 if let Some(&t0) = times.last()
@@ -96,7 +99,8 @@ pub fn parse_with_progress(
                 {
                     return Err(format!(
                         "{p}:{ln}: column 1 `time_s`: {v} does not increase (previous {t0})"
-                    ));
+                    )
+                    .into());
                 }
                 times.push(v);
             } else {
@@ -108,7 +112,8 @@ pub fn parse_with_progress(
         return Err(format!(
             "{p}: {} data rows; at least {MIN_ROWS} are needed",
             times.len()
-        ));
+        )
+        .into());
     }
     let dt_s = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
     Ok(RateRecord {

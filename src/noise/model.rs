@@ -84,7 +84,7 @@ impl NoiseModelFile {
     }
 
     /// Parses and checks; errors read `PATH:LINE: key `K`: what`.
-    pub fn parse(path: &Path, text: &str) -> Result<NoiseModelFile, String> {
+    pub fn parse(path: &Path, text: &str) -> Result<NoiseModelFile, super::NoiseError> {
         let f: NoiseModelFile = toml::from_str(text).map_err(|e| {
             let at = e.span().map_or(0, |s| s.start);
             let msg = e.message().trim().to_string();
@@ -101,7 +101,7 @@ impl NoiseModelFile {
             format!("{}:{line}: key `{key}`", path.display())
         };
         if n == 0 {
-            return Err(format!("{}: no [[gyro]] tables", path.display()));
+            return Err(format!("{}: no [[gyro]] tables", path.display()).into());
         }
         for g in &f.gyro {
             for (k, v) in [
@@ -110,7 +110,7 @@ impl NoiseModelFile {
                 ("rrw_dphsh", g.rrw_dphsh),
             ] {
                 if !(v.is_finite() && v >= 0.0) {
-                    return Err(format!("{}: {v} is not a non-negative number", place(k)));
+                    return Err(format!("{}: {v} is not a non-negative number", place(k)).into());
                 }
             }
         }
@@ -120,10 +120,7 @@ impl NoiseModelFile {
         ] {
             let Some(m) = m else { continue };
             if m.len() != n || m.iter().any(|r| r.len() != n) {
-                return Err(format!(
-                    "{}: not {n} x {n} (one row per [[gyro]])",
-                    place(key)
-                ));
+                return Err(format!("{}: not {n} x {n} (one row per [[gyro]])", place(key)).into());
             }
             for (i, row) in m.iter().enumerate() {
                 if (row[i] - 1.0).abs() > 1e-9 {
@@ -131,14 +128,16 @@ impl NoiseModelFile {
                         "{}: diagonal entry {i} is {} (must be 1)",
                         place(key),
                         row[i]
-                    ));
+                    )
+                    .into());
                 }
                 for (j, v) in row.iter().enumerate() {
                     if (v - m[j][i]).abs() > 1e-9 || v.abs() > 1.0 {
                         return Err(format!(
                             "{}: entry ({i}, {j}) is not a symmetric correlation",
                             place(key)
-                        ));
+                        )
+                        .into());
                     }
                 }
             }
@@ -147,7 +146,7 @@ impl NoiseModelFile {
     }
 
     /// Reads a model file.
-    pub fn load(path: &Path) -> Result<NoiseModelFile, String> {
+    pub fn load(path: &Path) -> Result<NoiseModelFile, super::NoiseError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
         Self::parse(path, &text)

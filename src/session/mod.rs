@@ -17,6 +17,12 @@
 //! epoch. A metadata record `gyrobridge` holds the software version, the link framing, the
 //! estimator configuration, and the board (once known, in a second record `board`).
 
+message_error!(
+    /// A session file that cannot be read, recovered or written; the message names the file
+    /// and what is wrong (not MCAP, unreadable, a record that fails).
+    SessionError
+);
+
 mod rotate;
 pub use rotate::{RotatingRecorder, Rotation};
 
@@ -355,7 +361,7 @@ pub struct Session {
 
 /// Reads a session; an unfinished file gives everything up to its last whole chunk
 /// (`recovered` says so).
-pub fn read(path: &Path) -> Result<Session, String> {
+pub fn read(path: &Path) -> Result<Session, SessionError> {
     read_with_progress(path, &mut |_, _| {})
 }
 
@@ -364,7 +370,7 @@ pub fn read(path: &Path) -> Result<Session, String> {
 pub fn read_with_progress(
     path: &Path,
     progress: &mut dyn FnMut(u64, u64),
-) -> Result<Session, String> {
+) -> Result<Session, SessionError> {
     let buf = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let total = buf.len() as u64;
     let done = std::cell::Cell::new(0u64);
@@ -406,7 +412,8 @@ pub fn read_with_progress(
             Ok(())
         },
         &mut |chunk_bytes| done.set(done.get() + chunk_bytes),
-    )?;
+    )?
+    .map(|e| e.to_string());
     s.recovered = !saw_footer;
     Ok(s)
 }
@@ -417,9 +424,9 @@ pub fn read_with_progress(
 fn walk(
     buf: &[u8],
     path: &Path,
-    f: &mut dyn FnMut(mcap::records::Record<'_>) -> Result<(), String>,
+    f: &mut dyn FnMut(mcap::records::Record<'_>) -> Result<(), SessionError>,
     chunk_done: &mut dyn FnMut(u64),
-) -> Result<Option<String>, String> {
+) -> Result<Option<mcap::McapError>, SessionError> {
     let stream = mcap::read::LinearReader::new_with_options(
         buf,
         enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
@@ -428,7 +435,7 @@ fn walk(
     for rec in stream {
         let rec = match rec {
             Ok(r) => r,
-            Err(e) => return Ok(Some(e.to_string())),
+            Err(e) => return Ok(Some(e)),
         };
         let mcap::records::Record::Chunk { header, data } = rec else {
             f(rec)?;
@@ -437,12 +444,12 @@ fn walk(
         chunk_done(header.compressed_size + 40);
         let inner = match mcap::read::ChunkReader::new(header, &data) {
             Ok(r) => r,
-            Err(e) => return Ok(Some(e.to_string())),
+            Err(e) => return Ok(Some(e)),
         };
         for r in inner {
             match r {
                 Ok(r) => f(r)?,
-                Err(e) => return Ok(Some(e.to_string())),
+                Err(e) => return Ok(Some(e)),
             }
         }
     }
@@ -452,7 +459,7 @@ fn walk(
 /// Writes a clean, finished copy of `input` (finished or not) to `output`: every schema,
 /// channel, metadata record and message it holds up to its last whole chunk. Returns the
 /// messages copied.
-pub fn recover(input: &Path, output: &Path) -> Result<u64, String> {
+pub fn recover(input: &Path, output: &Path) -> Result<u64, SessionError> {
     let buf = std::fs::read(input).map_err(|e| format!("{}: {e}", input.display()))?;
     let f = std::fs::File::create(output).map_err(|e| format!("{}: {e}", output.display()))?;
     let mut w = mcap::WriteOptions::new()

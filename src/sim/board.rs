@@ -296,32 +296,34 @@ pub struct SimBoard {
 
 impl SimBoard {
     /// Powers the board up at time 0.
-    pub fn new(cfg: SimConfig) -> Result<SimBoard, String> {
+    pub fn new(cfg: SimConfig) -> Result<SimBoard, super::SimError> {
         SimBoard::with_codec(cfg, Box::new(UartCodec::new()))
     }
 
     /// The same board behind another link framing (an SLCAN adapter:
     /// [`crate::protocol::codec::SlcanAdapter`]).
-    pub fn with_codec(cfg: SimConfig, codec: Box<dyn Codec>) -> Result<SimBoard, String> {
+    pub fn with_codec(cfg: SimConfig, codec: Box<dyn Codec>) -> Result<SimBoard, super::SimError> {
         let n = cfg.gyros();
         if n == 0 || n > crate::protocol::MAX_GYROS {
             return Err(format!(
                 "{n} gyros: the protocol carries 1..={}",
                 crate::protocol::MAX_GYROS
-            ));
+            )
+            .into());
         }
         if cfg.scale_factor_mv_per_dps.len() != n || cfg.null_v.len() != n {
             return Err(format!(
                 "{n} gyros but {} scale factors and {} null voltages",
                 cfg.scale_factor_mv_per_dps.len(),
                 cfg.null_v.len()
-            ));
+            )
+            .into());
         }
         if !(8..=24).contains(&cfg.adc_bits) {
-            return Err(format!("ADC bits {} not in 8..=24", cfg.adc_bits));
+            return Err(format!("ADC bits {} not in 8..=24", cfg.adc_bits).into());
         }
         if cfg.rate_hz == 0 || cfg.rate_hz > MAX_RATE_HZ {
-            return Err(format!("rate {} Hz not in 1..={MAX_RATE_HZ}", cfg.rate_hz));
+            return Err(format!("rate {} Hz not in 1..={MAX_RATE_HZ}", cfg.rate_hz).into());
         }
         let mut noise_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let fault_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED_FA17);
@@ -364,7 +366,7 @@ impl SimBoard {
         };
         b.cfg.faults.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         if let Some(f) = b.cfg.faults.iter().find(|f| f.gyro.is_some_and(|g| g >= n)) {
-            return Err(format!("fault {f}: the board has {n} gyros"));
+            return Err(format!("fault {f}: the board has {n} gyros").into());
         }
         if b.cfg.autostart {
             b.start(0.0);

@@ -97,11 +97,11 @@ impl Fault {
     }
 
     /// Parses `KIND@START[+DURATION][:GYRO][=VALUE]`.
-    pub fn parse(spec: &str) -> Result<Fault, String> {
+    pub fn parse(spec: &str) -> Result<Fault, super::SimError> {
         let bad = |why: &str| {
-            format!(
+            super::SimError::from(format!(
                 "fault {spec:?}: {why} (KIND@START[+DURATION][:GYRO][=VALUE]; kinds: garbage, duplicate, reorder, reset, bus-off, stuck, bias-jump, noise-burst, dead)"
-            )
+            ))
         };
         let (rest, value) = match spec.split_once('=') {
             Some((r, v)) => (
@@ -125,7 +125,7 @@ impl Fault {
             Some((a, d)) => (a, Some(d)),
             None => (when, None),
         };
-        let num = |s: &str, what: &str| -> Result<f64, String> {
+        let num = |s: &str, what: &str| -> Result<f64, super::SimError> {
             s.parse::<f64>()
                 .ok()
                 .filter(|x| x.is_finite() && *x >= 0.0)

@@ -7,6 +7,12 @@
 //! - [`fault`]: scheduled faults on the link and in the gyros;
 //! - [`serve`]: the board on a pseudo-tty (`gyrobridge sim uart`).
 
+message_error!(
+    /// A simulator configuration, profile or fault spec that cannot be used; the message says
+    /// which and why.
+    SimError
+);
+
 pub mod board;
 pub mod fault;
 pub mod noise;

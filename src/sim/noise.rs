@@ -141,11 +141,12 @@ pub fn gm_term_variance(bias_instability_dps: f64, taus: &[f64]) -> f64 {
 }
 
 /// Lower Cholesky factor of a correlation matrix, or an error naming it.
-fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, String> {
-    c.clone()
-        .cholesky()
-        .map(|ch| ch.l())
-        .ok_or_else(|| format!("{what} correlation matrix is not positive definite"))
+fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, super::SimError> {
+    c.clone().cholesky().map(|ch| ch.l()).ok_or_else(|| {
+        super::SimError(format!(
+            "{what} correlation matrix is not positive definite"
+        ))
+    })
 }
 
 /// Running state of the array's noise.
@@ -163,14 +164,14 @@ pub struct NoiseState {
 
 impl NoiseState {
     /// Starts the noise, GM terms drawn from their stationary distribution.
-    pub fn new<R: Rng>(model: NoiseModel, rng: &mut R) -> Result<NoiseState, String> {
+    pub fn new<R: Rng>(model: NoiseModel, rng: &mut R) -> Result<NoiseState, super::SimError> {
         let n = model.gyros.len();
         for (name, m) in [
             ("white", &model.white_correlation),
             ("drift", &model.drift_correlation),
         ] {
             if m.nrows() != n || m.ncols() != n {
-                return Err(format!("{name} correlation matrix is not {n} x {n}"));
+                return Err(format!("{name} correlation matrix is not {n} x {n}").into());
             }
         }
         let white_l = cholesky(&model.white_correlation, "white")?;

@@ -60,14 +60,14 @@ impl Profile {
 
     /// Parses `static[:RATE]`, `sine:AMP,FREQ`, `steps:PERIOD:R1,R2,..`, `ramp:SLOPE` or
     /// `csv:FILE` (header `time_s,rate_dps`).
-    pub fn parse(s: &str) -> Result<Profile, String> {
+    pub fn parse(s: &str) -> Result<Profile, super::SimError> {
         let (kind, arg) = s.split_once(':').unwrap_or((s, ""));
-        let nums = |a: &str| -> Result<Vec<f64>, String> {
+        let nums = |a: &str| -> Result<Vec<f64>, super::SimError> {
             a.split(',')
                 .map(|x| {
-                    x.trim()
-                        .parse::<f64>()
-                        .map_err(|_| format!("profile {s:?}: {x:?} is not a number"))
+                    x.trim().parse::<f64>().map_err(|_| {
+                        super::SimError(format!("profile {s:?}: {x:?} is not a number"))
+                    })
                 })
                 .collect()
         };
@@ -76,7 +76,7 @@ impl Profile {
             "static" => Ok(Profile::Static(nums(arg)?[0])),
             "sine" => match nums(arg)?[..] {
                 [amp_dps, freq_hz] if freq_hz >= 0.0 => Ok(Profile::Sine { amp_dps, freq_hz }),
-                _ => Err(format!("profile {s:?}: want sine:AMP_DPS,FREQ_HZ")),
+                _ => Err(format!("profile {s:?}: want sine:AMP_DPS,FREQ_HZ").into()),
             },
             "steps" => {
                 let (p, rates) = arg
@@ -84,7 +84,7 @@ impl Profile {
                     .ok_or_else(|| format!("profile {s:?}: want steps:PERIOD_S:R1,R2,..."))?;
                 let period_s = nums(p)?[0];
                 if period_s <= 0.0 {
-                    return Err(format!("profile {s:?}: period must be positive"));
+                    return Err(format!("profile {s:?}: period must be positive").into());
                 }
                 Ok(Profile::Steps {
                     period_s,
@@ -95,12 +95,13 @@ impl Profile {
             "csv" => Profile::from_csv(Path::new(arg)),
             _ => Err(format!(
                 "profile {s:?}: unknown kind {kind:?} (static, sine, steps, ramp, csv)"
-            )),
+            )
+            .into()),
         }
     }
 
     /// Reads a `time_s,rate_dps` CSV with a header line.
-    pub fn from_csv(path: &Path) -> Result<Profile, String> {
+    pub fn from_csv(path: &Path) -> Result<Profile, super::SimError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
         let mut points = Vec::new();
@@ -109,14 +110,14 @@ impl Profile {
                 continue;
             }
             let mut cols = line.split(',');
-            let mut num = |col: usize, name: &str| -> Result<f64, String> {
+            let mut num = |col: usize, name: &str| -> Result<f64, super::SimError> {
                 let cell = cols.next().unwrap_or("").trim();
                 cell.parse::<f64>().map_err(|_| {
-                    format!(
+                    super::SimError::from(format!(
                         "{}:{}: column {col} ({name}): {cell:?} is not a number",
                         path.display(),
                         i + 1
-                    )
+                    ))
                 })
             };
             let t = num(1, "time_s")?;
@@ -128,12 +129,13 @@ impl Profile {
                     "{}:{}: column 1 (time_s): {t} does not increase",
                     path.display(),
                     i + 1
-                ));
+                )
+                .into());
             }
             points.push((t, r));
         }
         if points.is_empty() {
-            return Err(format!("{}: no data rows", path.display()));
+            return Err(format!("{}: no data rows", path.display()).into());
         }
         Ok(Profile::Table(points))
     }

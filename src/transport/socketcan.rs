@@ -112,16 +112,17 @@ pub fn open(iface: &str) -> std::io::Result<CanLink> {
 
 /// Creates the virtual interface `iface` if it does not exist and brings it up (needs
 /// CAP_NET_ADMIN). Returns whether it created it.
-pub fn ensure_vcan(iface: &str) -> Result<bool, String> {
+pub fn ensure_vcan(iface: &str) -> std::io::Result<bool> {
+    let fail = |what: &str, e: &dyn std::fmt::Display| {
+        std::io::Error::other(format!("{iface}: {what}: {e}"))
+    };
     if let Ok(i) = socketcan::CanInterface::open(iface) {
-        i.bring_up()
-            .map_err(|e| format!("{iface}: cannot bring up: {e}"))?;
+        i.bring_up().map_err(|e| fail("cannot bring up", &e))?;
         return Ok(false);
     }
     let i = socketcan::CanInterface::create_vcan(iface, None)
-        .map_err(|e| format!("{iface}: cannot create a vcan interface: {e}"))?;
-    i.bring_up()
-        .map_err(|e| format!("{iface}: cannot bring up: {e}"))?;
+        .map_err(|e| fail("cannot create a vcan interface", &e))?;
+    i.bring_up().map_err(|e| fail("cannot bring up", &e))?;
     Ok(true)
 }
 
