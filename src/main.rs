@@ -8,6 +8,7 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     // One thread: every task here is I/O-bound and short, and a single-threaded runtime
     // answers a sample without handing it between threads (lower round-trip latency).

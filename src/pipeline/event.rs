@@ -88,6 +88,44 @@ impl Event<'_> {
     }
 }
 
+impl Event<'_> {
+    /// Tells the run's story to `tracing` (`RUST_LOG=debug` shows it): the link lost and
+    /// back, the board, resets, resyncs and other notices, the statistics; every sample at
+    /// trace level.
+    pub fn trace(&self) {
+        match self {
+            Event::LinkRead { bytes, .. } => tracing::trace!(bytes = bytes.len(), "link read"),
+            Event::Board(b) => tracing::info!(
+                serial = %b.serial,
+                gyros = b.channels.len(),
+                rate_hz = b.sample_rate_hz,
+                "board info"
+            ),
+            Event::Sample(s) => tracing::trace!(seq = s.seq, lost_before = s.lost_before, "sample"),
+            Event::Result { result, .. } => tracing::trace!(seq = result.sample_seq, "result sent"),
+            Event::Notice { notice, .. } => match notice {
+                Notice::Decode(e) => tracing::debug!(%e, "resync"),
+                Notice::Board => {}
+                n => tracing::info!("{}", super::notice_text(n)),
+            },
+            Event::Stats { stats, last, .. } => tracing::debug!(
+                samples = stats.samples,
+                crc_errors = stats.link.crc_errors,
+                gaps = stats.link.seq_gaps,
+                resyncs = stats.link.resyncs,
+                reconnects = stats.reconnects,
+                last,
+                "stats"
+            ),
+            Event::CanFrame { frame, sent, .. } => {
+                tracing::trace!(id = frame.id, sent, "CAN frame")
+            }
+            Event::LinkLost { why, .. } => tracing::warn!(%why, "link lost; reconnecting"),
+            Event::LinkUp { .. } => tracing::info!("link up again; handshake"),
+        }
+    }
+}
+
 /// Where events go. Every output of the bridge implements this one trait.
 pub trait Output {
     /// One event, in order. An error ends the run (the board is stopped and the link

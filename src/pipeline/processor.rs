@@ -175,6 +175,7 @@ impl Live {
     }
 
     fn emit(&mut self, out: &mut dyn Output, ev: &Event<'_>) {
+        ev.trace();
         if let Err(e) = out.event(ev) {
             self.output_error.get_or_insert(e);
         }

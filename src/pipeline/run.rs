@@ -107,6 +107,7 @@ impl<'o> Run<'o> {
     }
 
     fn emit(&mut self, ev: &Event<'_>) {
+        ev.trace();
         if let Err(e) = self.out.event(ev) {
             self.processor.live.output_error.get_or_insert(e);
         }
@@ -396,7 +397,10 @@ impl<'o> Run<'o> {
                     });
                     return Some(l);
                 }
-                Err(_) => wait_s = (wait_s * 2.0).min(REOPEN_MAX_WAIT_S),
+                Err(e) => {
+                    tracing::debug!(%e, wait_s, "reopen failed; retrying");
+                    wait_s = (wait_s * 2.0).min(REOPEN_MAX_WAIT_S);
+                }
             }
         }
     }

@@ -7,6 +7,11 @@
 //! not a multiple of 16 is padded in front with zeros, starting from the state that 8 * pad
 //! zero bits turn into 0xFFFF (`PRE[pad]`), so every input runs as whole blocks.
 //! `tests::matches_the_catalogue_crate` checks it against the `crc` crate on random inputs.
+//!
+//! Kept by hand, not the `crc` crate's `Crc<u16, Table<16>>`, because the crate is slower
+//! here: `cargo bench --bench decode_calibrate` (2026-12-15, same run) gave 23.7 M samples/s
+//! at N = 3 with the crate against 28.4 M with this (17 % slower; the bar was 10 %),
+//! and 9.1 M against 10.1 M at N = 32.
 
 const POLY: u16 = 0x1021;
 /// The initial value of CRC-16/IBM-3740.
@@ -107,32 +112,12 @@ pub fn crc16(bytes: &[u8]) -> u16 {
 }
 
 /// CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, no reflection, xorout 0xFF, check 0x4B) of
-/// `bytes`: the end-to-end check of every CAN frame (SPEC.md section 7).
+/// `bytes`: the end-to-end check of every CAN frame (SPEC.md section 7), from the `crc`
+/// crate's catalogue (8-byte frames: its one-table form is what a hand-written one would be).
+#[inline]
 pub fn crc8(bytes: &[u8]) -> u8 {
-    static T: [u8; 256] = {
-        let mut t = [0u8; 256];
-        let mut b = 0;
-        while b < 256 {
-            let mut s = b as u8;
-            let mut bit = 0;
-            while bit < 8 {
-                s = if s & 0x80 != 0 {
-                    (s << 1) ^ 0x1D
-                } else {
-                    s << 1
-                };
-                bit += 1;
-            }
-            t[b] = s;
-            b += 1;
-        }
-        t
-    };
-    let mut s = 0xFFu8;
-    for &b in bytes {
-        s = T[usize::from(s ^ b)];
-    }
-    s ^ 0xFF
+    static CRC8: crc::Crc<u8> = crc::Crc::<u8>::new(&crc::CRC_8_SAE_J1850);
+    CRC8.checksum(bytes)
 }
 
 #[cfg(test)]

@@ -1,5 +1,11 @@
 //! Consistent Overhead Byte Stuffing (Cheshire & Baker, 1999): removes every `0x00` from a
 //! frame so that `0x00` can delimit frames on the wire.
+//!
+//! Kept by hand rather than the `cobs` crate (0.5.1), whose decoder runs a state machine byte
+//! by byte: `cargo bench --bench decode_calibrate` (2026-12-15, same run) gave 17.4 M
+//! samples/s at N = 3 with the crate's `decode` against 28.4 M with this one (39 % slower; the
+//! bar was 10 %), 4.7 M against 10.1 M at N = 32. `tests/protocol.rs` checks the round trip
+//! and the vectors of SPEC.md.
 
 /// Appends the COBS encoding of `input` to `out` (no delimiter).
 pub fn encode(input: &[u8], out: &mut Vec<u8>) {
@@ -164,5 +170,26 @@ mod tests {
     fn truncated_is_an_error() {
         let mut out = [0u8; 16];
         assert_eq!(decode(&[0x05, 1, 2], &mut out), Err(CobsError::Truncated));
+    }
+}
+
+#[cfg(test)]
+mod crate_agrees {
+    //! The `cobs` crate (a peer implementation) against this one.
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn encoding_and_decoding_agree_with_the_cobs_crate(
+            data in proptest::collection::vec(prop_oneof![Just(0u8), any::<u8>()], 0..700)
+        ) {
+            let mut ours = Vec::new();
+            super::encode(&data, &mut ours);
+            prop_assert_eq!(&ours, &::cobs::encode_vec(&data));
+            let mut back = vec![0u8; data.len() + 1];
+            let n = super::decode(&ours, &mut back).unwrap();
+            prop_assert_eq!(&back[..n], &data[..]);
+            prop_assert_eq!(::cobs::decode_vec(&ours).unwrap(), data);
+        }
     }
 }
