@@ -106,6 +106,7 @@ fn bench(c: &mut Criterion) {
         estimate: None,
         lost_before: 0,
         late: false,
+        tick_glitch: false,
     };
     let with_estimate = CalibratedSample {
         estimate: Some(gyrobridge::estimate::Estimate {

@@ -3,14 +3,18 @@
 use std::collections::VecDeque;
 
 /// Unwraps a free-running `u32` tick counter into a monotonic `u64` and converts it to
-/// nanoseconds of board time. Any forward step below 2^32 ticks is taken as elapsed time,
-/// so wrap-around is safe as long as two samples are less than one wrap apart
-/// (71.6 minutes at 1 MHz).
+/// nanoseconds of board time. A forward step below 2^31 ticks is taken as elapsed time, so
+/// wrap-around is safe as long as two samples are less than half a wrap apart (35.8 minutes
+/// at 1 MHz); a step back is a glitch (see [`TickUnwrapper::unwrap_ticks`]).
 #[derive(Debug, Clone)]
 pub struct TickUnwrapper {
     tick_rate_hz: u64,
     last: Option<u32>,
     total_ticks: u64,
+    glitches: u64,
+    last_glitched: bool,
+    /// Backward ticks in a row: from the third on, the counter is taken as restarted there.
+    glitch_run: u32,
 }
 
 impl TickUnwrapper {
@@ -20,16 +24,49 @@ impl TickUnwrapper {
             tick_rate_hz: u64::from(tick_rate_hz.max(1)),
             last: None,
             total_ticks: 0,
+            glitches: 0,
+            last_glitched: false,
+            glitch_run: 0,
         }
     }
 
     /// Unwrapped ticks since the first sample seen.
+    ///
+    /// A wrap is only where the arithmetic says so: the counter moved forward modulo 2^32 by
+    /// less than half its range. A tick that went backwards (by 1 or by any amount under
+    /// 2^31: a glitch, a counter read torn across its carry) is not taken as a whole wrap
+    /// 71 minutes ahead: the time is held at the last one, and [`TickUnwrapper::glitches`]
+    /// counts it.
     pub fn unwrap_ticks(&mut self, tick: u32) -> u64 {
         if let Some(last) = self.last {
-            self.total_ticks += u64::from(tick.wrapping_sub(last));
+            let step = tick.wrapping_sub(last);
+            if step > u32::MAX / 2 {
+                self.glitches += 1;
+                self.last_glitched = true;
+                self.glitch_run += 1;
+                if self.glitch_run >= 3 {
+                    // Not a glitch but a counter that started again: time goes on from here.
+                    self.last = Some(tick);
+                    self.glitch_run = 0;
+                }
+                return self.total_ticks;
+            }
+            self.glitch_run = 0;
+            self.total_ticks += u64::from(step);
         }
+        self.last_glitched = false;
         self.last = Some(tick);
         self.total_ticks
+    }
+
+    /// Ticks seen going backwards (held, not taken as a wrap), so far.
+    pub fn glitches(&self) -> u64 {
+        self.glitches
+    }
+
+    /// The last tick went backwards (its time was held).
+    pub fn last_glitched(&self) -> bool {
+        self.last_glitched
     }
 
     /// Board time in ns since the first sample seen.
@@ -184,6 +221,34 @@ impl HostClock {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    /// Issue 14, item 4: a tick one step back is a glitch, not a wrap 71 minutes ahead.
+    #[test]
+    fn a_tick_that_steps_back_is_held_and_counted_not_a_wrap() {
+        let mut u = TickUnwrapper::new(1_000_000);
+        assert_eq!(u.board_time_ns(500_000), 0);
+        assert_eq!(u.board_time_ns(998_000), 498_000_000);
+        // One tick back: held at the last time.
+        assert_eq!(u.board_time_ns(997_999), 498_000_000);
+        assert!(u.last_glitched());
+        assert_eq!(u.glitches(), 1);
+        // The counter goes on from where it was.
+        assert_eq!(u.board_time_ns(999_000), 499_000_000);
+        assert!(!u.last_glitched());
+        // A real wrap still unwraps.
+        let mut w = TickUnwrapper::new(1_000_000);
+        w.board_time_ns(u32::MAX - 499);
+        assert_eq!(w.board_time_ns(500), 1_000_000);
+        assert_eq!(w.glitches(), 0);
+        // A counter that really went back (three in a row) is taken up from there.
+        let mut r = TickUnwrapper::new(1_000);
+        r.board_time_ns(10_000);
+        for k in 0..3 {
+            r.board_time_ns(10 + k);
+        }
+        assert_eq!(r.board_time_ns(13), 1_000_000);
+        assert_eq!(r.glitches(), 3);
+    }
 
     #[test]
     fn ticks_unwrap_across_wrap() {

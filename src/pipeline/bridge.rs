@@ -34,6 +34,9 @@ pub struct CalibratedSample {
     /// The sample arrived after a later one (reordered on the link): it is delivered with
     /// its own board time, out of order, and the estimator skips it.
     pub late: bool,
+    /// Its tick counter went backwards (a glitch): its board time is held at the previous
+    /// sample's, and `tick_glitches` counts it.
+    pub tick_glitch: bool,
 }
 
 /// What the bridge delivers downstream, in order.
@@ -120,6 +123,8 @@ pub struct Bridge {
     reanchor: bool,
     /// Board time and receive time of the last sample delivered in order, ns.
     last_times_ns: Option<(u64, i64)>,
+    /// Tick glitches counted by unwrappers replaced since (a new tick rate).
+    tick_glitches_before: u64,
     /// Frames found missing before other frames since the last sample (a gap seen at the
     /// handshake after a reconnection): flagged on the next sample.
     lost_pending: u32,
@@ -162,6 +167,7 @@ impl Bridge {
             reanchor: false,
             last_times_ns: None,
             lost_pending: 0,
+            tick_glitches_before: 0,
         }
     }
 
@@ -205,6 +211,11 @@ impl Bridge {
     /// Samples refused because their channel count differs from the board's.
     pub fn channel_mismatch(&self) -> u64 {
         self.channel_mismatch
+    }
+
+    /// Samples whose tick counter went backwards (their time held), so far.
+    pub fn tick_glitches(&self) -> u64 {
+        self.ticks.glitches() + self.tick_glitches_before
     }
 
     /// Board resets detected (the sequence numbers started again).
@@ -314,6 +325,7 @@ impl Bridge {
         }
         self.cal = Some(Calibration::new(&board));
         if self.board.as_ref().map(|b| b.tick_rate_hz) != Some(board.tick_rate_hz) {
+            self.tick_glitches_before += self.ticks.glitches();
             self.ticks = TickUnwrapper::new(board.tick_rate_hz);
         }
         self.board = Some(board);
@@ -486,7 +498,9 @@ impl Bridge {
                     .restart_at_ns(b + u64::try_from(rx_ns - r).unwrap_or(0));
             }
             let t = self.ticks.board_time_ns(s.tick);
-            self.clock.observe(t, rx_ns);
+            if !self.ticks.last_glitched() {
+                self.clock.observe(t, rx_ns);
+            }
             self.last_times_ns = Some((t, rx_ns));
             t
         };
@@ -506,6 +520,7 @@ impl Bridge {
             estimate: None,
             lost_before: status.lost_before() + std::mem::take(&mut self.lost_pending),
             late,
+            tick_glitch: !late && self.ticks.last_glitched(),
         };
         emit(Delivery::Sample(&out));
         self.rates_buf = out.rates_dps;
@@ -773,6 +788,42 @@ mod tests {
         }
         assert_eq!(stops as u32, CMD_ATTEMPTS);
         assert_eq!(b.phase(), Phase::Done);
+    }
+
+    /// Issue 14, item 4: a tick one step back holds the sample's time and is flagged; the
+    /// host-time map is not moved 71 minutes ahead.
+    #[test]
+    fn a_tick_one_step_back_is_a_flagged_glitch_not_a_wrap() {
+        let (mut b, mut board) = streaming();
+        let mut bytes = board.sample();
+        bytes.extend(board.sample());
+        board.tick -= 1001;
+        bytes.extend(board.sample());
+        board.tick += 1001;
+        bytes.extend(board.sample());
+        let mut flags = Vec::new();
+        let mut host = Vec::new();
+        b.receive(&bytes, 30_000_000, 0.03, &mut |d| {
+            if let Delivery::Sample(s) = d {
+                flags.push((s.board_time_ns, s.tick_glitch));
+                host.push(s.host_time_ns);
+            }
+        })
+        .unwrap();
+        assert_eq!(
+            flags,
+            [
+                (0, false),
+                (1_000_000, false),
+                (1_000_000, true),
+                (3_000_000, false)
+            ]
+        );
+        assert_eq!(b.tick_glitches(), 1);
+        assert!(
+            host.iter().all(|&h| (h - 30_000_000).abs() < 10_000_000),
+            "{host:?}"
+        );
     }
 
     #[test]

@@ -135,6 +135,9 @@ pub struct RunStats {
     pub channel_mismatch: u64,
     /// Samples lost because board info never arrived.
     pub samples_dropped_early: u64,
+    /// Samples whose tick counter went backwards: their board time held at the previous
+    /// sample's (a glitch, not a wrap).
+    pub tick_glitches: u64,
     /// Samples stamped with the link's own receive time (SocketCAN kernel timestamps).
     pub samples_kernel_timed: u64,
     /// Time since the run began, s.

@@ -140,6 +140,7 @@ impl Processor {
             channel_mismatch: b.channel_mismatch(),
             samples_dropped_early: b.samples_dropped_early(),
             samples_kernel_timed: b.samples_link_timed(),
+            tick_glitches: b.tick_glitches(),
             elapsed_s,
             rate_hz,
             clock_drift_ppm: b.clock().drift_ppm(),

@@ -140,6 +140,10 @@ pub struct SampleRecord<G> {
     /// Left out when false.
     #[serde(skip_serializing_if = "is_false", default)]
     pub late: bool,
+    /// The sample's tick counter went backwards (a glitch): its board time is held at the
+    /// previous sample's. Left out when false.
+    #[serde(skip_serializing_if = "is_false", default)]
+    pub tick_glitch: bool,
 }
 
 /// The live estimator's output for one sample (the estimate fields of a JSON line).
@@ -255,6 +259,7 @@ impl<'a, G> SampleRecord<G> {
             temperature_c: s.temperature_c,
             lost_before: s.lost_before,
             late: s.late,
+            tick_glitch: s.tick_glitch,
         }
     }
 }
@@ -372,6 +377,7 @@ mod tests {
             }),
             lost_before: 0,
             late: false,
+            tick_glitch: false,
         }
     }
 

@@ -113,11 +113,40 @@ pub struct McapRecorder<W: Write + Seek> {
 }
 
 impl McapRecorder<BufWriter<std::fs::File>> {
-    /// Creates `path` and writes the header, schemas, channels and `meta`.
+    /// Creates `path` (never over an existing file: `AlreadyExists` then) and writes the
+    /// header, schemas, channels and `meta`.
     pub fn create(path: &Path, meta: &SessionMeta) -> std::io::Result<Self> {
-        let f = std::fs::File::create(path)
-            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", path.display())))?;
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(path)
+            .map_err(|e| {
+                let why = if e.kind() == std::io::ErrorKind::AlreadyExists {
+                    "exists; a recording never overwrites a file".to_string()
+                } else {
+                    e.to_string()
+                };
+                std::io::Error::new(e.kind(), format!("{}: {why}", path.display()))
+            })?;
         McapRecorder::new(BufWriter::new(f), path, meta)
+    }
+
+    /// Creates the first free one of `path`, `STEM_002.mcap`, `STEM_003.mcap`, ... (atomic:
+    /// two recorders started at once get two files).
+    pub fn create_free(path: &Path, meta: &SessionMeta) -> std::io::Result<Self> {
+        let stem = path.file_stem().unwrap_or_default().to_string_lossy();
+        let mut k = 1;
+        loop {
+            let p = if k == 1 {
+                path.to_path_buf()
+            } else {
+                path.with_file_name(format!("{stem}_{k:03}.mcap"))
+            };
+            match McapRecorder::create(&p, meta) {
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && k < 999 => k += 1,
+                r => return r,
+            }
+        }
     }
 }
 

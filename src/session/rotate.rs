@@ -11,6 +11,11 @@ use crate::pipeline::{Event, Output};
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
+/// `--record FILE.mcap` (a file) rather than a directory.
+fn is_file(base: &Path) -> bool {
+    base.extension().is_some_and(|e| e == "mcap")
+}
+
 /// When a new file starts.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Rotation {
@@ -44,7 +49,12 @@ impl RotatingRecorder {
         rotation: Rotation,
     ) -> std::io::Result<RotatingRecorder> {
         let path = super::record_path(base, unix_s)?;
-        let current = McapRecorder::create(&path, &meta)?;
+        let current = if is_file(base) {
+            McapRecorder::create(&path, &meta)?
+        } else {
+            McapRecorder::create_free(&path, &meta)?
+        };
+        let path = current.path.clone();
         Ok(RotatingRecorder {
             base: base.to_path_buf(),
             meta,
@@ -79,28 +89,23 @@ impl RotatingRecorder {
             .is_some_and(|b| std::fs::metadata(&self.current.path).is_ok_and(|m| m.len() >= b))
     }
 
-    /// The next file's path: a directory gets a name by the start time (with `_2`, `_3`, ...
-    /// when that second is taken); FILE.mcap gets `FILE_002.mcap`, `FILE_003.mcap`, ...
-    fn next_path(&self, rx_ns: i64) -> std::io::Result<PathBuf> {
-        let part = self.files.len() + 1;
-        if self.base.extension().is_some_and(|e| e == "mcap") {
+    /// The next file: in a directory, named by its start time (the first free one of
+    /// `gyro-..._HHMMSS.mcap`, `_002`, `_003`, ...); for FILE.mcap, `FILE_002.mcap`,
+    /// `FILE_003.mcap`, ... (zero-padded: the parts sort in play order).
+    fn next_file(&self, rx_ns: i64) -> std::io::Result<McapRecorder<BufWriter<std::fs::File>>> {
+        if is_file(&self.base) {
+            let part = self.files.len() + 1;
             let stem = self.base.file_stem().unwrap_or_default().to_string_lossy();
-            return Ok(self.base.with_file_name(format!("{stem}_{part:03}.mcap")));
+            let path = self.base.with_file_name(format!("{stem}_{part:03}.mcap"));
+            return McapRecorder::create(&path, &self.meta);
         }
         let first = super::record_path(&self.base, rx_ns.div_euclid(1_000_000_000))?;
-        let mut p = first.clone();
-        let mut k = 2;
-        while p.exists() || self.files.contains(&p) {
-            let stem = first.file_stem().unwrap_or_default().to_string_lossy();
-            p = first.with_file_name(format!("{stem}_{k}.mcap"));
-            k += 1;
-        }
-        Ok(p)
+        McapRecorder::create_free(&first, &self.meta)
     }
 
     fn rotate(&mut self, rx_ns: i64) -> std::io::Result<()> {
-        let path = self.next_path(rx_ns)?;
-        let mut next = McapRecorder::create(&path, &self.meta)?;
+        let mut next = self.next_file(rx_ns)?;
+        let path = next.path.clone();
         if let Some(b) = &self.board {
             next.event(&Event::Board(b))?;
         }
@@ -130,5 +135,84 @@ impl Output for RotatingRecorder {
 
     fn finish(&mut self) -> std::io::Result<()> {
         Output::finish(&mut self.current)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::{Event, Output};
+
+    fn meta() -> SessionMeta {
+        SessionMeta {
+            version: "test".into(),
+            framing: Default::default(),
+            estimator: None,
+            send_results_hz: None,
+            board_toml: None,
+        }
+    }
+
+    /// Issue 14, item 3: two recordings started in the same second into one directory get
+    /// a file each; an existing FILE.mcap is refused, never overwritten.
+    #[test]
+    fn recordings_started_in_the_same_second_never_share_or_overwrite_a_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let t = 1_797_275_707;
+        let mut a = RotatingRecorder::create(dir.path(), t, meta(), Rotation::default()).unwrap();
+        let mut b = RotatingRecorder::create(dir.path(), t, meta(), Rotation::default()).unwrap();
+        assert_ne!(a.path(), b.path());
+        for r in [&mut a, &mut b] {
+            r.event(&Event::LinkRead {
+                rx_ns: t * 1_000_000_000,
+                now_s: 0.0,
+                bytes: b"x",
+            })
+            .unwrap();
+            Output::finish(r).unwrap();
+        }
+        let mut names: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(
+            names,
+            [
+                "gyro-2026-12-14_191507.mcap",
+                "gyro-2026-12-14_191507_002.mcap"
+            ]
+        );
+        let file = dir.path().join("s.mcap");
+        std::fs::write(&file, b"keep me").unwrap();
+        let e = RotatingRecorder::create(&file, t, meta(), Rotation::default())
+            .err()
+            .expect("an existing file is refused");
+        assert!(e.to_string().contains("never overwrites"), "{e}");
+        assert_eq!(std::fs::read(&file).unwrap(), b"keep me");
+    }
+
+    #[test]
+    fn rotated_parts_of_a_file_sort_in_play_order_past_nine() {
+        let dir = tempfile::tempdir().unwrap();
+        let base = dir.path().join("run.mcap");
+        let rotation = Rotation {
+            max_bytes: None,
+            max_ns: Some(1),
+        };
+        let mut r = RotatingRecorder::create(&base, 0, meta(), rotation).unwrap();
+        for k in 0..12i64 {
+            r.event(&Event::LinkRead {
+                rx_ns: k * 1_000,
+                now_s: 0.0,
+                bytes: b"x",
+            })
+            .unwrap();
+        }
+        Output::finish(&mut r).unwrap();
+        let mut sorted = r.files.clone();
+        sorted.sort();
+        assert_eq!(sorted, r.files);
+        assert_eq!(r.files.len(), 12);
     }
 }
