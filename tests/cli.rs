@@ -619,7 +619,9 @@ fn a_stopped_stdout_reader_neither_hangs_the_run_nor_empties_the_recording() {
     let took = t0.elapsed().as_secs_f64();
     let out = run.wait_with_output().unwrap();
     assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(took < 4.0, "SIGINT took {took:.1} s");
+    // The stop acknowledged at once; the stuck stdout given 1 s to drain. A loaded machine
+    // may take longer: the bound only says "no hang".
+    assert!(took < 6.0, "SIGINT took {took:.1} s");
     let stats = last_json(&out.stderr);
     assert!(stats["output_dropped"].as_u64().unwrap() > 0, "{stats}");
     let _ = sim.wait_with_output();

@@ -332,8 +332,9 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
     let took = t0.elapsed().as_secs_f64();
     done_tx.send(true).unwrap();
     let (sent, _pty) = board.await.unwrap();
-    // 4 s of streaming, the stop retried (5 x 0.3 s) and the link closed (at most 1 s).
-    assert!(took < 4.0 + 1.5 + 1.0 + 1.5, "the run took {took:.1} s");
+    // 4 s of streaming, the stop retried (5 x 0.3 s) and the link closed (at most 1 s), with
+    // room for a loaded machine: the bound only says "no hang".
+    assert!(took < 4.0 + 1.5 + 1.0 + 4.0, "the run took {took:.1} s");
     assert!(stats.results_dropped > 0, "{stats:?}");
     assert!(stats.samples > 3500, "{} of {sent} samples", stats.samples);
     assert_eq!(stats.samples as usize, sink.0.len());

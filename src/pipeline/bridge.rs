@@ -83,6 +83,31 @@ pub enum Notice {
     BoardReset,
     /// A gyro was isolated as failing, or taken back.
     Isolation(crate::estimate::IsolationEvent),
+    /// More notices of one kind came in the last second than are told in full
+    /// ([`crate::pipeline::processor::NOTICES_PER_S`]): how many were left out (all of them
+    /// are counted in the statistics).
+    Suppressed {
+        /// The kind: `link` (decode errors), `board status`, ...
+        kind: &'static str,
+        /// Notices of that kind left out over the second.
+        count: u64,
+    },
+}
+
+impl Notice {
+    /// The kind of notice, for rate limiting and summaries.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            Notice::Decode(_) => "link decode error",
+            Notice::Status(_) => "board status",
+            Notice::Nack(..) => "refused command",
+            Notice::NoAnswer(_) => "unanswered command",
+            Notice::Board => "board info",
+            Notice::BoardReset => "board reset",
+            Notice::Isolation(_) => "isolation",
+            Notice::Suppressed { .. } => "suppressed",
+        }
+    }
 }
 
 /// Retry period for commands, s.

@@ -195,6 +195,9 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::Nack(c, st) => format!("board refused command {c}: {st:?}"),
         Notice::NoAnswer(what) => format!("board did not answer {what} after every retry"),
         Notice::Board => "board info received".into(),
+        Notice::Suppressed { kind, count } => {
+            format!("{count} more {kind} notices in the last second (counted, not logged)")
+        }
         Notice::BoardReset => {
             "board reset (sequence numbers started again): time mapping restarted; handshake again"
                 .into()

@@ -12,6 +12,56 @@ use crate::protocol::{GyroEstimate, MAX_GYROS, ResultMsg};
 /// hold up the run. Commands are always queued (a few, retried by the bridge).
 pub const TX_BACKLOG_MAX: usize = 8 * 1024;
 
+/// Notices of one kind told in full per second (of receive time); the rest are counted and
+/// summarised once the second is over ([`Notice::Suppressed`]): line noise cannot fill the
+/// disk with log messages or the terminal with lines.
+pub const NOTICES_PER_S: u64 = 5;
+
+/// Per-kind counts of the notices of the current second.
+#[derive(Default)]
+struct NoticeLimiter {
+    /// Start of the current second, ns of receive time.
+    second_ns: i64,
+    /// (kind, told, left out) this second.
+    kinds: Vec<(&'static str, u64, u64)>,
+}
+
+impl NoticeLimiter {
+    /// Whether a notice at `t_ns` is told; the summaries of a second that ended are
+    /// returned first.
+    fn admit(&mut self, n: &Notice, t_ns: i64, ended: &mut Vec<Notice>) -> bool {
+        if t_ns - self.second_ns >= 1_000_000_000 {
+            ended.extend(self.take());
+            self.second_ns = t_ns;
+        }
+        let kind = n.kind();
+        let i = match self.kinds.iter().position(|k| k.0 == kind) {
+            Some(i) => i,
+            None => {
+                self.kinds.push((kind, 0, 0));
+                self.kinds.len() - 1
+            }
+        };
+        let k = &mut self.kinds[i];
+        if k.1 < NOTICES_PER_S {
+            k.1 += 1;
+            true
+        } else {
+            k.2 += 1;
+            false
+        }
+    }
+
+    /// The summaries of what was left out, and a fresh second.
+    fn take(&mut self) -> Vec<Notice> {
+        std::mem::take(&mut self.kinds)
+            .into_iter()
+            .filter(|k| k.2 > 0)
+            .map(|(kind, _, count)| Notice::Suppressed { kind, count })
+            .collect()
+    }
+}
+
 /// The bridge, the live estimator and the results due back to the board.
 pub struct Processor {
     /// The sans-IO bridge.
@@ -44,6 +94,7 @@ pub struct Live {
     pub isolated_mask: u32,
     /// Result frames not queued because the link's write queue was full.
     pub results_dropped: u64,
+    limiter: NoticeLimiter,
 }
 
 fn result_msg(seq: u32, e: &Estimate) -> ResultMsg {
@@ -172,10 +223,38 @@ impl Live {
             readmissions: 0,
             isolated_mask: 0,
             results_dropped: 0,
+            limiter: NoticeLimiter::default(),
         }
     }
 
     fn emit(&mut self, out: &mut dyn Output, ev: &Event<'_>) {
+        if let Event::Notice { t_ns, notice } = ev {
+            let mut ended = Vec::new();
+            let told = self.limiter.admit(notice, *t_ns, &mut ended);
+            for n in &ended {
+                self.emit_now(
+                    out,
+                    &Event::Notice {
+                        t_ns: *t_ns,
+                        notice: n,
+                    },
+                );
+            }
+            if !told {
+                return;
+            }
+        }
+        self.emit_now(out, ev);
+    }
+
+    /// The summaries of notices left out in the second still open (at the end of a run).
+    pub fn flush_notices(&mut self, t_ns: i64, out: &mut dyn Output) {
+        for n in self.limiter.take() {
+            self.emit_now(out, &Event::Notice { t_ns, notice: &n });
+        }
+    }
+
+    fn emit_now(&mut self, out: &mut dyn Output, ev: &Event<'_>) {
         ev.trace();
         if let Err(e) = out.event(ev) {
             self.output_error.get_or_insert(e);
@@ -244,5 +323,38 @@ impl Live {
         st.gyro_readmissions = self.readmissions;
         st.gyros_isolated = super::record::Mask(self.isolated_mask).indices().collect();
         st.results_dropped = self.results_dropped;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::OnEvent;
+
+    /// Issue 14, item 6: line noise cannot turn every bad frame into a log line: five a
+    /// second in full, the rest counted in one summary.
+    #[test]
+    fn a_flood_of_bad_frames_gives_a_few_notices_and_a_count() {
+        let mut p = Processor::new(&RunOptions::default());
+        let mut texts = Vec::new();
+        let mut out = OnEvent(|ev: &Event<'_>| {
+            if let Some(t) = ev.log_text() {
+                texts.push(t);
+            }
+        });
+        // 1000 frames that fail their CRC, in one read.
+        let garbage: Vec<u8> = (0..1000).flat_map(|_| [3u8, 1, 2, 0]).collect();
+        p.receive(&garbage, 0, 0.0, &mut out);
+        p.receive(&[3, 1, 2, 0], 1_500_000_000, 1.5, &mut out);
+        p.live.flush_notices(2_000_000_000, &mut out);
+        let told = texts.iter().filter(|t| t.starts_with("link:")).count();
+        assert_eq!(told, 6, "{texts:?}");
+        assert!(
+            texts
+                .iter()
+                .any(|t| t.starts_with("995 more link decode error")),
+            "{texts:?}"
+        );
+        assert_eq!(p.bridge.counters().resyncs, 1001);
     }
 }

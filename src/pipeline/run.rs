@@ -422,6 +422,7 @@ impl<'o> Run<'o> {
     /// The final statistics to the outputs, which are then finished.
     fn end(mut self) -> RunStats {
         self.processor.can_frames(host_now_ns(), self.out);
+        self.processor.live.flush_notices(host_now_ns(), self.out);
         let streamed = self
             .stream_start
             .map_or(self.t0.elapsed(), |s| s.elapsed())
