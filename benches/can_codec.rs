@@ -3,7 +3,7 @@
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use gyrobridge::protocol::can::{CanDecoder, CanEncoder, CanFrame, DEFAULT_BASE_ID};
-use gyrobridge::protocol::codec::{Codec, SlcanHost};
+use gyrobridge::protocol::codec::{CanHost, Codec};
 use gyrobridge::protocol::slcan::{SlcanParser, write_frame};
 use gyrobridge::protocol::{Counts, Message, Sample};
 use std::hint::black_box;
@@ -70,7 +70,7 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("slcan_host_parse_and_decode", |b| {
         b.iter(|| {
-            let mut h = SlcanHost::new(DEFAULT_BASE_ID, None, false);
+            let mut h = CanHost::slcan(DEFAULT_BASE_ID, None, false);
             let mut n = 0u64;
             for chunk in text.chunks(4096) {
                 h.push(chunk);

@@ -5,7 +5,7 @@
 
 use gyrobridge::protocol::LinkCounters;
 use gyrobridge::protocol::can::{CanDecoder, CanFrame};
-use gyrobridge::protocol::codec::{Codec, SlcanHost};
+use gyrobridge::protocol::codec::{CanHost, Codec};
 use gyrobridge::protocol::seq::SeqTracker;
 use proptest::prelude::*;
 use std::path::Path;
@@ -98,7 +98,7 @@ proptest! {
         bytes in prop::collection::vec(any::<u8>(), 0..3000),
         cut in 1usize..64,
     ) {
-        let mut host = SlcanHost::new(0x100, Some(6), true);
+        let mut host = CanHost::slcan(0x100, Some(6), true);
         for chunk in bytes.chunks(cut) {
             host.push(chunk);
             while let Some(ev) = host.poll_ref() {

@@ -10,7 +10,8 @@ fn event_json(e: &Event) -> Value {
         Event::Error(d) => json!({"error": match d.kind {
             DecodeErrorKind::Cobs
             | DecodeErrorKind::TooShort { .. }
-            | DecodeErrorKind::Line { .. } => "framing",
+            | DecodeErrorKind::Line { .. }
+            | DecodeErrorKind::Record { .. } => "framing",
             DecodeErrorKind::Bus { .. } => "bus",
             DecodeErrorKind::Oversize => "oversize",
             DecodeErrorKind::Crc { .. } => "crc",

@@ -3,7 +3,7 @@
 //! vcan exists and in the VM of `tools/vm_can_test.sh` (which CI runs).
 
 use gyrobridge::pipeline::{LinkFraming, RunOptions, run};
-use gyrobridge::protocol::codec::SlcanAdapter;
+use gyrobridge::protocol::codec::CanBoard;
 use gyrobridge::sim::serve::{ServeOptions, serve_stream};
 use gyrobridge::sim::{Preset, Profile, SimBoard, SimConfig};
 use gyrobridge::transport::socketcan;
@@ -19,7 +19,7 @@ fn board(rate_hz: u32) -> SimBoard {
     cfg.rate_hz = rate_hz;
     cfg.profile = Profile::Static(5.0);
     cfg.baud = 100_000_000;
-    SimBoard::with_codec(cfg, Box::new(SlcanAdapter::open(0x100))).unwrap()
+    SimBoard::with_codec(cfg, Box::new(CanBoard::socketcan(0x100))).unwrap()
 }
 
 fn estimator() -> Option<gyrobridge::pipeline::EstimatorConfig> {

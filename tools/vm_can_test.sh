@@ -3,7 +3,8 @@
 # modules; this machine's own kernel has no CAN) under QEMU/TCG with a busybox initramfs, and
 # runs inside it, as root on vcan0:
 #   1. the SocketCAN test binary (tests/socketcan.rs, static musl build, `--ignored`);
-#   2. `gyrobridge sim can --iface vcan0` with `gyrobridge run --can vcan0 --seconds 5`,
+#   2. `gyrobridge sim can --iface vcan0` with `gyrobridge run --can vcan0 --seconds 5`
+#      (recorded; the session replayed line for line and exported as candump),
 #      and again with injected faults (bus-off, reorder, duplicate, reset).
 # Results come back on a second serial port, the exit status through isa-debug-exit.
 # Needs: qemu-system-x86, busybox-static, the x86_64-unknown-linux-musl target (.ci/run installs
@@ -74,6 +75,17 @@ if [ "${s:-0}" -ge 4950 ] && [ "${s:-0}" -le 5050 ] && [ "$g" = 0 ] && [ "$c" = 
     echo "cli: $s samples in 5 s at 1 kHz, 0 gaps, 0 CRC-8 errors, $r results back on vcan0"
 else
     echo "cli: FAILED: samples $s gaps $g crc $c results $r"; status=1
+fi
+echo "== the SocketCAN session (frames in /link/raw) replayed and exported"
+gyrobridge replay /tmp/s.mcap --output /tmp/replay.jsonl 2>/tmp/replay.err || status=1
+gyrobridge export /tmp/s.mcap --candump /tmp/cap2.log 2>>/tmp/replay.err || status=1
+board_frames() { grep -E ' vcan0 1(0[1-5]|1[0-9A-F])#' "$1"; }
+board_frames /tmp/cap.log >/tmp/b1; board_frames /tmp/cap2.log >/tmp/b2
+if cmp -s /tmp/run.jsonl /tmp/replay.jsonl && [ -s /tmp/b1 ] && cmp -s /tmp/b1 /tmp/b2; then
+    echo "replay: $(wc -l < /tmp/replay.jsonl) lines, identical to the live run; export --candump: the board's $(wc -l < /tmp/b2) frames as captured live, at their kernel times"
+else
+    echo "replay/export: FAILED: $(wc -l < /tmp/replay.jsonl) replayed lines of $(wc -l < /tmp/run.jsonl); board frames $(wc -l < /tmp/b2) exported, $(wc -l < /tmp/b1) captured"
+    cmp /tmp/run.jsonl /tmp/replay.jsonl | head -n 2; cmp /tmp/b1 /tmp/b2 | head -n 2; head -n 3 /tmp/b1 /tmp/b2; tail -n 3 /tmp/replay.err; status=1
 fi
 echo "== gyrobridge replay --serve can: the recorded session as a board on vcan0"
 gyrobridge replay /tmp/s.mcap --serve can --iface vcan0 --once 2>/tmp/serve.err >/dev/null &

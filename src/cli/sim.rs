@@ -308,7 +308,7 @@ pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
         ),
         (Some(base), Some(_)) => SimBoard::with_codec(
             cfg,
-            Box::new(crate::protocol::codec::SlcanAdapter::open(base)),
+            Box::new(crate::protocol::codec::CanBoard::socketcan(base)),
         ),
     }
     .map_err(anyhow::Error::msg)?;

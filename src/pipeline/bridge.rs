@@ -162,7 +162,7 @@ impl Bridge {
         Bridge::with_codec(Box::new(UartCodec::new()), board_file, set_rate_hz)
     }
 
-    /// The same over another link framing (SLCAN: [`crate::protocol::codec::SlcanHost`]).
+    /// The same over another link framing (CAN: [`crate::protocol::codec::CanHost`]).
     pub fn with_codec(
         codec: Box<dyn Codec>,
         board_file: Option<BoardFile>,
@@ -211,10 +211,13 @@ impl Bridge {
         self.codec.counters()
     }
 
-    /// CAN frames received (`false`) and sent (`true`) since the last call (CAN links
-    /// only), for raw captures.
-    pub fn take_can_log(&mut self) -> Vec<(bool, crate::protocol::can::CanFrame)> {
-        self.codec.take_can_log()
+    /// CAN frames received and sent since the last call (CAN links only), for raw
+    /// captures.
+    pub fn take_can_log(&mut self) -> Vec<crate::protocol::codec::CanLogEntry> {
+        self.codec
+            .can()
+            .map(|c| c.take_can_log())
+            .unwrap_or_default()
     }
 
     /// Samples delivered so far.
@@ -378,7 +381,7 @@ impl Bridge {
                 && self.cal.is_some()
             {
                 let (seq, s) = (*seq, *s);
-                let rx = match self.codec.event_rx_ns() {
+                let rx = match self.codec.can().and_then(|c| c.event_rx_ns()) {
                     Some(t) => {
                         self.samples_link_timed += 1;
                         t

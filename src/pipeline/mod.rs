@@ -169,14 +169,14 @@ pub struct RunStats {
 
 /// The codec of a framing.
 pub fn codec_for(framing: LinkFraming, log: bool) -> Box<dyn crate::protocol::codec::Codec> {
-    use crate::protocol::codec::{SlcanHost, UartCodec};
+    use crate::protocol::codec::{CanHost, UartCodec};
     match framing {
         LinkFraming::Uart => Box::new(UartCodec::new()),
         LinkFraming::Slcan {
             base,
             bitrate_index,
-        } => Box::new(SlcanHost::new(base, Some(bitrate_index), log)),
-        LinkFraming::SocketCan { base } => Box::new(SlcanHost::new(base, None, log)),
+        } => Box::new(CanHost::slcan(base, Some(bitrate_index), log)),
+        LinkFraming::SocketCan { base } => Box::new(CanHost::socketcan(base, log)),
     }
 }
 

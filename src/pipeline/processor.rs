@@ -168,15 +168,16 @@ impl Processor {
         self.can_frames(rx_ns, out);
     }
 
-    /// The CAN frames received and sent since the last call, as events at `t_ns`.
+    /// The CAN frames received and sent since the last call, as events at their kernel
+    /// receive times where known (SocketCAN), else at `t_ns`.
     pub fn can_frames(&mut self, t_ns: i64, out: &mut dyn Output) {
-        for (sent, frame) in self.bridge.take_can_log() {
+        for e in self.bridge.take_can_log() {
             self.live.emit(
                 out,
                 &Event::CanFrame {
-                    t_ns,
-                    sent,
-                    frame: &frame,
+                    t_ns: e.t_ns.unwrap_or(t_ns),
+                    sent: e.sent,
+                    frame: &e.frame,
                 },
             );
         }

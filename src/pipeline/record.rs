@@ -213,16 +213,107 @@ pub struct PlotRecord<'a> {
 }
 
 /// `/link/raw`: one read from the link, exactly as received: what `replay` feeds through
-/// the pipeline again.
+/// the pipeline again. A byte link (UART, SLCAN) records its bytes, a SocketCAN interface
+/// its frames.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, JsonSchema)]
 pub struct LinkReadRecord {
     /// Host receive time, ns since the UNIX epoch.
     pub rx_ns: i64,
     /// Run time, s since the run began.
     pub now_s: f64,
-    /// The bytes read from the link, base64.
+    /// The bytes read from a byte link, base64.
     #[schemars(extend("contentEncoding" = "base64"))]
-    pub data_b64: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data_b64: Option<String>,
+    /// The frames read from a SocketCAN interface, in order.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frames: Option<Vec<CanFrameRecord>>,
+}
+
+/// One CAN frame as the kernel handed it over (`/link/raw` of a SocketCAN session).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, serde::Deserialize, JsonSchema)]
+pub struct CanFrameRecord {
+    /// Kernel receive time (`SO_TIMESTAMPNS`), ns since the UNIX epoch, when known.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t_ns: Option<i64>,
+    /// Identifier (11 bits, or 29 when `extended`); for an error frame its error class bits
+    /// (linux/can/error.h `CAN_ERR_*`).
+    pub id: u32,
+    /// A 29-bit identifier.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub extended: bool,
+    /// A remote transmission request (no data).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub remote: bool,
+    /// A controller error frame.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub error: bool,
+    /// Data length code, 0 ..= 8 bytes.
+    pub len: u8,
+    /// The data bytes, hex (two digits a byte, `len` bytes; none for a remote frame).
+    pub data_hex: String,
+}
+
+impl CanFrameRecord {
+    /// The record of `f`, received at `t_ns`.
+    pub fn of(f: &crate::protocol::kframe::KernelFrame, t_ns: Option<i64>) -> CanFrameRecord {
+        use crate::protocol::kframe::KernelFrame;
+        use std::fmt::Write as _;
+        let (id, extended, remote, error, len, data) = match f {
+            KernelFrame::Data(d) => (d.id, d.extended, d.remote, false, d.len, d.data()),
+            KernelFrame::Error { class, data } => (*class, false, false, true, 8, &data[..]),
+        };
+        let mut data_hex = String::with_capacity(16);
+        if !remote {
+            for b in data {
+                let _ = write!(data_hex, "{b:02x}");
+            }
+        }
+        CanFrameRecord {
+            t_ns,
+            id,
+            extended,
+            remote,
+            error,
+            len,
+            data_hex,
+        }
+    }
+
+    /// The kernel frame and receive time this record holds; the error names the field.
+    pub fn frame(
+        &self,
+    ) -> Result<(crate::protocol::kframe::KernelFrame, Option<i64>), &'static str> {
+        use crate::protocol::can::CanFrame;
+        use crate::protocol::kframe::KernelFrame;
+        let hex = self.data_hex.as_bytes();
+        if !hex.len().is_multiple_of(2) || hex.len() > 16 {
+            return Err("data_hex is not 0 to 8 bytes of hex");
+        }
+        let mut data = [0u8; 8];
+        for (i, d) in data.iter_mut().enumerate().take(hex.len() / 2) {
+            let s = std::str::from_utf8(&hex[2 * i..2 * i + 2]).unwrap_or("");
+            *d = u8::from_str_radix(s, 16).map_err(|_| "data_hex is not hex")?;
+        }
+        if self.len > 8 {
+            return Err("len is over 8");
+        }
+        let f = if self.error {
+            KernelFrame::Error {
+                class: self.id,
+                data,
+            }
+        } else {
+            KernelFrame::Data(CanFrame {
+                id: self.id,
+                extended: self.extended,
+                remote: self.remote,
+                len: self.len,
+                data,
+            })
+        };
+        Ok((f, self.t_ns))
+    }
 }
 
 /// `/log`: a notice (decode error, board status, nack, isolation, link lost), as text.

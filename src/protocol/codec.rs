@@ -1,15 +1,19 @@
 //! One interface over the link framings, so that the bridge and the simulated board run the
-//! same logic over a UART, an SLCAN adapter or (through SLCAN text) SocketCAN.
+//! same logic over a UART, an SLCAN adapter or a SocketCAN interface.
 //!
 //! - [`UartCodec`]: COBS frames (sections 2-6).
-//! - [`SlcanHost`]: the host side of an SLCAN adapter: it opens the channel at a bitrate,
-//!   then reads the board's CAN frames out of the adapter's text (sections 7-8).
-//! - [`SlcanAdapter`]: the adapter side with the board behind it (the simulator): it answers
-//!   the host's SLCAN commands and carries the board's frames as text while the channel is
-//!   open.
+//! - [`CanHost`]: the host side of a CAN link (sections 7-8): an SLCAN adapter (it opens the
+//!   channel at a bitrate, then reads the board's CAN frames out of the adapter's text), or a
+//!   SocketCAN interface (the kernel's frames, with their receive times, as [`kframe`]
+//!   records: no text).
+//! - [`SlcanAdapter`] and [`CanBoard`]: the board's side (the simulator): an SLCAN adapter
+//!   answering the host's commands with the board behind it, or the board on SocketCAN.
+//!
+//! [`kframe`]: super::kframe
 
 use super::can::{CanDecoder, CanEncoder, CanFrame, ResultPart};
 use super::decoder::{DecodeError, DecodeErrorKind, Event, EventRef, Frame};
+use super::kframe::{self, KernelFrame, RecordReader};
 use super::slcan::{self, Line, SlcanParser};
 use super::{Decoder, Encoder, LinkCounters, Message, ResultMsg};
 
@@ -30,12 +34,6 @@ pub trait Codec: Send {
     fn link_output(&mut self, _out: &mut Vec<u8>) {}
     /// Wire bytes of one sample of `n` channels.
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize;
-    /// Receive time (UNIX ns) of the event [`poll_ref`](Codec::poll_ref) last returned, when
-    /// the link knows it better than the caller (SocketCAN's kernel timestamps: for a sample,
-    /// the time its sync frame arrived).
-    fn event_rx_ns(&self) -> Option<i64> {
-        None
-    }
     /// What the sequence number of the last sample (UART: of the last frame) said: in order,
     /// after a gap, late, or a restart of the board.
     fn seq_status(&self) -> super::seq::SeqStatus {
@@ -43,15 +41,9 @@ pub trait Codec: Send {
     }
     /// The sender's numbering starts again (a board reset: the next frame is sequence 0).
     fn restart_sequence(&mut self) {}
-    /// Appends a CAN controller error frame of `class` (linux/can/error.h bits: bus-off
-    /// 0x40, restarted 0x100) to `out`; false where the link has no such thing (a UART).
-    fn bus_error(&mut self, _class: u32, _out: &mut Vec<u8>) -> bool {
-        false
-    }
-    /// CAN frames seen since the last call, received (`false`) or sent (`true`), in order;
-    /// empty on a UART. For raw captures.
-    fn take_can_log(&mut self) -> Vec<(bool, CanFrame)> {
-        Vec::new()
+    /// The CAN side of a CAN framing; `None` on a UART.
+    fn can(&mut self) -> Option<&mut dyn CanCodec> {
+        None
     }
 }
 
@@ -100,28 +92,54 @@ impl Codec for UartCodec {
 /// Bytes of one standard SLCAN data line with 8 data bytes: `t` + 3 + 1 + 16 + `\r`.
 const SLCAN_LINE_8: usize = 22;
 
-/// The receive half shared by both SLCAN ends.
-struct SlcanRx {
-    parser: SlcanParser,
+/// The CAN side of a CAN framing: what only a CAN link has.
+pub trait CanCodec {
+    /// Receive time (UNIX ns) of the event [`Codec::poll_ref`] last returned, when the link
+    /// knows it better than the caller (SocketCAN's kernel timestamps: for a sample, the time
+    /// its sync frame arrived).
+    fn event_rx_ns(&self) -> Option<i64>;
+    /// CAN frames seen since the last call, in order (kept only when asked for at
+    /// construction). For raw captures.
+    fn take_can_log(&mut self) -> Vec<CanLogEntry>;
+    /// Appends a CAN controller error frame of `class` (linux/can/error.h bits: bus-off
+    /// 0x40, restarted 0x100) to `out` (the simulated board's injected faults); false where
+    /// the end cannot send one.
+    fn bus_error(&mut self, _class: u32, _out: &mut Vec<u8>) -> bool {
+        false
+    }
+}
+
+/// A CAN frame seen on the link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CanLogEntry {
+    /// Sent by us (`true`) or received.
+    pub sent: bool,
+    /// The frame.
+    pub frame: CanFrame,
+    /// Kernel receive time, ns since the UNIX epoch (SocketCAN; `None` elsewhere).
+    pub t_ns: Option<i64>,
+}
+
+/// The receive half shared by every CAN end: the CAN decoder and the counts around it.
+struct CanRx {
     can: CanDecoder,
     slot: Frame,
     counters: LinkCounters,
-    /// Bytes received and malformed lines: the SLCAN layer's own counts.
+    /// Bytes received and malformed lines or records: the byte layer's own counts.
     bytes: u64,
-    bad_lines: u64,
+    bad_units: u64,
     /// Error frames, bus-offs, restarts.
     bus: (u64, u64, u64),
-    log: Vec<(bool, CanFrame)>,
+    log: Vec<CanLogEntry>,
     log_on: bool,
     /// Kernel receive time of the current sample's sync frame, and of the last event.
     sync_ns: Option<i64>,
     event_ns: Option<i64>,
 }
 
-impl SlcanRx {
-    fn new(base: u16) -> SlcanRx {
-        SlcanRx {
-            parser: SlcanParser::new(),
+impl CanRx {
+    fn new(base: u16, log_on: bool) -> CanRx {
+        CanRx {
             can: CanDecoder::new(base),
             slot: Frame {
                 seq: 0,
@@ -129,23 +147,23 @@ impl SlcanRx {
             },
             counters: LinkCounters::default(),
             bytes: 0,
-            bad_lines: 0,
+            bad_units: 0,
             bus: (0, 0, 0),
             log: Vec::new(),
-            log_on: false,
+            log_on,
             sync_ns: None,
             event_ns: None,
         }
     }
 
-    /// The CAN decoder's counts, with the SLCAN layer's bytes and malformed lines
+    /// The CAN decoder's counts, with the byte layer's bytes and malformed units
     /// (`framing_errors`, `resyncs`).
     fn sync_counters(&mut self, bytes: u64) {
         self.bytes += bytes;
         self.counters = *self.can.counters();
         self.counters.bytes = self.bytes;
-        self.counters.framing_errors += self.bad_lines;
-        self.counters.resyncs += self.bad_lines;
+        self.counters.framing_errors += self.bad_units;
+        self.counters.resyncs += self.bad_units;
         (
             self.counters.bus_errors,
             self.counters.bus_off,
@@ -165,20 +183,27 @@ impl SlcanRx {
         }
     }
 
-    fn line_error(&mut self, e: slcan::SlcanError) -> DecodeError {
-        self.bad_lines += 1;
+    /// A malformed SLCAN line or kernel frame record at `offset`, `len` bytes.
+    fn bad_unit(&mut self, offset: u64, len: usize, kind: DecodeErrorKind) -> DecodeError {
+        self.bad_units += 1;
         self.sync_counters(0);
-        DecodeError {
-            offset: e.offset,
-            len: e.line.len(),
-            kind: DecodeErrorKind::Line { reason: e.reason },
-        }
+        DecodeError { offset, len, kind }
     }
 
-    /// A received CAN frame (with its kernel receive time, if known) through the CAN decoder.
-    fn frame(&mut self, f: &CanFrame, time_ns: Option<i64>) -> Option<Result<(), DecodeError>> {
+    /// A received CAN frame (with its kernel receive time, if known, from stream offset
+    /// `offset`) through the CAN decoder.
+    fn frame(
+        &mut self,
+        f: &CanFrame,
+        time_ns: Option<i64>,
+        offset: u64,
+    ) -> Option<Result<(), DecodeError>> {
         if self.log_on {
-            self.log.push((false, *f));
+            self.log.push(CanLogEntry {
+                sent: false,
+                frame: *f,
+                t_ns: time_ns,
+            });
         }
         if f.id == u32::from(self.can.base()) + u32::from(super::can::offset::SYNC) {
             self.sync_ns = time_ns;
@@ -195,32 +220,48 @@ impl SlcanRx {
                 Some(Ok(()))
             }
             Event::Error(mut e) => {
-                e.offset = self.parser.last_offset;
+                e.offset = offset;
                 Some(Err(e))
             }
         }
     }
+
+    fn seq_status(&self) -> super::seq::SeqStatus {
+        // Only samples carry tracked sequence numbers on CAN.
+        match self.slot.message {
+            Message::Sample(_) => self.can.seq_status(),
+            _ => super::seq::SeqStatus::InOrder,
+        }
+    }
 }
 
-/// The host side of an SLCAN adapter.
-pub struct SlcanHost {
-    rx: SlcanRx,
+/// How a host's CAN frames cross its byte stream.
+enum Wire {
+    /// SLCAN text: an adapter on a serial line.
+    Slcan(SlcanParser),
+    /// The kernel's frames, as the SocketCAN transport passes them ([`kframe`] records).
+    Kernel(RecordReader),
+}
+
+/// The host side of a CAN link: an SLCAN adapter, or a SocketCAN interface.
+pub struct CanHost {
+    rx: CanRx,
+    wire: Wire,
     enc: CanEncoder,
     setup: Option<Vec<u8>>,
     frames: Vec<CanFrame>,
-    /// `\a` answers from the adapter (a refused command or frame).
+    /// `\a` answers from an SLCAN adapter (a refused command or frame).
     pub refusals: u64,
 }
 
-impl SlcanHost {
-    /// A host that opens the adapter at `bitrate_index` (`S0` .. `S8`; `None`: no set-up, for
-    /// the SocketCAN transport's text) and talks to the board on base identifier `base`;
-    /// `log` keeps every CAN frame for [`Codec::take_can_log`].
-    pub fn new(base: u16, bitrate_index: Option<u8>, log: bool) -> SlcanHost {
-        let mut rx = SlcanRx::new(base);
-        rx.log_on = log;
-        SlcanHost {
-            rx,
+impl CanHost {
+    /// A host that opens an SLCAN adapter at `bitrate_index` (`S0` .. `S8`; `None`: no
+    /// set-up, to read SLCAN text recorded without it) and talks to the board on base
+    /// identifier `base`; `log` keeps every CAN frame for [`CanCodec::take_can_log`].
+    pub fn slcan(base: u16, bitrate_index: Option<u8>, log: bool) -> CanHost {
+        CanHost {
+            rx: CanRx::new(base, log),
+            wire: Wire::Slcan(SlcanParser::new()),
             enc: CanEncoder::new(base),
             // Close first (the adapter may be open from an earlier session), set the
             // bitrate, open.
@@ -229,30 +270,74 @@ impl SlcanHost {
             refusals: 0,
         }
     }
+
+    /// A host on a SocketCAN interface: the kernel's frames, with their receive times,
+    /// straight to the CAN decoder.
+    pub fn socketcan(base: u16, log: bool) -> CanHost {
+        CanHost {
+            wire: Wire::Kernel(RecordReader::new()),
+            setup: None,
+            ..CanHost::slcan(base, None, log)
+        }
+    }
+
+    /// The next unit off the wire (`None`: more bytes needed) and what it made (`None`:
+    /// no event).
+    fn unit(&mut self) -> Option<Option<Result<(), DecodeError>>> {
+        let ev = match &mut self.wire {
+            Wire::Kernel(r) => match r.poll()? {
+                Ok((KernelFrame::Data(f), t)) => self.rx.frame(&f, t, r.last_offset),
+                Ok((KernelFrame::Error { class, .. }, _)) => {
+                    Some(Err(self.rx.bus_error(class, r.last_offset)))
+                }
+                Err(e) => Some(Err(self.rx.bad_unit(
+                    e.offset,
+                    kframe::RECORD_LEN,
+                    DecodeErrorKind::Record { reason: e.reason },
+                ))),
+            },
+            Wire::Slcan(p) => match p.poll()? {
+                Err(e) => Some(Err(self.rx.bad_unit(
+                    e.offset,
+                    e.line.len(),
+                    DecodeErrorKind::Line { reason: e.reason },
+                ))),
+                Ok(Line::Frame { frame, time_ns, .. }) => {
+                    self.rx.frame(&frame, time_ns, p.last_offset)
+                }
+                Ok(Line::Bell) => {
+                    self.refusals += 1;
+                    None
+                }
+                Ok(Line::ErrorFrame { class, .. }) => {
+                    Some(Err(self.rx.bus_error(class, p.last_offset)))
+                }
+                // `\r` and `z` acknowledge our set-up and frames.
+                Ok(_) => None,
+            },
+        };
+        Some(ev)
+    }
 }
 
-impl Codec for SlcanHost {
+impl Codec for CanHost {
     fn push(&mut self, bytes: &[u8]) {
-        self.rx.parser.push(bytes);
+        match &mut self.wire {
+            Wire::Slcan(p) => p.push(bytes),
+            Wire::Kernel(r) => r.push(bytes),
+        }
         self.rx.sync_counters(bytes.len() as u64);
     }
 
     fn poll_ref(&mut self) -> Option<EventRef<'_>> {
+        // Units that make no event (an acknowledgement, a frame of a sample still being
+        // assembled) are passed over.
         loop {
-            match self.rx.parser.poll()? {
-                Err(e) => return Some(EventRef::Error(self.rx.line_error(e))),
-                Ok(Line::Frame { frame, time_ns, .. }) => match self.rx.frame(&frame, time_ns) {
-                    None => continue,
-                    Some(Ok(())) => return Some(EventRef::Frame(&self.rx.slot)),
-                    Some(Err(e)) => return Some(EventRef::Error(e)),
-                },
-                Ok(Line::Bell) => self.refusals += 1,
-                Ok(Line::ErrorFrame { class, .. }) => {
-                    let offset = self.rx.parser.last_offset;
-                    return Some(EventRef::Error(self.rx.bus_error(class, offset)));
-                }
-                // `\r` and `z` acknowledge our set-up and frames.
-                Ok(_) => {}
+            if let Some(r) = self.unit()? {
+                return Some(match r {
+                    Ok(()) => EventRef::Frame(&self.rx.slot),
+                    Err(e) => EventRef::Error(e),
+                });
             }
         }
     }
@@ -261,9 +346,16 @@ impl Codec for SlcanHost {
         self.frames.clear();
         let seq = self.enc.encode(msg, &mut self.frames);
         for f in &self.frames {
-            slcan::write_frame(f, None, out);
+            match self.wire {
+                Wire::Slcan(_) => slcan::write_frame(f, None, out),
+                Wire::Kernel(_) => kframe::write(&KernelFrame::Data(*f), None, out),
+            }
             if self.rx.log_on {
-                self.rx.log.push((true, *f));
+                self.rx.log.push(CanLogEntry {
+                    sent: true,
+                    frame: *f,
+                    t_ns: None,
+                });
             }
         }
         seq
@@ -276,12 +368,9 @@ impl Codec for SlcanHost {
     fn counters(&self) -> &LinkCounters {
         &self.rx.counters
     }
+
     fn seq_status(&self) -> super::seq::SeqStatus {
-        // Only samples carry tracked sequence numbers on CAN.
-        match self.rx.slot.message {
-            Message::Sample(_) => self.rx.can.seq_status(),
-            _ => super::seq::SeqStatus::InOrder,
-        }
+        self.rx.seq_status()
     }
 
     fn link_output(&mut self, out: &mut Vec<u8>) {
@@ -291,10 +380,20 @@ impl Codec for SlcanHost {
     }
 
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize {
-        CanEncoder::sample_frames(n, temperature) * SLCAN_LINE_8
+        let unit = match self.wire {
+            Wire::Slcan(_) => SLCAN_LINE_8,
+            Wire::Kernel(_) => kframe::RECORD_LEN,
+        };
+        CanEncoder::sample_frames(n, temperature) * unit
     }
 
-    fn take_can_log(&mut self) -> Vec<(bool, CanFrame)> {
+    fn can(&mut self) -> Option<&mut dyn CanCodec> {
+        Some(self)
+    }
+}
+
+impl CanCodec for CanHost {
+    fn take_can_log(&mut self) -> Vec<CanLogEntry> {
         std::mem::take(&mut self.rx.log)
     }
 
@@ -303,123 +402,247 @@ impl Codec for SlcanHost {
     }
 }
 
-/// The adapter side of SLCAN with a board behind it (for the simulator).
-pub struct SlcanAdapter {
-    rx: SlcanRx,
+/// The result frame `f` as the board sees it: the rate frame stands for the whole result
+/// (its other frames follow it).
+fn result_of(rx: &CanRx, f: &CanFrame) -> Option<ResultMsg> {
+    match rx.can.result_part(f)?.part {
+        ResultPart::Rate(r) => Some(ResultMsg {
+            sample_seq: u32::from(rx.can.result_part(f)?.seq16),
+            fused_rate_dps: r as f32,
+            fused_sigma_dps: 0.0,
+            gyros: Vec::new(),
+        }),
+        _ => None,
+    }
+}
+
+/// The board's side of a CAN link (for the simulator): its frames to send, and the host's
+/// frames (commands, results) from the bus.
+struct CanBoardSide {
+    rx: CanRx,
     enc: CanEncoder,
-    open: bool,
-    timestamps: bool,
-    t0: std::time::Instant,
-    replies: Vec<u8>,
     frames: Vec<CanFrame>,
-    /// Bitrate index the host chose (`S0` .. `S8`), if any.
-    pub bitrate_index: Option<u8>,
 }
 
-impl SlcanAdapter {
-    /// An adapter already open (no host set-up expected): the board side of the SocketCAN
-    /// transport's text.
-    pub fn open(base: u16) -> SlcanAdapter {
-        let mut a = SlcanAdapter::new(base);
-        a.open = true;
-        a
-    }
-
-    /// A closed adapter; the board behind it uses base identifier `base`.
-    pub fn new(base: u16) -> SlcanAdapter {
-        SlcanAdapter {
-            rx: SlcanRx::new(base),
+impl CanBoardSide {
+    fn new(base: u16) -> CanBoardSide {
+        CanBoardSide {
+            rx: CanRx::new(base, false),
             enc: CanEncoder::new(base),
-            open: false,
-            timestamps: false,
-            t0: std::time::Instant::now(),
-            replies: Vec::new(),
             frames: Vec::new(),
-            bitrate_index: None,
         }
     }
 
-    fn result(&mut self, f: &CanFrame) -> Option<ResultMsg> {
-        let part = self.rx.can.result_part(f)?;
-        // The rate frame stands for the whole result (its other frames follow it).
-        match part.part {
-            ResultPart::Rate(r) => Some(ResultMsg {
-                sample_seq: u32::from(part.seq16),
-                fused_rate_dps: r as f32,
-                fused_sigma_dps: 0.0,
-                gyros: Vec::new(),
-            }),
-            _ => None,
+    /// A frame from the host at stream offset `offset`: a result, or through the decoder.
+    fn frame(&mut self, f: &CanFrame, offset: u64) -> Option<Result<(), DecodeError>> {
+        if let Some(r) = result_of(&self.rx, f) {
+            self.rx.slot = Frame {
+                seq: r.sample_seq,
+                message: Message::Result(r),
+            };
+            return Some(Ok(()));
+        }
+        self.rx.frame(f, None, offset)
+    }
+
+    fn event(&self, r: Result<(), DecodeError>) -> EventRef<'_> {
+        match r {
+            Ok(()) => EventRef::Frame(&self.rx.slot),
+            Err(e) => EventRef::Error(e),
+        }
+    }
+
+    /// The CAN frames of `msg`, numbered.
+    fn encode(&mut self, msg: &Message) -> u32 {
+        self.frames.clear();
+        self.enc.encode(msg, &mut self.frames)
+    }
+
+    fn restart_sequence(&mut self) {
+        self.enc = CanEncoder::new(self.enc.base());
+    }
+}
+
+/// The board on a SocketCAN interface (for the simulator): kernel frame records both ways.
+pub struct CanBoard {
+    side: CanBoardSide,
+    reader: RecordReader,
+}
+
+impl CanBoard {
+    /// The board on base identifier `base`.
+    pub fn socketcan(base: u16) -> CanBoard {
+        CanBoard {
+            side: CanBoardSide::new(base),
+            reader: RecordReader::new(),
         }
     }
 }
 
-impl Codec for SlcanAdapter {
+impl Codec for CanBoard {
     fn push(&mut self, bytes: &[u8]) {
-        self.rx.parser.push(bytes);
-        self.rx.sync_counters(bytes.len() as u64);
+        self.reader.push(bytes);
+        self.side.rx.sync_counters(bytes.len() as u64);
     }
 
     fn poll_ref(&mut self) -> Option<EventRef<'_>> {
         loop {
-            let line = match self.rx.parser.poll()? {
-                Ok(l) => l,
-                Err(e) => {
-                    self.replies.push(0x07);
-                    return Some(EventRef::Error(self.rx.line_error(e)));
-                }
+            let r = match self.reader.poll()? {
+                Ok((KernelFrame::Data(f), _)) => self.side.frame(&f, self.reader.last_offset),
+                // The bus's own error frames (and the board's, looped back) are not the
+                // host's.
+                Ok((KernelFrame::Error { .. }, _)) => None,
+                Err(e) => Some(Err(self.side.rx.bad_unit(
+                    e.offset,
+                    kframe::RECORD_LEN,
+                    DecodeErrorKind::Record { reason: e.reason },
+                ))),
             };
-            match line {
-                Line::Open if !self.open => {
-                    self.open = true;
-                    self.replies.push(b'\r');
-                }
-                Line::Close => {
-                    self.open = false;
-                    self.replies.push(b'\r');
-                }
-                Line::Bitrate(i) if !self.open => {
-                    self.bitrate_index = Some(i);
-                    self.replies.push(b'\r');
-                }
-                Line::Timestamps(on) if !self.open => {
-                    self.timestamps = on;
-                    self.replies.push(b'\r');
-                }
-                Line::Version => self.replies.extend_from_slice(b"V1013\r"),
-                Line::SerialNumber => self.replies.extend_from_slice(b"NGB01\r"),
-                Line::StatusFlags => self.replies.extend_from_slice(b"F00\r"),
-                Line::Frame { frame, .. } if self.open => {
-                    self.replies
-                        .extend_from_slice(if frame.extended { b"Z\r" } else { b"z\r" });
-                    if let Some(r) = self.result(&frame) {
-                        self.rx.slot = Frame {
-                            seq: r.sample_seq,
-                            message: Message::Result(r),
-                        };
-                        return Some(EventRef::Frame(&self.rx.slot));
-                    }
-                    match self.rx.frame(&frame, None) {
-                        None => {}
-                        Some(Ok(())) => return Some(EventRef::Frame(&self.rx.slot)),
-                        Some(Err(e)) => return Some(EventRef::Error(e)),
-                    }
-                }
-                Line::Ok | Line::Bell | Line::TxAck => {}
-                // Opening twice, changing the bitrate while open, or sending while closed.
-                _ => self.replies.push(0x07),
+            if let Some(r) = r {
+                return Some(self.side.event(r));
             }
         }
     }
 
     fn encode(&mut self, msg: &Message, out: &mut Vec<u8>) -> u32 {
-        self.frames.clear();
-        let seq = self.enc.encode(msg, &mut self.frames);
+        let seq = self.side.encode(msg);
+        for f in &self.side.frames {
+            kframe::write(&KernelFrame::Data(*f), None, out);
+        }
+        seq
+    }
+
+    fn restart_sequence(&mut self) {
+        self.side.restart_sequence();
+    }
+
+    fn skip(&mut self, msg: &Message) -> u32 {
+        self.side.enc.skip(msg)
+    }
+
+    fn counters(&self) -> &LinkCounters {
+        &self.side.rx.counters
+    }
+
+    fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize {
+        CanEncoder::sample_frames(n, temperature) * kframe::RECORD_LEN
+    }
+
+    fn can(&mut self) -> Option<&mut dyn CanCodec> {
+        Some(self)
+    }
+}
+
+impl CanCodec for CanBoard {
+    fn event_rx_ns(&self) -> Option<i64> {
+        None
+    }
+    fn take_can_log(&mut self) -> Vec<CanLogEntry> {
+        Vec::new()
+    }
+    fn bus_error(&mut self, class: u32, out: &mut Vec<u8>) -> bool {
+        let e = KernelFrame::Error {
+            class,
+            data: [0; 8],
+        };
+        kframe::write(&e, None, out);
+        true
+    }
+}
+
+/// The adapter side of SLCAN with a board behind it (for the simulator).
+pub struct SlcanAdapter {
+    side: CanBoardSide,
+    parser: SlcanParser,
+    open: bool,
+    timestamps: bool,
+    t0: std::time::Instant,
+    replies: Vec<u8>,
+    /// Bitrate index the host chose (`S0` .. `S8`), if any.
+    pub bitrate_index: Option<u8>,
+}
+
+impl SlcanAdapter {
+    /// A closed adapter; the board behind it uses base identifier `base`.
+    pub fn new(base: u16) -> SlcanAdapter {
+        SlcanAdapter {
+            side: CanBoardSide::new(base),
+            parser: SlcanParser::new(),
+            open: false,
+            timestamps: false,
+            t0: std::time::Instant::now(),
+            replies: Vec::new(),
+            bitrate_index: None,
+        }
+    }
+
+    /// One line from the host: the adapter's reply, and the frame's event if it makes one.
+    fn line(&mut self, line: Line) -> Option<Result<(), DecodeError>> {
+        match line {
+            Line::Open if !self.open => {
+                self.open = true;
+                self.replies.push(b'\r');
+            }
+            Line::Close => {
+                self.open = false;
+                self.replies.push(b'\r');
+            }
+            Line::Bitrate(i) if !self.open => {
+                self.bitrate_index = Some(i);
+                self.replies.push(b'\r');
+            }
+            Line::Timestamps(on) if !self.open => {
+                self.timestamps = on;
+                self.replies.push(b'\r');
+            }
+            Line::Version => self.replies.extend_from_slice(b"V1013\r"),
+            Line::SerialNumber => self.replies.extend_from_slice(b"NGB01\r"),
+            Line::StatusFlags => self.replies.extend_from_slice(b"F00\r"),
+            Line::Frame { frame, .. } if self.open => {
+                self.replies
+                    .extend_from_slice(if frame.extended { b"Z\r" } else { b"z\r" });
+                return self.side.frame(&frame, self.parser.last_offset);
+            }
+            Line::Ok | Line::Bell | Line::TxAck => {}
+            // Opening twice, changing the bitrate while open, or sending while closed.
+            _ => self.replies.push(0x07),
+        }
+        None
+    }
+}
+
+impl Codec for SlcanAdapter {
+    fn push(&mut self, bytes: &[u8]) {
+        self.parser.push(bytes);
+        self.side.rx.sync_counters(bytes.len() as u64);
+    }
+
+    fn poll_ref(&mut self) -> Option<EventRef<'_>> {
+        loop {
+            let r = match self.parser.poll()? {
+                Ok(l) => self.line(l),
+                Err(e) => {
+                    self.replies.push(0x07);
+                    Some(Err(self.side.rx.bad_unit(
+                        e.offset,
+                        e.line.len(),
+                        DecodeErrorKind::Line { reason: e.reason },
+                    )))
+                }
+            };
+            if let Some(r) = r {
+                return Some(self.side.event(r));
+            }
+        }
+    }
+
+    fn encode(&mut self, msg: &Message, out: &mut Vec<u8>) -> u32 {
+        let seq = self.side.encode(msg);
         if self.open {
             let ts = self
                 .timestamps
                 .then(|| (self.t0.elapsed().as_millis() % 60_000) as u16);
-            for f in &self.frames {
+            for f in &self.side.frames {
                 slcan::write_frame(f, ts, out);
             }
         }
@@ -427,22 +650,15 @@ impl Codec for SlcanAdapter {
     }
 
     fn restart_sequence(&mut self) {
-        self.enc = CanEncoder::new(self.enc.base());
-    }
-
-    fn bus_error(&mut self, class: u32, out: &mut Vec<u8>) -> bool {
-        if self.open {
-            slcan::write_error_frame(class, &[0; 8], out);
-        }
-        true
+        self.side.restart_sequence();
     }
 
     fn skip(&mut self, msg: &Message) -> u32 {
-        self.enc.skip(msg)
+        self.side.enc.skip(msg)
     }
 
     fn counters(&self) -> &LinkCounters {
-        &self.rx.counters
+        &self.side.rx.counters
     }
 
     fn link_output(&mut self, out: &mut Vec<u8>) {
@@ -453,6 +669,27 @@ impl Codec for SlcanAdapter {
         CanEncoder::sample_frames(n, temperature)
             * (SLCAN_LINE_8 + 4 * usize::from(self.timestamps))
     }
+
+    fn can(&mut self) -> Option<&mut dyn CanCodec> {
+        Some(self)
+    }
+}
+
+impl CanCodec for SlcanAdapter {
+    fn event_rx_ns(&self) -> Option<i64> {
+        None
+    }
+    fn take_can_log(&mut self) -> Vec<CanLogEntry> {
+        Vec::new()
+    }
+    /// An `E` line: the simulator's way of putting a controller error on an SLCAN link
+    /// (SLCAN adapters themselves report errors only through the `F` status flags).
+    fn bus_error(&mut self, class: u32, out: &mut Vec<u8>) -> bool {
+        if self.open {
+            slcan::write_error_frame(class, &[0; 8], out);
+        }
+        true
+    }
 }
 
 #[cfg(test)]
@@ -462,7 +699,7 @@ mod tests {
 
     #[test]
     fn host_and_adapter_talk_through_slcan_text() {
-        let mut host = SlcanHost::new(0x100, Some(8), true);
+        let mut host = CanHost::slcan(0x100, Some(8), true);
         let mut adapter = SlcanAdapter::new(0x100);
         let mut wire = Vec::new();
         host.link_output(&mut wire);
@@ -504,8 +741,8 @@ mod tests {
         assert_eq!(host.counters().frames, 1);
         // Sent: the command; received: sync and two data frames.
         let log = host.take_can_log();
-        assert_eq!(log.iter().filter(|(tx, _)| *tx).count(), 1);
-        assert_eq!(log.iter().filter(|(tx, _)| !*tx).count(), 3);
+        assert_eq!(log.iter().filter(|e| e.sent).count(), 1);
+        assert_eq!(log.iter().filter(|e| !e.sent).count(), 3);
     }
 
     #[test]

@@ -57,6 +57,11 @@ pub enum DecodeErrorKind {
         /// What is wrong with it.
         reason: &'static str,
     },
+    /// SocketCAN: a kernel frame record that holds no frame (see `protocol::kframe`).
+    Record {
+        /// What is wrong with it.
+        reason: &'static str,
+    },
     /// SocketCAN: an error frame from the controller (bus errors, bus-off, restarts).
     Bus {
         /// Error class bits (linux/can/error.h `CAN_ERR_*`).
@@ -86,6 +91,7 @@ impl std::fmt::Display for DecodeError {
         match &self.kind {
             DecodeErrorKind::Cobs => write!(f, "broken COBS encoding"),
             DecodeErrorKind::Line { reason } => write!(f, "malformed SLCAN line: {reason}"),
+            DecodeErrorKind::Record { reason } => write!(f, "malformed CAN frame record: {reason}"),
             DecodeErrorKind::Bus { class } => write!(
                 f,
                 "CAN error frame, class {class:#x}{}{}",
@@ -338,7 +344,8 @@ impl Decoder {
         match kind {
             DecodeErrorKind::Cobs
             | DecodeErrorKind::TooShort { .. }
-            | DecodeErrorKind::Line { .. } => c.framing_errors += 1,
+            | DecodeErrorKind::Line { .. }
+            | DecodeErrorKind::Record { .. } => c.framing_errors += 1,
             DecodeErrorKind::Bus { .. } => c.bus_errors += 1,
             DecodeErrorKind::Oversize => c.oversize += 1,
             DecodeErrorKind::Crc { .. } => c.crc_errors += 1,

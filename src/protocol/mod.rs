@@ -17,6 +17,7 @@ pub mod cobs;
 pub mod codec;
 mod decoder;
 mod encoder;
+pub mod kframe;
 mod message;
 pub mod seq;
 pub mod slcan;

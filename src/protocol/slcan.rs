@@ -18,8 +18,9 @@ pub enum Line {
         frame: CanFrame,
         /// Timestamp, ms (wraps at 60 000 on most adapters).
         timestamp_ms: Option<u16>,
-        /// Kernel receive time, UNIX ns: `@` + 16 hex digits after the frame, which only
-        /// gyrobridge's SocketCAN transport appends (SPEC.md section 8).
+        /// Kernel receive time, UNIX ns: `@` + 16 hex digits after the frame, which
+        /// gyrobridge 0.1's SocketCAN transport appended; read to replay its sessions
+        /// (SPEC.md section 8).
         time_ns: Option<i64>,
     },
     /// An empty line: the `\r` that acknowledges a command.
@@ -42,8 +43,9 @@ pub enum Line {
     SerialNumber,
     /// `F`: status flags request.
     StatusFlags,
-    /// `E` + 8 hex digits of the error class + 16 of data: a SocketCAN error frame, as the
-    /// SocketCAN transport passes it on (not sent by adapters).
+    /// `E` + 8 hex digits of the error class + 16 of data: a controller error frame, as the
+    /// simulated adapter reports an injected bus fault (and gyrobridge 0.1's SocketCAN
+    /// transport passed them on); not sent by real adapters.
     ErrorFrame {
         /// Error class bits (linux/can/error.h `CAN_ERR_*`, without `CAN_ERR_FLAG`).
         class: u32,
@@ -320,7 +322,8 @@ pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
     write_frame_at(f, timestamp_ms, None, out);
 }
 
-/// As [`write_frame`], with the kernel receive time (UNIX ns) as `@` + 16 hex digits.
+/// As [`write_frame`], with the kernel receive time (UNIX ns) as `@` + 16 hex digits: the
+/// text of gyrobridge 0.1's SocketCAN transport (for tests of its recordings).
 pub fn write_frame_at(
     f: &CanFrame,
     timestamp_ms: Option<u16>,

@@ -2,9 +2,10 @@
 //! replay, info and export, including a file that was never finished (a crash).
 //!
 //! Channels, JSON with a JSON schema each (named fields, units in the names):
-//! - `/link/raw`: every read from the link exactly as received (`data_b64`), with the UNIX
-//!   receive time `rx_ns` and the run time `now_s`: what `replay` feeds through
-//!   the pipeline again;
+//! - `/link/raw`: every read from the link exactly as received (a byte link's bytes,
+//!   `data_b64`; a SocketCAN interface's frames, `frames`, each with its kernel receive
+//!   time), with the UNIX receive time `rx_ns` and the run time `now_s`: what `replay` feeds
+//!   through the pipeline again;
 //! - `/gyro/samples`: calibrated samples, rates per gyro by name;
 //! - `/estimate`: the live estimator's output for each sample (fused rate, drift per gyro by
 //!   name, sigmas, NIS), same sequence and times as its sample;
@@ -27,9 +28,11 @@ mod rotate;
 pub use rotate::{RotatingRecorder, Rotation};
 
 use crate::pipeline::record::{
-    EstimateFields, EstimateRecord, LinkReadRecord, LogRecord, Named, ResultRecord, SampleRecord,
+    CanFrameRecord, EstimateFields, EstimateRecord, LinkReadRecord, LogRecord, Named, ResultRecord,
+    SampleRecord,
 };
 use crate::pipeline::{CalibratedSample, EstimatorConfig, Event, LinkFraming, RunStats};
+use crate::protocol::kframe::{self, RecordReader};
 use base64::Engine as _;
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Seek, Write};
@@ -106,6 +109,9 @@ pub struct McapRecorder<W: Write + Seek> {
     names: Vec<String>,
     buf: Vec<u8>,
     chunk_start_ns: Option<i64>,
+    /// A SocketCAN session's frame records (its reads recorded as frames), with the part of
+    /// a record the last read ended in.
+    frames: Option<RecordReader>,
     /// Messages written.
     pub messages: u64,
     /// Path written (for messages to the user).
@@ -200,6 +206,7 @@ impl<W: Write + Seek> McapRecorder<W> {
             names: Vec::new(),
             buf: Vec::with_capacity(512),
             chunk_start_ns: None,
+            frames: matches!(meta.framing, LinkFraming::SocketCan { .. }).then(RecordReader::new),
             messages: 0,
             path: path.to_path_buf(),
         })
@@ -266,10 +273,30 @@ impl<W: Write + Seek> McapRecorder<W> {
 
 impl<W: Write + Seek> McapRecorder<W> {
     fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()> {
-        let r = LinkReadRecord {
-            rx_ns,
-            now_s,
-            data_b64: base64::engine::general_purpose::STANDARD.encode(bytes),
+        let r = match self.frames.as_mut() {
+            Some(reader) => {
+                reader.push(bytes);
+                let mut frames = Vec::new();
+                // The transport writes only whole frames: a record that does not read is
+                // one no frame could make, and is left out.
+                while let Some(rec) = reader.poll() {
+                    if let Ok((f, t)) = rec {
+                        frames.push(CanFrameRecord::of(&f, t));
+                    }
+                }
+                LinkReadRecord {
+                    rx_ns,
+                    now_s,
+                    data_b64: None,
+                    frames: Some(frames),
+                }
+            }
+            None => LinkReadRecord {
+                rx_ns,
+                now_s,
+                data_b64: Some(base64::engine::general_purpose::STANDARD.encode(bytes)),
+                frames: None,
+            },
         };
         self.put_record(self.raw, 0, rx_ns, rx_ns, &r)
     }
@@ -374,8 +401,10 @@ pub struct Session {
     pub meta: Option<SessionMeta>,
     /// The board as recorded (JSON), once known.
     pub board_json: Option<String>,
-    /// Every link read in order.
+    /// Every link read in order (a SocketCAN session's as [`kframe`] records).
     pub raw: Vec<RawRead>,
+    /// Whether `/link/raw` held frames (a SocketCAN session since 0.2).
+    raw_frames: bool,
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
     /// The last `/link/stats` message (JSON).
@@ -444,6 +473,14 @@ pub fn read_with_progress(
     )?
     .map(|e| e.to_string());
     s.recovered = !saw_footer;
+    if !s.raw_frames
+        && matches!(
+            s.meta.as_ref().map(|m| m.framing),
+            Some(LinkFraming::SocketCan { .. })
+        )
+    {
+        socketcan_text_to_records(&mut s.raw);
+    }
     Ok(s)
 }
 
@@ -547,18 +584,67 @@ pub fn recover(input: &Path, output: &Path) -> Result<u64, SessionError> {
     Ok(copied)
 }
 
+/// The bytes a `/link/raw` record stands for: a byte link's bytes, or a SocketCAN read's
+/// frames as the transport's [`kframe`] records. `None` for a record that holds neither.
+fn raw_bytes(r: &LinkReadRecord) -> Option<Vec<u8>> {
+    if let Some(frames) = &r.frames {
+        let mut out = Vec::with_capacity(frames.len() * kframe::RECORD_LEN);
+        for f in frames {
+            let (f, t) = f.frame().ok()?;
+            kframe::write(&f, t, &mut out);
+        }
+        return Some(out);
+    }
+    base64::engine::general_purpose::STANDARD
+        .decode(r.data_b64.as_deref()?)
+        .ok()
+}
+
+/// A SocketCAN session recorded before SocketCAN reads were recorded as frames (gyrobridge
+/// up to 0.1 passed the kernel's frames as SLCAN text, with `@` + 16 hex digits of kernel
+/// receive time, and error frames as `E` lines): its reads as frame records, so that it
+/// replays through today's SocketCAN codec the same. A line that does not parse becomes a
+/// record that does not read either (counted as a framing error, as it was).
+fn socketcan_text_to_records(raw: &mut [RawRead]) {
+    use crate::protocol::kframe::KernelFrame;
+    use crate::protocol::slcan::{Line, SlcanParser};
+    let mut p = SlcanParser::new();
+    for r in raw {
+        p.push(&r.data);
+        let mut out = Vec::new();
+        while let Some(l) = p.poll() {
+            match l {
+                Ok(Line::Frame { frame, time_ns, .. }) => {
+                    kframe::write(&KernelFrame::Data(frame), time_ns, &mut out)
+                }
+                Ok(Line::ErrorFrame { class, data }) => {
+                    kframe::write(&KernelFrame::Error { class, data }, None, &mut out)
+                }
+                Ok(_) => {}
+                Err(_) => {
+                    let at = out.len();
+                    kframe::write(&KernelFrame::Data(Default::default()), None, &mut out);
+                    out[at + 4] = 0xFF; // a DLC no frame has
+                }
+            }
+        }
+        r.data = out;
+    }
+}
+
 fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) {
     *s.counts.entry(topic.to_string()).or_default() += 1;
     match topic {
         "/link/raw" => {
             if let Ok(r) = serde_json::from_slice::<LinkReadRecord>(data)
-                && let Ok(bytes) = base64::engine::general_purpose::STANDARD.decode(&r.data_b64)
+                && let Some(data) = raw_bytes(&r)
             {
                 s.raw.push(RawRead {
                     rx_ns: r.rx_ns,
                     now_s: r.now_s,
-                    data: bytes,
+                    data,
                 });
+                s.raw_frames |= r.frames.is_some();
             }
         }
         "/gyro/samples" => {
@@ -573,6 +659,7 @@ fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::protocol::codec::Codec;
 
     #[test]
     fn file_names_follow_the_utc_date() {
@@ -580,5 +667,136 @@ mod tests {
         // 2026-12-14 19:15:07 UTC.
         assert_eq!(file_name(1_797_275_707), "gyro-2026-12-14_191507.mcap");
         assert_eq!(file_name(951_782_400), "gyro-2000-02-29_000000.mcap");
+    }
+
+    /// The CAN frames of `n` samples of three gyros from a board on base 0x100, each with a
+    /// kernel receive time.
+    fn board_frames(n: u32) -> Vec<(crate::protocol::can::CanFrame, i64)> {
+        use crate::protocol::{Counts, Message, Sample};
+        let mut enc = crate::protocol::can::CanEncoder::new(0x100);
+        let mut frames = Vec::new();
+        for i in 0..n {
+            let s = Sample {
+                tick: 10 * i,
+                counts: Counts::from_slice(&[i as i32, 2 * i as i32, -(i as i32)]).unwrap(),
+                temperature_centi_c: Some(2500),
+            };
+            enc.encode(&Message::Sample(s), &mut frames);
+        }
+        let t0 = 1_797_278_538_000_000_000;
+        frames
+            .into_iter()
+            .enumerate()
+            .map(|(i, f)| (f, t0 + 250_000 * i as i64))
+            .collect()
+    }
+
+    fn decode_all(
+        codec: &mut dyn crate::protocol::codec::Codec,
+        reads: &[RawRead],
+    ) -> (Vec<crate::protocol::Event>, Vec<Option<i64>>) {
+        let (mut events, mut times) = (Vec::new(), Vec::new());
+        for r in reads {
+            codec.push(&r.data);
+            while let Some(ev) = codec.poll_ref() {
+                events.push(ev.to_event());
+                times.push(codec.can().and_then(|c| c.event_rx_ns()));
+            }
+        }
+        (events, times)
+    }
+
+    #[test]
+    fn a_socketcan_session_records_frames_and_reads_them_back_as_they_came() {
+        use crate::protocol::kframe::KernelFrame;
+        let frames = board_frames(20);
+        let mut wire = Vec::new();
+        for (f, t) in &frames {
+            kframe::write(&KernelFrame::Data(*f), Some(*t), &mut wire);
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("can.mcap");
+        let meta = SessionMeta {
+            version: "test".into(),
+            framing: LinkFraming::SocketCan { base: 0x100 },
+            estimator: None,
+            send_results_hz: None,
+            board_toml: None,
+        };
+        let mut rec = McapRecorder::create(&path, &meta).unwrap();
+        // Reads that split records: the recorder carries the part left over.
+        for (i, chunk) in wire.chunks(50).enumerate() {
+            let ev = Event::LinkRead {
+                rx_ns: i as i64,
+                now_s: i as f64 * 1e-3,
+                bytes: chunk,
+            };
+            crate::pipeline::Output::event(&mut rec, &ev).unwrap();
+        }
+        rec.finish().unwrap();
+        // In the file: frames, as frames.
+        let bytes = std::fs::read(&path).unwrap();
+        let m = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .find(|m| m.channel.topic == "/link/raw" && !m.data.is_empty())
+            .unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        assert!(v.get("data_b64").is_none(), "{v}");
+        assert_eq!(v["frames"][0]["id"], 0x102, "{v}");
+        assert_eq!(v["frames"][0]["t_ns"], frames[0].1, "{v}");
+        // Read back: the same frames, in order, with their kernel times.
+        let s = read(&path).unwrap();
+        let back: Vec<u8> = s.raw.iter().flat_map(|r| r.data.clone()).collect();
+        assert_eq!(back, wire);
+        let mut host = crate::protocol::codec::CanHost::socketcan(0x100, false);
+        let (events, times) = decode_all(&mut host, &s.raw);
+        assert_eq!(events.len(), 20);
+        assert!(times.iter().all(Option::is_some));
+    }
+
+    #[test]
+    fn a_socketcan_session_of_0_1_in_slcan_text_replays_the_same_as_it_did() {
+        let frames = board_frames(20);
+        let mut text = Vec::new();
+        for (f, t) in &frames {
+            crate::protocol::slcan::write_frame_at(f, None, Some(*t), &mut text);
+        }
+        text.extend_from_slice(b"t1XX\r");
+        crate::protocol::slcan::write_error_frame(0x40, &[0; 8], &mut text);
+        let reads: Vec<RawRead> = text
+            .chunks(37)
+            .map(|c| RawRead {
+                rx_ns: 0,
+                now_s: 0.0,
+                data: c.to_vec(),
+            })
+            .collect();
+        // How 0.1 decoded it, and how it decodes now.
+        let mut old = crate::protocol::codec::CanHost::slcan(0x100, None, false);
+        let then = decode_all(&mut old, &reads);
+        let mut converted = reads.clone();
+        socketcan_text_to_records(&mut converted);
+        let mut new = crate::protocol::codec::CanHost::socketcan(0x100, false);
+        let now = decode_all(&mut new, &converted);
+        assert_eq!(then.1, now.1);
+        assert_eq!(then.0.len(), 22);
+        for (a, b) in then.0.iter().zip(&now.0) {
+            match (a, b) {
+                (crate::protocol::Event::Error(x), crate::protocol::Event::Error(y)) => {
+                    assert_eq!(
+                        std::mem::discriminant(&x.kind) == std::mem::discriminant(&y.kind),
+                        matches!(x.kind, crate::protocol::DecodeErrorKind::Bus { .. })
+                    )
+                }
+                _ => assert_eq!(a, b),
+            }
+        }
+        let (c0, c1) = (old.counters(), new.counters());
+        assert_eq!(
+            (c0.frames, c0.framing_errors, c0.bus_off, c0.seq_gaps),
+            (c1.frames, c1.framing_errors, c1.bus_off, c1.seq_gaps)
+        );
+        assert_eq!((c1.frames, c1.framing_errors, c1.bus_off), (20, 1, 1));
     }
 }

@@ -301,7 +301,7 @@ impl SimBoard {
     }
 
     /// The same board behind another link framing (an SLCAN adapter:
-    /// [`crate::protocol::codec::SlcanAdapter`]).
+    /// [`crate::protocol::codec::SlcanAdapter`], [`crate::protocol::codec::CanBoard`]).
     pub fn with_codec(cfg: SimConfig, codec: Box<dyn Codec>) -> Result<SimBoard, super::SimError> {
         let n = cfg.gyros();
         if n == 0 || n > crate::protocol::MAX_GYROS {
@@ -527,8 +527,9 @@ impl SimBoard {
         use super::fault::FaultKind;
         if self.bus_off_until.is_some_and(|t| now_s >= t) {
             self.bus_off_until = None;
-            self.codec
-                .bus_error(crate::protocol::slcan::CAN_ERR_RESTARTED, &mut self.out);
+            if let Some(c) = self.codec.can() {
+                c.bus_error(crate::protocol::slcan::CAN_ERR_RESTARTED, &mut self.out);
+            }
         }
         while let Some(f) = self.cfg.faults.get(self.fault_next).copied() {
             if f.at_s > now_s {
@@ -554,10 +555,9 @@ impl SimBoard {
                     self.reset(now_s);
                 }
                 FaultKind::BusOff => {
-                    if self
-                        .codec
-                        .bus_error(crate::protocol::slcan::CAN_ERR_BUSOFF, &mut self.out)
-                    {
+                    if self.codec.can().is_some_and(|c| {
+                        c.bus_error(crate::protocol::slcan::CAN_ERR_BUSOFF, &mut self.out)
+                    }) {
                         inj.bus_off += 1;
                         self.bus_off_until = Some(now_s + f.for_s);
                     }

@@ -1,15 +1,14 @@
 //! SocketCAN (Linux kernel CAN: vcan0, can0, ...) through the socketcan crate.
 //!
-//! The pipeline reads byte streams; this transport turns the kernel's frames into the SLCAN
-//! frame text the CAN codecs read (and error frames into `E` lines, see
-//! [`crate::protocol::slcan::Line::ErrorFrame`]), and text written to it back into frames. A
-//! small task pumps between the socket and one end of an in-memory duplex stream; the caller
-//! gets the other end. The stream ends (EOF) when the interface goes away. Kernel receive
-//! timestamps (`SO_TIMESTAMPNS`) ride along after each frame (`@` + 16 hex digits) and become
-//! the samples' receive times.
+//! The pipeline reads byte streams; this transport passes each kernel frame, with its
+//! receive time (`SO_TIMESTAMPNS`), as one fixed-size record ([`crate::protocol::kframe`]:
+//! the kernel's `struct can_frame` and the time), which the CAN codecs hand straight to the
+//! CAN decoder; records written to it go onto the bus as frames. A small task pumps between
+//! the socket and one end of an in-memory duplex stream; the caller gets the other end. The
+//! stream ends (EOF) when the interface goes away.
 
 use crate::protocol::can::CanFrame;
-use crate::protocol::slcan::{self, Line, SlcanParser};
+use crate::protocol::kframe::{self, KernelFrame, RecordReader};
 use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
 use std::future::Future;
 use tokio::io::{AsyncReadExt, AsyncWriteExt, DuplexStream};
@@ -44,7 +43,7 @@ fn to_kernel(f: &CanFrame) -> Option<socketcan::CanFrame> {
     }
 }
 
-/// The text stream of a SocketCAN interface. Shutting it down (`AsyncWriteExt::shutdown`)
+/// The frame record stream of a SocketCAN interface. Shutting it down (`AsyncWriteExt::shutdown`)
 /// waits until everything written has gone out on the bus.
 pub struct CanLink {
     stream: DuplexStream,
@@ -94,7 +93,7 @@ impl tokio::io::AsyncWrite for CanLink {
     }
 }
 
-/// Opens `iface` (error frames on) and returns the text stream. Must run inside a tokio
+/// Opens `iface` (error frames on) and returns its frame record stream. Must run inside a tokio
 /// runtime.
 pub fn open(iface: &str) -> std::io::Result<CanLink> {
     let sock = socketcan::tokio::CanSocket::open(iface)
@@ -128,9 +127,9 @@ pub fn ensure_vcan(iface: &str) -> std::io::Result<bool> {
 
 async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
     let (mut rd, mut wr) = tokio::io::split(stream);
-    let mut parser = SlcanParser::new();
+    let mut reader = RecordReader::new();
     let mut buf = vec![0u8; 4096];
-    let mut line = Vec::with_capacity(64);
+    let mut rec = Vec::with_capacity(kframe::RECORD_LEN);
     loop {
         tokio::select! {
             f = sock.read_frame_with_timestamps() => {
@@ -138,17 +137,9 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
                 let time_ns = ts.socket.and_then(|t| {
                     t.duration_since(std::time::UNIX_EPOCH).ok().map(|d| d.as_nanos() as i64)
                 });
-                line.clear();
-                match &f {
-                    socketcan::CanFrame::Error(e) => {
-                        let mut d = [0u8; 8];
-                        let data = e.data();
-                        d[..data.len().min(8)].copy_from_slice(&data[..data.len().min(8)]);
-                        slcan::write_error_frame(e.error_bits(), &d, &mut line);
-                    }
-                    other => slcan::write_frame_at(&from_kernel(other), None, time_ns, &mut line),
-                }
-                if wr.write_all(&line).await.is_err() {
+                rec.clear();
+                kframe::write(&from_socket(&f), time_ns, &mut rec);
+                if wr.write_all(&rec).await.is_err() {
                     break;
                 }
             }
@@ -157,27 +148,43 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
                     Ok(0) | Err(_) => break,
                     Ok(n) => n,
                 };
-                parser.push(&buf[..n]);
-                while let Some(l) = parser.poll() {
-                    match l {
-                        Ok(Line::Frame { frame, .. }) => {
-                            if let Some(k) = to_kernel(&frame) {
-                                // A full transmit queue (ENOBUFS) drops the frame: the sequence
-                                // numbers show it at the other end.
-                                let _ = sock.write_frame(k).await;
-                            }
-                        }
-                        // An error frame written (the simulator's injected bus-off): onto
-                        // the interface, where vcan loops it back to every reader.
-                        Ok(Line::ErrorFrame { class, data }) => {
-                            if let Ok(e) = socketcan::CanErrorFrame::new_error(class, &data) {
-                                let _ = sock.write_frame(socketcan::CanFrame::Error(e)).await;
-                            }
-                        }
-                        _ => {}
-                    }
+                reader.push(&buf[..n]);
+                while let Some(r) = reader.poll() {
+                    // A record that holds no frame is not sent (our codecs write none).
+                    let Some(k) = r.ok().and_then(|(f, _)| to_socket(&f)) else { continue };
+                    // A full transmit queue (ENOBUFS) drops the frame: the sequence numbers
+                    // show it at the other end. An error frame written (the simulator's
+                    // injected bus-off) goes onto the interface, where vcan loops it back
+                    // to every reader.
+                    let _ = sock.write_frame(k).await;
                 }
             }
         }
+    }
+}
+
+/// The frame the kernel handed over.
+fn from_socket(f: &socketcan::CanFrame) -> KernelFrame {
+    match f {
+        socketcan::CanFrame::Error(e) => {
+            let mut data = [0u8; 8];
+            let d = e.data();
+            data[..d.len().min(8)].copy_from_slice(&d[..d.len().min(8)]);
+            KernelFrame::Error {
+                class: e.error_bits(),
+                data,
+            }
+        }
+        other => KernelFrame::Data(from_kernel(other)),
+    }
+}
+
+/// The socket's frame for `f`; `None` for an identifier or error class it cannot carry.
+fn to_socket(f: &KernelFrame) -> Option<socketcan::CanFrame> {
+    match f {
+        KernelFrame::Data(d) => to_kernel(d),
+        KernelFrame::Error { class, data } => socketcan::CanErrorFrame::new_error(*class, data)
+            .ok()
+            .map(socketcan::CanFrame::Error),
     }
 }

@@ -1,7 +1,7 @@
 //! The SLCAN line parser and the host side of the SLCAN link (lines -> CAN frames -> protocol
 //! messages) on arbitrary bytes: never a panic, every byte counted.
 #![no_main]
-use gyrobridge::protocol::codec::{Codec, SlcanHost};
+use gyrobridge::protocol::codec::{CanCodec, CanHost, Codec};
 use gyrobridge::protocol::slcan::{SlcanParser, parse_line};
 use libfuzzer_sys::fuzz_target;
 
@@ -14,7 +14,7 @@ fuzz_target!(|data: &[u8]| {
         p.push(c);
         while p.poll().is_some() {}
     }
-    let mut host = SlcanHost::new(0x100, Some(6), true);
+    let mut host = CanHost::slcan(0x100, Some(6), true);
     host.push(data);
     while let Some(ev) = host.poll_ref() {
         let _ = ev.to_event();
