@@ -125,6 +125,7 @@ fn bench(c: &mut Criterion) {
         estimator: None,
         send_results_hz: None,
         board_toml: None,
+        link: None,
     };
     for (name, sample) in [
         ("mcap_write_samples_n3", &sample),

@@ -495,8 +495,11 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
                 a.session.display()
             );
             opts.log_can_frames = true;
-            let iface = match meta.framing {
-                crate::pipeline::LinkFraming::Slcan { .. } => "slcan0",
+            // The interface the session was recorded on; an SLCAN adapter's frames as
+            // slcan0 (the name slcand gives it).
+            let iface = match (meta.framing, &meta.link) {
+                (crate::pipeline::LinkFraming::Slcan { .. }, _) => "slcan0",
+                (_, Some(l)) => l.as_str(),
                 _ => "can0",
             };
             Some(crate::sink::candump::Candump::new(

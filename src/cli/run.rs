@@ -225,6 +225,10 @@ fn recorder(
             Some(b) => Some(std::fs::read_to_string(b)?),
             None => None,
         },
+        link: a.can.clone().or_else(|| {
+            let spec = a.uart.as_ref().or(a.slcan.as_ref())?;
+            Some(spec.path.display().to_string())
+        }),
     };
     for (name, v) in [("--rotate-mb", a.rotate_mb), ("--rotate-s", a.rotate_s)] {
         anyhow::ensure!(

@@ -91,6 +91,10 @@ pub struct SessionMeta {
     pub send_results_hz: Option<f64>,
     /// board.toml's text, if one was given.
     pub board_toml: Option<String>,
+    /// The link's name: the CAN interface (`vcan0`, `can0`) or the serial port (absent in
+    /// sessions before 0.2).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<String>,
 }
 
 fn io(e: mcap::McapError) -> std::io::Error {
@@ -722,6 +726,7 @@ mod tests {
             estimator: None,
             send_results_hz: None,
             board_toml: None,
+            link: Some("vcan0".into()),
         };
         let mut rec = McapRecorder::create(&path, &meta).unwrap();
         // Reads that split records: the recorder carries the part left over.

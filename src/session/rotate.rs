@@ -150,6 +150,7 @@ mod tests {
             estimator: None,
             send_results_hz: None,
             board_toml: None,
+            link: None,
         }
     }
 
