@@ -56,11 +56,11 @@ fn options(rrw_dphsh: f64) -> RunOptions {
         estimator: Some(EstimatorConfig {
             kind: gyrobridge::estimate::EstimatorKind::Optimal,
             model: None,
-            default_gyro: gyrobridge::noise::model::GyroParams {
-                name: None,
+            default_gyro: gyrobridge::noise::GyroNoise {
                 arw_dpsh: 0.3,
                 bias_instability_dph: 4.6,
                 rrw_dphsh,
+                ..Default::default()
             },
             tuning: gyrobridge::estimate::Tuning::default(),
             isolate: true,

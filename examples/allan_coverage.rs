@@ -4,8 +4,8 @@
 
 use gyrobridge::noise::analyse::analyse;
 use gyrobridge::noise::csv::RateRecord;
+use gyrobridge::noise::{GyroNoise, NoiseModel};
 use gyrobridge::sim::Profile;
-use gyrobridge::sim::noise::{GyroNoise, NoiseModel};
 
 fn main() {
     let arg = |i: usize, d: f64| std::env::args().nth(i).map_or(d, |s| s.parse().unwrap());
@@ -17,11 +17,11 @@ fn main() {
         arw_dpsh: truth[0],
         bias_instability_dph: truth[1],
         rrw_dphsh: truth[2],
-        turn_on_bias_dps: 0.0,
+        ..Default::default()
     };
     let mut model = NoiseModel::uniform(3, g);
-    model.white_correlation = gyrobridge::sim::noise::equicorrelation(3, 0.3);
-    model.drift_correlation = gyrobridge::sim::noise::equicorrelation(3, 0.5);
+    model.white_correlation = gyrobridge::noise::equicorrelation(3, 0.3);
+    model.drift_correlation = gyrobridge::noise::equicorrelation(3, 0.5);
     let sc = gyrobridge::eval::Scenario {
         name: "coverage".into(),
         description: String::new(),

@@ -133,8 +133,8 @@ proptest! {
     #[test]
     fn noise_model_errors_name_the_file(e in edits()) {
         let text = mangle(MODEL, &e);
-        match gyrobridge::noise::model::NoiseModelFile::parse(Path::new("m.toml"), &text) {
-            Ok(m) => { let _ = gyrobridge::sim::noise::NoiseModel::from_file(&m); }
+        match gyrobridge::noise::NoiseModel::parse(Path::new("m.toml"), &text) {
+            Ok(m) => { let _ = m.to_toml(); }
             Err(err) => prop_assert!(err.starts_with("m.toml"), "{}", err),
         }
     }

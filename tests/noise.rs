@@ -2,7 +2,7 @@
 //! check that the estimates are honest.
 
 use gyrobridge::noise::analyse::analyse;
-use gyrobridge::sim::noise::{GyroNoise, NoiseModel, equicorrelation};
+use gyrobridge::noise::{GyroNoise, NoiseModel, equicorrelation};
 
 /// N within 5 % every time; each true parameter (N, B, K of every gyro, both correlations of
 /// every pair) inside its reported 95 % interval in at least 90 % of seeded trials, and every
@@ -16,7 +16,7 @@ fn allan_round_trip_intervals_cover_the_truth() {
             arw_dpsh: arw,
             bias_instability_dph: bi,
             rrw_dphsh: rrw,
-            turn_on_bias_dps: 0.0,
+            ..Default::default()
         },
     );
     model.white_correlation = equicorrelation(3, rho_w);

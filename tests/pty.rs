@@ -2,8 +2,8 @@
 //! tokio-serial code path.
 
 use gyrobridge::board::BoardFile;
+use gyrobridge::noise::NoiseModel;
 use gyrobridge::pipeline::{CalibratedSample, Event, Output, RunOptions, RunStats, run};
-use gyrobridge::sim::noise::NoiseModel;
 use gyrobridge::sim::serve::{ServeOptions, serve_pty};
 use gyrobridge::sim::{Preset, Profile, SimBoard, SimConfig};
 use gyrobridge::transport::{pty::Pty, uart};
@@ -207,11 +207,11 @@ async fn results_go_back_to_the_board_for_every_sample() {
         estimator: Some(gyrobridge::pipeline::EstimatorConfig {
             kind: gyrobridge::estimate::EstimatorKind::Optimal,
             model: None,
-            default_gyro: gyrobridge::noise::model::GyroParams {
-                name: None,
+            default_gyro: gyrobridge::noise::GyroNoise {
                 arw_dpsh: 0.30,
                 bias_instability_dph: 4.6,
                 rrw_dphsh: 10.0,
+                ..Default::default()
             },
             tuning: gyrobridge::estimate::Tuning::default(),
             isolate: true,
@@ -309,11 +309,11 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
         estimator: Some(gyrobridge::pipeline::EstimatorConfig {
             kind: gyrobridge::estimate::EstimatorKind::Mean,
             model: None,
-            default_gyro: gyrobridge::noise::model::GyroParams {
-                name: None,
+            default_gyro: gyrobridge::noise::GyroNoise {
                 arw_dpsh: 0.3,
                 bias_instability_dph: 4.6,
                 rrw_dphsh: 10.0,
+                ..Default::default()
             },
             tuning: gyrobridge::estimate::Tuning::default(),
             isolate: false,

@@ -12,7 +12,7 @@ use std::time::Duration;
 const IFACE: &str = "vcan0";
 
 fn board(rate_hz: u32) -> SimBoard {
-    let mut cfg = SimConfig::new(gyrobridge::sim::NoiseModel::uniform(
+    let mut cfg = SimConfig::new(gyrobridge::noise::NoiseModel::uniform(
         3,
         Preset::Mpu6000.noise(f64::from(rate_hz)),
     ));
@@ -26,11 +26,11 @@ fn estimator() -> Option<gyrobridge::pipeline::EstimatorConfig> {
     Some(gyrobridge::pipeline::EstimatorConfig {
         kind: gyrobridge::estimate::EstimatorKind::Optimal,
         model: None,
-        default_gyro: gyrobridge::noise::model::GyroParams {
-            name: None,
+        default_gyro: gyrobridge::noise::GyroNoise {
             arw_dpsh: 0.30,
             bias_instability_dph: 4.6,
             rrw_dphsh: 10.0,
+            ..Default::default()
         },
         tuning: gyrobridge::estimate::Tuning::default(),
         isolate: true,

@@ -480,10 +480,9 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
     let model = a
         .noise_model
         .as_deref()
-        .map(crate::noise::model::NoiseModelFile::load)
+        .map(crate::noise::NoiseModel::load)
         .transpose()
-        .map_err(anyhow::Error::msg)?
-        .map(|f| crate::sim::NoiseModel::from_file(&f));
+        .map_err(anyhow::Error::msg)?;
     let all = eval::scenarios(a.rate, a.seconds, a.true_rho, model.as_ref());
     let chosen: Vec<_> = all
         .into_iter()

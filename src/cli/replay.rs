@@ -150,11 +150,11 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
                 let mut e = estimator.unwrap_or_else(|| crate::pipeline::EstimatorConfig {
                     kind,
                     model: None,
-                    default_gyro: crate::noise::model::GyroParams {
-                        name: None,
+                    default_gyro: crate::noise::GyroNoise {
                         arw_dpsh: 0.30,
                         bias_instability_dph: 4.6,
                         rrw_dphsh: 10.0,
+                        ..Default::default()
                     },
                     tuning: crate::estimate::Tuning::default(),
                     isolate: true,
@@ -167,7 +167,7 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
             e.isolate = on;
         }
         if let Some(p) = &a.noise_model {
-            let m = crate::noise::model::NoiseModelFile::load(p).map_err(anyhow::Error::msg)?;
+            let m = crate::noise::NoiseModel::load(p).map_err(anyhow::Error::msg)?;
             if let Some(e) = estimator.as_mut() {
                 e.model = Some(m);
             }
@@ -304,14 +304,9 @@ fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim:
         "the session has no samples to play back"
     );
     let n = board.channels.len();
-    let mut cfg = crate::sim::board::SimConfig::new(crate::sim::noise::NoiseModel::uniform(
+    let mut cfg = crate::sim::board::SimConfig::new(crate::noise::NoiseModel::uniform(
         n,
-        crate::sim::noise::GyroNoise {
-            arw_dpsh: 0.0,
-            bias_instability_dph: 0.0,
-            rrw_dphsh: 0.0,
-            turn_on_bias_dps: 0.0,
-        },
+        crate::noise::GyroNoise::default(),
     ));
     cfg.serial = board.serial.clone();
     cfg.rate_hz = board.sample_rate_hz;

@@ -184,18 +184,18 @@ impl EstimatorArgs {
         let model = self
             .noise_model
             .as_deref()
-            .map(crate::noise::model::NoiseModelFile::load)
+            .map(crate::noise::NoiseModel::load)
             .transpose()
             .map_err(anyhow::Error::msg)?;
         Ok((
             Some(crate::pipeline::EstimatorConfig {
                 kind,
                 model,
-                default_gyro: crate::noise::model::GyroParams {
-                    name: None,
-                    arw_dpsh: g.arw_dpsh,
-                    bias_instability_dph: g.bias_instability_dph,
-                    rrw_dphsh: g.rrw_dphsh,
+                // The preset's parameters (a turn-on bias is the simulator's, not a noise the
+                // estimator models).
+                default_gyro: crate::noise::GyroNoise {
+                    turn_on_bias_dps: 0.0,
+                    ..g
                 },
                 tuning: crate::estimate::Tuning {
                     paper_rho: self.paper_rho,

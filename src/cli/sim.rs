@@ -1,6 +1,6 @@
 //! `gyrobridge sim uart`: a simulated board on a pseudo-tty.
 
-use crate::sim::noise::{NoiseModel, equicorrelation};
+use crate::noise::{NoiseModel, equicorrelation};
 use crate::sim::serve::{ServeOptions, serve_pty};
 use crate::sim::{Preset, Profile, SimBoard, SimConfig};
 use crate::transport::pty::{Link, Pty};
@@ -118,9 +118,7 @@ impl BoardArgs {
     /// The simulator configuration these arguments describe.
     pub fn config(&self) -> anyhow::Result<SimConfig> {
         let noise = match &self.noise_model {
-            Some(p) => NoiseModel::from_file(
-                &crate::noise::model::NoiseModelFile::load(p).map_err(anyhow::Error::msg)?,
-            ),
+            Some(p) => NoiseModel::load(p).map_err(anyhow::Error::msg)?,
             None => {
                 let mut noise =
                     NoiseModel::uniform(self.gyros, self.preset.noise(f64::from(self.rate)));

@@ -1,7 +1,7 @@
 //! Seeded Monte-Carlo experiments: the simulator's noise model in-process, every
 //! estimator, the metrics of MODEL.md section 5 under its names, and the bounds.
 //!
-//! Each scenario is simulated from the noise model of `sim::noise` (quantised like a 24-bit,
+//! Each scenario is simulated from the noise model of `noise::process` (quantised like a 24-bit,
 //! 5 V ADC at 4.3759 mV/(deg/s)), the estimators assume that same model, and every metric
 //! is computed against the simulated truth. Tunable knobs (the motion model's jerk PSD of
 //! `optimal` and of the paper's smoother) are chosen on a separate tuning seed, never on the
@@ -16,8 +16,8 @@ use crate::estimate::{
     self, ArrayNoise, Estimator, OptimalConfig, Tuning, rts_smooth, wavelet::wavelet_mean,
 };
 use crate::noise::allan;
+use crate::noise::{GyroNoise, NoiseModel, NoiseState, equicorrelation};
 use crate::sim::Profile;
-use crate::sim::noise::{GyroNoise, NoiseModel, NoiseState, equicorrelation};
 use crate::sim::preset::PAPER_DRIFT_DPH;
 use rand::SeedableRng;
 use serde::Serialize;
@@ -576,7 +576,7 @@ pub fn scenario_tuning(sc: &Scenario, base: &Tuning) -> Tuning {
         .gyros
         .iter()
         .map(|g| {
-            let gm = crate::sim::noise::gm_term_variance(g.bias_instability_dph / 3600.0, taus)
+            let gm = crate::noise::process::gm_term_variance(g.bias_instability_dph / 3600.0, taus)
                 * taus.len() as f64;
             g.turn_on_bias_dps.abs() + gm.sqrt()
         })

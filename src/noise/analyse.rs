@@ -11,7 +11,7 @@
 //! Intervals: the dense curve's points are strongly correlated and the edf formulas hold for
 //! one noise type at a time, so the fit's own covariance understates the uncertainty (by a
 //! factor of 3 or more for B). Instead the fitted model is simulated `bootstrap` times with the
-//! record's length and rate (`sim::noise`, the same generator `sim` uses: bias instability as a
+//! record's length and rate (`noise::process`, the same generator `sim` uses: bias instability as a
 //! sum of Gauss-Markov terms), each copy is analysed the same way, and every parameter gets
 //! the spread of its copies as sigma and the fit minus the bias as its value (bias = mean of
 //! the copies - the simulated value). The interval is `value +- 1.96 sigma` for the
@@ -24,8 +24,8 @@
 use super::allan::{self, AdevPoint};
 use super::csv::RateRecord;
 use super::fit::{self, FACTORS, Fit, POWERS, Param};
-use super::model::{GyroParams, NoiseModelFile};
-use crate::sim::noise::{DEFAULT_GM_TAU_S, GyroNoise, NoiseModel, NoiseState};
+use super::model::{GyroNoise, NoiseModel};
+use super::process::NoiseState;
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use serde::Serialize;
@@ -335,22 +335,13 @@ fn positive_definite(m: &[Vec<f64>]) -> DMatrix<f64> {
     }
 }
 
-/// The fitted model as the simulator's noise model.
+/// The fitted model as the bootstrap simulates it: correlations shrunk until positive
+/// definite.
 fn fitted_model(a: &Analysis) -> NoiseModel {
     NoiseModel {
-        gyros: a
-            .gyros
-            .iter()
-            .map(|g| GyroNoise {
-                arw_dpsh: g.fit.n_dpss.value * 60.0,
-                bias_instability_dph: g.fit.b_dps.value * 3600.0,
-                rrw_dphsh: g.fit.k_dpss.value * 216_000.0,
-                turn_on_bias_dps: 0.0,
-            })
-            .collect(),
         white_correlation: positive_definite(&a.white_correlation),
         drift_correlation: positive_definite(&a.drift_correlation),
-        gm_tau_s: DEFAULT_GM_TAU_S.to_vec(),
+        ..a.model()
     }
 }
 
@@ -491,22 +482,27 @@ fn mean_sd(v: &[f64]) -> (f64, f64) {
 }
 
 impl Analysis {
-    /// The noise-model file this analysis gives (fitted N, B, K; both correlations).
-    pub fn model(&self) -> NoiseModelFile {
-        NoiseModelFile {
+    /// The noise model this analysis gives (fitted N, B, K; both correlations), as
+    /// `allan --model` writes it.
+    pub fn model(&self) -> NoiseModel {
+        let n = self.gyros.len();
+        let m = |rows: &Vec<Vec<f64>>| DMatrix::from_fn(n, n, |i, j| rows[i][j]);
+        NoiseModel {
             rate_hz: Some(self.rate_hz),
-            white_correlation: Some(self.white_correlation.clone()),
-            drift_correlation: Some(self.drift_correlation.clone()),
-            gyro: self
+            white_correlation: m(&self.white_correlation),
+            drift_correlation: m(&self.drift_correlation),
+            gyros: self
                 .gyros
                 .iter()
-                .map(|g| GyroParams {
+                .map(|g| GyroNoise {
                     name: Some(g.name.clone()),
                     arw_dpsh: g.fit.n_dpss.value * 60.0,
                     bias_instability_dph: g.fit.b_dps.value * 3600.0,
                     rrw_dphsh: g.fit.k_dpss.value * 216_000.0,
+                    turn_on_bias_dps: 0.0,
                 })
                 .collect(),
+            ..NoiseModel::uniform(0, GyroNoise::default())
         }
     }
 }

@@ -1,4 +1,7 @@
-//! Noise identification: Allan deviation. Pure; imports nothing else of the crate.
+//! The gyro noise: its model (`model`: one type, the file `allan --model` writes and every
+//! command reads), its generator (`process`: what the simulator and the bootstrap draw), and
+//! its identification from records (`allan`, `fit`, `analyse`, `csv`). Pure; imports only
+//! `stats` of the crate.
 
 message_error!(
     /// A rate record or noise-model file that cannot be read or used; the message names the
@@ -11,3 +14,7 @@ pub mod analyse;
 pub mod csv;
 pub mod fit;
 pub mod model;
+pub mod process;
+
+pub use model::{GyroNoise, NoiseModel, equicorrelation};
+pub use process::NoiseState;

@@ -17,75 +17,135 @@
 //! ```
 //!
 //! (In TOML the two matrices must come before the first `[[gyro]]` table, or they would
-//! belong to it; [`NoiseModelFile::to_toml`] writes them there.)
+//! belong to it; [`NoiseModel::to_toml`] writes them there.) A `turn_on_bias_dps` (deg/s,
+//! a constant bias the simulator adds) may follow a gyro's parameters.
 
+use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// One gyro's IEEE 952 parameters.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// One gyro's noise: the IEEE 952 parameters (and a constant turn-on bias, which the
+/// simulator adds and files leave out when zero).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
-pub struct GyroParams {
+pub struct GyroNoise {
     /// Name, optional.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub name: Option<String>,
     /// Angle random walk N, deg/sqrt(h).
     pub arw_dpsh: f64,
-    /// Bias instability B, deg/h.
+    /// Bias instability B, deg/h (flicker floor of the Allan deviation is 0.664 B).
     pub bias_instability_dph: f64,
     /// Rate random walk K, deg/h/sqrt(h).
     pub rrw_dphsh: f64,
+    /// Constant turn-on bias, deg/s.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub turn_on_bias_dps: f64,
 }
 
-/// The noise model of an array.
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
+
+/// The noise model of an array: what `allan --model` writes, what the estimators assume,
+/// what the simulator and the bootstrap generate ([`super::process::NoiseState`]).
+/// Serialised as the file above (correlations as rows, identity when absent).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ModelFile", into = "ModelFile")]
+pub struct NoiseModel {
+    /// Sample rate the model was measured at, Hz (informational).
+    pub rate_hz: Option<f64>,
+    /// One entry per gyro.
+    pub gyros: Vec<GyroNoise>,
+    /// Correlation of the white noises (N x N, unit diagonal).
+    pub white_correlation: DMatrix<f64>,
+    /// Correlation of the drift processes (N x N, unit diagonal).
+    pub drift_correlation: DMatrix<f64>,
+    /// Correlation times of the Gauss-Markov terms that make the bias instability in a
+    /// simulation, s (not in the file: [`super::process::DEFAULT_GM_TAU_S`]).
+    pub gm_tau_s: Vec<f64>,
+}
+
+/// The file's shape.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct NoiseModelFile {
-    /// Sample rate the model was measured at, Hz (informational).
+struct ModelFile {
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub rate_hz: Option<f64>,
-    /// Correlation of the white noises (N x N).
+    rate_hz: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub white_correlation: Option<Vec<Vec<f64>>>,
-    /// Correlation of the drifts (N x N).
+    white_correlation: Option<Vec<Vec<f64>>>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub drift_correlation: Option<Vec<Vec<f64>>>,
-    /// One entry per gyro.
-    pub gyro: Vec<GyroParams>,
+    drift_correlation: Option<Vec<Vec<f64>>>,
+    gyro: Vec<GyroNoise>,
+}
+
+/// An equicorrelation matrix: 1 on the diagonal, `rho` elsewhere.
+pub fn equicorrelation(n: usize, rho: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho })
+}
+
+fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
+        .collect()
+}
+
+impl From<NoiseModel> for ModelFile {
+    fn from(m: NoiseModel) -> ModelFile {
+        ModelFile {
+            rate_hz: m.rate_hz,
+            white_correlation: Some(rows(&m.white_correlation)),
+            drift_correlation: Some(rows(&m.drift_correlation)),
+            gyro: m.gyros,
+        }
+    }
+}
+
+impl TryFrom<ModelFile> for NoiseModel {
+    type Error = String;
+    fn try_from(f: ModelFile) -> Result<NoiseModel, String> {
+        let n = f.gyro.len();
+        let mat = |key: &str, m: Option<Vec<Vec<f64>>>| match m {
+            None => Ok(DMatrix::identity(n, n)),
+            Some(m) if m.len() != n || m.iter().any(|r| r.len() != n) => {
+                Err(format!("{key}: not {n} x {n} (one row per [[gyro]])"))
+            }
+            Some(m) => Ok(DMatrix::from_fn(n, n, |i, j| m[i][j])),
+        };
+        Ok(NoiseModel {
+            rate_hz: f.rate_hz,
+            white_correlation: mat("white_correlation", f.white_correlation)?,
+            drift_correlation: mat("drift_correlation", f.drift_correlation)?,
+            gyros: f.gyro,
+            gm_tau_s: super::process::DEFAULT_GM_TAU_S.to_vec(),
+        })
+    }
 }
 
 fn line_of(text: &str, at: usize) -> usize {
     text[..at.min(text.len())].matches('\n').count() + 1
 }
 
-impl NoiseModelFile {
+impl NoiseModel {
+    /// The same noise for every gyro, independent gyros.
+    pub fn uniform(n: usize, g: GyroNoise) -> NoiseModel {
+        NoiseModel {
+            rate_hz: None,
+            gyros: vec![g; n],
+            white_correlation: DMatrix::identity(n, n),
+            drift_correlation: DMatrix::identity(n, n),
+            gm_tau_s: super::process::DEFAULT_GM_TAU_S.to_vec(),
+        }
+    }
+
     /// Number of gyros.
     pub fn n(&self) -> usize {
-        self.gyro.len()
-    }
-
-    /// A correlation matrix, identity when absent.
-    fn corr(m: &Option<Vec<Vec<f64>>>, n: usize) -> Vec<Vec<f64>> {
-        m.clone().unwrap_or_else(|| {
-            (0..n)
-                .map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect())
-                .collect()
-        })
-    }
-
-    /// White-noise correlation (identity when the file has none).
-    pub fn white(&self) -> Vec<Vec<f64>> {
-        Self::corr(&self.white_correlation, self.n())
-    }
-
-    /// Drift correlation (identity when the file has none).
-    pub fn drift(&self) -> Vec<Vec<f64>> {
-        Self::corr(&self.drift_correlation, self.n())
+        self.gyros.len()
     }
 
     /// Parses and checks; errors read `PATH:LINE: key `K`: what`.
-    pub fn parse(path: &Path, text: &str) -> Result<NoiseModelFile, super::NoiseError> {
-        let f: NoiseModelFile = toml::from_str(text).map_err(|e| {
+    pub fn parse(path: &Path, text: &str) -> Result<NoiseModel, super::NoiseError> {
+        let f: ModelFile = toml::from_str(text).map_err(|e| {
             let at = e.span().map_or(0, |s| s.start);
             let msg = e.message().trim().to_string();
             let key = msg
@@ -95,7 +155,7 @@ impl NoiseModelFile {
                 .unwrap_or_default();
             format!("{}:{}: {key}{msg}", path.display(), line_of(text, at))
         })?;
-        let n = f.n();
+        let n = f.gyro.len();
         let place = |key: &str| {
             let line = text.find(key).map_or(1, |at| line_of(text, at));
             format!("{}:{line}: key `{key}`", path.display())
@@ -112,6 +172,9 @@ impl NoiseModelFile {
                 if !(v.is_finite() && v >= 0.0) {
                     return Err(format!("{}: {v} is not a non-negative number", place(k)).into());
                 }
+            }
+            if !g.turn_on_bias_dps.is_finite() {
+                return Err(format!("{}: not a number", place("turn_on_bias_dps")).into());
             }
         }
         for (key, m) in [
@@ -142,11 +205,11 @@ impl NoiseModelFile {
                 }
             }
         }
-        Ok(f)
+        Ok(NoiseModel::try_from(f)?)
     }
 
     /// Reads a model file.
-    pub fn load(path: &Path) -> Result<NoiseModelFile, super::NoiseError> {
+    pub fn load(path: &Path) -> Result<NoiseModel, super::NoiseError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
         Self::parse(path, &text)
@@ -154,7 +217,7 @@ impl NoiseModelFile {
 
     /// The file's text (matrices before the first `[[gyro]]`).
     pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+        toml::to_string(&ModelFile::from(self.clone())).unwrap_or_default()
     }
 }
 
@@ -162,35 +225,44 @@ impl NoiseModelFile {
 mod tests {
     use super::*;
 
-    fn sample() -> NoiseModelFile {
-        NoiseModelFile {
-            rate_hz: Some(1000.0),
-            white_correlation: Some(vec![vec![1.0, 0.3], vec![0.3, 1.0]]),
-            drift_correlation: None,
-            gyro: vec![
-                GyroParams {
-                    name: Some("a".into()),
-                    arw_dpsh: 0.3,
-                    bias_instability_dph: 4.6,
-                    rrw_dphsh: 10.0,
-                },
-                GyroParams {
-                    name: None,
-                    arw_dpsh: 0.35,
-                    bias_instability_dph: 5.0,
-                    rrw_dphsh: 12.0,
-                },
-            ],
-        }
+    fn sample() -> NoiseModel {
+        let mut m = NoiseModel::uniform(2, GyroNoise::default());
+        m.rate_hz = Some(1000.0);
+        m.white_correlation = equicorrelation(2, 0.3);
+        m.gyros = vec![
+            GyroNoise {
+                name: Some("a".into()),
+                arw_dpsh: 0.3,
+                bias_instability_dph: 4.6,
+                rrw_dphsh: 10.0,
+                turn_on_bias_dps: 0.0,
+            },
+            GyroNoise {
+                name: None,
+                arw_dpsh: 0.35,
+                bias_instability_dph: 5.0,
+                rrw_dphsh: 12.0,
+                turn_on_bias_dps: 0.0,
+            },
+        ];
+        m
     }
 
     #[test]
     fn round_trips_through_its_text() {
         let m = sample();
         let text = m.to_toml();
-        let back = NoiseModelFile::parse(Path::new("m.toml"), &text).unwrap();
+        let back = NoiseModel::parse(Path::new("m.toml"), &text).unwrap();
         assert_eq!(back, m, "{text}");
-        assert_eq!(back.drift()[0][1], 0.0);
+        assert_eq!(back.drift_correlation[(0, 1)], 0.0);
+        // A file without the matrices: independent gyros.
+        let bare = text
+            .lines()
+            .filter(|l| !l.contains("correlation"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let back = NoiseModel::parse(Path::new("m.toml"), &bare).unwrap();
+        assert_eq!(back.white_correlation, DMatrix::identity(2, 2));
     }
 
     #[test]
@@ -198,10 +270,10 @@ mod tests {
         let text = sample()
             .to_toml()
             .replace("rrw_dphsh = 10.0", "rrw_dphs = 10.0");
-        let e = NoiseModelFile::parse(Path::new("m.toml"), &text).unwrap_err();
+        let e = NoiseModel::parse(Path::new("m.toml"), &text).unwrap_err();
         assert!(e.contains("m.toml:") && e.contains("key `rrw_dphs`"), "{e}");
         let bad = sample().to_toml().replace("0.3]", "0.4]");
-        let e = NoiseModelFile::parse(Path::new("m.toml"), &bad).unwrap_err();
+        let e = NoiseModel::parse(Path::new("m.toml"), &bad).unwrap_err();
         assert!(
             e.contains("white_correlation") && e.contains("symmetric"),
             "{e}"

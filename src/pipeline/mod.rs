@@ -30,9 +30,9 @@ pub struct EstimatorConfig {
     pub kind: crate::estimate::EstimatorKind,
     /// The noise model the estimator assumes; `None`: `default_gyro` for every gyro,
     /// independent.
-    pub model: Option<crate::noise::model::NoiseModelFile>,
+    pub model: Option<crate::noise::NoiseModel>,
     /// Per-gyro parameters used when there is no model file.
-    pub default_gyro: crate::noise::model::GyroParams,
+    pub default_gyro: crate::noise::GyroNoise,
     /// Tuning (paper rho, jerk PSD, zero-rate period, drift prior).
     pub tuning: crate::estimate::Tuning,
     /// Detect failing gyros and leave them out ([`crate::estimate::Isolating`]). Sessions
@@ -56,19 +56,13 @@ impl EstimatorConfig {
                 )));
             }
             Some(m) => m.clone(),
-            None => crate::noise::model::NoiseModelFile {
-                rate_hz: None,
-                white_correlation: None,
-                drift_correlation: None,
-                gyro: vec![self.default_gyro.clone(); n],
-            },
+            None => crate::noise::NoiseModel::uniform(n, self.default_gyro.clone()),
         };
-        let mat = |v: Vec<Vec<f64>>| nalgebra::DMatrix::from_fn(n, n, |i, j| v[i][j]);
         let noise = crate::estimate::ArrayNoise::from_ieee952(
-            &model.gyro.iter().map(|g| g.arw_dpsh).collect::<Vec<_>>(),
-            &model.gyro.iter().map(|g| g.rrw_dphsh).collect::<Vec<_>>(),
-            &mat(model.white()),
-            &mat(model.drift()),
+            &model.gyros.iter().map(|g| g.arw_dpsh).collect::<Vec<_>>(),
+            &model.gyros.iter().map(|g| g.rrw_dphsh).collect::<Vec<_>>(),
+            &model.white_correlation,
+            &model.drift_correlation,
             f64::from(board.sample_rate_hz),
         );
         if self.isolate {

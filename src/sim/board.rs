@@ -2,8 +2,8 @@
 //! in ([`SimBoard::advance`]), bytes out ([`SimBoard::output`]). Servers (pty, ...)
 //! only move bytes and read the clock.
 
-use super::noise::{NoiseModel, NoiseState};
 use super::profile::Profile;
+use crate::noise::{NoiseModel, NoiseState};
 use crate::protocol::codec::{Codec, UartCodec};
 use crate::protocol::{
     Ack, AckStatus, BoardInfo, ChannelInfo, Command, Counts, Event, LinkCounters, Message,
@@ -327,7 +327,8 @@ impl SimBoard {
         }
         let mut noise_rng = ChaCha8Rng::seed_from_u64(cfg.seed);
         let fault_rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED_FA17);
-        let noise = NoiseState::new(cfg.noise.clone(), &mut noise_rng)?;
+        let noise = NoiseState::new(cfg.noise.clone(), &mut noise_rng)
+            .map_err(|e| super::SimError(format!("noise model: {e}")))?;
         let mut b = SimBoard {
             noise_rng,
             fault_rng,

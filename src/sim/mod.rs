@@ -15,12 +15,10 @@ message_error!(
 
 pub mod board;
 pub mod fault;
-pub mod noise;
 pub mod preset;
 pub mod profile;
 pub mod serve;
 
 pub use board::{SentSample, SimBoard, SimConfig, SimStats};
-pub use noise::{GyroNoise, NoiseModel};
 pub use preset::Preset;
 pub use profile::Profile;

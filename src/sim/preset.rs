@@ -1,6 +1,6 @@
 //! Gyro grades from MODEL.md section 2, as simulator presets.
 
-use super::noise::GyroNoise;
+use crate::noise::GyroNoise;
 
 /// A named gyro grade.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -36,7 +36,7 @@ impl Preset {
             arw_dpsh,
             bias_instability_dph,
             rrw_dphsh,
-            turn_on_bias_dps: 0.0,
+            ..GyroNoise::default()
         };
         match self {
             Preset::Ideal => g(0.0, 0.0, 0.0),

@@ -1,4 +1,5 @@
-//! The gyro noise model of MODEL.md section 2, in simulated time.
+//! The gyro noise of MODEL.md section 2 generated in time: what the simulator adds to its
+//! gyros and the bootstrap of [`super::analyse`] simulates, from one [`NoiseModel`].
 //!
 //! Per gyro i and sample period T (seconds):
 //! - white rate noise (ARW, `N`): `n_i ~ N(0, (N/60)^2 / T)` deg/s, correlated across gyros
@@ -11,105 +12,14 @@
 //! the drift terms (GM and RRW) are correlated across gyros through the drift correlation
 //! matrix. Quantisation comes from the ADC (see `sim::board`).
 
+pub use super::model::{GyroNoise, NoiseModel, equicorrelation};
 use nalgebra::{DMatrix, DVector};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use serde::{Deserialize, Serialize};
 
-/// Noise of one gyro, IEEE 952 parameters.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
-pub struct GyroNoise {
-    /// Angle random walk N, deg/sqrt(h).
-    pub arw_dpsh: f64,
-    /// Bias instability B, deg/h (flicker floor of the Allan deviation is 0.664 B).
-    pub bias_instability_dph: f64,
-    /// Rate random walk K, deg/h/sqrt(h).
-    pub rrw_dphsh: f64,
-    /// Constant turn-on bias, deg/s.
-    #[serde(default)]
-    pub turn_on_bias_dps: f64,
-}
-
-/// Noise of the whole array.
-#[derive(Debug, Clone, PartialEq)]
-pub struct NoiseModel {
-    /// One entry per gyro.
-    pub gyros: Vec<GyroNoise>,
-    /// Correlation of the white noises (N x N, unit diagonal).
-    pub white_correlation: DMatrix<f64>,
-    /// Correlation of the drift processes (N x N, unit diagonal).
-    pub drift_correlation: DMatrix<f64>,
-    /// Correlation times of the Gauss-Markov terms that make the bias instability, seconds.
-    pub gm_tau_s: Vec<f64>,
-}
-
-/// Default Gauss-Markov correlation times, s (half-decade spaced, 0.1 s .. 10 000 s): the
-/// flicker floor then holds from about 0.2 s to a few thousand seconds, longer than the
-/// records an Allan analysis here looks at.
+/// Default Gauss-Markov correlation times, s (half-decade spaced, 0.1 s .. 1000 s): the
+/// flicker floor then holds from about 0.2 s to about 1000 s.
 pub const DEFAULT_GM_TAU_S: [f64; 9] = [0.1, 0.316, 1.0, 3.16, 10.0, 31.6, 100.0, 316.0, 1000.0];
-
-/// An equicorrelation matrix: 1 on the diagonal, `rho` elsewhere.
-pub fn equicorrelation(n: usize, rho: f64) -> DMatrix<f64> {
-    DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho })
-}
-
-impl NoiseModel {
-    /// The simulator's model from a noise-model file.
-    pub fn from_file(f: &crate::noise::model::NoiseModelFile) -> NoiseModel {
-        let n = f.n();
-        let m = |v: Vec<Vec<f64>>| DMatrix::from_fn(n, n, |i, j| v[i][j]);
-        NoiseModel {
-            gyros: f
-                .gyro
-                .iter()
-                .map(|g| GyroNoise {
-                    arw_dpsh: g.arw_dpsh,
-                    bias_instability_dph: g.bias_instability_dph,
-                    rrw_dphsh: g.rrw_dphsh,
-                    turn_on_bias_dps: 0.0,
-                })
-                .collect(),
-            white_correlation: m(f.white()),
-            drift_correlation: m(f.drift()),
-            gm_tau_s: DEFAULT_GM_TAU_S.to_vec(),
-        }
-    }
-
-    /// This model as a noise-model file.
-    pub fn to_file(&self, rate_hz: Option<f64>) -> crate::noise::model::NoiseModelFile {
-        let rows = |m: &DMatrix<f64>| {
-            (0..m.nrows())
-                .map(|i| (0..m.ncols()).map(|j| m[(i, j)]).collect())
-                .collect()
-        };
-        crate::noise::model::NoiseModelFile {
-            rate_hz,
-            white_correlation: Some(rows(&self.white_correlation)),
-            drift_correlation: Some(rows(&self.drift_correlation)),
-            gyro: self
-                .gyros
-                .iter()
-                .map(|g| crate::noise::model::GyroParams {
-                    name: None,
-                    arw_dpsh: g.arw_dpsh,
-                    bias_instability_dph: g.bias_instability_dph,
-                    rrw_dphsh: g.rrw_dphsh,
-                })
-                .collect(),
-        }
-    }
-
-    /// The same noise for every gyro, independent gyros.
-    pub fn uniform(n: usize, g: GyroNoise) -> NoiseModel {
-        NoiseModel {
-            gyros: vec![g; n],
-            white_correlation: DMatrix::identity(n, n),
-            drift_correlation: DMatrix::identity(n, n),
-            gm_tau_s: DEFAULT_GM_TAU_S.to_vec(),
-        }
-    }
-}
 
 /// Allan variance of a unit-variance first-order Gauss-Markov process at `x = tau / Tc`.
 /// From `sigma^2(tau) = (q Tc^2 / tau) [1 - Tc/(2 tau) (3 - 4 e^{-x} + e^{-2x})]`, `q = 2 / Tc`.
@@ -141,9 +51,9 @@ pub fn gm_term_variance(bias_instability_dps: f64, taus: &[f64]) -> f64 {
 }
 
 /// Lower Cholesky factor of a correlation matrix, or an error naming it.
-fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, super::SimError> {
+fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, super::NoiseError> {
     c.clone().cholesky().map(|ch| ch.l()).ok_or_else(|| {
-        super::SimError(format!(
+        super::NoiseError(format!(
             "{what} correlation matrix is not positive definite"
         ))
     })
@@ -164,7 +74,7 @@ pub struct NoiseState {
 
 impl NoiseState {
     /// Starts the noise, GM terms drawn from their stationary distribution.
-    pub fn new<R: Rng>(model: NoiseModel, rng: &mut R) -> Result<NoiseState, super::SimError> {
+    pub fn new<R: Rng>(model: NoiseModel, rng: &mut R) -> Result<NoiseState, super::NoiseError> {
         let n = model.gyros.len();
         for (name, m) in [
             ("white", &model.white_correlation),
