@@ -28,66 +28,100 @@ pub fn parse(path: &Path, text: &str) -> Result<RateRecord, super::NoiseError> {
     parse_with_progress(path, text, &mut |_| {})
 }
 
-/// As [`parse`], calling `progress(bytes_done)` every 65 536 rows.
+/// As [`parse`], calling `progress(bytes_done)` every 65 536 rows. The text is CSV as the
+/// `csv` crate reads it: quoted fields, a byte-order mark, spaces around cells and blank
+/// lines are accepted.
 pub fn parse_with_progress(
     path: &Path,
     text: &str,
     progress: &mut dyn FnMut(u64),
 ) -> Result<RateRecord, super::NoiseError> {
     let p = path.display();
-    let mut done: u64 = 0;
-    let mut lines = text.lines().enumerate();
-    let (_, header) = lines
-        .next()
-        .ok_or_else(|| format!("{p}:1: empty file (want a header `time_s,<name>,...`)"))?;
-    let cols: Vec<&str> = header.split(',').map(str::trim).collect();
-    if cols.first() != Some(&"time_s") {
+    let mut rdr = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    let mut rec = csv::ByteRecord::new();
+    // Line numbers from byte offsets, counted only for an error. The csv crate's own line
+    // count is off after CRLF line ends, and its record offset there points at the `\n` of
+    // the `\r\n` before the record: one byte further is in the record either way.
+    let line_at = |byte: u64| {
+        let end = (byte as usize + 1).min(text.len());
+        memchr::memchr_iter(b'\n', &text.as_bytes()[..end]).count() + 1
+    };
+    let read_err = |e: csv::Error| {
+        let line = e.position().map_or(0, |q| line_at(q.byte()));
+        super::NoiseError(format!("{p}:{line}: {e}"))
+    };
+    if !rdr.read_byte_record(&mut rec).map_err(read_err)? {
+        return Err(format!("{p}:1: empty file (want a header `time_s,<name>,...`)").into());
+    }
+    // A name quoted after a space (`a, "b"`: quotes a CSV reader keeps) loses its quotes.
+    let cols: Vec<String> = rec
+        .iter()
+        .map(|c| {
+            let c = String::from_utf8_lossy(c);
+            match c.strip_prefix('"').and_then(|c| c.strip_suffix('"')) {
+                Some(inner) => inner.trim().to_string(),
+                None => c.into_owned(),
+            }
+        })
+        .collect();
+    if cols.first().map(String::as_str) != Some("time_s") {
         return Err(format!(
             "{p}:1: column 1: header starts with {:?}, want `time_s`",
-            cols.first().unwrap_or(&"")
+            cols.first().map_or("", String::as_str)
         )
         .into());
     }
     if cols.len() < 2 {
         return Err(format!("{p}:1: no rate columns after `time_s`").into());
     }
-    let names: Vec<String> = cols[1..].iter().map(|s| s.to_string()).collect();
-    let mut times = Vec::new();
+    let names = cols[1..].to_vec();
+    let mut times: Vec<f64> = Vec::new();
     let mut channels = vec![Vec::new(); names.len()];
-    for (i, line) in lines {
-        let ln = i + 1;
-        done += line.len() as u64 + 1;
-        if i % 65_536 == 0 {
-            progress(done);
+    let mut rows: u64 = 0;
+    while rdr.read_byte_record(&mut rec).map_err(read_err)? {
+        let at = rec.position().map_or(0, |q| q.byte());
+        let ln = || line_at(at);
+        rows += 1;
+        if rows.is_multiple_of(65_536) {
+            progress(rdr.position().byte());
         }
-        if line.trim().is_empty() {
+        // A line of spaces (trimmed to one empty cell).
+        if rec.len() == 1 && rec[0].is_empty() {
             continue;
         }
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        if cells.len() != cols.len() {
+        if rec.len() != cols.len() {
             return Err(format!(
-                "{p}:{ln}: {} columns, the header has {} ({})",
-                cells.len(),
+                "{p}:{}: {} columns, the header has {} ({})",
+                ln(),
+                rec.len(),
                 cols.len(),
-                if cells.len() < cols.len() {
-                    format!("missing column {} `{}`", cells.len() + 1, cols[cells.len()])
+                if rec.len() < cols.len() {
+                    format!("missing column {} `{}`", rec.len() + 1, cols[rec.len()])
                 } else {
                     "extra columns".into()
                 }
             )
             .into());
         }
-        for (c, cell) in cells.iter().enumerate() {
-            let v: f64 = cell.parse().map_err(|_| {
+        for (c, cell) in rec.iter().enumerate() {
+            let text = std::str::from_utf8(cell).unwrap_or("");
+            let v: f64 = text.parse().map_err(|_| {
                 format!(
-                    "{p}:{ln}: column {} `{}`: {cell:?} is not a number",
+                    "{p}:{}: column {} `{}`: {:?} is not a number",
+                    ln(),
                     c + 1,
-                    cols[c]
+                    cols[c],
+                    String::from_utf8_lossy(cell)
                 )
             })?;
             if !v.is_finite() {
                 return Err(format!(
-                    "{p}:{ln}: column {} `{}`: {cell} is not finite",
+                    "{p}:{}: column {} `{}`: {text} is not finite",
+                    ln(),
                     c + 1,
                     cols[c]
                 )
@@ -98,7 +132,8 @@ pub fn parse_with_progress(
                     && v <= t0
                 {
                     return Err(format!(
-                        "{p}:{ln}: column 1 `time_s`: {v} does not increase (previous {t0})"
+                        "{p}:{}: column 1 `time_s`: {v} does not increase (previous {t0})",
+                        ln()
                     )
                     .into());
                 }
@@ -165,5 +200,17 @@ mod tests {
         assert!(e.contains("5 data rows"), "{e}");
         let e = parse(p, "t,a\n").unwrap_err();
         assert!(e.starts_with("d.csv:1:"), "{e}");
+    }
+
+    #[test]
+    fn a_quoted_header_a_bom_and_crlf_lines_read_the_same() {
+        let plain = parse(Path::new("d.csv"), &rows(20)).unwrap();
+        let text = rows(20)
+            .replacen("time_s,a,b", "\u{feff}\"time_s\",\"a\", \"b\"", 1)
+            .replace('\n', "\r\n");
+        assert_eq!(parse(Path::new("d.csv"), &text).unwrap(), plain);
+        // Line numbers count CRLF lines too.
+        let e = parse(Path::new("d.csv"), &text.replace("0.05,5,-5", "0.05,x,-5")).unwrap_err();
+        assert!(e.starts_with("d.csv:7:"), "{e}");
     }
 }
