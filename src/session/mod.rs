@@ -101,9 +101,137 @@ fn io(e: mcap::McapError) -> std::io::Error {
     std::io::Error::other(e.to_string())
 }
 
-/// Records a run into an MCAP file.
+/// Messages gathered before they go to the writing thread together.
+const BATCH_MESSAGES: usize = 256;
+/// Longest a message waits in a batch, ns of receive time.
+const BATCH_NS: i64 = 50_000_000;
+/// Batches the writing thread's queue holds: 16 384 messages, four seconds of a 1 kHz
+/// board with its estimates and results. Beyond that the recorder waits for the disk.
+const QUEUE_BATCHES: usize = 64;
+
+/// What the writing thread does.
+enum Job {
+    /// A message on a channel.
+    Message {
+        channel: u16,
+        seq: u32,
+        log_ns: i64,
+        pub_ns: i64,
+        data: Vec<u8>,
+    },
+    /// A metadata record.
+    Metadata(mcap::records::Metadata),
+}
+
+/// The MCAP writer on a thread of its own: compressing a chunk (a few ms natively, tens in
+/// an emulated machine) never holds up the run loop, whose link does not wait (a CAN
+/// socket's kernel buffer holds under 0.1 s of a busy bus).
+struct WriterThread {
+    batch: Vec<Job>,
+    batch_first_ns: Option<i64>,
+    tx: Option<std::sync::mpsc::SyncSender<Vec<Job>>>,
+    thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
+}
+
+impl WriterThread {
+    fn new<W: Write + Seek + Send + 'static>(w: mcap::Writer<W>) -> std::io::Result<WriterThread> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Job>>(QUEUE_BATCHES);
+        let thread = std::thread::Builder::new()
+            .name("mcap writer".into())
+            .spawn(move || write_jobs(w, rx))?;
+        Ok(WriterThread {
+            batch: Vec::with_capacity(BATCH_MESSAGES),
+            batch_first_ns: None,
+            tx: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    /// Queues `job` (received at `t_ns`); a full batch, or one older than [`BATCH_NS`],
+    /// goes to the thread.
+    fn push(&mut self, job: Job, t_ns: i64) -> std::io::Result<()> {
+        self.batch.push(job);
+        let first = *self.batch_first_ns.get_or_insert(t_ns);
+        if self.batch.len() >= BATCH_MESSAGES || t_ns - first >= BATCH_NS {
+            return self.send();
+        }
+        Ok(())
+    }
+
+    /// Hands the batch to the thread (waiting when its queue is full).
+    fn send(&mut self) -> std::io::Result<()> {
+        self.batch_first_ns = None;
+        if self.batch.is_empty() {
+            return Ok(());
+        }
+        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH_MESSAGES));
+        let sent = self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok());
+        if sent { Ok(()) } else { self.finish() }
+    }
+
+    /// Sends the rest, lets the thread write the summary, and waits for it; the thread's
+    /// first error, if it had one.
+    fn finish(&mut self) -> std::io::Result<()> {
+        if !self.batch.is_empty() && self.tx.is_some() {
+            let batch = std::mem::take(&mut self.batch);
+            let _ = self.tx.as_ref().map(|tx| tx.send(batch));
+        }
+        self.tx = None;
+        match self.thread.take().map(std::thread::JoinHandle::join) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(std::io::Error::other("the MCAP writer thread panicked")),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The writing thread: every job in order, chunks closed after [`CHUNK_NS`], then the
+/// summary.
+fn write_jobs<W: Write + Seek>(
+    mut w: mcap::Writer<W>,
+    rx: std::sync::mpsc::Receiver<Vec<Job>>,
+) -> std::io::Result<()> {
+    let mut chunk_start_ns: Option<i64> = None;
+    for batch in rx {
+        for job in batch {
+            match job {
+                Job::Metadata(m) => w.write_metadata(&m).map_err(io)?,
+                Job::Message {
+                    channel,
+                    seq,
+                    log_ns,
+                    pub_ns,
+                    data,
+                } => {
+                    w.write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: channel,
+                            sequence: seq,
+                            log_time: log_ns.max(0) as u64,
+                            publish_time: pub_ns.max(0) as u64,
+                        },
+                        &data,
+                    )
+                    .map_err(io)?;
+                    // A chunk stays open at most half a second: that is what a crash can
+                    // lose.
+                    let start = *chunk_start_ns.get_or_insert(log_ns);
+                    if log_ns - start >= CHUNK_NS {
+                        w.flush().map_err(io)?;
+                        chunk_start_ns = None;
+                    }
+                }
+            }
+        }
+    }
+    w.finish().map_err(io)?;
+    w.into_inner().flush()
+}
+
+/// Records a run into an MCAP file (the file written by a thread of its own).
 pub struct McapRecorder<W: Write + Seek> {
-    w: Option<mcap::Writer<W>>,
+    w: WriterThread,
+    _out: std::marker::PhantomData<fn(W)>,
     raw: u16,
     samples: u16,
     estimates: u16,
@@ -112,7 +240,6 @@ pub struct McapRecorder<W: Write + Seek> {
     results: u16,
     names: Vec<String>,
     buf: Vec<u8>,
-    chunk_start_ns: Option<i64>,
     /// A SocketCAN session's frame records (its reads recorded as frames), with the part of
     /// a record the last read ended in.
     frames: Option<RecordReader>,
@@ -160,7 +287,7 @@ impl McapRecorder<BufWriter<std::fs::File>> {
     }
 }
 
-impl<W: Write + Seek> McapRecorder<W> {
+impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
     /// A recorder on any seekable writer.
     pub fn new(out: W, path: &Path, meta: &SessionMeta) -> std::io::Result<Self> {
         let mut w = mcap::WriteOptions::new()
@@ -200,7 +327,8 @@ impl<W: Write + Seek> McapRecorder<W> {
         })
         .map_err(io)?;
         Ok(McapRecorder {
-            w: Some(w),
+            w: WriterThread::new(w)?,
+            _out: std::marker::PhantomData,
             raw,
             samples,
             estimates,
@@ -209,7 +337,6 @@ impl<W: Write + Seek> McapRecorder<W> {
             results,
             names: Vec::new(),
             buf: Vec::with_capacity(512),
-            chunk_start_ns: None,
             frames: matches!(meta.framing, LinkFraming::SocketCan { .. }).then(RecordReader::new),
             messages: 0,
             path: path.to_path_buf(),
@@ -224,27 +351,15 @@ impl<W: Write + Seek> McapRecorder<W> {
         pub_ns: i64,
         data: &[u8],
     ) -> std::io::Result<()> {
-        let Some(w) = self.w.as_mut() else {
-            return Ok(());
-        };
-        w.write_to_known_channel(
-            &mcap::records::MessageHeader {
-                channel_id: channel,
-                sequence: seq,
-                log_time: log_ns.max(0) as u64,
-                publish_time: pub_ns.max(0) as u64,
-            },
-            data,
-        )
-        .map_err(io)?;
         self.messages += 1;
-        // A chunk stays open at most half a second: that is what a crash can lose.
-        let start = *self.chunk_start_ns.get_or_insert(log_ns);
-        if log_ns - start >= CHUNK_NS {
-            w.flush().map_err(io)?;
-            self.chunk_start_ns = None;
-        }
-        Ok(())
+        let job = Job::Message {
+            channel,
+            seq,
+            log_ns,
+            pub_ns,
+            data: data.to_vec(),
+        };
+        self.w.push(job, log_ns)
     }
 
     /// Writes `record` on `channel` (serialised into a reused buffer: the hot path).
@@ -265,17 +380,16 @@ impl<W: Write + Seek> McapRecorder<W> {
         r
     }
 
-    /// Writes the summary and closes the file.
+    /// Writes what is queued and the summary, and closes the file.
     pub fn finish(&mut self) -> std::io::Result<()> {
-        if let Some(mut w) = self.w.take() {
-            w.finish().map_err(io)?;
-            w.into_inner().flush()?;
-        }
-        Ok(())
+        self.w.finish()
     }
-}
 
-impl<W: Write + Seek> McapRecorder<W> {
+    /// Hands what is gathered to the writing thread.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.w.send()
+    }
+
     fn raw(&mut self, rx_ns: i64, now_s: f64, bytes: &[u8]) -> std::io::Result<()> {
         let r = match self.frames.as_mut() {
             Some(reader) => {
@@ -312,14 +426,11 @@ impl<W: Write + Seek> McapRecorder<W> {
             "board".to_string(),
             serde_json::to_string(b).map_err(std::io::Error::other)?,
         );
-        if let Some(w) = self.w.as_mut() {
-            w.write_metadata(&mcap::records::Metadata {
-                name: "board".into(),
-                metadata: m,
-            })
-            .map_err(io)?;
-        }
-        Ok(())
+        let job = Job::Metadata(mcap::records::Metadata {
+            name: "board".into(),
+            metadata: m,
+        });
+        self.w.push(job, 0)
     }
 
     fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
@@ -368,7 +479,7 @@ impl<W: Write + Seek> McapRecorder<W> {
     }
 }
 
-impl<W: Write + Seek> crate::pipeline::Output for McapRecorder<W> {
+impl<W: Write + Seek + Send + 'static> crate::pipeline::Output for McapRecorder<W> {
     fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
         match *ev {
             Event::LinkRead {
@@ -388,6 +499,11 @@ impl<W: Write + Seek> crate::pipeline::Output for McapRecorder<W> {
             }
             Event::CanFrame { .. } => Ok(()),
         }
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        McapRecorder::flush(self)
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display())))
     }
 
     fn finish(&mut self) -> std::io::Result<()> {

@@ -3,14 +3,9 @@
 //! The pipeline reads byte streams; this transport passes each kernel frame, with its
 //! receive time (`SO_TIMESTAMPNS`), as one fixed-size record ([`crate::protocol::kframe`]:
 //! the kernel's `struct can_frame` and the time), which the CAN codecs hand straight to the
-//! CAN decoder; records written to it go onto the bus as frames. A thread of its own pumps
-//! between the socket and one end of an in-memory duplex stream ([`BUFFER_BYTES`]); the
-//! caller gets the other end. The stream ends (EOF) when the interface goes away.
-//!
-//! The bus does not wait for a slow reader: the kernel drops what overflows a socket's
-//! receive buffer (a few hundred frames, under 0.1 s of a busy bus). The pump's own thread
-//! drains it however long the caller's loop is busy (closing a compressed recording chunk,
-//! a slow terminal), into a buffer that holds seconds.
+//! CAN decoder; records written to it go onto the bus as frames. A small task pumps between
+//! the socket and one end of an in-memory duplex stream; the caller gets the other end. The
+//! stream ends (EOF) when the interface goes away.
 
 use crate::protocol::can::CanFrame;
 use crate::protocol::kframe::{self, KernelFrame, RecordReader};
@@ -52,8 +47,7 @@ fn to_kernel(f: &CanFrame) -> Option<socketcan::CanFrame> {
 /// waits until everything written has gone out on the bus.
 pub struct CanLink {
     stream: DuplexStream,
-    /// Ends when the pump's thread has sent everything written and stopped.
-    pump: Option<tokio::sync::oneshot::Receiver<()>>,
+    pump: Option<tokio::task::JoinHandle<()>>,
 }
 
 impl tokio::io::AsyncRead for CanLink {
@@ -99,56 +93,20 @@ impl tokio::io::AsyncWrite for CanLink {
     }
 }
 
-/// Bytes of frame records buffered between the socket and the caller: 1 MiB, 43 690
-/// frames, 11 s of a bus carrying 4 000 frames a second.
-pub const BUFFER_BYTES: usize = 1 << 20;
-
-/// Opens `iface` (error frames on) and returns its frame record stream, pumped by a thread
-/// of its own.
+/// Opens `iface` (error frames on) and returns its frame record stream. Must run inside a tokio
+/// runtime.
 pub fn open(iface: &str) -> std::io::Result<CanLink> {
-    let (ours, theirs) = tokio::io::duplex(BUFFER_BYTES);
-    let (opened_tx, opened_rx) = std::sync::mpsc::channel();
-    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-    let name = iface.to_string();
-    std::thread::Builder::new()
-        .name(format!("can {iface}"))
-        .spawn(move || {
-            let rt = tokio::runtime::Builder::new_current_thread()
-                .enable_io()
-                .build();
-            let rt = match rt {
-                Ok(rt) => rt,
-                Err(e) => return drop(opened_tx.send(Err(e))),
-            };
-            rt.block_on(async move {
-                match open_socket(&name) {
-                    Ok(sock) => {
-                        let _ = opened_tx.send(Ok(()));
-                        pump(sock, theirs).await;
-                    }
-                    Err(e) => drop(opened_tx.send(Err(e))),
-                }
-            });
-            let _ = done_tx.send(());
-        })?;
-    opened_rx
-        .recv()
-        .map_err(|_| std::io::Error::other(format!("{iface}: the CAN thread ended")))??;
-    Ok(CanLink {
-        stream: ours,
-        pump: Some(done_rx),
-    })
-}
-
-/// The socket of `iface`, error frames and kernel receive timestamps on (in the pump's
-/// runtime).
-fn open_socket(iface: &str) -> std::io::Result<socketcan::tokio::CanSocket> {
     let sock = socketcan::tokio::CanSocket::open(iface)
         .map_err(|e| std::io::Error::new(e.kind(), format!("{iface}: {e}")))?;
     sock.set_error_filter_accept_all()?;
     // Kernel receive timestamps (SO_TIMESTAMPNS) where the socket gives them.
     let _ = sock.set_recv_timestamp(true);
-    Ok(sock)
+    let (ours, theirs) = tokio::io::duplex(1 << 16);
+    let pump = tokio::spawn(pump(sock, theirs));
+    Ok(CanLink {
+        stream: ours,
+        pump: Some(pump),
+    })
 }
 
 /// Creates the virtual interface `iface` if it does not exist and brings it up (needs
