@@ -111,11 +111,13 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
     );
     let text = std::fs::read_to_string(&a.input)
         .with_context(|| format!("cannot read {}", a.input.display()))?;
-    let mut lines = text.lines().enumerate();
-    let (_, header) = lines
-        .next()
-        .ok_or_else(|| anyhow::anyhow!("{}:1: empty file", a.input.display()))?;
-    let cols: Vec<&str> = header.split(',').collect();
+    let mut table = crate::noise::csv::Table::new(
+        &a.input,
+        &text,
+        "`seq,board_time_ns,...,<name>_counts...` (`run --out csv --raw`)",
+    )
+    .map_err(anyhow::Error::msg)?;
+    let cols = table.columns.clone();
     let t_col = cols
         .iter()
         .position(|c| *c == "board_time_ns")
@@ -144,30 +146,19 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         );
     // Per segment and channel: sum of volts and count.
     let mut sums = vec![vec![(0.0f64, 0u64); count_cols.len()]; segs.len()];
-    for (i, line) in lines {
-        if line.trim().is_empty() {
-            continue;
-        }
-        let cells: Vec<&str> = line.split(',').collect();
-        let cell = |c: usize| -> anyhow::Result<f64> {
-            cells
-                .get(c)
-                .and_then(|v| v.trim().parse::<f64>().ok())
-                .ok_or_else(|| {
-                    anyhow::anyhow!(
-                        "{}:{}: column {} `{}`: not a number",
-                        a.input.display(),
-                        i + 1,
-                        c + 1,
-                        cols[c]
-                    )
-                })
-        };
-        let t = cell(t_col)? * 1e-9;
+    // The time and the counts (the other columns may be empty: a NIS not yet known).
+    let wanted: Vec<usize> = std::iter::once(t_col)
+        .chain(count_cols.iter().map(|(c, _)| *c))
+        .collect();
+    let mut row = Vec::with_capacity(wanted.len());
+    while table
+        .next_row_of(Some(&wanted), &mut row)
+        .map_err(anyhow::Error::msg)?
+    {
+        let t = row[0] * 1e-9;
         if let Some(s) = segs.iter().position(|s| t >= s.start_s && t < s.end_s) {
-            for (k, (c, _)) in count_cols.iter().enumerate() {
-                let v = cell(*c)? * lsb;
-                sums[s][k].0 += v;
+            for (k, v) in row[1..].iter().enumerate() {
+                sums[s][k].0 += v * lsb;
                 sums[s][k].1 += 1;
             }
         }

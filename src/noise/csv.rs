@@ -28,119 +28,205 @@ pub fn parse(path: &Path, text: &str) -> Result<RateRecord, super::NoiseError> {
     parse_with_progress(path, text, &mut |_| {})
 }
 
-/// As [`parse`], calling `progress(bytes_done)` every 65 536 rows. The text is CSV as the
-/// `csv` crate reads it: quoted fields, a byte-order mark, spaces around cells and blank
-/// lines are accepted.
+/// A CSV of numbers under a header line, as the `csv` crate reads it: quoted fields, a
+/// byte-order mark, CRLF line ends, spaces around cells and blank lines are accepted. Every
+/// error names the file, the line and the column.
+pub struct Table<'t> {
+    path: &'t Path,
+    text: &'t str,
+    rdr: csv::Reader<&'t [u8]>,
+    rec: csv::ByteRecord,
+    /// Byte offset of the row last read.
+    at: u64,
+    /// The header's column names.
+    pub columns: Vec<String>,
+    /// Rows read so far.
+    pub rows: u64,
+}
+
+impl<'t> Table<'t> {
+    /// Reads the header of `text` (`path` only names the place in errors); `want` says what
+    /// the header should be, for the error of an empty file.
+    pub fn new(path: &'t Path, text: &'t str, want: &str) -> Result<Table<'t>, super::NoiseError> {
+        let rdr = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let mut t = Table {
+            path,
+            text,
+            rdr,
+            rec: csv::ByteRecord::new(),
+            at: 0,
+            columns: Vec::new(),
+            rows: 0,
+        };
+        if !t.read()? {
+            return Err(format!("{}:1: empty file (want a header {want})", path.display()).into());
+        }
+        // A name quoted after a space (`a, "b"`: quotes a CSV reader keeps) loses them.
+        t.columns = t
+            .rec
+            .iter()
+            .map(|c| {
+                let c = String::from_utf8_lossy(c);
+                match c.strip_prefix('"').and_then(|c| c.strip_suffix('"')) {
+                    Some(inner) => inner.trim().to_string(),
+                    None => c.into_owned(),
+                }
+            })
+            .collect();
+        Ok(t)
+    }
+
+    /// Line of a byte offset. The csv crate's own line count is off after CRLF line ends,
+    /// and its record offset there points at the `\n` of the `\r\n` before the record: one
+    /// byte further is in the record either way. Counted only for an error.
+    fn line_at(&self, byte: u64) -> usize {
+        let end = (byte as usize + 1).min(self.text.len());
+        memchr::memchr_iter(b'\n', &self.text.as_bytes()[..end]).count() + 1
+    }
+
+    /// `PATH:LINE` of the row last read.
+    pub fn place(&self) -> String {
+        format!("{}:{}", self.path.display(), self.line_at(self.at))
+    }
+
+    /// `PATH:LINE: column C `NAME`` of column `c` (from 0) of the row last read.
+    pub fn cell_place(&self, c: usize) -> String {
+        let name = self.columns.get(c).map_or("", String::as_str);
+        format!("{}: column {} `{name}`", self.place(), c + 1)
+    }
+
+    /// Bytes read so far.
+    pub fn bytes_read(&self) -> u64 {
+        self.rdr.position().byte()
+    }
+
+    /// Cell `c` of the row last read as a finite number.
+    fn number(&self, c: usize) -> Result<f64, super::NoiseError> {
+        let cell = self.rec.get(c).unwrap_or_default();
+        let text = std::str::from_utf8(cell).unwrap_or("");
+        let v: f64 = text.parse().map_err(|_| {
+            format!(
+                "{}: {:?} is not a number",
+                self.cell_place(c),
+                String::from_utf8_lossy(cell)
+            )
+        })?;
+        if !v.is_finite() {
+            return Err(format!("{}: {text} is not finite", self.cell_place(c)).into());
+        }
+        Ok(v)
+    }
+
+    fn read(&mut self) -> Result<bool, super::NoiseError> {
+        match self.rdr.read_byte_record(&mut self.rec) {
+            Ok(more) => {
+                self.at = self.rec.position().map_or(0, |q| q.byte());
+                Ok(more)
+            }
+            Err(e) => {
+                let line = e.position().map_or(0, |q| self.line_at(q.byte()));
+                Err(format!("{}:{line}: {e}", self.path.display()).into())
+            }
+        }
+    }
+
+    /// The next row's numbers into `out` (one per column); `false` at the end. A row of
+    /// another length, or a cell that is not a finite number, is an error.
+    pub fn next_row(&mut self, out: &mut Vec<f64>) -> Result<bool, super::NoiseError> {
+        self.next_row_of(None, out)
+    }
+
+    /// As [`next_row`](Table::next_row), the numbers of columns `cols` only (from 0, in
+    /// that order; the other cells may hold anything), or of every column for `None`.
+    pub fn next_row_of(
+        &mut self,
+        cols: Option<&[usize]>,
+        out: &mut Vec<f64>,
+    ) -> Result<bool, super::NoiseError> {
+        loop {
+            if !self.read()? {
+                return Ok(false);
+            }
+            // A line of spaces, trimmed to one empty cell.
+            if !(self.rec.len() == 1 && self.rec[0].is_empty()) {
+                break;
+            }
+        }
+        self.rows += 1;
+        let (n, want) = (self.rec.len(), self.columns.len());
+        if n != want {
+            let what = if n < want {
+                format!("missing column {} `{}`", n + 1, self.columns[n])
+            } else {
+                "extra columns".into()
+            };
+            return Err(format!(
+                "{}: {n} columns, the header has {want} ({what})",
+                self.place()
+            )
+            .into());
+        }
+        out.clear();
+        match cols {
+            Some(cols) => {
+                for &c in cols {
+                    out.push(self.number(c)?);
+                }
+            }
+            None => {
+                for c in 0..n {
+                    out.push(self.number(c)?);
+                }
+            }
+        }
+        Ok(true)
+    }
+}
+
+/// As [`parse`], calling `progress(bytes_done)` every 65 536 rows; the text as [`Table`]
+/// reads it.
 pub fn parse_with_progress(
     path: &Path,
     text: &str,
     progress: &mut dyn FnMut(u64),
 ) -> Result<RateRecord, super::NoiseError> {
     let p = path.display();
-    let mut rdr = csv::ReaderBuilder::new()
-        .has_headers(false)
-        .flexible(true)
-        .trim(csv::Trim::All)
-        .from_reader(text.as_bytes());
-    let mut rec = csv::ByteRecord::new();
-    // Line numbers from byte offsets, counted only for an error. The csv crate's own line
-    // count is off after CRLF line ends, and its record offset there points at the `\n` of
-    // the `\r\n` before the record: one byte further is in the record either way.
-    let line_at = |byte: u64| {
-        let end = (byte as usize + 1).min(text.len());
-        memchr::memchr_iter(b'\n', &text.as_bytes()[..end]).count() + 1
-    };
-    let read_err = |e: csv::Error| {
-        let line = e.position().map_or(0, |q| line_at(q.byte()));
-        super::NoiseError(format!("{p}:{line}: {e}"))
-    };
-    if !rdr.read_byte_record(&mut rec).map_err(read_err)? {
-        return Err(format!("{p}:1: empty file (want a header `time_s,<name>,...`)").into());
-    }
-    // A name quoted after a space (`a, "b"`: quotes a CSV reader keeps) loses its quotes.
-    let cols: Vec<String> = rec
-        .iter()
-        .map(|c| {
-            let c = String::from_utf8_lossy(c);
-            match c.strip_prefix('"').and_then(|c| c.strip_suffix('"')) {
-                Some(inner) => inner.trim().to_string(),
-                None => c.into_owned(),
-            }
-        })
-        .collect();
-    if cols.first().map(String::as_str) != Some("time_s") {
+    let mut t = Table::new(path, text, "`time_s,<name>,...`")?;
+    if t.columns.first().map(String::as_str) != Some("time_s") {
         return Err(format!(
             "{p}:1: column 1: header starts with {:?}, want `time_s`",
-            cols.first().map_or("", String::as_str)
+            t.columns.first().map_or("", String::as_str)
         )
         .into());
     }
-    if cols.len() < 2 {
+    if t.columns.len() < 2 {
         return Err(format!("{p}:1: no rate columns after `time_s`").into());
     }
-    let names = cols[1..].to_vec();
+    let names = t.columns[1..].to_vec();
     let mut times: Vec<f64> = Vec::new();
     let mut channels = vec![Vec::new(); names.len()];
-    let mut rows: u64 = 0;
-    while rdr.read_byte_record(&mut rec).map_err(read_err)? {
-        let at = rec.position().map_or(0, |q| q.byte());
-        let ln = || line_at(at);
-        rows += 1;
-        if rows.is_multiple_of(65_536) {
-            progress(rdr.position().byte());
+    let mut row = Vec::with_capacity(t.columns.len());
+    while t.next_row(&mut row)? {
+        if t.rows.is_multiple_of(65_536) {
+            progress(t.bytes_read());
         }
-        // A line of spaces (trimmed to one empty cell).
-        if rec.len() == 1 && rec[0].is_empty() {
-            continue;
-        }
-        if rec.len() != cols.len() {
+        if let Some(&t0) = times.last()
+            && row[0] <= t0
+        {
             return Err(format!(
-                "{p}:{}: {} columns, the header has {} ({})",
-                ln(),
-                rec.len(),
-                cols.len(),
-                if rec.len() < cols.len() {
-                    format!("missing column {} `{}`", rec.len() + 1, cols[rec.len()])
-                } else {
-                    "extra columns".into()
-                }
+                "{}: {} does not increase (previous {t0})",
+                t.cell_place(0),
+                row[0]
             )
             .into());
         }
-        for (c, cell) in rec.iter().enumerate() {
-            let text = std::str::from_utf8(cell).unwrap_or("");
-            let v: f64 = text.parse().map_err(|_| {
-                format!(
-                    "{p}:{}: column {} `{}`: {:?} is not a number",
-                    ln(),
-                    c + 1,
-                    cols[c],
-                    String::from_utf8_lossy(cell)
-                )
-            })?;
-            if !v.is_finite() {
-                return Err(format!(
-                    "{p}:{}: column {} `{}`: {text} is not finite",
-                    ln(),
-                    c + 1,
-                    cols[c]
-                )
-                .into());
-            }
-            if c == 0 {
-                if let Some(&t0) = times.last()
-                    && v <= t0
-                {
-                    return Err(format!(
-                        "{p}:{}: column 1 `time_s`: {v} does not increase (previous {t0})",
-                        ln()
-                    )
-                    .into());
-                }
-                times.push(v);
-            } else {
-                channels[c - 1].push(v);
-            }
+        times.push(row[0]);
+        for (ch, v) in channels.iter_mut().zip(&row[1..]) {
+            ch.push(*v);
         }
     }
     if times.len() < MIN_ROWS {

@@ -100,39 +100,31 @@ impl Profile {
         }
     }
 
-    /// Reads a `time_s,rate_dps` CSV with a header line.
+    /// Reads a `time_s,rate_dps` CSV with a header line (as [`crate::noise::csv::Table`]
+    /// reads it).
     pub fn from_csv(path: &Path) -> Result<Profile, super::SimError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        let mut points = Vec::new();
-        for (i, line) in text.lines().enumerate().skip(1) {
-            if line.trim().is_empty() {
-                continue;
-            }
-            let mut cols = line.split(',');
-            let mut num = |col: usize, name: &str| -> Result<f64, super::SimError> {
-                let cell = cols.next().unwrap_or("").trim();
-                cell.parse::<f64>().map_err(|_| {
-                    super::SimError::from(format!(
-                        "{}:{}: column {col} ({name}): {cell:?} is not a number",
-                        path.display(),
-                        i + 1
-                    ))
-                })
-            };
-            let t = num(1, "time_s")?;
-            let r = num(2, "rate_dps")?;
+        let csv_err = |e: crate::noise::NoiseError| super::SimError(e.0);
+        let mut t =
+            crate::noise::csv::Table::new(path, &text, "`time_s,rate_dps`").map_err(csv_err)?;
+        if t.columns.len() != 2 {
+            return Err(format!(
+                "{}:1: header {:?}: want two columns, `time_s,rate_dps`",
+                path.display(),
+                t.columns.join(",")
+            )
+            .into());
+        }
+        let mut points: Vec<(f64, f64)> = Vec::new();
+        let mut row = Vec::with_capacity(2);
+        while t.next_row(&mut row).map_err(csv_err)? {
             if let Some(&(t0, _)) = points.last()
-                && t <= t0
+                && row[0] <= t0
             {
-                return Err(format!(
-                    "{}:{}: column 1 (time_s): {t} does not increase",
-                    path.display(),
-                    i + 1
-                )
-                .into());
+                return Err(format!("{}: {} does not increase", t.cell_place(0), row[0]).into());
             }
-            points.push((t, r));
+            points.push((row[0], row[1]));
         }
         if points.is_empty() {
             return Err(format!("{}: no data rows", path.display()).into());
@@ -144,6 +136,33 @@ impl Profile {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_csv_profile_reads_with_a_bom_quotes_and_crlf_and_errors_name_the_cell() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("p.csv");
+        std::fs::write(
+            &p,
+            "\u{feff}\"time_s\",\"rate_dps\"\r\n0,1\r\n1,2.5\r\n\r\n",
+        )
+        .unwrap();
+        assert_eq!(
+            Profile::from_csv(&p).unwrap(),
+            Profile::Table(vec![(0.0, 1.0), (1.0, 2.5)])
+        );
+        std::fs::write(&p, "time_s,rate_dps\n0,1\n1,x\n").unwrap();
+        let e = Profile::from_csv(&p).unwrap_err();
+        assert!(
+            e.0.ends_with("p.csv:3: column 2 `rate_dps`: \"x\" is not a number"),
+            "{e}"
+        );
+        std::fs::write(&p, "time_s,rate_dps\n1,1\n1,2\n").unwrap();
+        let e = Profile::from_csv(&p).unwrap_err();
+        assert!(
+            e.0.contains("p.csv:3: column 1 `time_s`: 1 does not increase"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn parses_and_evaluates() {
