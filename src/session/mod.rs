@@ -109,50 +109,91 @@ const BATCH_NS: i64 = 50_000_000;
 /// board with its estimates and results. Beyond that the recorder waits for the disk.
 const QUEUE_BATCHES: usize = 64;
 
-/// What the writing thread does.
-enum Job {
-    /// A message on a channel.
+/// One item of a batch for the writing thread.
+enum Item {
+    /// A message on a channel; its bytes end at `end` in the batch's data.
     Message {
         channel: u16,
         seq: u32,
         log_ns: i64,
         pub_ns: i64,
-        data: Vec<u8>,
+        end: usize,
     },
     /// A metadata record.
-    Metadata(mcap::records::Metadata),
+    Metadata(Box<mcap::records::Metadata>),
+}
+
+/// Messages for the writing thread: their bytes in one buffer. Batches go back to the
+/// recorder once written and are used again, so that nothing is allocated in one thread
+/// and freed in the other on the hot path.
+#[derive(Default)]
+struct Batch {
+    data: Vec<u8>,
+    items: Vec<Item>,
+    first_ns: Option<i64>,
 }
 
 /// The MCAP writer on a thread of its own: compressing a chunk (a few ms natively, tens in
 /// an emulated machine) never holds up the run loop, whose link does not wait (a CAN
 /// socket's kernel buffer holds under 0.1 s of a busy bus).
 struct WriterThread {
-    batch: Vec<Job>,
-    batch_first_ns: Option<i64>,
-    tx: Option<std::sync::mpsc::SyncSender<Vec<Job>>>,
+    batch: Batch,
+    tx: Option<std::sync::mpsc::SyncSender<Batch>>,
+    /// Written batches, to be used again.
+    free: std::sync::mpsc::Receiver<Batch>,
     thread: Option<std::thread::JoinHandle<std::io::Result<()>>>,
 }
 
 impl WriterThread {
     fn new<W: Write + Seek + Send + 'static>(w: mcap::Writer<W>) -> std::io::Result<WriterThread> {
-        let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<Job>>(QUEUE_BATCHES);
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Batch>(QUEUE_BATCHES);
+        let (free_tx, free) = std::sync::mpsc::channel::<Batch>();
         let thread = std::thread::Builder::new()
             .name("mcap writer".into())
-            .spawn(move || write_jobs(w, rx))?;
+            .spawn(move || write_batches(w, rx, free_tx))?;
         Ok(WriterThread {
-            batch: Vec::with_capacity(BATCH_MESSAGES),
-            batch_first_ns: None,
+            batch: Batch::default(),
             tx: Some(tx),
+            free,
             thread: Some(thread),
         })
     }
 
-    /// Queues `job` (received at `t_ns`); a full batch, or one older than [`BATCH_NS`],
-    /// goes to the thread.
-    fn push(&mut self, job: Job, t_ns: i64) -> std::io::Result<()> {
-        self.batch.push(job);
-        let first = *self.batch_first_ns.get_or_insert(t_ns);
-        if self.batch.len() >= BATCH_MESSAGES || t_ns - first >= BATCH_NS {
+    /// Serialises `record` into the batch as a message (received at `log_ns`); a full
+    /// batch, or one older than [`BATCH_NS`], goes to the thread.
+    fn message<T: serde::Serialize>(
+        &mut self,
+        channel: u16,
+        seq: u32,
+        log_ns: i64,
+        pub_ns: i64,
+        record: &T,
+    ) -> std::io::Result<()> {
+        let b = &mut self.batch;
+        let start = b.data.len();
+        if let Err(e) = serde_json::to_writer(&mut b.data, record) {
+            b.data.truncate(start);
+            return Err(std::io::Error::other(e));
+        }
+        b.items.push(Item::Message {
+            channel,
+            seq,
+            log_ns,
+            pub_ns,
+            end: b.data.len(),
+        });
+        self.due(log_ns)
+    }
+
+    /// Queues a metadata record.
+    fn metadata(&mut self, m: mcap::records::Metadata) -> std::io::Result<()> {
+        self.batch.items.push(Item::Metadata(Box::new(m)));
+        Ok(())
+    }
+
+    fn due(&mut self, t_ns: i64) -> std::io::Result<()> {
+        let first = *self.batch.first_ns.get_or_insert(t_ns);
+        if self.batch.items.len() >= BATCH_MESSAGES || t_ns - first >= BATCH_NS {
             return self.send();
         }
         Ok(())
@@ -160,11 +201,11 @@ impl WriterThread {
 
     /// Hands the batch to the thread (waiting when its queue is full).
     fn send(&mut self) -> std::io::Result<()> {
-        self.batch_first_ns = None;
-        if self.batch.is_empty() {
+        if self.batch.items.is_empty() {
             return Ok(());
         }
-        let batch = std::mem::replace(&mut self.batch, Vec::with_capacity(BATCH_MESSAGES));
+        let fresh = self.free.try_recv().unwrap_or_default();
+        let batch = std::mem::replace(&mut self.batch, fresh);
         let sent = self.tx.as_ref().is_some_and(|tx| tx.send(batch).is_ok());
         if sent { Ok(()) } else { self.finish() }
     }
@@ -172,9 +213,10 @@ impl WriterThread {
     /// Sends the rest, lets the thread write the summary, and waits for it; the thread's
     /// first error, if it had one.
     fn finish(&mut self) -> std::io::Result<()> {
-        if !self.batch.is_empty() && self.tx.is_some() {
-            let batch = std::mem::take(&mut self.batch);
-            let _ = self.tx.as_ref().map(|tx| tx.send(batch));
+        if !self.batch.items.is_empty()
+            && let Some(tx) = &self.tx
+        {
+            let _ = tx.send(std::mem::take(&mut self.batch));
         }
         self.tx = None;
         match self.thread.take().map(std::thread::JoinHandle::join) {
@@ -185,23 +227,25 @@ impl WriterThread {
     }
 }
 
-/// The writing thread: every job in order, chunks closed after [`CHUNK_NS`], then the
-/// summary.
-fn write_jobs<W: Write + Seek>(
+/// The writing thread: every item in order, chunks closed after [`CHUNK_NS`], then the
+/// summary; written batches go back through `free`.
+fn write_batches<W: Write + Seek>(
     mut w: mcap::Writer<W>,
-    rx: std::sync::mpsc::Receiver<Vec<Job>>,
+    rx: std::sync::mpsc::Receiver<Batch>,
+    free: std::sync::mpsc::Sender<Batch>,
 ) -> std::io::Result<()> {
     let mut chunk_start_ns: Option<i64> = None;
-    for batch in rx {
-        for job in batch {
-            match job {
-                Job::Metadata(m) => w.write_metadata(&m).map_err(io)?,
-                Job::Message {
+    for mut batch in rx {
+        let mut start = 0;
+        for item in batch.items.drain(..) {
+            match item {
+                Item::Metadata(m) => w.write_metadata(&m).map_err(io)?,
+                Item::Message {
                     channel,
                     seq,
                     log_ns,
                     pub_ns,
-                    data,
+                    end,
                 } => {
                     w.write_to_known_channel(
                         &mcap::records::MessageHeader {
@@ -210,19 +254,23 @@ fn write_jobs<W: Write + Seek>(
                             log_time: log_ns.max(0) as u64,
                             publish_time: pub_ns.max(0) as u64,
                         },
-                        &data,
+                        &batch.data[start..end],
                     )
                     .map_err(io)?;
+                    start = end;
                     // A chunk stays open at most half a second: that is what a crash can
                     // lose.
-                    let start = *chunk_start_ns.get_or_insert(log_ns);
-                    if log_ns - start >= CHUNK_NS {
+                    let first = *chunk_start_ns.get_or_insert(log_ns);
+                    if log_ns - first >= CHUNK_NS {
                         w.flush().map_err(io)?;
                         chunk_start_ns = None;
                     }
                 }
             }
         }
+        batch.data.clear();
+        batch.first_ns = None;
+        let _ = free.send(batch);
     }
     w.finish().map_err(io)?;
     w.into_inner().flush()
@@ -239,7 +287,6 @@ pub struct McapRecorder<W: Write + Seek> {
     log: u16,
     results: u16,
     names: Vec<String>,
-    buf: Vec<u8>,
     /// A SocketCAN session's frame records (its reads recorded as frames), with the part of
     /// a record the last read ended in.
     frames: Option<RecordReader>,
@@ -336,33 +383,14 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
             log,
             results,
             names: Vec::new(),
-            buf: Vec::with_capacity(512),
             frames: matches!(meta.framing, LinkFraming::SocketCan { .. }).then(RecordReader::new),
             messages: 0,
             path: path.to_path_buf(),
         })
     }
 
-    fn put(
-        &mut self,
-        channel: u16,
-        seq: u32,
-        log_ns: i64,
-        pub_ns: i64,
-        data: &[u8],
-    ) -> std::io::Result<()> {
-        self.messages += 1;
-        let job = Job::Message {
-            channel,
-            seq,
-            log_ns,
-            pub_ns,
-            data: data.to_vec(),
-        };
-        self.w.push(job, log_ns)
-    }
-
-    /// Writes `record` on `channel` (serialised into a reused buffer: the hot path).
+    /// Writes `record` on `channel` (serialised straight into the writer's batch: the hot
+    /// path).
     fn put_record<T: serde::Serialize>(
         &mut self,
         channel: u16,
@@ -371,13 +399,8 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
         pub_ns: i64,
         record: &T,
     ) -> std::io::Result<()> {
-        let mut buf = std::mem::take(&mut self.buf);
-        buf.clear();
-        let r = serde_json::to_writer(&mut buf, record)
-            .map_err(std::io::Error::other)
-            .and_then(|()| self.put(channel, seq, log_ns, pub_ns, &buf));
-        self.buf = buf;
-        r
+        self.messages += 1;
+        self.w.message(channel, seq, log_ns, pub_ns, record)
     }
 
     /// Writes what is queued and the summary, and closes the file.
@@ -426,11 +449,10 @@ impl<W: Write + Seek + Send + 'static> McapRecorder<W> {
             "board".to_string(),
             serde_json::to_string(b).map_err(std::io::Error::other)?,
         );
-        let job = Job::Metadata(mcap::records::Metadata {
+        self.w.metadata(mcap::records::Metadata {
             name: "board".into(),
             metadata: m,
-        });
-        self.w.push(job, 0)
+        })
     }
 
     fn sample(&mut self, s: &CalibratedSample) -> std::io::Result<()> {
