@@ -1,6 +1,7 @@
 //! The simulated gyro-array board: a library that tests embed, and its servers.
 //!
-//! - [`noise`]: the noise model of MODEL.md section 2 in simulated time;
+//! - the noise of MODEL.md section 2, drawn by [`crate::noise::process`] (the model and its
+//!   generator live in `noise`, shared with the bootstrap and the estimators);
 //! - [`profile`]: true-rate profiles;
 //! - [`preset`]: gyro grades;
 //! - [`board`]: the board itself, sans-IO (bytes and time in, bytes out);
