@@ -631,3 +631,89 @@ fn a_stopped_stdout_reader_neither_hangs_the_run_nor_empties_the_recording() {
     assert_eq!(recorded, stats["samples"].as_u64().unwrap(), "{info}");
     assert!(recorded > 2500, "{recorded} samples recorded in 3 s");
 }
+
+/// Issue 14, item 5: a command never writes over its own input, and a file it makes is put
+/// in place only when complete.
+#[test]
+fn commands_refuse_to_overwrite_their_input_and_leave_no_half_written_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = d.join("s.mcap");
+    std::fs::copy(
+        concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/uart-v0.1.mcap"),
+        &s,
+    )
+    .unwrap();
+    std::fs::create_dir(d.join("sub")).unwrap();
+    let before = std::fs::read(&s).unwrap();
+    let refused = |args: &[&str], why: &str| {
+        let out = bin().current_dir(d).args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} succeeded");
+        assert!(err.contains(why), "{args:?}: {err}");
+    };
+    let input = "that is the input";
+    refused(&["export", "s.mcap", "--csv", "s.mcap"], input);
+    refused(&["export", "s.mcap", "--mcap", "./sub/../s.mcap"], input);
+    refused(&["replay", "s.mcap", "--output", "s.mcap"], input);
+    refused(
+        &["export", "s.mcap", "--csv", "o.csv", "--candump", "o.csv"],
+        "give each output its own file",
+    );
+    let r = d.join("r.csv");
+    std::fs::write(&r, "time_s,a\n0,1\n").unwrap();
+    refused(&["allan", "r.csv", "--model", "r.csv"], input);
+    refused(&["calibrate", "r.csv", "--output", "r.csv"], input);
+    refused(
+        &[
+            "run",
+            "--uart",
+            "/nonexistent",
+            "--record",
+            "x.mcap",
+            "--output",
+            "x.mcap",
+        ],
+        "give each output its own file",
+    );
+    assert_eq!(
+        std::fs::read(&s).unwrap(),
+        before,
+        "the session was touched"
+    );
+    assert_eq!(std::fs::read_to_string(&r).unwrap(), "time_s,a\n0,1\n");
+    // A damaged session that stops `export --mcap` leaves the old output as it was.
+    let bad = d.join("bad.mcap");
+    std::fs::write(&bad, b"not an MCAP file at all").unwrap();
+    let out = d.join("out.mcap");
+    std::fs::write(&out, b"keep").unwrap();
+    let st = bin()
+        .current_dir(d)
+        .args(["export", "bad.mcap", "--mcap", "out.mcap"])
+        .output()
+        .unwrap();
+    assert!(!st.status.success());
+    assert_eq!(std::fs::read(&out).unwrap(), b"keep");
+    // A good export is in place, and nothing temporary is left beside it.
+    let ok = bin()
+        .current_dir(d)
+        .args(["export", "s.mcap", "--csv", "s.csv", "--mcap", "copy.mcap"])
+        .output()
+        .unwrap();
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(
+        std::fs::read_to_string(d.join("s.csv"))
+            .unwrap()
+            .starts_with("seq,")
+    );
+    let left: Vec<_> = std::fs::read_dir(d)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".part"))
+        .collect();
+    assert!(left.is_empty(), "{left:?}");
+}

@@ -284,6 +284,15 @@ fn kalibr(a: &Analysis, input: &std::path::Path) -> String {
 
 /// Runs the analysis.
 pub fn main(a: AllanArgs) -> anyhow::Result<()> {
+    let outputs: Vec<(&str, &std::path::Path)> = [
+        ("--model", a.model.as_deref()),
+        ("--kalibr", a.kalibr.as_deref()),
+        ("--plot", a.plot.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| Some((f, p?)))
+    .collect();
+    super::files::distinct(&[("INPUT", &a.input)], &outputs)?;
     // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
     // terminal).
     let bar = indicatif::ProgressBar::new(0);
@@ -316,12 +325,10 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     let an = crate::noise::analyse::analyse_with(&rec, &opts, &|| bar.inc(1));
     bar.finish_and_clear();
     if let Some(p) = &a.model {
-        std::fs::write(p, an.model().to_toml())
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        super::files::write_whole(p, an.model().to_toml().as_bytes())?;
     }
     if let Some(p) = &a.kalibr {
-        std::fs::write(p, kalibr(&an, &a.input))
-            .with_context(|| format!("cannot write {}", p.display()))?;
+        super::files::write_whole(p, kalibr(&an, &a.input).as_bytes())?;
     }
     if let Some(p) = &a.plot {
         let svg = plot(&an, &format!("Allan deviation of {}", a.input.display()));

@@ -88,6 +88,13 @@ fn polyfit(x: &[f64], y: &[f64], degree: usize) -> Option<Vec<f64>> {
 
 /// Runs the calibration.
 pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
+    if let Some(out) = &a.output {
+        let mut inputs = vec![("INPUT", a.input.as_path())];
+        if let Some(f) = &a.segments_file {
+            inputs.push(("--segments-file", f));
+        }
+        super::files::distinct(&inputs, &[("--output", out)])?;
+    }
     let mut segs: Vec<Segment> = a
         .segments
         .iter()
@@ -212,7 +219,7 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         }));
     }
     if let Some(p) = &a.output {
-        std::fs::write(p, &out).with_context(|| format!("cannot write {}", p.display()))?;
+        super::files::write_whole(p, out.as_bytes())?;
     }
     if a.json {
         println!(

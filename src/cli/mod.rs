@@ -4,6 +4,7 @@ pub mod allan;
 pub mod calibrate;
 pub mod demo;
 pub mod eval;
+pub mod files;
 pub mod ports;
 pub mod replay;
 pub mod run;

@@ -370,6 +370,14 @@ async fn serve(
 
 /// Runs `replay`.
 pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
+    if let Some(out) = &a.output {
+        let mut inputs: Vec<(&str, &Path)> =
+            a.session.iter().map(|p| ("SESSION", p.as_path())).collect();
+        if let Some(m) = &a.noise_model {
+            inputs.push(("--noise-model", m));
+        }
+        super::files::distinct(&inputs, &[("--output", out)])?;
+    }
     let (mut s, meta) = load(&a.session[0])?;
     for part in &a.session[1..] {
         let (next, m) = load(part)?;
@@ -472,8 +480,21 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         a.csv.is_some() || a.candump.is_some() || a.mcap.is_some(),
         "give --csv OUT.csv, --candump OUT.log and/or --mcap OUT.mcap"
     );
+    let outputs: Vec<(&str, &Path)> = [
+        ("--csv", a.csv.as_deref()),
+        ("--candump", a.candump.as_deref()),
+        ("--mcap", a.mcap.as_deref()),
+    ]
+    .into_iter()
+    .filter_map(|(f, p)| Some((f, p?)))
+    .collect();
+    super::files::distinct(&[("SESSION", &a.session)], &outputs)?;
     if let Some(out) = &a.mcap {
-        let n = session::recover(&a.session, out).map_err(anyhow::Error::msg)?;
+        // Written beside OUT and put in place when whole: a damaged session that stops
+        // the copy half-way leaves nothing behind.
+        let f = super::files::NewFile::create(out)?;
+        let n = session::recover(&a.session, f.tmp_path()).map_err(anyhow::Error::msg)?;
+        f.commit()?;
         eprintln!("gyrobridge export: {n} messages to {}", out.display());
         if a.csv.is_none() && a.candump.is_none() {
             return Ok(());
@@ -497,19 +518,18 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
                 (_, Some(l)) => l.as_str(),
                 _ => "can0",
             };
-            Some(crate::sink::candump::Candump::new(
-                std::io::BufWriter::new(
-                    std::fs::File::create(p)
-                        .with_context(|| format!("cannot create {}", p.display()))?,
-                ),
-                iface,
-            ))
+            let f = super::files::NewFile::create(p)?;
+            let c = crate::sink::candump::Candump::new(std::io::BufWriter::new(f.writer()?), iface);
+            Some((c, f))
         }
     };
-    let out: Box<dyn Write> = match &a.csv {
-        Some(p) => Box::new(
-            std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?,
-        ),
+    let csv = a
+        .csv
+        .as_deref()
+        .map(super::files::NewFile::create)
+        .transpose()?;
+    let out: Box<dyn Write> = match &csv {
+        Some(f) => Box::new(f.writer()?),
         None => Box::new(std::io::sink()),
     };
     let mut fan = crate::pipeline::Fanout::new();
@@ -518,10 +538,16 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         Format::Csv,
         false,
     ));
-    if let Some(c) = candump {
+    let candump = candump.map(|(c, f)| {
         fan.add(c);
-    }
+        f
+    });
     let st = play(&s, &opts, &mut fan, None)?;
+    drop(fan);
+    // Complete: put in place.
+    for f in csv.into_iter().chain(candump) {
+        f.commit()?;
+    }
     eprintln!("gyrobridge export: {} samples", st.samples);
     Ok(())
 }

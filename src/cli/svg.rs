@@ -43,8 +43,7 @@ pub fn write(path: &std::path::Path, svg: &str) -> anyhow::Result<Option<String>
         .map(str::to_ascii_lowercase);
     match ext.as_deref() {
         Some("svg") => {
-            std::fs::write(path, svg)
-                .with_context(|| format!("cannot write {}", path.display()))?;
+            super::files::write_whole(path, svg.as_bytes())?;
             Ok(None)
         }
         Some("png") => {
@@ -92,8 +91,7 @@ pub fn write(path: &std::path::Path, svg: &str) -> anyhow::Result<Option<String>
             let png = pixmap
                 .encode_png()
                 .map_err(|e| anyhow::anyhow!("{}: cannot encode PNG: {e}", path.display()))?;
-            std::fs::write(path, png)
-                .with_context(|| format!("cannot write {}", path.display()))?;
+            super::files::write_whole(path, &png)?;
             Ok(warning)
         }
         _ => anyhow::bail!(

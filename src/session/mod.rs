@@ -635,6 +635,14 @@ fn walk(
     f: &mut dyn FnMut(mcap::records::Record<'_>) -> Result<(), SessionError>,
     chunk_done: &mut dyn FnMut(u64),
 ) -> Result<Option<mcap::McapError>, SessionError> {
+    // The magic first: a file that is not MCAP at all is an error, not an empty session.
+    if !buf.starts_with(mcap::MAGIC) {
+        return Err(format!(
+            "{}: not an MCAP file (it does not start with the MCAP magic bytes)",
+            path.display()
+        )
+        .into());
+    }
     let stream = mcap::read::LinearReader::new_with_options(
         buf,
         enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
