@@ -284,14 +284,11 @@ fn kalibr(a: &Analysis, input: &std::path::Path) -> String {
 
 /// Runs the analysis.
 pub fn main(a: AllanArgs) -> anyhow::Result<()> {
-    let outputs: Vec<(&str, &std::path::Path)> = [
+    let outputs = super::files::given(&[
         ("--model", a.model.as_deref()),
         ("--kalibr", a.kalibr.as_deref()),
         ("--plot", a.plot.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(f, p)| Some((f, p?)))
-    .collect();
+    ]);
     super::files::distinct(&[("INPUT", &a.input)], &outputs)?;
     // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
     // terminal).

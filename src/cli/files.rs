@@ -19,6 +19,11 @@ fn same(a: &Path, b: &Path) -> bool {
     )
 }
 
+/// The (flag, path) pairs of the options given.
+pub fn given<'a>(options: &[(&'a str, Option<&'a Path>)]) -> Vec<(&'a str, &'a Path)> {
+    options.iter().filter_map(|&(f, p)| Some((f, p?))).collect()
+}
+
 /// Refuses outputs (flag, path) that are one of the inputs (flag, path) or one another.
 pub fn distinct(inputs: &[(&str, &Path)], outputs: &[(&str, &Path)]) -> anyhow::Result<()> {
     for (k, (oflag, o)) in outputs.iter().enumerate() {

@@ -480,14 +480,11 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         a.csv.is_some() || a.candump.is_some() || a.mcap.is_some(),
         "give --csv OUT.csv, --candump OUT.log and/or --mcap OUT.mcap"
     );
-    let outputs: Vec<(&str, &Path)> = [
+    let outputs = super::files::given(&[
         ("--csv", a.csv.as_deref()),
         ("--candump", a.candump.as_deref()),
         ("--mcap", a.mcap.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(f, p)| Some((f, p?)))
-    .collect();
+    ]);
     super::files::distinct(&[("SESSION", &a.session)], &outputs)?;
     if let Some(out) = &a.mcap {
         // Written beside OUT and put in place when whole: a damaged session that stops

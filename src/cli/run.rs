@@ -259,22 +259,16 @@ impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T 
 pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     // Before any file is opened: no output over an input or over another output.
     let jsonl = a.jsonl.as_deref().filter(|j| j.as_os_str() != "-");
-    let outputs: Vec<(&str, &std::path::Path)> = [
+    let outputs = super::files::given(&[
         ("--output", a.output.as_deref()),
         ("--jsonl", jsonl),
         ("--record", a.record.as_deref()),
         ("--candump", a.candump.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(f, p)| Some((f, p?)))
-    .collect();
-    let inputs: Vec<(&str, &std::path::Path)> = [
+    ]);
+    let inputs = super::files::given(&[
         ("--board", a.board.as_deref()),
         ("--noise-model", a.estimator.noise_model.as_deref()),
-    ]
-    .into_iter()
-    .filter_map(|(f, p)| Some((f, p?)))
-    .collect();
+    ]);
     super::files::distinct(&inputs, &outputs)?;
     let board_file = a
         .board
