@@ -717,3 +717,49 @@ fn commands_refuse_to_overwrite_their_input_and_leave_no_half_written_file() {
         .collect();
     assert!(left.is_empty(), "{left:?}");
 }
+
+/// Issue 14 (panics): a float from outside is checked at the edge, with a message naming
+/// the flag; nothing panics (exit 101).
+#[test]
+fn nan_infinite_and_negative_numbers_are_refused_naming_the_flag() {
+    let session = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/uart-v0.1.mcap");
+    for args in [
+        &["run", "--uart", "/nonexistent", "--seconds", "nan"][..],
+        &["run", "--uart", "/nonexistent", "--seconds", "inf"],
+        &["run", "--uart", "/nonexistent", "--seconds", "1e300"],
+        &["run", "--uart", "/nonexistent", "--seconds=-1"],
+        &["run", "--uart", "/nonexistent", "--paper-rho", "5"],
+        &["run", "--uart", "/nonexistent", "--jerk-psd=-1"],
+        &["replay", session, "--speed", "1e-300"],
+        &[
+            "sim",
+            "uart",
+            "--link",
+            "/nonexistent/x",
+            "--clock-ppm",
+            "nan",
+        ],
+        &[
+            "calibrate",
+            "x.csv",
+            "--segment",
+            "1,4,nan",
+            "--segment",
+            "5,8,10",
+        ],
+    ] {
+        let out = bin().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            !out.status.success() && out.status.code() != Some(101),
+            "{args:?}: exit {:?}: {err}",
+            out.status.code()
+        );
+        let flag = args.iter().rev().find(|a| a.starts_with("--")).unwrap();
+        let flag = flag.split('=').next().unwrap();
+        assert!(
+            err.contains(flag) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+}

@@ -21,7 +21,7 @@ pub struct CalibrateArgs {
     #[arg(long, default_value_t = 24)]
     pub adc_bits: u8,
     /// ADC reference, volts.
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = super::values::positive)]
     pub vref_v: f64,
     /// ADC polarity.
     #[arg(long, value_enum, default_value_t = Polarity::Unipolar)]
@@ -68,8 +68,8 @@ fn parse_segment(s: &str) -> anyhow::Result<Segment> {
         .collect::<Result<_, _>>()
         .map_err(|_| anyhow::anyhow!("--segment {s:?}: want START_S,END_S,RATE_DPS"))?;
     anyhow::ensure!(
-        v.len() == 3 && v[1] > v[0],
-        "--segment {s:?}: want START_S,END_S,RATE_DPS with END > START"
+        v.len() == 3 && v[1] > v[0] && v.iter().all(|x| x.is_finite()),
+        "--segment {s:?}: want START_S,END_S,RATE_DPS, finite numbers with END > START"
     );
     Ok(Segment {
         start_s: v[0],
@@ -111,6 +111,18 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
             anyhow::anyhow!("{}:{line}: {}", p.display(), e.message().trim())
         })?;
         segs.extend(f.segment);
+    }
+    for g in &segs {
+        anyhow::ensure!(
+            [g.start_s, g.end_s, g.rate_dps]
+                .iter()
+                .all(|x| x.is_finite())
+                && g.end_s > g.start_s,
+            "segment {} .. {} s at {} deg/s: want finite numbers with end > start",
+            g.start_s,
+            g.end_s,
+            g.rate_dps
+        );
     }
     anyhow::ensure!(
         segs.len() >= 2,

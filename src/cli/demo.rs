@@ -12,7 +12,7 @@ use clap::Args;
 #[derive(Args, Debug)]
 pub struct DemoArgs {
     /// Length of the run, s.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::values::seconds)]
     pub seconds: f64,
     /// The simulated board (default profile: a constant 10 deg/s).
     #[command(flatten)]

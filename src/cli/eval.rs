@@ -14,19 +14,19 @@ pub struct EvalArgs {
     #[arg(long, default_value = "all")]
     pub scenario: String,
     /// Sample rate of the simulated gyros, Hz.
-    #[arg(long, default_value_t = 1000.0)]
+    #[arg(long, default_value_t = 1000.0, value_parser = super::values::positive)]
     pub rate: f64,
     /// Length of each trial, s.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = super::values::seconds)]
     pub seconds: f64,
     /// Monte-Carlo trials (seeds 1 ..= N).
     #[arg(long, default_value_t = 3)]
     pub trials: u64,
     /// True correlation of the gyros' white noise (the paper's gyros were separate devices: 0).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::correlation)]
     pub true_rho: f64,
     /// The paper's assumed rho for paper-static and paper-dynamic (its best: 0.5).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::values::correlation)]
     pub paper_rho: f64,
     /// Noise-model file (as `allan --model` writes it) for every scenario instead of the
     /// paper's gyros.

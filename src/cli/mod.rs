@@ -10,6 +10,7 @@ pub mod replay;
 pub mod run;
 pub mod sim;
 pub mod svg;
+pub mod values;
 
 use clap::{Parser, Subcommand};
 

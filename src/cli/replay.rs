@@ -38,7 +38,7 @@ pub struct ReplayArgs {
     pub json_stats: bool,
     /// Pace the replay at this multiple of the recorded time (1: as recorded, 10: ten times
     /// faster); without it, as fast as possible. Output is flushed as it is paced.
-    #[arg(long, value_name = "FACTOR", value_parser = positive_factor)]
+    #[arg(long, value_name = "FACTOR", value_parser = super::values::speed)]
     pub speed: Option<f64>,
     /// Play the session back as a board instead (re-simulation from a real recording): its
     /// board info and recorded ADC counts, at its sample rate, on a pty (`uart`, or `slcan`
@@ -69,13 +69,6 @@ pub enum ServeLink {
     Slcan,
     /// The CAN mapping on a SocketCAN interface.
     Can,
-}
-
-fn positive_factor(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v > 0.0 && v.is_finite() => Ok(v),
-        _ => Err(format!("{s:?} is not a positive factor (e.g. 1, 0.5, 10)")),
-    }
 }
 
 /// `info` arguments.

@@ -50,16 +50,16 @@ pub struct RunArgs {
     #[arg(long, value_name = "DIR|FILE.mcap")]
     pub record: Option<PathBuf>,
     /// Start a new session file once the current one reached this size, MB (1e6 bytes).
-    #[arg(long, value_name = "MB", requires = "record")]
+    #[arg(long, value_name = "MB", requires = "record", value_parser = super::values::positive)]
     pub rotate_mb: Option<f64>,
     /// Start a new session file after this many seconds.
-    #[arg(long, value_name = "SECONDS", requires = "record")]
+    #[arg(long, value_name = "SECONDS", requires = "record", value_parser = super::values::seconds)]
     pub rotate_s: Option<f64>,
     /// Board description overriding what the board reports (scale factors, nulls, signs).
     #[arg(long, value_name = "FILE")]
     pub board: Option<PathBuf>,
     /// Stop after this many seconds of streaming.
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::seconds)]
     pub seconds: Option<f64>,
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
@@ -148,21 +148,21 @@ pub struct EstimatorArgs {
     #[arg(long, value_name = "FILE")]
     pub noise_model: Option<std::path::PathBuf>,
     /// The paper's filter correlation rho (eq 20) for paper-static and paper-dynamic.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::values::correlation)]
     pub paper_rho: f64,
     /// White-jerk PSD of the motion model, (deg/s^3)^2/Hz: how fast the true rate may change.
-    #[arg(long, default_value_t = 1e4)]
+    #[arg(long, default_value_t = 1e4, value_parser = super::values::non_negative)]
     pub jerk_psd: f64,
     /// The board is at rest for this many seconds from the start: zero-rate updates
     /// calibrate the common-mode drift (optimal).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = super::values::time_s)]
     pub static_start: Option<f64>,
     /// Prior one-sigma of each gyro's turn-on drift, deg/s (optimal).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = super::values::non_negative)]
     pub drift_prior: f64,
     /// Result frames back to the board at most this often, Hz (0: never; default: every
     /// sample).
-    #[arg(long, value_name = "HZ")]
+    #[arg(long, value_name = "HZ", value_parser = super::values::non_negative)]
     pub send_results: Option<f64>,
     /// Do not detect and isolate failing gyros (by default a gyro that disagrees with the
     /// others is left out of the fusion until it behaves again; see `estimate::isolate`).

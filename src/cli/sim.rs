@@ -30,7 +30,7 @@ pub struct SimCsvArgs {
     #[command(flatten)]
     pub board: BoardArgs,
     /// Length of the record, s.
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = super::values::seconds)]
     pub seconds: f64,
     /// Output file.
     #[arg(long, value_name = "FILE")]
@@ -94,23 +94,23 @@ pub struct BoardArgs {
 steps:PERIOD_S:R1_DPS,R2_DPS,..., ramp:SLOPE_DPS_PER_S, csv:FILE (columns time_s,rate_dps)")]
     pub profile: Profile,
     /// Correlation of the gyros' white noise (equal for every pair).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::correlation)]
     pub rho_white: f64,
     /// Correlation of the gyros' drift (equal for every pair).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::correlation)]
     pub rho_drift: f64,
     /// ADC resolution, bits (8..=24).
     #[arg(long, default_value_t = 24)]
     pub adc_bits: u8,
     /// Board oscillator error, ppm.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::ppm)]
     pub clock_ppm: f64,
     /// Noise-model file (as `allan --model` writes it): overrides --preset and the rhos;
     /// its gyro count is the array size.
     #[arg(long, value_name = "FILE")]
     pub noise_model: Option<PathBuf>,
     /// Scale factor of every gyro, mV per deg/s.
-    #[arg(long, default_value_t = crate::sim::board::DEFAULT_SCALE_FACTOR_MV_PER_DPS)]
+    #[arg(long, default_value_t = crate::sim::board::DEFAULT_SCALE_FACTOR_MV_PER_DPS, value_parser = super::values::positive)]
     pub scale_factor: f64,
 }
 
@@ -178,16 +178,16 @@ pub struct SimUartArgs {
     #[arg(long, default_value_t = crate::transport::uart::DEFAULT_BAUD)]
     pub baud: u32,
     /// Probability per byte of flipping one bit.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::fraction)]
     pub corrupt: f64,
     /// Probability per frame of dropping it (its sequence number is used).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, value_parser = super::values::fraction)]
     pub drop: f64,
     /// Exit after the first streaming session ends (the bridge sent stop).
     #[arg(long)]
     pub once: bool,
     /// Exit after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = super::values::seconds)]
     pub seconds: Option<f64>,
     /// Stream from power-up without waiting for a start command.
     #[arg(long)]
@@ -197,17 +197,17 @@ pub struct SimUartArgs {
     pub json_stats: bool,
     /// Unplug the board at this time, s since start (repeatable): the pty closes (the host
     /// sees a hang-up) and the board keeps running, its frames lost on the way.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = super::values::time_s)]
     pub unplug_at: Vec<f64>,
     /// Plug it back in after this long, s: a new pty behind the same --link path.
-    #[arg(long, default_value_t = 0.5, value_name = "SECONDS")]
+    #[arg(long, default_value_t = 0.5, value_name = "SECONDS", value_parser = super::values::time_s)]
     pub replug_after: f64,
     /// Stall at this time, s since start (repeatable): the board goes silent (the pty stays
     /// open), its frames lost, for --stall-for.
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", value_parser = super::values::time_s)]
     pub stall_at: Vec<f64>,
     /// How long a stall lasts, s.
-    #[arg(long, default_value_t = 3.0, value_name = "SECONDS")]
+    #[arg(long, default_value_t = 3.0, value_name = "SECONDS", value_parser = super::values::time_s)]
     pub stall_for: f64,
     /// A scheduled fault, `KIND@START[+DURATION][:GYRO][=VALUE]` (repeatable; times in s since
     /// start): garbage (VALUE bytes, 64), duplicate, reorder, reset, bus-off (CAN links;
