@@ -65,6 +65,7 @@ pub mod calibrate;
 pub mod cli;
 pub mod estimate;
 pub mod eval;
+pub mod input;
 pub mod noise;
 pub mod pipeline;
 pub mod protocol;

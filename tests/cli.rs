@@ -763,3 +763,67 @@ fn nan_infinite_and_negative_numbers_are_refused_naming_the_flag() {
         );
     }
 }
+
+/// Issue 14 (input files): a FIFO, a device or an oversized configuration file is refused
+/// at once, never read for ever.
+#[test]
+fn fifos_devices_and_huge_config_files_are_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("board.toml");
+    assert!(
+        std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
+    let big = dir.path().join("model.toml");
+    std::fs::write(&big, vec![b'#'; 2 << 20]).unwrap();
+    let fifo_s = fifo.to_str().unwrap();
+    let big_s = big.to_str().unwrap();
+    for (args, why) in [
+        (
+            &["run", "--uart", "/nonexistent", "--board", fifo_s][..],
+            "not a regular file",
+        ),
+        (
+            &["run", "--uart", "/nonexistent", "--board", "/dev/zero"],
+            "not a regular file",
+        ),
+        (&["allan", "/dev/zero"], "not a regular file"),
+        (&["info", fifo_s], "not a regular file"),
+        (
+            &[
+                "sim",
+                "uart",
+                "--link",
+                "/nonexistent/x",
+                "--noise-model",
+                big_s,
+            ],
+            "configuration file",
+        ),
+    ] {
+        let mut child = bin()
+            .args(args)
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = std::time::Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if t0.elapsed() > std::time::Duration::from_secs(20) {
+                let _ = child.kill();
+                panic!("{args:?} hung");
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        };
+        let mut err = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert!(!status.success(), "{args:?}");
+        assert!(err.contains(why), "{args:?}: {err}");
+    }
+}

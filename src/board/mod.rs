@@ -244,7 +244,7 @@ fn key_at(text: &str, at: usize) -> Option<String> {
 impl BoardFile {
     /// Reads and checks a board file.
     pub fn load(path: &Path) -> Result<BoardFile, BoardFileError> {
-        let text = std::fs::read_to_string(path).map_err(|e| BoardFileError {
+        let text = crate::input::config_text(path).map_err(|e| BoardFileError {
             path: path.to_path_buf(),
             line: 0,
             key: None,

@@ -296,7 +296,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     let rec = if a.input.extension().is_some_and(|e| e == "mcap") {
         super::replay::rate_record(&a.input)?
     } else {
-        let text = std::fs::read_to_string(&a.input)
+        let text = crate::input::data_text(&a.input)
             .with_context(|| format!("cannot read {}", a.input.display()))?;
         bar.set_length(text.len() as u64);
         bar.set_style(

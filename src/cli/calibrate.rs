@@ -102,7 +102,7 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     if let Some(p) = &a.segments_file {
         let text =
-            std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            crate::input::config_text(p).with_context(|| format!("cannot read {}", p.display()))?;
         let f: SegFile = toml::from_str(&text).map_err(|e| {
             let line = text[..e.span().map_or(0, |s| s.start)]
                 .matches('\n')
@@ -128,7 +128,7 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         segs.len() >= 2,
         "need at least two segments of known rate (--segment or --segments-file)"
     );
-    let text = std::fs::read_to_string(&a.input)
+    let text = crate::input::data_text(&a.input)
         .with_context(|| format!("cannot read {}", a.input.display()))?;
     let mut table = crate::noise::csv::Table::new(
         &a.input,

@@ -222,7 +222,10 @@ fn recorder(
         estimator: opts.estimator.clone(),
         send_results_hz: opts.send_results_hz,
         board_toml: match &a.board {
-            Some(b) => Some(std::fs::read_to_string(b)?),
+            Some(b) => Some(
+                crate::input::config_text(b)
+                    .with_context(|| format!("cannot read {}", b.display()))?,
+            ),
             None => None,
         },
         link: a.can.clone().or_else(|| {

@@ -18,7 +18,7 @@ pub const MIN_ROWS: usize = 16;
 
 /// Reads a rate CSV; errors name the file, line and column.
 pub fn read(path: &Path) -> Result<RateRecord, super::NoiseError> {
-    let text = std::fs::read_to_string(path)
+    let text = crate::input::data_text(path)
         .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
     parse(path, &text)
 }

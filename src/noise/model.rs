@@ -210,7 +210,7 @@ impl NoiseModel {
 
     /// Reads a model file.
     pub fn load(path: &Path) -> Result<NoiseModel, super::NoiseError> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::input::config_text(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
         Self::parse(path, &text)
     }

@@ -571,7 +571,7 @@ pub fn read_with_progress(
     path: &Path,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<Session, SessionError> {
-    let buf = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let buf = crate::input::data(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let total = buf.len() as u64;
     let done = std::cell::Cell::new(0u64);
     let mut s = Session::default();
@@ -676,7 +676,7 @@ fn walk(
 /// channel, metadata record and message it holds up to its last whole chunk. Returns the
 /// messages copied.
 pub fn recover(input: &Path, output: &Path) -> Result<u64, SessionError> {
-    let buf = std::fs::read(input).map_err(|e| format!("{}: {e}", input.display()))?;
+    let buf = crate::input::data(input).map_err(|e| format!("{}: {e}", input.display()))?;
     let f = std::fs::File::create(output).map_err(|e| format!("{}: {e}", output.display()))?;
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))

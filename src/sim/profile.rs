@@ -103,7 +103,7 @@ impl Profile {
     /// Reads a `time_s,rate_dps` CSV with a header line (as [`crate::noise::csv::Table`]
     /// reads it).
     pub fn from_csv(path: &Path) -> Result<Profile, super::SimError> {
-        let text = std::fs::read_to_string(path)
+        let text = crate::input::data_text(path)
             .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
         let csv_err = |e: crate::noise::NoiseError| super::SimError(e.0);
         let mut t =
