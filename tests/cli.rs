@@ -71,12 +71,7 @@ fn sim_and_run_stream_calibrated_jsonl_with_exact_accounting() {
 #[test]
 fn faults_are_counted_and_every_frame_accounted_for() {
     let (sim, link, _dir) = start_sim(&["--corrupt", "1e-3", "--drop", "1e-3", "--seed", "4"]);
-    let out = bin()
-        .args(["run", "--quiet", "--json-stats", "--seconds", "3", "--uart"])
-        .arg(&link)
-        .output()
-        .unwrap();
-    common::assert_ok(&out);
+    let out = common::run_uart(&link, &[&"--quiet", &"--json-stats", &"--seconds", &"3"]);
     let s = last_json(&out.stderr);
     let sim_stats = last_json(&sim.wait_with_output().unwrap().stderr);
     let received = s["frames"].as_u64().unwrap();

@@ -41,16 +41,19 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
     let rec = dir.path().join("rec");
     let (mut s, link) = sim(dir.path(), "g0");
     let live = dir.path().join("live.jsonl");
-    let out = bin()
-        .args(["run", "--uart"])
-        .arg(&link)
-        .args(["--seconds", "3", "--quiet", "--json-stats", "--record"])
-        .arg(&rec)
-        .arg("--output")
-        .arg(&live)
-        .output()
-        .unwrap();
-    common::assert_ok(&out);
+    let out = common::run_uart(
+        &link,
+        &[
+            &"--seconds",
+            &"3",
+            &"--quiet",
+            &"--json-stats",
+            &"--record",
+            &rec,
+            &"--output",
+            &live,
+        ],
+    );
     s.wait().unwrap();
     let stats: serde_json::Value = common::last_json(&out.stderr);
     let file = mcap_in(&rec);
@@ -315,16 +318,19 @@ fn a_session_served_back_as_a_board_gives_the_recorded_samples_again() {
     let file = dir.path().join("s.mcap");
     let (mut s, link) = sim(dir.path(), "g4");
     let live = dir.path().join("live.jsonl");
-    let out = bin()
-        .args(["run", "--uart"])
-        .arg(&link)
-        .args(["--seconds", "2", "--quiet", "--raw", "--record"])
-        .arg(&file)
-        .arg("--output")
-        .arg(&live)
-        .output()
-        .unwrap();
-    common::assert_ok(&out);
+    common::run_uart(
+        &link,
+        &[
+            &"--seconds",
+            &"2",
+            &"--quiet",
+            &"--raw",
+            &"--record",
+            &file,
+            &"--output",
+            &live,
+        ],
+    );
     s.wait().unwrap();
     // The recording as a board on a new pty; a fresh bridge reads it.
     let link2 = dir.path().join("played");

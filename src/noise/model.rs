@@ -102,14 +102,14 @@ impl From<NoiseModel> for ModelFile {
 }
 
 impl TryFrom<ModelFile> for NoiseModel {
-    type Error = String;
-    fn try_from(f: ModelFile) -> Result<NoiseModel, String> {
+    type Error = super::NoiseError;
+    fn try_from(f: ModelFile) -> Result<NoiseModel, super::NoiseError> {
         let n = f.gyro.len();
         let mat = |key: &str, m: Option<Vec<Vec<f64>>>| match m {
             None => Ok(DMatrix::identity(n, n)),
-            Some(m) if m.len() != n || m.iter().any(|r| r.len() != n) => {
-                Err(format!("{key}: not {n} x {n} (one row per [[gyro]])"))
-            }
+            Some(m) if m.len() != n || m.iter().any(|r| r.len() != n) => Err(super::NoiseError(
+                format!("{key}: not {n} x {n} (one row per [[gyro]])"),
+            )),
             Some(m) => Ok(DMatrix::from_fn(n, n, |i, j| m[i][j])),
         };
         Ok(NoiseModel {
@@ -205,7 +205,7 @@ impl NoiseModel {
                 }
             }
         }
-        Ok(NoiseModel::try_from(f)?)
+        NoiseModel::try_from(f)
     }
 
     /// Reads a model file.

@@ -52,3 +52,16 @@ pub fn assert_ok(out: &Output) {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// Runs `gyrobridge run --uart LINK ARGS...` to its end, asserts it succeeded and returns
+/// its output.
+pub fn run_uart(link: &Path, args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(link)
+        .args(args.iter().map(|a| a.as_ref()))
+        .output()
+        .unwrap();
+    assert_ok(&out);
+    out
+}
