@@ -78,6 +78,23 @@ fn parse_segment(s: &str) -> anyhow::Result<Segment> {
     })
 }
 
+/// Every segment finite, with end > start.
+fn check_segments(segs: &[Segment]) -> anyhow::Result<()> {
+    for g in segs {
+        anyhow::ensure!(
+            [g.start_s, g.end_s, g.rate_dps]
+                .iter()
+                .all(|x| x.is_finite())
+                && g.end_s > g.start_s,
+            "segment {} .. {} s at {} deg/s: want finite numbers with end > start",
+            g.start_s,
+            g.end_s,
+            g.rate_dps
+        );
+    }
+    Ok(())
+}
+
 /// Least squares of `y = c0 + c1 x (+ c2 x^2)`; returns the coefficients.
 fn polyfit(x: &[f64], y: &[f64], degree: usize) -> Option<Vec<f64>> {
     let a = nalgebra::DMatrix::from_fn(x.len(), degree + 1, |i, j| x[i].powi(j as i32));
@@ -112,18 +129,7 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         })?;
         segs.extend(f.segment);
     }
-    for g in &segs {
-        anyhow::ensure!(
-            [g.start_s, g.end_s, g.rate_dps]
-                .iter()
-                .all(|x| x.is_finite())
-                && g.end_s > g.start_s,
-            "segment {} .. {} s at {} deg/s: want finite numbers with end > start",
-            g.start_s,
-            g.end_s,
-            g.rate_dps
-        );
-    }
+    check_segments(&segs)?;
     anyhow::ensure!(
         segs.len() >= 2,
         "need at least two segments of known rate (--segment or --segments-file)"

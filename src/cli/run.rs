@@ -210,6 +210,22 @@ impl EstimatorArgs {
     }
 }
 
+/// Before any file is opened: no output over an input or over another output.
+fn refuse_overwrites(a: &RunArgs) -> anyhow::Result<()> {
+    let jsonl = a.jsonl.as_deref().filter(|j| j.as_os_str() != "-");
+    let outputs = super::files::given(&[
+        ("--output", a.output.as_deref()),
+        ("--jsonl", jsonl),
+        ("--record", a.record.as_deref()),
+        ("--candump", a.candump.as_deref()),
+    ]);
+    let inputs = super::files::given(&[
+        ("--board", a.board.as_deref()),
+        ("--noise-model", a.estimator.noise_model.as_deref()),
+    ]);
+    super::files::distinct(&inputs, &outputs)
+}
+
 /// The session recorder of `--record PATH` (with its rotation).
 fn recorder(
     a: &RunArgs,
@@ -260,19 +276,7 @@ impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T 
 
 /// Runs the bridge.
 pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
-    // Before any file is opened: no output over an input or over another output.
-    let jsonl = a.jsonl.as_deref().filter(|j| j.as_os_str() != "-");
-    let outputs = super::files::given(&[
-        ("--output", a.output.as_deref()),
-        ("--jsonl", jsonl),
-        ("--record", a.record.as_deref()),
-        ("--candump", a.candump.as_deref()),
-    ]);
-    let inputs = super::files::given(&[
-        ("--board", a.board.as_deref()),
-        ("--noise-model", a.estimator.noise_model.as_deref()),
-    ]);
-    super::files::distinct(&inputs, &outputs)?;
+    refuse_overwrites(&a)?;
     let board_file = a
         .board
         .as_deref()

@@ -405,9 +405,10 @@ impl CanCodec for CanHost {
 /// The result frame `f` as the board sees it: the rate frame stands for the whole result
 /// (its other frames follow it).
 fn result_of(rx: &CanRx, f: &CanFrame) -> Option<ResultMsg> {
-    match rx.can.result_part(f)?.part {
+    let part = rx.can.result_part(f)?;
+    match part.part {
         ResultPart::Rate(r) => Some(ResultMsg {
-            sample_seq: u32::from(rx.can.result_part(f)?.seq16),
+            sample_seq: u32::from(part.seq16),
             fused_rate_dps: r as f32,
             fused_sigma_dps: 0.0,
             gyros: Vec::new(),
