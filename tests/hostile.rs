@@ -148,3 +148,75 @@ proptest! {
         }
     }
 }
+
+/// Per chunk of a session, the messages of `topic` in it (the walk's progress marks each
+/// chunk's end).
+fn per_chunk(bytes: &[u8], topic: &str) -> Vec<u64> {
+    use gyrobridge::session::mcap_read::{Rec, walk};
+    let mut topics = std::collections::BTreeMap::new();
+    let mut counts = vec![0u64];
+    walk(std::io::Cursor::new(bytes), bytes.len() as u64, &mut |r| {
+        match r {
+            Rec::Channel { id, topic, .. } => {
+                topics.insert(id, topic);
+            }
+            Rec::Message { channel_id, .. }
+                if topics.get(&channel_id).map(String::as_str) == Some(topic) =>
+            {
+                *counts.last_mut().unwrap() += 1;
+            }
+            Rec::Progress { .. } => counts.push(0),
+            _ => {}
+        }
+        Ok(())
+    })
+    .unwrap();
+    counts
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+
+    /// One flipped bit anywhere in a recorded session: reading it neither aborts nor
+    /// panics, loses at most the one chunk the bit is in, and never loses or changes
+    /// anything silently.
+    #[test]
+    fn a_session_with_a_flipped_bit_reads_everything_outside_the_damage(
+        uart in any::<bool>(),
+        at in any::<prop::sample::Index>(),
+        bit in 0u8..8,
+    ) {
+        let name = if uart { "uart-v0.1.mcap" } else { "slcan-v0.1.mcap" };
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
+        let good = std::fs::read(&path).unwrap();
+        let whole = gyrobridge::session::read(&path).unwrap();
+        let raw_per_chunk = per_chunk(&good, "/link/raw");
+        let mut bad = good.clone();
+        let i = at.index(bad.len());
+        bad[i] ^= 1 << bit;
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("flipped.mcap");
+        std::fs::write(&p, &bad).unwrap();
+        match gyrobridge::session::read(&p) {
+            Err(e) => {
+                // Only a damaged magic makes it not an MCAP file at all.
+                prop_assert!(i < 8, "byte {}: {}", i, e);
+            }
+            Ok(s) => {
+                let lost = whole.raw.len() - s.raw.len().min(whole.raw.len());
+                let largest = *raw_per_chunk.iter().max().unwrap() as usize;
+                prop_assert!(lost <= largest, "byte {}: {} link reads lost, a chunk holds {}", i, lost, largest);
+                if lost > 0 {
+                    prop_assert!(
+                        !s.skipped.is_empty() || s.stopped_at.is_some(),
+                        "byte {}: {} link reads lost without a word", i, lost
+                    );
+                }
+                // What was read is what was recorded, or the damage is reported (a chunk's
+                // CRC tells; its records are still read, each on its own).
+                let same = s.raw.iter().filter(|r| whole.raw.iter().any(|w| w.data == r.data && w.rx_ns == r.rx_ns)).count();
+                prop_assert!(same == s.raw.len() || !s.skipped.is_empty(), "byte {}: a changed read unreported", i);
+            }
+        }
+    }
+}

@@ -586,3 +586,97 @@ fn recorded_fields_are_the_ones_the_readme_lists() {
         "{samples:?}"
     );
 }
+
+/// A finished session with one damaged chunk (its length field overwritten, as a flipped
+/// high bit would): `replay`, `info` and `export` read every sample outside that chunk,
+/// name the damage and exit 1; `export --mcap` writes a clean copy that reads as whole.
+#[test]
+fn a_damaged_chunk_is_skipped_counted_and_the_rest_read() {
+    let fx = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = std::fs::read(fx.join("uart-v0.1.mcap")).unwrap();
+    // The third chunk (the first two hold the channels and the handshake), of four: its
+    // length to 2^62.
+    let mut at = 8;
+    let mut chunks = Vec::new();
+    while chunks.len() < 3 {
+        if bytes[at] == 0x06 {
+            chunks.push(at);
+        }
+        at += 9 + u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    let chunk = chunks[2];
+    bytes[chunk + 8] = 0x40;
+    let damaged = dir.path().join("damaged.mcap");
+    std::fs::write(&damaged, &bytes).unwrap();
+
+    let key = |l: &str| {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        // Board time counts from the first sample read, so it is not compared.
+        (v["seq"].clone(), v["rate_dps"].to_string())
+    };
+    let want: Vec<_> = std::fs::read_to_string(fx.join("uart-replay.jsonl"))
+        .unwrap()
+        .lines()
+        .map(key)
+        .collect();
+    let out = bin().arg("replay").arg(&damaged).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("damaged") && err.contains(&format!("byte {chunk}")),
+        "{err}"
+    );
+    let got: Vec<_> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(key)
+        .collect();
+    // The samples before and after the damaged chunk, as recorded; those in it only are
+    // missing.
+    assert!(
+        got.len() > 50 && got.len() < want.len(),
+        "{} of {}",
+        got.len(),
+        want.len()
+    );
+    let k = got.iter().zip(&want).take_while(|(g, w)| g == w).count();
+    assert_eq!(
+        got[k..],
+        want[want.len() - (got.len() - k)..],
+        "the samples after it"
+    );
+
+    let info = bin()
+        .arg("info")
+        .arg(&damaged)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert_eq!(info.status.code(), Some(1));
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(info["skipped"].as_array().unwrap().len(), 1, "{info}");
+    assert_eq!(info["recovered"], false, "the file was finished: {info}");
+
+    let clean = dir.path().join("clean.mcap");
+    let export = bin()
+        .arg("export")
+        .arg(&damaged)
+        .arg("--mcap")
+        .arg(&clean)
+        .output()
+        .unwrap();
+    assert_eq!(export.status.code(), Some(1));
+    let again = bin().arg("replay").arg(&clean).output().unwrap();
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let again: Vec<_> = String::from_utf8(again.stdout)
+        .unwrap()
+        .lines()
+        .map(key)
+        .collect();
+    assert_eq!(again, got, "the clean copy holds what was readable");
+}

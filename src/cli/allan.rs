@@ -293,7 +293,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
     // terminal).
     let bar = indicatif::ProgressBar::new(0);
-    let rec = if a.input.extension().is_some_and(|e| e == "mcap") {
+    let (rec, skipped) = if a.input.extension().is_some_and(|e| e == "mcap") {
         super::replay::rate_record(&a.input)?
     } else {
         let text = crate::input::data_text(&a.input)
@@ -304,8 +304,10 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         bar.set_message("reading");
-        crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
-            .map_err(anyhow::Error::msg)?
+        let rec =
+            crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
+                .map_err(anyhow::Error::msg)?;
+        (rec, Vec::new())
     };
     bar.set_message("bootstrap");
     bar.set_style(
@@ -335,7 +337,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     }
     if a.json {
         println!("{}", serde_json::to_string_pretty(&json(&an))?);
-        return Ok(());
+        return super::replay::damaged(&a.input, &skipped);
     }
     println!(
         "{}: {} samples of {} gyros at {:.3} Hz",
@@ -409,5 +411,5 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             "the fit's own covariance (--bootstrap 0; understates the uncertainty)".into()
         }
     );
-    Ok(())
+    super::replay::damaged(&a.input, &skipped)
 }

@@ -121,11 +121,37 @@ fn load(path: &Path) -> anyhow::Result<(Session, session::SessionMeta)> {
                 .unwrap_or_default()
         );
     }
+    for (i, why) in s.skipped.iter().enumerate().take(SKIPPED_SHOWN) {
+        eprintln!("gyrobridge: {}: damaged, skipped: {why}", path.display());
+        if i + 1 == SKIPPED_SHOWN && s.skipped.len() > SKIPPED_SHOWN {
+            eprintln!(
+                "gyrobridge: {}: {} more damaged parts skipped",
+                path.display(),
+                s.skipped.len() - SKIPPED_SHOWN
+            );
+        }
+    }
     let meta = s
         .meta
         .clone()
         .with_context(|| format!("{}: no gyrobridge metadata record", path.display()))?;
     Ok((s, meta))
+}
+
+/// Damaged parts named one by one on stderr; the rest as a count.
+const SKIPPED_SHOWN: usize = 5;
+
+/// The error a command ends with, after doing its work on everything else, when it read a
+/// damaged session (`skipped`: its damaged parts): a damaged file never passes as whole.
+pub fn damaged(path: &Path, skipped: &[String]) -> anyhow::Result<()> {
+    match skipped.first() {
+        None => Ok(()),
+        Some(first) => anyhow::bail!(
+            "{}: damaged: {} part(s) skipped (the first: {first}); everything else was read",
+            path.display(),
+            skipped.len()
+        ),
+    }
 }
 
 fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Result<RunOptions> {
@@ -219,7 +245,8 @@ impl crate::pipeline::Output for Progress<'_> {
 
 /// The calibrated rates of a session as a rate record (for `allan`): the recorded link reads
 /// through the pipeline without an estimator; the sample period from the board times.
-pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord> {
+/// Also returns the damaged parts of the session skipped (see [`damaged`]).
+pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord, Vec<String>)> {
     struct Collect {
         names: Vec<String>,
         t_ns: Vec<u64>,
@@ -269,11 +296,14 @@ pub fn rate_record(path: &Path) -> anyhow::Result<crate::noise::csv::RateRecord>
             *n = format!("g{i}");
         }
     }
-    Ok(crate::noise::csv::RateRecord {
-        names,
-        dt_s,
-        channels: c.channels,
-    })
+    Ok((
+        crate::noise::csv::RateRecord {
+            names,
+            dt_s,
+            channels: c.channels,
+        },
+        s.skipped,
+    ))
 }
 
 /// The recorded board and ADC counts of a session as a simulated board's configuration.
@@ -381,6 +411,11 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
             a.session[0].display()
         );
         s.raw.extend(next.raw);
+        s.skipped.extend(
+            next.skipped
+                .iter()
+                .map(|w| format!("{}: {w}", part.display())),
+        );
     }
     if let Some(how) = a.serve {
         let opts = options(&meta, None)?;
@@ -401,7 +436,7 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     if a.json_stats {
         eprintln!("{stats}");
     }
-    Ok(())
+    damaged(&a.session[0], &s.skipped)
 }
 
 /// Runs `info`.
@@ -418,12 +453,13 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
                 "duration_s": duration_s,
                 "messages": s.counts,
                 "link_reads": s.raw.len(),
+                "skipped": s.skipped,
                 "stats": stats,
                 "board": s.board_json.as_ref().and_then(|b| serde_json::from_str::<serde_json::Value>(b).ok()),
                 "meta": meta,
             }))?
         );
-        return Ok(());
+        return damaged(&a.session, &s.skipped);
     }
     println!(
         "{}{}",
@@ -464,7 +500,10 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
             v["channels"].as_array().map_or(0, Vec::len)
         );
     }
-    Ok(())
+    if !s.skipped.is_empty() {
+        println!("  damaged: {} part(s) skipped", s.skipped.len());
+    }
+    damaged(&a.session, &s.skipped)
 }
 
 /// Runs `export`.
@@ -483,11 +522,11 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         // Written beside OUT and put in place when whole: a damaged session that stops
         // the copy half-way leaves nothing behind.
         let f = super::files::NewFile::create(out)?;
-        let n = session::recover(&a.session, f.tmp_path()).map_err(anyhow::Error::msg)?;
+        let (n, end) = session::recover(&a.session, f.tmp_path()).map_err(anyhow::Error::msg)?;
         f.commit()?;
         eprintln!("gyrobridge export: {n} messages to {}", out.display());
         if a.csv.is_none() && a.candump.is_none() {
-            return Ok(());
+            return damaged(&a.session, &end.skipped);
         }
     }
     let (s, meta) = load(&a.session)?;
@@ -539,5 +578,5 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         f.commit()?;
     }
     eprintln!("gyrobridge export: {} samples", st.samples);
-    Ok(())
+    damaged(&a.session, &s.skipped)
 }

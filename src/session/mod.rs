@@ -24,7 +24,9 @@ message_error!(
     SessionError
 );
 
+pub mod mcap_read;
 mod rotate;
+use mcap_read::Rec;
 pub use rotate::{RotatingRecorder, Rotation};
 
 use crate::pipeline::record::{
@@ -557,10 +559,14 @@ pub struct Session {
     pub recovered: bool,
     /// Why reading stopped early, if it did.
     pub stopped_at: Option<String>,
+    /// Damaged parts of the file skipped (each with its byte offset and what was wrong);
+    /// everything around them was read.
+    pub skipped: Vec<String>,
 }
 
 /// Reads a session; an unfinished file gives everything up to its last whole chunk
-/// (`recovered` says so).
+/// (`recovered` says so), a damaged one everything outside its damaged chunks (`skipped`
+/// says which).
 pub fn read(path: &Path) -> Result<Session, SessionError> {
     read_with_progress(path, &mut |_, _| {})
 }
@@ -571,50 +577,39 @@ pub fn read_with_progress(
     path: &Path,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<Session, SessionError> {
-    let buf = crate::input::data(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let total = buf.len() as u64;
-    let done = std::cell::Cell::new(0u64);
     let mut s = Session::default();
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
-    let mut saw_footer = false;
-    s.stopped_at = walk(
-        &buf,
-        path,
-        &mut |rec| {
-            match rec {
-                mcap::records::Record::Channel(c) => {
-                    channels.insert(c.id, c.topic.clone());
-                }
-                mcap::records::Record::Metadata(m) => {
-                    if m.name == "gyrobridge" {
-                        s.meta = m
-                            .metadata
-                            .get("session")
-                            .and_then(|j| serde_json::from_str(j).ok());
-                    } else if m.name == "board" {
-                        s.board_json = m.metadata.get("board").cloned();
-                    }
-                }
-                mcap::records::Record::Message { header, data } => {
-                    let topic = channels
-                        .get(&header.channel_id)
-                        .cloned()
-                        .unwrap_or_default();
-                    take(&mut s, &topic, header.log_time, &data);
-                }
-                mcap::records::Record::Footer(_) => saw_footer = true,
-                mcap::records::Record::MessageIndex(_) => {
-                    // One follows each chunk: a good moment to say how far the file is read.
-                    progress(done.get().min(total), total);
-                }
-                _ => {}
+    let end = walk(path, &mut |rec| {
+        match rec {
+            Rec::Channel { id, topic, .. } => {
+                channels.insert(id, topic);
             }
-            Ok(())
-        },
-        &mut |chunk_bytes| done.set(done.get() + chunk_bytes),
-    )?
-    .map(|e| e.to_string());
-    s.recovered = !saw_footer;
+            Rec::Metadata { name, metadata } => {
+                if name == "gyrobridge" {
+                    s.meta = metadata
+                        .get("session")
+                        .and_then(|j| serde_json::from_str(j).ok());
+                } else if name == "board" {
+                    s.board_json = metadata.get("board").cloned();
+                }
+            }
+            Rec::Message {
+                channel_id,
+                log_time,
+                data,
+                ..
+            } => {
+                let topic = channels.get(&channel_id).map_or("", String::as_str);
+                take(&mut s, topic, log_time, data);
+            }
+            Rec::Progress { done, total } => progress(done, total),
+            Rec::Schema { .. } => {}
+        }
+        Ok(())
+    })?;
+    s.recovered = !end.finished;
+    s.stopped_at = end.stopped_at;
+    s.skipped = end.skipped;
     if !s.raw_frames
         && matches!(
             s.meta.as_ref().map(|m| m.framing),
@@ -626,57 +621,22 @@ pub fn read_with_progress(
     Ok(s)
 }
 
-/// Every record of an MCAP file in order, the contents of its chunks in place of the
-/// chunks, up to the first one that does not read (an unfinished file's open chunk). Returns
-/// why it stopped early, if it did; `f`'s errors end the walk and are returned as errors.
+/// Every record of the MCAP file at `path` in order (see [`mcap_read::walk`]); the errors
+/// name the file.
 fn walk(
-    buf: &[u8],
     path: &Path,
-    f: &mut dyn FnMut(mcap::records::Record<'_>) -> Result<(), SessionError>,
-    chunk_done: &mut dyn FnMut(u64),
-) -> Result<Option<mcap::McapError>, SessionError> {
-    // The magic first: a file that is not MCAP at all is an error, not an empty session.
-    if !buf.starts_with(mcap::MAGIC) {
-        return Err(format!(
-            "{}: not an MCAP file (it does not start with the MCAP magic bytes)",
-            path.display()
-        )
-        .into());
-    }
-    let stream = mcap::read::LinearReader::new_with_options(
-        buf,
-        enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic),
-    )
-    .map_err(|e| format!("{}: not an MCAP file: {e}", path.display()))?;
-    for rec in stream {
-        let rec = match rec {
-            Ok(r) => r,
-            Err(e) => return Ok(Some(e)),
-        };
-        let mcap::records::Record::Chunk { header, data } = rec else {
-            f(rec)?;
-            continue;
-        };
-        chunk_done(header.compressed_size + 40);
-        let inner = match mcap::read::ChunkReader::new(header, &data) {
-            Ok(r) => r,
-            Err(e) => return Ok(Some(e)),
-        };
-        for r in inner {
-            match r {
-                Ok(r) => f(r)?,
-                Err(e) => return Ok(Some(e)),
-            }
-        }
-    }
-    Ok(None)
+    visit: &mut dyn FnMut(Rec<'_>) -> Result<(), String>,
+) -> Result<mcap_read::WalkEnd, SessionError> {
+    let named = |e: String| SessionError::from(format!("{}: {e}", path.display()));
+    let total = crate::input::check(path, None).map_err(|e| named(e.to_string()))?;
+    let f = std::fs::File::open(path).map_err(|e| named(e.to_string()))?;
+    mcap_read::walk(f, total, visit).map_err(named)
 }
 
 /// Writes a clean, finished copy of `input` (finished or not) to `output`: every schema,
-/// channel, metadata record and message it holds up to its last whole chunk. Returns the
-/// messages copied.
-pub fn recover(input: &Path, output: &Path) -> Result<u64, SessionError> {
-    let buf = crate::input::data(input).map_err(|e| format!("{}: {e}", input.display()))?;
+/// channel, metadata record and message it holds up to its last whole chunk, and outside
+/// its damaged chunks. Returns the messages copied and how the read of `input` ended.
+pub fn recover(input: &Path, output: &Path) -> Result<(u64, mcap_read::WalkEnd), SessionError> {
     let f = std::fs::File::create(output).map_err(|e| format!("{}: {e}", output.display()))?;
     let mut w = mcap::WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
@@ -691,47 +651,60 @@ pub fn recover(input: &Path, output: &Path) -> Result<u64, SessionError> {
     let mut schemas: BTreeMap<u16, u16> = BTreeMap::new();
     let mut channels: BTreeMap<u16, u16> = BTreeMap::new();
     let mut copied = 0u64;
-    walk(
-        &buf,
-        input,
-        &mut |rec| {
-            let e = |e: mcap::McapError| e.to_string();
-            match rec {
-                mcap::records::Record::Schema { header, data } => {
-                    let id = w
-                        .add_schema(&header.name, &header.encoding, &data)
-                        .map_err(e)?;
-                    schemas.insert(header.id, id);
-                }
-                mcap::records::Record::Channel(c) => {
-                    let schema = schemas.get(&c.schema_id).copied().unwrap_or(0);
-                    let id = w
-                        .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
-                        .map_err(e)?;
-                    channels.insert(c.id, id);
-                }
-                mcap::records::Record::Metadata(m) => w.write_metadata(&m).map_err(e)?,
-                mcap::records::Record::Message { header, data } => {
-                    if let Some(&id) = channels.get(&header.channel_id) {
-                        w.write_to_known_channel(
-                            &mcap::records::MessageHeader {
-                                channel_id: id,
-                                ..header
-                            },
-                            &data,
-                        )
-                        .map_err(e)?;
-                        copied += 1;
-                    }
-                }
-                _ => {}
+    let end = walk(input, &mut |rec| {
+        let e = |e: mcap::McapError| e.to_string();
+        match rec {
+            Rec::Schema {
+                id,
+                name,
+                encoding,
+                data,
+            } => {
+                schemas.insert(id, w.add_schema(&name, &encoding, data).map_err(e)?);
             }
-            Ok(())
-        },
-        &mut |_| {},
-    )?;
+            Rec::Channel {
+                id,
+                schema_id,
+                topic,
+                message_encoding,
+                metadata,
+            } => {
+                let schema = schemas.get(&schema_id).copied().unwrap_or(0);
+                let new = w
+                    .add_channel(schema, &topic, &message_encoding, &metadata)
+                    .map_err(e)?;
+                channels.insert(id, new);
+            }
+            Rec::Metadata { name, metadata } => w
+                .write_metadata(&mcap::records::Metadata { name, metadata })
+                .map_err(e)?,
+            Rec::Message {
+                channel_id,
+                sequence,
+                log_time,
+                publish_time,
+                data,
+            } => {
+                if let Some(&id) = channels.get(&channel_id) {
+                    w.write_to_known_channel(
+                        &mcap::records::MessageHeader {
+                            channel_id: id,
+                            sequence,
+                            log_time,
+                            publish_time,
+                        },
+                        data,
+                    )
+                    .map_err(e)?;
+                    copied += 1;
+                }
+            }
+            Rec::Progress { .. } => {}
+        }
+        Ok(())
+    })?;
     w.finish().map_err(|e| e.to_string())?;
-    Ok(copied)
+    Ok((copied, end))
 }
 
 /// The bytes a `/link/raw` record stands for: a byte link's bytes, or a SocketCAN read's
