@@ -340,3 +340,83 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
     assert_eq!(stats.samples as usize, sink.0.len());
     assert_eq!(stats.link.crc_errors, 0);
 }
+
+/// A board that answers wrongly: its frames written over and over to a pty for the run.
+async fn misbehaving_board(frames: Vec<u8>, opts: RunOptions) -> RunStats {
+    let pty = Pty::open().unwrap();
+    let link = uart::open(&uart::UartSpec {
+        path: pty.path().to_path_buf(),
+        baud: 921_600,
+    })
+    .unwrap();
+    let board = tokio::spawn(async move {
+        loop {
+            let _ = pty.try_write(&frames);
+            tokio::time::sleep(std::time::Duration::from_millis(50)).await;
+        }
+    });
+    let mut sink = Collect::default();
+    let (_keep, shutdown) = tokio::sync::watch::channel(false);
+    let stats = run(link, opts, &mut sink, shutdown).await;
+    board.abort();
+    stats
+}
+
+/// Without board info the run fails, and says why: the board info came but was refused
+/// (a rate of 0 Hz), or the board streamed without ever sending one; not "no board answered".
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_run_without_board_info_says_which_way_it_failed() {
+    use gyrobridge::protocol::{
+        BoardInfo, ChannelInfo, Counts, Encoder, Message, Polarity, Sample,
+    };
+    let mut enc = Encoder::new();
+    let mut bad_info = Vec::new();
+    enc.encode(
+        &Message::BoardInfo(BoardInfo {
+            serial: "BAD".into(),
+            firmware: [1, 0, 0],
+            sample_rate_hz: 0,
+            tick_rate_hz: 1_000_000,
+            adc_bits: 24,
+            polarity: Polarity::Bipolar,
+            has_temperature: false,
+            vref_v: 2.5,
+            channels: vec![
+                ChannelInfo {
+                    scale_factor_mv_per_dps: 5.0,
+                    null_v: 0.0,
+                };
+                3
+            ],
+        }),
+        &mut bad_info,
+    );
+    let e = misbehaving_board(bad_info, secs(1.0))
+        .await
+        .error
+        .expect("an error");
+    assert!(
+        e.contains("refused") && !e.contains("no board answered"),
+        "{e}"
+    );
+
+    let mut samples = Vec::new();
+    for k in 0..20 {
+        enc.encode(
+            &Message::Sample(Sample {
+                tick: k * 1000,
+                counts: Counts::from_slice(&[0; 3]).unwrap(),
+                temperature_centi_c: None,
+            }),
+            &mut samples,
+        );
+    }
+    let e = misbehaving_board(samples, secs(1.0))
+        .await
+        .error
+        .expect("an error");
+    assert!(
+        e.contains("streams samples") && e.contains("never sent its board info"),
+        "{e}"
+    );
+}

@@ -14,6 +14,7 @@
 //! sign = 1                           # +1 or -1 (mounting direction)
 //! ```
 
+use crate::input::{key_at, line_of};
 use crate::protocol::{BoardInfo, Polarity};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
@@ -188,7 +189,12 @@ pub struct BoardFileError {
 
 impl std::fmt::Display for BoardFileError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}:{}: ", self.path.display(), self.line)?;
+        // Line 0: the file could not be read at all (a directory, not UTF-8): no line to name.
+        if self.line == 0 {
+            write!(f, "{}: ", self.path.display())?;
+        } else {
+            write!(f, "{}:{}: ", self.path.display(), self.line)?;
+        }
         if let Some(k) = &self.key {
             write!(f, "key `{k}`: ")?;
         }
@@ -218,27 +224,31 @@ struct RawBoard {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawChannel {
-    name: Option<String>,
+    name: Option<Spanned<String>>,
     scale_factor_mv_per_dps: Option<Spanned<f64>>,
     null_v: Option<Spanned<f64>>,
     sign: Option<Spanned<i64>>,
 }
 
-fn line_of(text: &str, at: usize) -> usize {
-    text[..at.min(text.len())].matches('\n').count() + 1
-}
+/// Largest ADC reference (and null) voltage a board file may give, V.
+pub const MAX_VREF_V: f64 = 100.0;
+/// Smallest scale factor a board file may give, mV per deg/s.
+pub const MIN_SCALE_MV_PER_DPS: f64 = 1e-6;
+/// Largest scale factor a board file may give, mV per deg/s.
+pub const MAX_SCALE_MV_PER_DPS: f64 = 1e6;
+/// Longest channel name, characters.
+pub const MAX_NAME_CHARS: usize = 32;
 
-/// The key written on the line holding byte `at`, if that line reads `key = ...` or is a key.
-fn key_at(text: &str, at: usize) -> Option<String> {
-    let at = at.min(text.len());
-    let start = text[..at].rfind('\n').map_or(0, |i| i + 1);
-    let line = text[start..].lines().next().unwrap_or("");
-    let key: String = line
-        .trim_start()
-        .chars()
-        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_' || *c == '-')
-        .collect();
-    (!key.is_empty()).then_some(key)
+/// Checks a channel name: 1 to [`MAX_NAME_CHARS`] of `A-Z a-z 0-9 _ - .`, so it is a CSV
+/// column, a JSON key and a topic segment as it stands (nothing to escape).
+pub fn check_name(name: &str) -> Result<(), String> {
+    let ok = |c: char| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.');
+    if name.is_empty() || name.chars().count() > MAX_NAME_CHARS || !name.chars().all(ok) {
+        return Err(format!(
+            "{name:?} is not a channel name (1 to {MAX_NAME_CHARS} of A-Z a-z 0-9 _ - .)"
+        ));
+    }
+    Ok(())
 }
 
 impl BoardFile {
@@ -290,39 +300,72 @@ impl BoardFile {
                 out.adc_bits = Some(*bits.get_ref() as u8);
             }
             if let Some(v) = b.vref_v {
-                if !(*v.get_ref() > 0.0 && v.get_ref().is_finite()) {
+                if !(*v.get_ref() > 0.0 && *v.get_ref() <= MAX_VREF_V) {
                     return Err(err(
                         v.span().start,
                         Some("vref_v".into()),
-                        format!("{} is not a positive voltage", v.get_ref()),
+                        format!(
+                            "{} is not an ADC reference voltage (0 < vref_v <= {MAX_VREF_V} V)",
+                            v.get_ref()
+                        ),
                     ));
                 }
                 out.vref_v = Some(*v.get_ref());
             }
             out.polarity = b.polarity;
         }
-        for c in raw.channel {
+        // Every channel's name as it will be (its own, else `g<i>`), to find a repeat.
+        let names: Vec<String> = raw
+            .channel
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                c.name
+                    .as_ref()
+                    .map_or(format!("g{i}"), |n| n.get_ref().clone())
+            })
+            .collect();
+        for (i, c) in raw.channel.into_iter().enumerate() {
+            let name = match c.name {
+                None => None,
+                Some(n) => {
+                    let place = |m: String| err(n.span().start, Some("name".into()), m);
+                    check_name(n.get_ref()).map_err(place)?;
+                    if let Some(j) = names[..i].iter().position(|o| o == n.get_ref()) {
+                        return Err(place(format!(
+                            "{:?} is also channel {j}'s name (names must differ: they are CSV columns and JSON keys)",
+                            n.get_ref()
+                        )));
+                    }
+                    Some(n.into_inner())
+                }
+            };
             let mut o = ChannelOverride {
-                name: c.name,
+                name,
                 ..ChannelOverride::default()
             };
             if let Some(sf) = c.scale_factor_mv_per_dps {
                 let v = *sf.get_ref();
-                if !(v.is_finite() && v > 0.0) {
+                if !(MIN_SCALE_MV_PER_DPS..=MAX_SCALE_MV_PER_DPS).contains(&v) {
                     return Err(err(
                         sf.span().start,
                         Some("scale_factor_mv_per_dps".into()),
-                        format!("{v} is not a positive scale factor (mV per deg/s)"),
+                        format!(
+                            "{v} is not a scale factor ({MIN_SCALE_MV_PER_DPS:e} ..= {MAX_SCALE_MV_PER_DPS:e} mV per deg/s)"
+                        ),
                     ));
                 }
                 o.scale_factor_mv_per_dps = Some(v);
             }
             if let Some(n) = c.null_v {
-                if !n.get_ref().is_finite() {
+                if !(-MAX_VREF_V..=MAX_VREF_V).contains(n.get_ref()) {
                     return Err(err(
                         n.span().start,
                         Some("null_v".into()),
-                        "not a finite voltage".into(),
+                        format!(
+                            "{} is not a null voltage (|null_v| <= {MAX_VREF_V} V)",
+                            n.get_ref()
+                        ),
                     ));
                 }
                 o.null_v = Some(*n.get_ref());
@@ -384,6 +427,29 @@ mod tests {
         assert_eq!(e.key.as_deref(), Some("scale_factor_mv_per_dps"));
         let e = BoardFile::parse(Path::new("b.toml"), &GOOD.replace("= 24", "= 40")).unwrap_err();
         assert_eq!((e.key.as_deref(), e.line), (Some("adc_bits"), 2));
+    }
+
+    #[test]
+    fn names_and_voltages_are_checked() {
+        let bad = |text: String, key: &str, line: usize| {
+            let e = BoardFile::parse(Path::new("b.toml"), &text).unwrap_err();
+            assert_eq!((e.key.as_deref(), e.line), (Some(key), line), "{e}");
+        };
+        bad(GOOD.replace("adc_bits = 24", "vref_v = 1e308"), "vref_v", 2);
+        bad(GOOD.replace("2.5", "1e300"), "null_v", 7);
+        bad(GOOD.replace("4.5", "1e-300"), "scale_factor_mv_per_dps", 6);
+        bad(GOOD.replace("\"a\"", "\"a,b\""), "name", 5);
+        bad(GOOD.replace("\"a\"", "\"two\\nlines\""), "name", 5);
+        bad(GOOD.replace("\"a\"", "\"\""), "name", 5);
+        // A repeated name, also against the default of a channel left unnamed.
+        bad(format!("{GOOD}\n[[channel]]\nname = \"a\"\n"), "name", 11);
+        bad(
+            format!("{GOOD}\n[[channel]]\n\n[[channel]]\nname = \"g1\"\n"),
+            "name",
+            13,
+        );
+        let e = BoardFile::load(Path::new("/")).unwrap_err().to_string();
+        assert!(e.starts_with("/: cannot read"), "{e}");
     }
 
     #[test]

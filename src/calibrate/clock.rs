@@ -114,6 +114,8 @@ pub struct HostClock {
     intercept_ns: f64,
     slope: f64,
     ref_board_ns: u64,
+    /// The last time [`HostClock::next_host_ns`] gave: (board ns, host ns).
+    last_out: Option<(u64, i64)>,
 }
 
 impl Default for HostClock {
@@ -138,6 +140,7 @@ impl HostClock {
             intercept_ns: 0.0,
             slope: 0.0,
             ref_board_ns: 0,
+            last_out: None,
         }
     }
 
@@ -205,6 +208,34 @@ impl HostClock {
         Some(board_ns as i64 + base + rel.round() as i64)
     }
 
+    /// [`HostClock::host_ns`] for the next sample of a stream in board-time order, never
+    /// stepping back: when the map moves back (a less-delayed sample found, a re-fit: under
+    /// load by milliseconds), the change is slewed in, each time at least half the board
+    /// time since the previous one (and 1 ns) later than it, so host times always increase
+    /// and catch up with the map within twice the step. A sample earlier in board time than
+    /// the last (a late one) gets the map's time as it is.
+    pub fn next_host_ns(&mut self, board_ns: u64) -> Option<i64> {
+        let mapped = self.host_ns(board_ns)?;
+        let out = match self.last_out {
+            Some((b, h)) if board_ns >= b => {
+                let least = ((board_ns - b) / 2).max(1) as i64;
+                mapped.max(h + least)
+            }
+            Some(_) => return Some(mapped),
+            None => mapped,
+        };
+        self.last_out = Some((board_ns, out));
+        Some(out)
+    }
+
+    /// The map started over (a board reset), host times still never stepping back past the
+    /// last one given.
+    pub fn restart(&mut self) {
+        let last = self.last_out;
+        *self = HostClock::new();
+        self.last_out = last;
+    }
+
     /// Estimated drift of the board clock against the host clock, parts per million
     /// (positive: the host clock runs faster than the board's).
     pub fn drift_ppm(&self) -> f64 {
@@ -264,6 +295,35 @@ mod tests {
         let mut u = TickUnwrapper::new(32_768);
         u.board_time_ns(0);
         assert_eq!(u.board_time_ns(32_768 * 3 + 16_384), 3_500_000_000);
+    }
+
+    /// A first sample delayed 5 ms (a loaded host), then prompt ones: the map moves 5 ms
+    /// back, host times never do, and they are the map's again within 10 ms.
+    #[test]
+    fn host_times_never_step_back_when_the_map_does() {
+        let mut m = HostClock::new();
+        let offset = 1_700_000_000_000_000_000i64;
+        let mut last = i64::MIN;
+        let mut caught_up = None;
+        for k in 0..3000u64 {
+            let board = k * 1_000_000;
+            let delay = if k == 0 { 5_000_000 } else { 50_000 };
+            m.observe(board, offset + board as i64 + delay);
+            let h = m.next_host_ns(board).unwrap();
+            assert!(h > last, "sample {k}: {h} after {last}");
+            last = h;
+            if caught_up.is_none() && h == m.host_ns(board).unwrap() && k > 0 {
+                caught_up = Some(k);
+            }
+        }
+        assert!(
+            m.host_ns(1_000_000).unwrap() < offset + 1_000_000 + 100_000,
+            "the map moved back"
+        );
+        assert!(
+            caught_up.is_some_and(|k| k <= 11),
+            "caught up at {caught_up:?}"
+        );
     }
 
     #[test]

@@ -96,11 +96,18 @@ fn check_segments(segs: &[Segment]) -> anyhow::Result<()> {
 }
 
 /// Least squares of `y = c0 + c1 x (+ c2 x^2)`; returns the coefficients.
+/// `None` when the fit fails or a number in it is not finite (nalgebra's SVD must never see
+/// a NaN: it does not converge on one).
 fn polyfit(x: &[f64], y: &[f64], degree: usize) -> Option<Vec<f64>> {
     let a = nalgebra::DMatrix::from_fn(x.len(), degree + 1, |i, j| x[i].powi(j as i32));
     let b = nalgebra::DVector::from_column_slice(y);
+    if a.iter().chain(b.iter()).any(|v| !v.is_finite()) {
+        return None;
+    }
     let sol = a.clone().svd(true, true).solve(&b, 1e-12).ok()?;
-    Some(sol.iter().copied().collect())
+    sol.iter()
+        .all(|v| v.is_finite())
+        .then(|| sol.iter().copied().collect())
 }
 
 /// Runs the calibration.
@@ -197,6 +204,11 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         );
     }
     let rates: Vec<f64> = segs.iter().map(|s| s.rate_dps).collect();
+    anyhow::ensure!(
+        rates.iter().any(|r| *r != rates[0]),
+        "every segment is at {} deg/s: a scale factor needs segments at two rates or more",
+        rates[0]
+    );
     let full_scale = rates.iter().fold(0.0f64, |m, r| m.max(r.abs()));
     let mut out = String::from(
         "# from gyrobridge calibrate: scale factor and null voltage by least squares\n",
@@ -209,6 +221,10 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         let lin =
             polyfit(&rates, &volts, 1).ok_or_else(|| anyhow::anyhow!("{name}: the fit failed"))?;
         let (null_v, sf_v_per_dps) = (lin[0], lin[1]);
+        anyhow::ensure!(
+            sf_v_per_dps != 0.0,
+            "{name}: its output does not change with the rate (scale factor 0): is it connected?"
+        );
         // Nonlinearity: largest deviation from the straight line, % of the full-scale output.
         let worst = rates
             .iter()

@@ -288,7 +288,12 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
         path.display(),
         crate::noise::csv::MIN_ROWS
     );
-    let dt_s = (c.t_ns[n - 1] - c.t_ns[0]) as f64 * 1e-9 / (n - 1) as f64;
+    let dt_s = c.t_ns[n - 1].saturating_sub(c.t_ns[0]) as f64 * 1e-9 / (n - 1) as f64;
+    anyhow::ensure!(
+        dt_s > 0.0,
+        "{}: board time does not advance over its {n} samples (a frozen tick counter)",
+        path.display()
+    );
     let mut names = c.names;
     names.resize_with(c.channels.len(), String::new);
     for (i, n) in names.iter_mut().enumerate() {

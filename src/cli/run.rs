@@ -41,7 +41,7 @@ pub struct RunArgs {
     pub candump: Option<PathBuf>,
     /// Also stream every sample as JSON over UDP to HOST:PORT (PlotJuggler's UDP server, JSON
     /// parser, timestamp field `timestamp`).
-    #[arg(long, value_name = "HOST:PORT")]
+    #[arg(long, value_name = "HOST:PORT", value_parser = super::values::host_port)]
     pub udp_json: Option<String>,
     /// Samples per UDP datagram (a JSON array; 1: bare objects).
     #[arg(long, default_value_t = 20, value_name = "N")]

@@ -195,6 +195,10 @@ pub struct SimUartArgs {
     /// Print the final counters as one JSON object on stderr.
     #[arg(long)]
     pub json_stats: bool,
+    /// A deaf board: once streaming it reads nothing more (results and the stop pile up
+    /// unread in the line), as a board whose receive side hung.
+    #[arg(long)]
+    pub deaf: bool,
     /// Unplug the board at this time, s since start (repeatable): the pty closes (the host
     /// sees a hang-up) and the board keeps running, its frames lost on the way.
     #[arg(long, value_name = "SECONDS", value_parser = super::values::time_s)]
@@ -262,6 +266,7 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         opts: ServeOptions {
             once: a.once,
             seconds: a.seconds,
+            deaf: a.deaf,
             ..Default::default()
         },
         unplug_at_s: a.unplug_at.clone(),

@@ -27,6 +27,16 @@ pub fn seconds(s: &str) -> Result<f64, String> {
     })
 }
 
+/// A network destination `HOST:PORT` (`[V6]:PORT` for IPv6) with a port of 1 to 65535 (port 0
+/// sends nowhere).
+pub fn host_port(s: &str) -> Result<String, String> {
+    let port = s.rsplit_once(':').map(|(h, p)| (h, p.parse::<u16>()));
+    match port {
+        Some((h, Ok(p))) if p != 0 && !h.is_empty() => Ok(s.to_string()),
+        _ => Err(format!("{s:?} is not HOST:PORT with a port of 1 to 65535")),
+    }
+}
+
 /// A time, s: 0 or more, at most 10^9.
 pub fn time_s(s: &str) -> Result<f64, String> {
     within(s, 0.0, 1e9, "a time in seconds (0 to 1e9)")
@@ -75,6 +85,21 @@ pub fn speed(s: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn host_ports_want_a_real_port() {
+        assert!(host_port("127.0.0.1:9870").is_ok());
+        assert!(host_port("[::1]:9870").is_ok());
+        for bad in [
+            "127.0.0.1:0",
+            "127.0.0.1",
+            "127.0.0.1:70000",
+            ":9870",
+            "x:y",
+        ] {
+            assert!(host_port(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn nan_infinity_and_out_of_range_values_are_refused_with_what_they_should_be() {

@@ -335,6 +335,31 @@ fn positive_definite(m: &[Vec<f64>]) -> DMatrix<f64> {
     }
 }
 
+/// A correlation matrix made positive semidefinite (off-diagonals shrunk in steps of 1 %
+/// until it is; unchanged when it is already).
+fn semidefinite(m: &[Vec<f64>]) -> DMatrix<f64> {
+    let n = m.len();
+    let mut shrink = 1.0f64;
+    loop {
+        let c = DMatrix::from_fn(n, n, |i, j| {
+            if i == j {
+                1.0
+            } else {
+                let v = shrink * m[i][j];
+                if v.is_finite() {
+                    v.clamp(-1.0, 1.0)
+                } else {
+                    0.0
+                }
+            }
+        });
+        if shrink <= 0.0 || super::model::smallest_eigenvalue(&c) >= -super::model::PSD_TOLERANCE {
+            return c;
+        }
+        shrink = (shrink - 0.01).max(0.0);
+    }
+}
+
 /// The fitted model as the bootstrap simulates it: correlations shrunk until positive
 /// definite.
 fn fitted_model(a: &Analysis) -> NoiseModel {
@@ -485,8 +510,9 @@ impl Analysis {
     /// The noise model this analysis gives (fitted N, B, K; both correlations), as
     /// `allan --model` writes it.
     pub fn model(&self) -> NoiseModel {
-        let n = self.gyros.len();
-        let m = |rows: &Vec<Vec<f64>>| DMatrix::from_fn(n, n, |i, j| rows[i][j]);
+        // Pairs estimated one by one need not make a positive semidefinite matrix together:
+        // shrunk toward the identity until they do, so the file reads back.
+        let m = |rows: &Vec<Vec<f64>>| semidefinite(rows);
         NoiseModel {
             rate_hz: Some(self.rate_hz),
             white_correlation: m(&self.white_correlation),

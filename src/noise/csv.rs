@@ -13,6 +13,10 @@ pub struct RateRecord {
     pub channels: Vec<Vec<f64>>,
 }
 
+/// Largest rate a rate record may hold, deg/s: far past any gyro's range; larger values
+/// are a broken file (squared in the Allan variance, they overflow to a "zero noise").
+pub const MAX_RATE_DPS: f64 = 1e6;
+
 /// Fewest data rows accepted (an Allan deviation needs at least two clusters).
 pub const MIN_ROWS: usize = 16;
 
@@ -225,7 +229,14 @@ pub fn parse_with_progress(
             .into());
         }
         times.push(row[0]);
-        for (ch, v) in channels.iter_mut().zip(&row[1..]) {
+        for (c, (ch, v)) in channels.iter_mut().zip(&row[1..]).enumerate() {
+            if v.abs() > MAX_RATE_DPS {
+                return Err(format!(
+                    "{}: {v} deg/s is not a rate a gyro measures (|rate| <= {MAX_RATE_DPS:e})",
+                    t.cell_place(c + 1)
+                )
+                .into());
+            }
             ch.push(*v);
         }
     }

@@ -20,6 +20,7 @@
 //! belong to it; [`NoiseModel::to_toml`] writes them there.) A `turn_on_bias_dps` (deg/s,
 //! a constant bias the simulator adds) may follow a gyro's parameters.
 
+use crate::input::{key_at, line_of};
 use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -79,6 +80,22 @@ struct ModelFile {
     gyro: Vec<GyroNoise>,
 }
 
+/// How far below zero a correlation matrix's smallest eigenvalue may be (rounding in a
+/// file's decimals) and still be taken as positive semidefinite.
+pub const PSD_TOLERANCE: f64 = 1e-9;
+
+/// The smallest eigenvalue of a symmetric matrix (`-inf` if it has a non-finite entry).
+pub fn smallest_eigenvalue(m: &DMatrix<f64>) -> f64 {
+    if m.iter().any(|v| !v.is_finite()) {
+        return f64::NEG_INFINITY;
+    }
+    m.clone()
+        .symmetric_eigen()
+        .eigenvalues
+        .iter()
+        .fold(f64::INFINITY, |a, &b| a.min(b))
+}
+
 /// An equicorrelation matrix: 1 on the diagonal, `rho` elsewhere.
 pub fn equicorrelation(n: usize, rho: f64) -> DMatrix<f64> {
     DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { rho })
@@ -122,10 +139,6 @@ impl TryFrom<ModelFile> for NoiseModel {
     }
 }
 
-fn line_of(text: &str, at: usize) -> usize {
-    text[..at.min(text.len())].matches('\n').count() + 1
-}
-
 impl NoiseModel {
     /// The same noise for every gyro, independent gyros.
     pub fn uniform(n: usize, g: GyroNoise) -> NoiseModel {
@@ -151,6 +164,8 @@ impl NoiseModel {
             let key = msg
                 .strip_prefix("unknown field `")
                 .and_then(|r| r.split('`').next())
+                .map(str::to_string)
+                .or_else(|| key_at(text, at))
                 .map(|k| format!("key `{k}`: "))
                 .unwrap_or_default();
             format!("{}:{}: {key}{msg}", path.display(), line_of(text, at))
@@ -204,6 +219,14 @@ impl NoiseModel {
                     }
                 }
             }
+            let least = smallest_eigenvalue(&DMatrix::from_fn(n, n, |i, j| m[i][j]));
+            if least < -PSD_TOLERANCE {
+                return Err(format!(
+                    "{}: not positive semidefinite (smallest eigenvalue {least:.3e}): no gyros can have these correlations",
+                    place(key)
+                )
+                .into());
+            }
         }
         NoiseModel::try_from(f)
     }
@@ -246,6 +269,30 @@ mod tests {
             },
         ];
         m
+    }
+
+    #[test]
+    fn a_value_of_the_wrong_type_names_its_key() {
+        let text = "[[gyro]]\narw_dpsh = \"fast\"\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n";
+        let e = NoiseModel::parse(Path::new("m.toml"), text)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("m.toml:2: key `arw_dpsh`"), "{e}");
+    }
+
+    #[test]
+    fn a_correlation_no_gyros_can_have_is_refused_naming_its_key() {
+        let text = "drift_correlation = [[1.0, -0.9, -0.9], [-0.9, 1.0, -0.9], [-0.9, -0.9, 1.0]]\n\n[[gyro]]\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n\n[[gyro]]\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n\n[[gyro]]\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n";
+        let e = NoiseModel::parse(Path::new("m.toml"), text)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("m.toml:1: key `drift_correlation`") && e.contains("semidefinite"),
+            "{e}"
+        );
+        // Two gyros at -1 are a real (if extreme) array: accepted.
+        let two = "drift_correlation = [[1.0, -1.0], [-1.0, 1.0]]\n\n[[gyro]]\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n\n[[gyro]]\narw_dpsh = 0.3\nbias_instability_dph = 8.0\nrrw_dphsh = 30.0\n";
+        assert!(NoiseModel::parse(Path::new("m.toml"), two).is_ok());
     }
 
     #[test]

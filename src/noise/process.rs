@@ -50,13 +50,22 @@ pub fn gm_term_variance(bias_instability_dps: f64, taus: &[f64]) -> f64 {
     (0.664 * bias_instability_dps).powi(2) / mean
 }
 
-/// Lower Cholesky factor of a correlation matrix, or an error naming it.
+/// A factor `L` with `L L^T = c` of a correlation matrix: its lower Cholesky factor when it
+/// is positive definite, else (semidefinite: gyros perfectly correlated, such as a drift
+/// correlation of -1 that `allan --model` can write) `V sqrt(max(lambda, 0))` from its
+/// eigendecomposition; an error naming it when it is neither.
 fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, super::NoiseError> {
-    c.clone().cholesky().map(|ch| ch.l()).ok_or_else(|| {
-        super::NoiseError(format!(
-            "{what} correlation matrix is not positive definite"
-        ))
-    })
+    if let Some(ch) = c.clone().cholesky() {
+        return Ok(ch.l());
+    }
+    if super::model::smallest_eigenvalue(c) < -super::model::PSD_TOLERANCE {
+        return Err(super::NoiseError(format!(
+            "{what} correlation matrix is not positive semidefinite"
+        )));
+    }
+    let e = c.clone().symmetric_eigen();
+    let root = e.eigenvalues.map(|l| l.max(0.0).sqrt());
+    Ok(&e.eigenvectors * DMatrix::from_diagonal(&root))
 }
 
 /// Running state of the array's noise.
@@ -215,6 +224,28 @@ mod tests {
         let rho = s01 / (s0 * s1).sqrt();
         assert!((rho - 0.5).abs() < 0.01, "{rho}");
         assert_eq!(b, [0.0, 0.0]);
+    }
+
+    /// A drift correlation of -1 (what `allan --model` writes for two gyros drifting
+    /// opposite ways) is semidefinite, not an error: simulated exactly.
+    #[test]
+    fn a_semidefinite_correlation_is_simulated() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut model = NoiseModel::uniform(
+            2,
+            GyroNoise {
+                arw_dpsh: 6.0,
+                ..GyroNoise::default()
+            },
+        );
+        model.white_correlation = equicorrelation(2, -1.0);
+        let mut s = NoiseState::new(model, &mut rng).unwrap();
+        let (mut b, mut w) = ([0.0; 2], [0.0; 2]);
+        for _ in 0..1000 {
+            s.step(1e-3, &mut rng, &mut b, &mut w);
+            assert!((w[0] + w[1]).abs() < 1e-12 * w[0].abs().max(1.0), "{w:?}");
+        }
+        assert!(w[0] != 0.0);
     }
 
     #[test]

@@ -114,8 +114,11 @@ impl Notice {
 pub const RETRY_S: f64 = 0.3;
 /// Attempts before giving up on board info.
 pub const INFO_ATTEMPTS: u32 = 10;
-/// Attempts for start and stop.
+/// Attempts for start.
 pub const CMD_ATTEMPTS: u32 = 5;
+/// Attempts for stop: three over 0.9 s, so a run ends within a second of its deadline or
+/// a signal even when the board never answers (a deaf board).
+pub const STOP_ATTEMPTS: u32 = 3;
 /// Samples kept while board info is not yet known.
 pub const MAX_EARLY_SAMPLES: usize = 100_000;
 
@@ -225,6 +228,11 @@ impl Bridge {
         self.samples
     }
 
+    /// Samples received before any board info (held for it, or dropped past the hold).
+    pub fn samples_waiting(&self) -> u64 {
+        self.early.len() as u64 + self.samples_dropped_early
+    }
+
     /// Samples discarded because board info never came in time.
     pub fn samples_dropped_early(&self) -> u64 {
         self.samples_dropped_early
@@ -320,7 +328,7 @@ impl Bridge {
         let (cmd, max, what) = match self.phase {
             Phase::Info => (Command::RequestInfo, INFO_ATTEMPTS, "request-info"),
             Phase::Start => (self.start_command(), CMD_ATTEMPTS, "start"),
-            Phase::Stop => (Command::Stop, CMD_ATTEMPTS, "stop"),
+            Phase::Stop => (Command::Stop, STOP_ATTEMPTS, "stop"),
             _ => return None,
         };
         if self.attempts >= max {
@@ -499,7 +507,7 @@ impl Bridge {
         self.resets_seen = self.codec.counters().seq_resets;
         self.board_resets += 1;
         self.reanchor = true;
-        self.clock = HostClock::new();
+        self.clock.restart();
         emit(Delivery::Notice(&Notice::BoardReset));
         if matches!(self.phase, Phase::Start | Phase::Stream) {
             self.pending_cmd.clear();
@@ -540,7 +548,7 @@ impl Bridge {
         let out = CalibratedSample {
             seq,
             board_time_ns,
-            host_time_ns: self.clock.host_ns(board_time_ns).unwrap_or(rx_ns),
+            host_time_ns: self.clock.next_host_ns(board_time_ns).unwrap_or(rx_ns),
             rx_time_ns: rx_ns,
             rates_dps,
             counts: s.counts,
@@ -814,7 +822,8 @@ mod tests {
             let _ = b.tick(t);
             stops += board.commands(&mut b).len();
         }
-        assert_eq!(stops as u32, CMD_ATTEMPTS);
+        assert_eq!(stops as u32, STOP_ATTEMPTS);
+        assert!(t - 1.0 < 1.0, "given up on the stop {} s after it", t - 1.0);
         assert_eq!(b.phase(), Phase::Done);
     }
 

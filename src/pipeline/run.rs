@@ -224,11 +224,7 @@ impl<'o> Run<'o> {
         let phase = self.processor.bridge.phase();
         if phase == Phase::Done {
             if self.processor.bridge.board().is_none() && self.error.is_none() {
-                self.error = Some(format!(
-                    "no board answered: no board info after {} requests over {:.1} s (is a board connected, at this line speed?)",
-                    bridge::INFO_ATTEMPTS,
-                    f64::from(bridge::INFO_ATTEMPTS) * bridge::RETRY_S
-                ));
+                self.error = Some(self.no_board_info());
             }
             return Flow::End;
         }
@@ -236,6 +232,39 @@ impl<'o> Run<'o> {
             self.stream_start = Some(Instant::now());
         }
         Flow::Go
+    }
+
+    /// Why the run ended without board info, told apart: stopped during the handshake,
+    /// board info that came but was refused, a board that streamed without it, or nothing
+    /// from a board at all.
+    fn no_board_info(&self) -> String {
+        let bridge = &self.processor.bridge;
+        let c = bridge.counters();
+        let refused = c.payload_errors + c.version_errors + c.unknown_types;
+        let asked = format!(
+            "no board info after {} requests over {:.1} s",
+            bridge::INFO_ATTEMPTS,
+            f64::from(bridge::INFO_ATTEMPTS) * bridge::RETRY_S
+        );
+        if self.shutdown_seen {
+            "stopped during the handshake, before the board sent its board info".into()
+        } else if refused > 0 {
+            format!(
+                "the board answered, but {refused} of its frames were refused (a board info it sent out of range? see the notices above); {asked}"
+            )
+        } else if bridge.samples_waiting() > 0 {
+            format!(
+                "the board streams samples ({} received) but never sent its board info; {asked}",
+                bridge.samples_waiting()
+            )
+        } else if c.frames > 0 || c.crc_errors > 0 {
+            format!(
+                "something answered ({} frames, {} CRC errors) but sent no board info; {asked}",
+                c.frames, c.crc_errors
+            )
+        } else {
+            format!("no board answered: {asked} (is a board connected, at this line speed?)")
+        }
     }
 
     /// The next wake-up: statistics, the deadline, the bridge's retries, the stall

@@ -99,8 +99,13 @@ pub struct SessionMeta {
     pub link: Option<String>,
 }
 
+/// The writer's error as an I/O error: the disk's own (`No space left on device`) when it is
+/// one, not the mcap crate's summary of it ("I/O error from writing ...").
 fn io(e: mcap::McapError) -> std::io::Error {
-    std::io::Error::other(e.to_string())
+    match e {
+        mcap::McapError::Io(e) => e,
+        e => std::io::Error::other(e.to_string()),
+    }
 }
 
 /// Messages gathered before they go to the writing thread together.

@@ -19,6 +19,9 @@ pub struct ServeOptions {
     /// Return at this time since `epoch`, s, with the board still running (an unplug: the
     /// caller closes the pty).
     pub until_s: Option<f64>,
+    /// A deaf board: once it streams it reads nothing more from the link (the results sent
+    /// back, and the stop, pile up unread), as a board whose receive side hung.
+    pub deaf: bool,
 }
 
 /// Output queued beyond this many bytes while nobody reads is dropped (the board's FIFO
@@ -69,7 +72,7 @@ pub async fn serve_pty(
         let wake = opts.until_s.map_or(wake, |u| wake.min(u));
         let wake = t0 + Duration::from_secs_f64(wake.max(now));
         tokio::select! {
-            r = pty.readable() => {
+            r = pty.readable(), if !(opts.deaf && board.streaming()) => {
                 r?;
                 loop {
                     let n = pty.try_read(&mut rx)?;

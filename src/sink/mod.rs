@@ -28,13 +28,17 @@ pub enum Format {
 /// one); with an estimator `fused_dps`, `fused_sigma_dps`, `drift_dps`, `drift_sigma_dps`
 /// (arrays, deg/s; null for an isolated gyro), `nis` and `isolated` (indices of the gyros
 /// left out as failing, when any); `counts` (with `raw`).
-/// CSV columns: `seq,board_time_ns,host_time_ns,rx_time_ns,<name>_dps...[,temperature_c]`.
+/// CSV columns: `seq,board_time_ns,host_time_ns,rx_time_ns,<name>_dps...[,temperature_c]`;
+/// a number that is not finite is an empty cell (JSON: `null`). When the board changes
+/// under a run (another gyro count or names after a reset) CSV starts a new block, an empty
+/// line and a new header, so no row is ragged.
 pub struct TextSink<W: Write> {
     out: W,
     format: Format,
     names: Vec<String>,
     raw: bool,
-    header_done: bool,
+    /// The shape the last header was written for: gyros, temperature, estimate.
+    header_for: Option<(usize, bool, bool)>,
     line: String,
     json: Vec<u8>,
 }
@@ -47,7 +51,7 @@ impl<W: Write> TextSink<W> {
             format,
             names: Vec::new(),
             raw,
-            header_done: false,
+            header_for: None,
             line: String::with_capacity(256),
             json: Vec::with_capacity(256),
         }
@@ -66,8 +70,16 @@ impl<W: Write> TextSink<W> {
                 self.out.write_all(&self.json)
             }
             Format::Csv => {
-                if !self.header_done {
-                    self.header_done = true;
+                let shape = (
+                    s.rates_dps.len(),
+                    s.temperature_c.is_some(),
+                    s.estimate.is_some(),
+                );
+                if self.header_for != Some(shape) {
+                    if self.header_for.is_some() {
+                        self.out.write_all(b"\n")?;
+                    }
+                    self.header_for = Some(shape);
                     let h = self.csv_header(s);
                     self.out.write_all(h.as_bytes())?;
                 }
@@ -115,23 +127,26 @@ impl<W: Write> TextSink<W> {
             "{},{},{},{}",
             s.seq, s.board_time_ns, s.host_time_ns, s.rx_time_ns
         );
+        // A number that is not finite: an empty cell, as JSON's null.
+        let cell = |l: &mut String, v: f64| {
+            l.push(',');
+            if v.is_finite() {
+                let _ = write!(l, "{v}");
+            }
+        };
         for r in &s.rates_dps {
-            let _ = write!(l, ",{r}");
+            cell(l, *r);
         }
         if let Some(t) = s.temperature_c {
-            let _ = write!(l, ",{t}");
+            cell(l, t);
         }
         if let Some(e) = &s.estimate {
-            let _ = write!(l, ",{},{}", e.rate_dps, e.rate_sigma_dps);
+            cell(l, e.rate_dps);
+            cell(l, e.rate_sigma_dps);
             for d in &e.drift_dps {
-                let _ = write!(l, ",{d}");
+                cell(l, *d);
             }
-            match e.nis {
-                Some(n) => {
-                    let _ = write!(l, ",{n}");
-                }
-                None => l.push(','),
-            }
+            cell(l, e.nis.unwrap_or(f64::NAN));
         }
         if self.raw {
             for c in s.counts.as_slice() {
@@ -146,7 +161,14 @@ impl<W: Write + Drain> Output for TextSink<W> {
     fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
         match ev {
             Event::Board(b) => {
-                self.names = b.channels.iter().map(|c| c.name.clone()).collect();
+                let names: Vec<String> = b.channels.iter().map(|c| c.name.clone()).collect();
+                if names != self.names {
+                    self.names = names;
+                    // A header written for the old board: the next sample starts a block.
+                    if let Some(shape) = self.header_for.as_mut() {
+                        *shape = (usize::MAX, false, false);
+                    }
+                }
                 Ok(())
             }
             Event::Sample(s) => self.sample(s),
@@ -166,5 +188,78 @@ impl<W: Write + Drain> Output for TextSink<W> {
 
     fn dropped(&self) -> u64 {
         self.out.dropped()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::board::{Adc, Board, Channel};
+    use crate::protocol::Polarity;
+
+    fn board(n: usize) -> Board {
+        Board {
+            serial: "t".into(),
+            firmware: [1, 0, 0],
+            sample_rate_hz: 1000,
+            tick_rate_hz: 1_000_000,
+            adc: Adc {
+                bits: 24,
+                vref_v: 5.0,
+                polarity: Polarity::Unipolar,
+            },
+            has_temperature: false,
+            channels: (0..n)
+                .map(|i| Channel {
+                    name: format!("g{i}"),
+                    scale_factor_mv_per_dps: 5.0,
+                    null_v: 2.5,
+                    sign: 1.0,
+                })
+                .collect(),
+        }
+    }
+
+    fn sample(seq: u32, rates: &[f64]) -> CalibratedSample {
+        CalibratedSample {
+            seq,
+            board_time_ns: 0,
+            host_time_ns: 0,
+            rx_time_ns: 0,
+            rates_dps: rates.to_vec(),
+            counts: crate::protocol::Counts::from_slice(&vec![0; rates.len()]).unwrap(),
+            temperature_c: None,
+            estimate: None,
+            lost_before: 0,
+            late: false,
+            tick_glitch: false,
+        }
+    }
+
+    /// A board that comes back with another gyro count starts a new CSV block (never a
+    /// ragged row); a rate that is not finite is an empty cell, `null` in JSON.
+    #[test]
+    fn csv_rows_always_match_their_header() {
+        let mut sink = TextSink::new(std::io::BufWriter::new(Vec::new()), Format::Csv, false);
+        sink.event(&Event::Board(&board(3))).unwrap();
+        sink.event(&Event::Sample(&sample(1, &[1.0, f64::INFINITY, 3.0])))
+            .unwrap();
+        sink.event(&Event::Board(&board(4))).unwrap();
+        sink.event(&Event::Sample(&sample(2, &[1.0, 2.0, 3.0, 4.0])))
+            .unwrap();
+        let text = String::from_utf8(sink.out.into_inner().unwrap()).unwrap();
+        let blocks: Vec<&str> = text.split("\n\n").collect();
+        assert_eq!(blocks.len(), 2, "{text}");
+        for b in blocks {
+            let mut rows = b.lines().map(|l| l.split(',').count());
+            let header = rows.next().unwrap();
+            assert!(rows.all(|r| r == header), "{text}");
+        }
+        assert!(text.contains(",1,,3\n") && !text.contains("inf"), "{text}");
+        let mut json = TextSink::new(std::io::BufWriter::new(Vec::new()), Format::Jsonl, false);
+        json.event(&Event::Sample(&sample(1, &[f64::NAN]))).unwrap();
+        let line = String::from_utf8(json.out.into_inner().unwrap()).unwrap();
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        assert!(v["rate_dps"][0].is_null(), "{line}");
     }
 }
