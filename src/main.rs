@@ -24,9 +24,21 @@ fn main() -> ExitCode {
     };
     match rt.block_on(gyrobridge::cli::dispatch(cli)) {
         Ok(()) => ExitCode::SUCCESS,
+        // A reader that closed our stdout (`| head`): the end, quietly, as other tools do.
+        Err(e)
+            if e.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+            }) =>
+        {
+            ExitCode::SUCCESS
+        }
         Err(e) => {
             eprintln!("gyrobridge: error: {e:#}");
-            ExitCode::from(1)
+            ExitCode::from(
+                e.downcast_ref::<gyrobridge::cli::Exit>()
+                    .map_or(1, |x| x.code),
+            )
         }
     }
 }

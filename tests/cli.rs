@@ -822,3 +822,116 @@ fn fifos_devices_and_huge_config_files_are_refused_at_once() {
         assert!(err.contains(why), "{args:?}: {err}");
     }
 }
+
+/// Issue 15, item 6: `--max-loss` fails a run that lost more than its share of samples with
+/// exit 3 (after the run, its counters printed), and passes one within it; `--help` lists
+/// every exit code.
+#[test]
+fn max_loss_fails_a_lossy_run_with_exit_3() {
+    for (max, code) in [("0.01", 3), ("0.5", 0)] {
+        let (mut sim, link, _dir) = start_sim(&["--drop", "0.05", "--seed", "4"]);
+        let out = bin()
+            .args([
+                "run",
+                "--quiet",
+                "--json-stats",
+                "--seconds",
+                "2",
+                "--max-loss",
+                max,
+            ])
+            .arg("--uart")
+            .arg(&link)
+            .output()
+            .unwrap();
+        let _ = sim.wait();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "--max-loss {max}: {err}");
+        assert!(
+            err.contains("\"frames_lost\""),
+            "the counters are printed first: {err}"
+        );
+        if code == 3 {
+            assert!(err.contains("over --max-loss 1.000 %"), "{err}");
+        }
+    }
+    let help = bin().arg("--help").output().unwrap();
+    let help = String::from_utf8_lossy(&help.stdout);
+    for code in [
+        "0  success",
+        "1  failure",
+        "2  bad usage",
+        "3  run --max-loss",
+    ] {
+        assert!(help.contains(code), "{help}");
+    }
+}
+
+/// Issue 15, item 2: with `--give-up-after`, a board that went away and does not come back
+/// ends the run (exit 1, naming it) instead of a reconnection for ever.
+#[test]
+fn give_up_after_ends_a_run_whose_board_went_away() {
+    let (mut sim, link, _dir) =
+        start_sim(&["--seed", "2", "--unplug-at", "1", "--replug-after", "30"]);
+    let t = std::time::Instant::now();
+    let out = bin()
+        .args(["run", "--quiet", "--give-up-after", "1", "--uart"])
+        .arg(&link)
+        .output()
+        .unwrap();
+    let took = t.elapsed().as_secs_f64();
+    let _ = sim.kill();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("not back after 1 s (--give-up-after)"),
+        "{err}"
+    );
+    assert!(took < 5.0, "took {took} s");
+}
+
+/// Issue 15: a reader that closes our stdout (`| head -1`) ends `info`, `replay` and `run`
+/// quietly, exit 0 (`info` panicked, `run` and `replay` failed with "Broken pipe"); the
+/// run's session is finished.
+#[test]
+fn a_closed_stdout_ends_a_command_quietly() {
+    let fx = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/uart-v0.1.mcap");
+    let first_line_then_close = |cmd: &mut std::process::Command| {
+        let mut child = cmd
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        // The reader goes away here (dropped).
+        let out = child.wait_with_output().unwrap();
+        (
+            line,
+            out.status.code(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+    let (line, code, err) = first_line_then_close(bin().arg("info").arg(&fx).arg("--json"));
+    assert_eq!((line.trim(), code), ("{", Some(0)), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let (line, code, err) = first_line_then_close(bin().arg("replay").arg(&fx));
+    assert!(line.starts_with("{\"seq\""), "{line}");
+    assert_eq!(code, Some(0), "{err}");
+    let (_sim, link, dir) = start_sim(&["--seed", "3"]);
+    let rec = dir.path().join("s.mcap");
+    let (line, code, err) = first_line_then_close(
+        bin()
+            .args(["run", "--quiet", "--seconds", "30", "--record"])
+            .arg(&rec)
+            .arg("--uart")
+            .arg(&link),
+    );
+    assert!(line.starts_with("{\"seq\""), "{line}");
+    assert_eq!(code, Some(0), "{err}");
+    let info = bin().arg("info").arg(&rec).arg("--json").output().unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(info["recovered"], false, "the session is finished: {info}");
+}

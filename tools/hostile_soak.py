@@ -12,8 +12,8 @@ JSON lines to a pipe nobody reads. Checked:
 - the run ends on `--seconds` within 1 s of its deadline (the stop it sends, which a deaf
   board never answers, included), and a second run ends within 1 s of SIGINT;
 - its resident set size is flat (growth from the end of the warm-up to the end <= 2 MB);
-- the session stays bounded (<= 4 MB a minute: line noise must not fill the disk) and reads
-  back whole (`info` exits 0) with every sample the bridge counted;
+- the session stays bounded (at most 20 notices a second in `/log`: line noise must not fill
+  the disk) and reads back whole (`info` exits 0) with every sample the bridge counted;
 - every frame accounted for: from the first sequence number seen to the last, each one
   received or counted lost.
 Exit status 1 when a check fails.
@@ -114,7 +114,7 @@ def main():
         # allowed) before it, then at most 1 s for the stop a deaf board never answers.
         check(took <= a.seconds + 1.5, f"ends on --seconds ({took - a.seconds:.2f} s past it, from process start)")
         check(growth_kb <= 2048, f"RSS flat ({growth_kb} kB growth after the warm-up)")
-        check(size <= 4e6 * max(a.seconds / 60, 1), f"session bounded ({size / 1e6:.2f} MB)")
+        mb_min = size / 1e6 / (took / 60)
         print(f"bridge: samples {stats.get('samples')}, frames lost {stats.get('frames_lost')}, "
               f"crc errors {stats.get('crc_errors')}, results dropped {stats.get('results_dropped')}, "
               f"output dropped {stats.get('output_dropped')}")
@@ -124,14 +124,19 @@ def main():
         got = stats.get("frames", 0) + stats.get("frames_lost", 0) - stats.get("duplicates", 0)
         check(got == span, f"every frame received or counted lost ({got} of {span} sequence numbers)")
         sessions = sorted(os.listdir(rec))
-        recorded = 0
+        recorded = logs = 0
         for s in sessions:
             info = subprocess.run([a.bin, "info", os.path.join(rec, s), "--json"],
                                   capture_output=True, text=True)
             check(info.returncode == 0, f"{s} reads back whole")
             if info.returncode == 0:
-                recorded += json.loads(info.stdout)["messages"].get("/gyro/samples", 0)
+                m = json.loads(info.stdout)["messages"]
+                recorded += m.get("/gyro/samples", 0)
+                logs += m.get("/log", 0)
         check(recorded == stats.get("samples"), f"every sample in the session ({recorded})")
+        # Line noise must not fill the disk: notices are rate-limited (a few kinds, five a
+        # second each at most, and a summary a second).
+        check(logs <= 20 * took, f"session bounded: {logs} notices in {took:.0f} s, {mb_min:.1f} MB a minute")
         run.stdout.close()
 
         # 2. SIGINT during the same conditions.

@@ -336,25 +336,29 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         }
     }
     if a.json {
-        println!("{}", serde_json::to_string_pretty(&json(&an))?);
+        super::outln!("{}", serde_json::to_string_pretty(&json(&an))?);
         return super::replay::damaged(&a.input, &skipped);
     }
-    println!(
+    super::outln!(
         "{}: {} samples of {} gyros at {:.3} Hz",
         a.input.display(),
         an.samples,
         an.gyros.len(),
         an.rate_hz
     );
-    println!(
+    super::outln!(
         "\n{:<10} {:>22} {:>22} {:>22} {:>14}",
-        "gyro", "ARW deg/sqrt(h)", "BI deg/h", "RRW deg/h/sqrt(h)", "Q deg"
+        "gyro",
+        "ARW deg/sqrt(h)",
+        "BI deg/h",
+        "RRW deg/h/sqrt(h)",
+        "Q deg"
     );
     for g in &an.gyros {
         let f = &g.fit;
         let pm =
             |p: Param, k: f64| format!("{:.4} [{:.4}, {:.4}]", p.value * k, p.lo * k, p.hi * k);
-        println!(
+        super::outln!(
             "{:<10} {:>22} {:>22} {:>22} {:>14.3e}",
             g.name,
             pm(f.n_dpss, 60.0),
@@ -363,7 +367,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             f.q_deg.value
         );
         let r = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.4}"));
-        println!(
+        super::outln!(
             "{:<10} {:>22} {:>22} {:>22}   (classic read-offs)",
             "",
             r(g.readoff_arw_dpsh),
@@ -375,9 +379,9 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         ("white-noise correlation", &an.white_correlation),
         ("drift correlation", &an.drift_correlation),
     ] {
-        println!("\n{title}:");
+        super::outln!("\n{title}:");
         for row in m {
-            println!(
+            super::outln!(
                 "  {}",
                 row.iter()
                     .map(|v| format!("{v:+.3}"))
@@ -386,9 +390,9 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             );
         }
     }
-    println!("\npairs (95 % intervals):");
+    super::outln!("\npairs (95 % intervals):");
     for p in &an.pairs {
-        println!(
+        super::outln!(
             "  {} - {}: white {:+.3} [{:+.3}, {:+.3}], drift {:+.3} [{:+.3}, {:+.3}]",
             an.gyros[p.i].name,
             an.gyros[p.j].name,
@@ -400,7 +404,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             p.drift.hi
         );
     }
-    println!(
+    super::outln!(
         "\nintervals: {}",
         if an.bootstrap > 0 {
             format!(

@@ -256,14 +256,14 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         super::files::write_whole(p, out.as_bytes())?;
     }
     if a.json {
-        println!(
+        super::outln!(
             "{}",
             serde_json::to_string_pretty(
                 &serde_json::json!({ "channels": json, "segments_dps": rates })
             )?
         );
     } else if a.output.is_none() {
-        print!("{out}");
+        super::out!("{out}");
     }
     Ok(())
 }

@@ -123,18 +123,27 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
             "sim": sim_stats,
             "all_within_4_std_err": all_ok,
         });
-        println!("{}", serde_json::to_string_pretty(&v)?);
+        super::outln!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!(
+        super::outln!(
             "\ngyrobridge demo: {} samples from {} gyros in {:.1} s ({:.1} Hz)",
-            stats.samples, a.board.gyros, stats.elapsed_s, stats.rate_hz
+            stats.samples,
+            a.board.gyros,
+            stats.elapsed_s,
+            stats.rate_hz
         );
-        println!(
+        super::outln!(
             "\n{:<8} {:>12} {:>12} {:>11} {:>11} {:>11} {:>11}",
-            "gyro", "mean_dps", "truth_dps", "error_dps", "std_err", "spread_dps", "model_dps"
+            "gyro",
+            "mean_dps",
+            "truth_dps",
+            "error_dps",
+            "std_err",
+            "spread_dps",
+            "model_dps"
         );
         for r in &rows {
-            println!(
+            super::outln!(
                 "{:<8} {:>12.6} {:>12.6} {:>11.6} {:>11.6} {:>11.5} {:>11.5}",
                 r["name"].as_str().unwrap_or(""),
                 r["mean_dps"].as_f64().unwrap_or(f64::NAN),
@@ -146,7 +155,7 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
             );
         }
         let l = &stats.link;
-        println!(
+        super::outln!(
             "\nlink: {} frames of {} sent, {} bytes, {} CRC errors, {} gaps ({} frames lost), {} resyncs, {} duplicates",
             l.frames,
             sim_stats.frames_sent,
@@ -157,11 +166,11 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
             l.resyncs,
             l.duplicates
         );
-        println!(
+        super::outln!(
             "clock: board drift {:+.2} ppm against the host",
             stats.clock_drift_ppm
         );
-        println!(
+        super::outln!(
             "truth: {}",
             if all_ok {
                 "every channel's mean is within 4 standard errors of the simulated truth"

@@ -532,7 +532,7 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         write_files(dir, &results, &sweep)?;
     }
     if a.json {
-        println!(
+        super::outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "rate_hz": a.rate,
@@ -546,9 +546,9 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         );
     } else {
         for r in &results {
-            print!("{}", table(r));
+            super::out!("{}", table(r));
         }
-        print!("{}", verdict(&results, &sweep));
+        super::out!("{}", verdict(&results, &sweep));
     }
     Ok(())
 }

@@ -55,9 +55,62 @@ value_enum!(crate::sink::Format {
 });
 use tokio::sync::watch;
 
+/// `println!` for the commands' stdout that never panics: a write error (a reader that
+/// closed the pipe, `info S --json | head -1`) returns from the command as an error, which
+/// `main` ends quietly for a broken pipe.
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = writeln!(std::io::stdout(), $($t)*) {
+            return Err(e.into());
+        }
+    }};
+}
+pub(crate) use outln;
+
+/// `print!` as [`outln`] does `println!`.
+macro_rules! out {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        if let Err(e) = write!(std::io::stdout(), $($t)*) {
+            return Err(e.into());
+        }
+    }};
+}
+pub(crate) use out;
+
+/// The exit codes, as `--help` shows them.
+pub const EXIT_CODES: &str = "Exit codes:
+  0  success
+  1  failure, told in one line on stderr (the link lost for good, the board refused or never
+     answered start or stop, no board info, a damaged session, a file that cannot be read)
+  2  bad usage (an unknown option, a value out of range)
+  3  run --max-loss: more of the board's samples were lost than allowed (the run completed)";
+
+/// A command's failure with an exit code of its own (see [`EXIT_CODES`]); any other error
+/// exits 1.
+#[derive(Debug)]
+pub struct Exit {
+    /// The process exit code.
+    pub code: u8,
+    /// The line for stderr.
+    pub message: String,
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+/// Exit code of `run --max-loss` exceeded.
+pub const EXIT_LOSS: u8 = 3;
+
 /// gyrobridge: hardware-in-the-loop acquisition bridge for MEMS gyro arrays.
 #[derive(Parser, Debug)]
-#[command(name = "gyrobridge", version, about)]
+#[command(name = "gyrobridge", version, about, after_help = EXIT_CODES)]
 pub struct Cli {
     /// What to do.
     #[command(subcommand)]

@@ -4,7 +4,7 @@
 pub fn main() -> anyhow::Result<()> {
     let ports = tokio_serial::available_ports()?;
     if ports.is_empty() {
-        println!("no serial ports found");
+        super::outln!("no serial ports found");
     }
     for p in ports {
         let kind = match p.port_type {
@@ -19,7 +19,7 @@ pub fn main() -> anyhow::Result<()> {
             tokio_serial::SerialPortType::BluetoothPort => "bluetooth".into(),
             tokio_serial::SerialPortType::Unknown => "unknown".into(),
         };
-        println!("{}\t{}", p.port_name, kind.trim());
+        super::outln!("{}\t{}", p.port_name, kind.trim());
     }
     Ok(())
 }

@@ -450,7 +450,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
     let duration_s = s.sample_span_ns.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
     let stats = s.last_stats.clone().unwrap_or(serde_json::Value::Null);
     if a.json {
-        println!(
+        super::outln!(
             "{}",
             serde_json::to_string_pretty(&serde_json::json!({
                 "session": a.session,
@@ -466,7 +466,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
         );
         return damaged(&a.session, &s.skipped);
     }
-    println!(
+    super::outln!(
         "{}{}",
         a.session.display(),
         if s.recovered {
@@ -475,17 +475,17 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
             ""
         }
     );
-    println!("  gyrobridge {}, link {:?}", meta.version, meta.framing);
-    println!(
+    super::outln!("  gyrobridge {}, link {:?}", meta.version, meta.framing);
+    super::outln!(
         "  estimator: {}",
         meta.estimator.as_ref().map_or("none", |e| e.kind.name())
     );
-    println!("  duration {duration_s:.3} s of samples");
+    super::outln!("  duration {duration_s:.3} s of samples");
     for (topic, n) in &s.counts {
-        println!("  {topic}: {n} messages");
+        super::outln!("  {topic}: {n} messages");
     }
     if !stats.is_null() {
-        println!(
+        super::outln!(
             "  last stats: samples {}, frames {}, crc errors {}, gaps {} (lost {}), rate {:.1} Hz",
             stats["samples"],
             stats["frames"],
@@ -498,7 +498,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
     if let Some(b) = &s.board_json
         && let Ok(v) = serde_json::from_str::<serde_json::Value>(b)
     {
-        println!(
+        super::outln!(
             "  board {} at {} Hz, {} gyros",
             v["serial"],
             v["sample_rate_hz"],
@@ -506,7 +506,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
         );
     }
     if !s.skipped.is_empty() {
-        println!("  damaged: {} part(s) skipped", s.skipped.len());
+        super::outln!("  damaged: {} part(s) skipped", s.skipped.len());
     }
     damaged(&a.session, &s.skipped)
 }

@@ -61,6 +61,15 @@ pub struct RunArgs {
     /// Stop after this many seconds of streaming.
     #[arg(long, value_parser = super::values::seconds)]
     pub seconds: Option<f64>,
+    /// When the link is lost, reopen it for at most this long, s, then fail (exit 1).
+    /// Default: reopen until --seconds is over or a signal comes, for ever without --seconds
+    /// (a bench left running rides out an unplugged cable; a CI job should set this).
+    #[arg(long, value_name = "SECONDS", value_parser = super::values::seconds)]
+    pub give_up_after: Option<f64>,
+    /// Fail (exit 3) when more than this share of the board's samples was lost (0 to 1:
+    /// sequence numbers missing, over those seen); the run goes on to its end first.
+    #[arg(long, value_name = "FRACTION", value_parser = super::values::fraction)]
+    pub max_loss: Option<f64>,
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub out: Format,
@@ -340,6 +349,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         set_rate_hz: a.set_rate,
         estimator,
         send_results_hz,
+        give_up_after_s: a.give_up_after,
     };
     let mut recorder = match &a.record {
         None => None,
@@ -414,8 +424,24 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     if a.json_stats {
         eprintln!("{}", serde_json::to_string(&stats)?);
     }
-    match stats.error {
-        Some(e) => anyhow::bail!("{place}: {e}"),
-        None => Ok(()),
+    if let Some(e) = stats.error {
+        anyhow::bail!("{place}: {e}");
     }
+    if let Some(max) = a.max_loss {
+        let lost = stats.link.frames_lost;
+        let share = lost as f64 / (lost + stats.samples).max(1) as f64;
+        if share > max {
+            return Err(super::Exit {
+                code: super::EXIT_LOSS,
+                message: format!(
+                    "{place}: {:.3} % of the board's samples lost ({lost} of {}), over --max-loss {:.3} %",
+                    100.0 * share,
+                    lost + stats.samples,
+                    100.0 * max
+                ),
+            }
+            .into());
+        }
+    }
+    Ok(())
 }

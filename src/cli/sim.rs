@@ -360,7 +360,7 @@ pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
                             }
                             None => None,
                         };
-                        println!("{}", pty.path().display());
+                        super::outln!("{}", pty.path().display());
                         eprintln!(
                             "gyrobridge sim: {gyros} gyros at {rate} Hz{} on {}{}",
                             s.can_base.map_or(String::new(), |b| format!(

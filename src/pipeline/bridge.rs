@@ -116,9 +116,16 @@ pub const RETRY_S: f64 = 0.3;
 pub const INFO_ATTEMPTS: u32 = 10;
 /// Attempts for start.
 pub const CMD_ATTEMPTS: u32 = 5;
-/// Attempts for stop: three over 0.9 s, so a run ends within a second of its deadline or
-/// a signal even when the board never answers (a deaf board).
+/// Attempts for stop: three, [`STOP_RETRY_S`] apart, so a run ends within a second of its
+/// deadline or a signal even when the board never answers (a deaf board).
 pub const STOP_ATTEMPTS: u32 = 3;
+/// Retry period for stop, s: given up 0.75 s after the first.
+pub const STOP_RETRY_S: f64 = 0.25;
+/// Tries of a command the board refused as busy (it may pass later), the waits between
+/// them doubling from [`BUSY_BACKOFF_S`]; any other refusal fails at once.
+pub const BUSY_RETRIES: u32 = 4;
+/// The first wait after a busy refusal, s (then 0.4, 0.8, 1.6: 3 s in all).
+pub const BUSY_BACKOFF_S: f64 = 0.2;
 /// Samples kept while board info is not yet known.
 pub const MAX_EARLY_SAMPLES: usize = 100_000;
 
@@ -156,6 +163,10 @@ pub struct Bridge {
     /// Frames found missing before other frames since the last sample (a gap seen at the
     /// handshake after a reconnection): flagged on the next sample.
     lost_pending: u32,
+    /// Busy refusals of the current command so far.
+    busy: u32,
+    /// Why the run failed on the board's side (a refused or unanswered start or stop).
+    failure: Option<String>,
 }
 
 impl Bridge {
@@ -196,6 +207,8 @@ impl Bridge {
             last_times_ns: None,
             lost_pending: 0,
             tick_glitches_before: 0,
+            busy: 0,
+            failure: None,
         }
     }
 
@@ -226,6 +239,12 @@ impl Bridge {
     /// Samples delivered so far.
     pub fn samples(&self) -> u64 {
         self.samples
+    }
+
+    /// Why the run failed on the board's side, once it did: a start or stop refused (after
+    /// the busy retries) or never answered.
+    pub fn failure(&self) -> Option<&str> {
+        self.failure.as_deref()
     }
 
     /// Samples received before any board info (held for it, or dropped past the hold).
@@ -282,7 +301,12 @@ impl Bridge {
     fn command(&mut self, c: Command, now_s: f64) {
         let seq = self.codec.encode(&Message::Command(c), &mut self.out);
         self.pending_cmd.push(seq);
-        self.retry_at_s = now_s + RETRY_S;
+        let period = if matches!(c, Command::Stop) {
+            STOP_RETRY_S
+        } else {
+            RETRY_S
+        };
+        self.retry_at_s = now_s + period;
     }
 
     /// Begins: asks for board info. `now_s` is a monotonic time in seconds.
@@ -334,10 +358,21 @@ impl Bridge {
         if self.attempts >= max {
             let was = self.phase;
             self.phase = match was {
-                // Streaming may work even if the ack was lost: go on, but say so.
-                Phase::Start => Phase::Stream,
+                // Streaming may work even if the ack was lost (samples came): go on, but say
+                // so; with no sample either, the start failed.
+                Phase::Start if self.samples > 0 || !self.early.is_empty() => Phase::Stream,
                 _ => Phase::Done,
             };
+            if was != Phase::Info && self.phase == Phase::Done {
+                self.failure = Some(match was {
+                    Phase::Stop => format!(
+                        "the board answered none of {max} stop commands: it may still be streaming"
+                    ),
+                    _ => format!(
+                        "the board answered none of {max} start commands and sent no sample"
+                    ),
+                });
+            }
             return Some(Notice::NoAnswer(what));
         }
         self.attempts += 1;
@@ -478,7 +513,42 @@ impl Bridge {
         }
         if a.status != AckStatus::Ok {
             emit(Delivery::Notice(&Notice::Nack(a.command, a.status)));
+            let what = match (self.phase, a.answers()) {
+                (Phase::Start, Some(CommandKind::Start)) => "start",
+                (Phase::Start, Some(CommandKind::SetRate)) => "set-rate",
+                (Phase::Stop, Some(CommandKind::Stop)) => "stop",
+                _ => return,
+            };
+            self.pending_cmd.clear();
+            if a.status == AckStatus::Busy && self.busy < BUSY_RETRIES {
+                // Asked again by `tick` after the backoff, as a fresh command.
+                self.retry_at_s = now_s + BUSY_BACKOFF_S * f64::from(1u32 << self.busy);
+                self.busy += 1;
+                self.attempts = 0;
+                return;
+            }
+            let status = match a.status {
+                AckStatus::Busy => "busy",
+                AckStatus::BadArgument => "bad argument",
+                AckStatus::UnknownCommand => "unknown command",
+                AckStatus::Ok => "ok",
+            };
+            self.failure = Some(format!(
+                "the board refused {what}: {status}{}",
+                if self.busy > 0 {
+                    format!(
+                        " ({} tries over {:.1} s)",
+                        self.busy + 1,
+                        BUSY_BACKOFF_S * f64::from((1u32 << self.busy) - 1)
+                    )
+                } else {
+                    String::new()
+                }
+            ));
+            self.phase = Phase::Done;
+            return;
         }
+        self.busy = 0;
         match (self.phase, a.answers()) {
             (Phase::Start, Some(CommandKind::SetRate)) => {
                 // Rate set; now start.
@@ -760,6 +830,81 @@ mod tests {
         );
     }
 
+    /// Issue 15, item 1: a busy start is asked again with backoff, then fails; a start the
+    /// board cannot do fails at once; a start never answered, with no sample, fails; so
+    /// does a stop never answered. Each failure names the refusal.
+    #[test]
+    fn a_refused_or_unanswered_start_or_stop_fails_the_run_naming_it() {
+        let begun = || {
+            let mut b = Bridge::new(None, None);
+            let mut board = Board::new();
+            b.begin(0.0);
+            board.commands(&mut b);
+            feed(&mut b, &board.say(&Board::info()), 0.01);
+            (b, board)
+        };
+        // Busy four times, then busy again: five tries, then the run fails.
+        let (mut b, mut board) = begun();
+        let mut t = 0.02;
+        let mut tries = 0;
+        while b.phase() == Phase::Start {
+            for c in board.commands(&mut b) {
+                tries += 1;
+                feed(&mut b, &board.ack(c, AckStatus::Busy), t);
+            }
+            t += 0.05;
+            let _ = b.tick(t);
+            assert!(t < 10.0, "never gave up");
+        }
+        assert_eq!((b.phase(), tries), (Phase::Done, 1 + BUSY_RETRIES));
+        let f = b.failure().unwrap();
+        assert!(
+            f.contains("refused start: busy (5 tries over 3.0 s)"),
+            "{f}"
+        );
+        assert!(t > 3.0, "backed off: {t} s");
+        // Busy once, then it starts: streaming, no failure.
+        let (mut b, mut board) = begun();
+        let c = board.commands(&mut b)[0];
+        feed(&mut b, &board.ack(c, AckStatus::Busy), 0.02);
+        let _ = b.tick(0.3);
+        let c = board.commands(&mut b)[0];
+        feed(&mut b, &board.ack(c, AckStatus::Ok), 0.31);
+        assert_eq!((b.phase(), b.failure()), (Phase::Stream, None));
+        // A bad argument: at once.
+        let (mut b, mut board) = begun();
+        let c = board.commands(&mut b)[0];
+        feed(&mut b, &board.ack(c, AckStatus::BadArgument), 0.02);
+        assert_eq!(b.phase(), Phase::Done);
+        assert!(b.failure().unwrap().contains("refused start: bad argument"));
+        // Never answered, and no sample: fails after its tries.
+        let (mut b, _) = begun();
+        let mut t = 0.0;
+        while b.phase() == Phase::Start {
+            t += RETRY_S;
+            let _ = b.tick(t);
+        }
+        assert_eq!(b.phase(), Phase::Done);
+        assert!(
+            b.failure().unwrap().contains("none of 5 start commands"),
+            "{:?}",
+            b.failure()
+        );
+        // A stop never answered.
+        let (mut b, _) = streaming();
+        b.finish(1.0);
+        let mut t = 1.0;
+        while b.phase() == Phase::Stop {
+            t += STOP_RETRY_S;
+            let _ = b.tick(t);
+        }
+        assert!(
+            b.failure().unwrap().contains("none of 3 stop commands"),
+            "{:?}",
+            b.failure()
+        );
+    }
+
     #[test]
     fn a_set_rate_is_sent_before_start_and_board_info_asked_again() {
         let mut b = Bridge::new(None, Some(500));
@@ -818,7 +963,7 @@ mod tests {
         let mut t = 1.0;
         let mut stops = board.commands(&mut b).len();
         while b.phase() == Phase::Stop {
-            t += RETRY_S;
+            t += STOP_RETRY_S;
             let _ = b.tick(t);
             stops += board.commands(&mut b).len();
         }

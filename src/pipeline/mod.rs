@@ -115,6 +115,9 @@ pub struct RunOptions {
     pub board_file: Option<BoardFile>,
     /// Sample rate to ask the board for, Hz.
     pub set_rate_hz: Option<u32>,
+    /// A lost link is reopened for at most this long, s, then the run fails; `None`: until
+    /// the deadline or a signal (for ever without `seconds`).
+    pub give_up_after_s: Option<f64>,
 }
 
 /// Counters and rates of a run.

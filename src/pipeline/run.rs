@@ -63,6 +63,7 @@ pub struct Run<'o> {
     pub processor: Processor,
     out: &'o mut dyn Output,
     seconds: Option<f64>,
+    give_up_after_s: Option<f64>,
     t0: Instant,
     stream_start: Option<Instant>,
     next_stats: Instant,
@@ -71,6 +72,10 @@ pub struct Run<'o> {
     reconnects: u64,
     error: Option<String>,
     shutdown_seen: bool,
+    /// The board answered none of the stops (it reads nothing).
+    deaf: bool,
+    /// The reader of an output closed it (a broken pipe): the run ends, quietly.
+    stdout_closed: bool,
     /// Bytes for the link not yet written.
     tx: Vec<u8>,
 }
@@ -90,6 +95,7 @@ impl<'o> Run<'o> {
             processor: Processor::new(opts),
             out,
             seconds: opts.seconds,
+            give_up_after_s: opts.give_up_after_s,
             t0,
             stream_start: None,
             next_stats: t0 + Duration::from_secs(1),
@@ -98,6 +104,8 @@ impl<'o> Run<'o> {
             reconnects: 0,
             error: None,
             shutdown_seen: false,
+            deaf: false,
+            stdout_closed: false,
             tx: Vec::new(),
         }
     }
@@ -189,7 +197,7 @@ impl<'o> Run<'o> {
             self.receive(&r.data, r.rx_ns, r.now_s);
             // What the bridge would have sent is not sent anywhere.
             self.processor.bridge.output().clear();
-            if self.processor.live.fatal.is_some() || self.error.is_some() {
+            if self.processor.live.fatal.is_some() || self.error.is_some() || self.stdout_closed {
                 break;
             }
         }
@@ -206,7 +214,13 @@ impl<'o> Run<'o> {
         self.processor.live.tx_backlog = self.tx.len();
         self.processor.receive(bytes, rx_ns, now_s, self.out);
         if let Some(e) = self.processor.live.output_error.take() {
-            self.error.get_or_insert(format!("output failed: {e}"));
+            // The reader of our stdout went away (`| head`): the run ends as if stopped,
+            // the session finished, no error; any other output failure is one.
+            if e.kind() == std::io::ErrorKind::BrokenPipe {
+                self.stdout_closed = true;
+            } else {
+                self.error.get_or_insert(format!("output failed: {e}"));
+            }
             self.processor.bridge.finish(now_s);
         }
     }
@@ -223,6 +237,9 @@ impl<'o> Run<'o> {
         }
         let phase = self.processor.bridge.phase();
         if phase == Phase::Done {
+            if let Some(f) = self.processor.bridge.failure() {
+                self.error.get_or_insert_with(|| f.to_string());
+            }
             if self.processor.bridge.board().is_none() && self.error.is_none() {
                 self.error = Some(self.no_board_info());
             }
@@ -337,6 +354,9 @@ impl<'o> Run<'o> {
         let now_i = Instant::now();
         let now_s = self.now_s();
         if let Some(n) = self.processor.bridge.tick(now_s) {
+            if matches!(n, bridge::Notice::NoAnswer("stop")) {
+                self.deaf = true;
+            }
             self.emit(&Event::Notice {
                 t_ns: host_now_ns(),
                 notice: &n,
@@ -402,7 +422,17 @@ impl<'o> Run<'o> {
         // What was queued was for a board that is gone.
         self.tx.clear();
         let mut wait_s = 0.05;
+        let give_up = self
+            .give_up_after_s
+            .map(|s| Instant::now() + Duration::from_secs_f64(s));
         loop {
+            if give_up.is_some_and(|g| Instant::now() >= g) {
+                self.error = Some(format!(
+                    "link lost: {why}; not back after {} s (--give-up-after)",
+                    self.give_up_after_s.unwrap_or_default()
+                ));
+                return None;
+            }
             let past_deadline = deadline.is_some_and(|d| Instant::now() >= d);
             if self.shutdown_seen || *shutdown.borrow() || past_deadline {
                 // Ended while the link was away: the stop cannot be sent.
@@ -411,8 +441,12 @@ impl<'o> Run<'o> {
                 }
                 return None;
             }
+            let mut wake = Instant::now() + Duration::from_secs_f64(wait_s);
+            if let Some(g) = give_up {
+                wake = wake.min(g);
+            }
             tokio::select! {
-                _ = tokio::time::sleep(Duration::from_secs_f64(wait_s)) => {}
+                _ = tokio::time::sleep_until(wake) => {}
                 _ = shutdown.changed() => { self.shutdown_seen = true; }
             }
             match open() {
@@ -437,6 +471,10 @@ impl<'o> Run<'o> {
     /// Everything queued goes out before the link is let go (the last results; on
     /// SocketCAN the pump task's queue), within [`CLOSE_WAIT_S`].
     async fn close<W: AsyncWrite + Unpin>(&mut self, w: &mut W) {
+        if self.deaf {
+            // It answered none of the stops: it reads nothing, so nothing is waited for.
+            return;
+        }
         let out = self.processor.bridge.output();
         self.tx.extend_from_slice(out);
         out.clear();
@@ -465,7 +503,8 @@ impl<'o> Run<'o> {
         });
         let finished = self.out.finish();
         st.output_dropped = self.out.dropped();
-        if let Some(e) = self.processor.live.output_error.take().or(finished.err()) {
+        let failed = self.processor.live.output_error.take().or(finished.err());
+        if let Some(e) = failed.filter(|e| e.kind() != std::io::ErrorKind::BrokenPipe) {
             st.error.get_or_insert(format!("output failed: {e}"));
         }
         st

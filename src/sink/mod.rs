@@ -182,8 +182,9 @@ impl<W: Write + Drain> Output for TextSink<W> {
 
     fn finish(&mut self) -> std::io::Result<()> {
         self.out.flush()?;
-        // A reader that stopped does not hold up the end of the run for long.
-        self.out.drain(std::time::Duration::from_secs(1))
+        // A reader that stopped does not hold up the end of the run: one that keeps up has
+        // next to nothing queued (the thread wrote all along), so 0.2 s is plenty.
+        self.out.drain(std::time::Duration::from_millis(200))
     }
 
     fn dropped(&self) -> u64 {
