@@ -427,21 +427,28 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     if let Some(e) = stats.error {
         anyhow::bail!("{place}: {e}");
     }
-    if let Some(max) = a.max_loss {
-        let lost = stats.link.frames_lost;
-        let share = lost as f64 / (lost + stats.samples).max(1) as f64;
-        if share > max {
-            return Err(super::Exit {
-                code: super::EXIT_LOSS,
-                message: format!(
-                    "{place}: {:.3} % of the board's samples lost ({lost} of {}), over --max-loss {:.3} %",
-                    100.0 * share,
-                    lost + stats.samples,
-                    100.0 * max
-                ),
-            }
-            .into());
-        }
+    match a.max_loss {
+        Some(max) => check_loss(&place, max, &stats),
+        None => Ok(()),
     }
-    Ok(())
+}
+
+/// `--max-loss`: exit 3 when more than `max` of the board's samples were lost (frames lost
+/// over samples received plus lost).
+fn check_loss(place: &str, max: f64, stats: &crate::pipeline::RunStats) -> anyhow::Result<()> {
+    let lost = stats.link.frames_lost;
+    let share = lost as f64 / (lost + stats.samples).max(1) as f64;
+    if share <= max {
+        return Ok(());
+    }
+    Err(super::Exit {
+        code: super::EXIT_LOSS,
+        message: format!(
+            "{place}: {:.3} % of the board's samples lost ({lost} of {}), over --max-loss {:.3} %",
+            100.0 * share,
+            lost + stats.samples,
+            100.0 * max
+        ),
+    }
+    .into())
 }
