@@ -90,10 +90,22 @@ async fn sim_on_vcan_read_by_run_with_results_back_error_frames_and_a_restart() 
         stats.samples
     );
     assert_eq!(stats.link.crc_errors, 0);
+    let seq_span = stats.link.seq_last.unwrap() - stats.link.seq_first.unwrap() + 1;
     assert_eq!(
-        s.samples_sent,
+        u64::from(seq_span),
         stats.samples + stats.link.frames_lost,
-        "every sample received or counted lost"
+        "every sample in the numbered span received or counted lost"
+    );
+    assert!(
+        (0..=20).contains(&(s.samples_sent - u64::from(seq_span))),
+        "only the few in flight at the stop unaccounted: {} sent, {seq_span} seen",
+        s.samples_sent
+    );
+    assert!(
+        stats.link.frames_lost * 4 <= s.samples_sent,
+        "loss at most 25 %: {} of {}",
+        stats.link.frames_lost,
+        s.samples_sent
     );
     assert!(
         s.results_received * 100 >= stats.samples * 95,

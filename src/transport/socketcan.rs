@@ -101,12 +101,32 @@ pub fn open(iface: &str) -> std::io::Result<CanLink> {
     sock.set_error_filter_accept_all()?;
     // Kernel receive timestamps (SO_TIMESTAMPNS) where the socket gives them.
     let _ = sock.set_recv_timestamp(true);
+    deepen_receive_queue(&sock);
     let (ours, theirs) = tokio::io::duplex(1 << 16);
     let pump = tokio::spawn(pump(sock, theirs));
     Ok(CanLink {
         stream: ours,
         pump: Some(pump),
     })
+}
+
+/// The receive queue asked for, in bytes of kernel socket buffer (about 1 kB per frame, so
+/// some 8000 frames: over a second of a busy 1 Mbit/s bus). The default (212992 bytes, about
+/// 200 frames) overflows when a loaded host stalls the reader for 40 ms at 1 kHz.
+pub const RECV_BUFFER_BYTES: i32 = 8 << 20;
+
+/// Asks for [`RECV_BUFFER_BYTES`] of receive queue, as `candump -r` does: forced where the
+/// process may (CAP_NET_ADMIN), else as much as `net.core.rmem_max` allows. A refusal keeps
+/// the kernel's default; frames lost to an overflow still show as sequence gaps.
+fn deepen_receive_queue(sock: &socketcan::tokio::CanSocket) {
+    use nix::libc::{SO_RCVBUF, SO_RCVBUFFORCE, SOL_SOCKET};
+    use socketcan::SocketOptions;
+    if sock
+        .set_socket_option_int(SOL_SOCKET, SO_RCVBUFFORCE, RECV_BUFFER_BYTES)
+        .is_err()
+    {
+        let _ = sock.set_socket_option_int(SOL_SOCKET, SO_RCVBUF, RECV_BUFFER_BYTES);
+    }
 }
 
 /// Creates the virtual interface `iface` if it does not exist and brings it up (needs
