@@ -680,3 +680,105 @@ fn a_damaged_chunk_is_skipped_counted_and_the_rest_read() {
         .collect();
     assert_eq!(again, got, "the clean copy holds what was readable");
 }
+
+/// The peak resident memory (VmHWM) of `child` while it runs, in bytes, sampled every 2 ms
+/// until it exits; with its exit status.
+fn peak_rss_bytes(mut child: std::process::Child) -> (u64, std::process::ExitStatus) {
+    let status_path = format!("/proc/{}/status", child.id());
+    let mut peak = 0u64;
+    loop {
+        if let Ok(text) = std::fs::read_to_string(&status_path)
+            && let Some(kb) = text
+                .lines()
+                .find_map(|l| l.strip_prefix("VmHWM:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        {
+            peak = peak.max(kb * 1024);
+        }
+        if let Some(status) = child.try_wait().unwrap() {
+            return (peak, status);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn a_long_session_replays_in_bounded_memory() {
+    use gyrobridge::pipeline::{Event, Output};
+    // A long UART session: the link bytes of a recorded one, played over and over (the
+    // board's sequence restarts at each copy), in 4 KiB reads: 64 MiB of link reads.
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/uart-v0.1.mcap");
+    let short = gyrobridge::session::read(&fixture).unwrap();
+    let bytes: Vec<u8> = short
+        .raw
+        .iter()
+        .flat_map(|r| r.data.iter().copied())
+        .collect();
+    let meta = short.meta.clone().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let long = dir.path().join("long.mcap");
+    let mut rec = gyrobridge::session::McapRecorder::create(&long, &meta).unwrap();
+    const RAW_BYTES: usize = 64 << 20;
+    let copies = RAW_BYTES.div_ceil(bytes.len());
+    let stream: Vec<u8> = bytes.repeat(copies);
+    for (i, read) in stream.chunks(4096).enumerate() {
+        let now_s = i as f64 * 1e-3;
+        rec.event(&Event::LinkRead {
+            rx_ns: 1_800_000_000_000_000_000 + i as i64 * 1_000_000,
+            now_s,
+            bytes: read,
+        })
+        .unwrap();
+    }
+    rec.finish().unwrap();
+    drop(stream);
+    let file_bytes = std::fs::metadata(&long).unwrap().len();
+    let err = dir.path().join("stderr");
+    let child = bin()
+        .arg("replay")
+        .arg(&long)
+        .args([
+            "--estimator",
+            "none",
+            "--json-stats",
+            "--output",
+            "/dev/null",
+        ])
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    let (peak, status) = peak_rss_bytes(child);
+    let err = std::fs::read(&err).unwrap();
+    assert!(
+        status.success(),
+        "replay failed: {status}: {}",
+        String::from_utf8_lossy(&err)
+    );
+    // Every copy's samples came through (the first copy's count, times the copies, but for
+    // the part of the last copy past the end of the reads).
+    let once = short.counts["/gyro/samples"];
+    let stats = common::last_json(&err);
+    let samples = stats["samples"].as_u64().unwrap();
+    assert!(
+        samples >= once * (copies as u64 - 1) && samples <= once * copies as u64,
+        "{samples} samples from {copies} copies of {once}"
+    );
+    let out = bin().arg("info").arg(&long).arg("--json").output().unwrap();
+    common::assert_ok(&out);
+    let info: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(info["link_reads"], stream_reads(RAW_BYTES, bytes.len()));
+    eprintln!(
+        "{} MiB of link reads in a {} MiB file replayed at a peak of {} MiB resident ({once} samples per copy, {copies} copies)",
+        RAW_BYTES >> 20,
+        file_bytes >> 20,
+        peak >> 20
+    );
+    // Held whole, the reads alone would take 64 MiB.
+    assert!(peak < 40 << 20, "peak resident memory {} MiB", peak >> 20);
+}
+
+/// The 4 KiB reads of `copies` of a `len`-byte stream long enough for `raw` bytes.
+fn stream_reads(raw: usize, len: usize) -> u64 {
+    (raw.div_ceil(len) * len).div_ceil(4096) as u64
+}

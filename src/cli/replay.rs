@@ -97,24 +97,35 @@ pub struct ExportArgs {
     pub mcap: Option<PathBuf>,
 }
 
-fn load(path: &Path) -> anyhow::Result<(Session, session::SessionMeta)> {
-    // A bar on a terminal only (indicatif draws nothing when stderr is not one).
+/// A byte progress bar over the reading of `path` (drawn on a terminal only).
+fn reading_bar() -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(0);
     bar.set_style(
         indicatif::ProgressStyle::with_template("reading {bar:40} {bytes}/{total_bytes}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let s = session::read_with_progress(path, &mut |done, total| {
-        bar.set_length(total);
-        bar.set_position(done);
-    })
+    bar
+}
+
+/// Reads `path` as a stream, each link read handed to `on_read` (see [`session::stream`]),
+/// with a progress bar; says on stderr what was recovered or skipped.
+fn read_session(path: &Path, on_read: &mut session::OnRead<'_>) -> anyhow::Result<Session> {
+    let bar = reading_bar();
+    let s = session::stream(
+        path,
+        &mut |done, total| {
+            bar.set_length(total);
+            bar.set_position(done);
+        },
+        on_read,
+    )
     .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
     if s.recovered {
         eprintln!(
             "gyrobridge: {} was not finished (recovered {} link reads{})",
             path.display(),
-            s.raw.len(),
+            s.link_reads,
             s.stopped_at
                 .as_ref()
                 .map(|e| format!("; stopped at: {e}"))
@@ -131,11 +142,32 @@ fn load(path: &Path) -> anyhow::Result<(Session, session::SessionMeta)> {
             );
         }
     }
-    let meta = s
-        .meta
-        .clone()
-        .with_context(|| format!("{}: no gyrobridge metadata record", path.display()))?;
-    Ok((s, meta))
+    Ok(s)
+}
+
+/// The `gyrobridge` metadata of the session at `path`, read from its start (its first
+/// chunk): what a replay is set up from before its link reads are played.
+fn meta_of(path: &Path) -> anyhow::Result<session::SessionMeta> {
+    let s =
+        session::stream(path, &mut |_, _| {}, &mut |_, _| Ok(false)).map_err(anyhow::Error::msg)?;
+    s.meta
+        .with_context(|| format!("{}: no gyrobridge metadata record", path.display()))
+}
+
+/// The metadata of a session's first part, each further part checked to be of the same
+/// session (link framing and version).
+fn meta_of_parts(parts: &[PathBuf]) -> anyhow::Result<session::SessionMeta> {
+    let meta = meta_of(&parts[0])?;
+    for part in &parts[1..] {
+        let m = meta_of(part)?;
+        anyhow::ensure!(
+            m.framing == meta.framing && m.version == meta.version,
+            "{}: recorded with another link framing or gyrobridge version than {} (not a part of the same session)",
+            part.display(),
+            parts[0].display()
+        );
+    }
+    Ok(meta)
 }
 
 /// Damaged parts named one by one on stderr; the rest as a count.
@@ -201,45 +233,52 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
     })
 }
 
-/// Feeds every recorded link read through a fresh pipeline (the run driver over the
-/// recording) into `out`. `speed`: pace the reads at this multiple of their recorded run
-/// times, else as fast as possible. Returns the final statistics; a fault is an error.
+/// What [`play`] played.
+struct Played {
+    /// The run's final statistics.
+    stats: crate::pipeline::RunStats,
+    /// Link reads played.
+    link_reads: u64,
+    /// The damaged parts skipped (of a part after the first: with its name).
+    skipped: Vec<String>,
+}
+
+/// Feeds every recorded link read of the session's `parts`, in order as one stream, through
+/// a fresh pipeline (the run driver over the recording) into `out`, as the files are read
+/// (one chunk in memory at a time). `speed`: pace the reads at this multiple of their
+/// recorded run times, else as fast as possible. A fault is an error.
 fn play(
-    s: &Session,
+    parts: &[PathBuf],
     opts: &RunOptions,
     out: &mut dyn crate::pipeline::Output,
     speed: Option<f64>,
-) -> anyhow::Result<crate::pipeline::RunStats> {
-    let bar = indicatif::ProgressBar::new(s.raw.len() as u64);
-    let mut progress = Progress {
-        bar: &bar,
-        reads: 0,
-    };
-    let mut fan = crate::pipeline::Fanout::new();
-    fan.add(out).add(&mut progress);
-    let stats = crate::pipeline::Run::new(opts, &mut fan).replay(&s.raw, speed);
-    bar.finish_and_clear();
+) -> anyhow::Result<Played> {
+    let mut replay = crate::pipeline::Run::new(opts, out).replayer(speed);
+    let mut skipped = Vec::new();
+    let mut link_reads = 0;
+    let mut ended = false;
+    for (i, part) in parts.iter().enumerate() {
+        let s = read_session(part, &mut |_, r| {
+            ended = !replay.feed(&r);
+            Ok(!ended)
+        })?;
+        link_reads += s.link_reads;
+        skipped.extend(s.skipped.into_iter().map(|w| match i {
+            0 => w,
+            _ => format!("{}: {w}", part.display()),
+        }));
+        if ended {
+            break;
+        }
+    }
+    let stats = replay.end();
     match stats.error {
         Some(e) => anyhow::bail!("{e}"),
-        None => Ok(stats),
-    }
-}
-
-/// A progress bar over the link reads of a replay (drawn on a terminal only).
-struct Progress<'a> {
-    bar: &'a indicatif::ProgressBar,
-    reads: u64,
-}
-
-impl crate::pipeline::Output for Progress<'_> {
-    fn event(&mut self, ev: &crate::pipeline::Event<'_>) -> std::io::Result<()> {
-        if let crate::pipeline::Event::LinkRead { .. } = ev {
-            self.reads += 1;
-            if self.reads.is_multiple_of(4096) {
-                self.bar.set_position(self.reads);
-            }
-        }
-        Ok(())
+        None => Ok(Played {
+            stats,
+            link_reads,
+            skipped,
+        }),
     }
 }
 
@@ -272,7 +311,7 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
             Ok(())
         }
     }
-    let (s, meta) = load(path)?;
+    let meta = meta_of(path)?;
     let mut opts = options(&meta, None)?;
     opts.estimator = None;
     let mut c = Collect {
@@ -280,7 +319,7 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
         t_ns: Vec::new(),
         channels: Vec::new(),
     };
-    play(&s, &opts, &mut c, None)?;
+    let played = play(&[path.to_path_buf()], &opts, &mut c, None)?;
     let n = c.t_ns.len();
     anyhow::ensure!(
         n >= crate::noise::csv::MIN_ROWS,
@@ -307,12 +346,15 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
             dt_s,
             channels: c.channels,
         },
-        s.skipped,
+        played.skipped,
     ))
 }
 
 /// The recorded board and ADC counts of a session as a simulated board's configuration.
-fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim::board::SimConfig> {
+fn playback_config(
+    parts: &[PathBuf],
+    opts: &RunOptions,
+) -> anyhow::Result<crate::sim::board::SimConfig> {
     let mut counts = Vec::new();
     let mut board = None;
     let mut c = |ev: &crate::pipeline::Event<'_>| match ev {
@@ -325,7 +367,7 @@ fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim:
     };
     let mut opts = opts.clone();
     opts.estimator = None;
-    play(s, &opts, &mut crate::pipeline::OnEvent(&mut c), None)?;
+    play(parts, &opts, &mut crate::pipeline::OnEvent(&mut c), None)?;
     let board = board.context("the session has no board info (nothing to play back)")?;
     anyhow::ensure!(
         !counts.is_empty(),
@@ -354,13 +396,8 @@ fn playback_config(s: &Session, opts: &RunOptions) -> anyhow::Result<crate::sim:
 }
 
 /// Runs `replay --serve`: the session as a board.
-async fn serve(
-    a: &ReplayArgs,
-    s: &Session,
-    opts: &RunOptions,
-    how: ServeLink,
-) -> anyhow::Result<()> {
-    let mut cfg = playback_config(s, opts)?;
+async fn serve(a: &ReplayArgs, opts: &RunOptions, how: ServeLink) -> anyhow::Result<()> {
+    let mut cfg = playback_config(&a.session, opts)?;
     let recorded_base = match opts.framing {
         crate::pipeline::LinkFraming::Slcan { base, .. }
         | crate::pipeline::LinkFraming::SocketCan { base } => Some(base),
@@ -406,47 +443,36 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         }
         super::files::distinct(&inputs, &[("--output", out)])?;
     }
-    let (mut s, meta) = load(&a.session[0])?;
-    for part in &a.session[1..] {
-        let (next, m) = load(part)?;
-        anyhow::ensure!(
-            m.framing == meta.framing && m.version == meta.version,
-            "{}: recorded with another link framing or gyrobridge version than {} (not a part of the same session)",
-            part.display(),
-            a.session[0].display()
-        );
-        s.raw.extend(next.raw);
-        s.skipped.extend(
-            next.skipped
-                .iter()
-                .map(|w| format!("{}: {w}", part.display())),
-        );
-    }
+    let meta = meta_of_parts(&a.session)?;
     if let Some(how) = a.serve {
         let opts = options(&meta, None)?;
-        return serve(&a, &s, &opts, how).await;
+        return serve(&a, &opts, how).await;
     }
     let opts = options(&meta, Some(&a))?;
     let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw, false)?;
-    let st = play(&s, &opts, &mut sink, a.speed)?;
+    let played = play(&a.session, &opts, &mut sink, a.speed)?;
+    let st = &played.stats;
     let stats = serde_json::json!({
         "samples": st.samples,
         "link": st.link,
     });
     eprintln!(
         "gyrobridge replay: {} samples from {} link reads",
-        st.samples,
-        s.raw.len()
+        st.samples, played.link_reads
     );
     if a.json_stats {
         eprintln!("{stats}");
     }
-    damaged(&a.session[0], &s.skipped)
+    damaged(&a.session[0], &played.skipped)
 }
 
 /// Runs `info`.
 pub fn info(a: InfoArgs) -> anyhow::Result<()> {
-    let (s, meta) = load(&a.session)?;
+    let s = read_session(&a.session, &mut |_, _| Ok(true))?;
+    let meta = s
+        .meta
+        .clone()
+        .with_context(|| format!("{}: no gyrobridge metadata record", a.session.display()))?;
     let duration_s = s.sample_span_ns.map_or(0.0, |(a, b)| (b - a) as f64 * 1e-9);
     let stats = s.last_stats.clone().unwrap_or(serde_json::Value::Null);
     if a.json {
@@ -457,7 +483,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
                 "recovered": s.recovered,
                 "duration_s": duration_s,
                 "messages": s.counts,
-                "link_reads": s.raw.len(),
+                "link_reads": s.link_reads,
                 "skipped": s.skipped,
                 "stats": stats,
                 "board": s.board_json.as_ref().and_then(|b| serde_json::from_str::<serde_json::Value>(b).ok()),
@@ -534,7 +560,7 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
             return damaged(&a.session, &end.skipped);
         }
     }
-    let (s, meta) = load(&a.session)?;
+    let meta = meta_of(&a.session)?;
     let mut opts = options(&meta, None)?;
     let candump = match &a.candump {
         None => None,
@@ -576,12 +602,12 @@ pub fn export(a: ExportArgs) -> anyhow::Result<()> {
         fan.add(c);
         f
     });
-    let st = play(&s, &opts, &mut fan, None)?;
+    let played = play(std::slice::from_ref(&a.session), &opts, &mut fan, None)?;
     drop(fan);
     // Complete: put in place.
     for f in csv.into_iter().chain(candump) {
         f.commit()?;
     }
-    eprintln!("gyrobridge export: {} samples", st.samples);
-    damaged(&a.session, &s.skipped)
+    eprintln!("gyrobridge export: {} samples", played.stats.samples);
+    damaged(&a.session, &played.skipped)
 }

@@ -87,6 +87,43 @@ struct Wake {
     stall: Option<(Instant, f64)>,
 }
 
+/// A [`Run`] over a recording, fed a read at a time ([`Run::replayer`]).
+pub struct Replayer<'o> {
+    run: Run<'o>,
+    /// Pace at this multiple of the recorded run time; `None`: as fast as possible.
+    pace: Option<f64>,
+    start: std::time::Instant,
+    /// The first read's recorded run time, s.
+    first_s: Option<f64>,
+}
+
+impl Replayer<'_> {
+    /// Feeds one recorded read (waiting for its time when paced). Returns false when the
+    /// run has ended (a fault, or the reader of the output went away): feed no more.
+    pub fn feed(&mut self, r: &super::RawRead) -> bool {
+        let run = &mut self.run;
+        if let Some(f) = self.pace {
+            let first_s = *self.first_s.get_or_insert(r.now_s);
+            let due = Duration::from_secs_f64(((r.now_s - first_s) / f).max(0.0));
+            if let Some(wait) = due.checked_sub(self.start.elapsed())
+                && !wait.is_zero()
+            {
+                let _ = run.out.flush();
+                std::thread::sleep(wait);
+            }
+        }
+        run.receive(&r.data, r.rx_ns, r.now_s);
+        // What the bridge would have sent is not sent anywhere.
+        run.processor.bridge.output().clear();
+        !(run.processor.live.fatal.is_some() || run.error.is_some() || run.stdout_closed)
+    }
+
+    /// Ends the replay: the final statistics.
+    pub fn end(self) -> RunStats {
+        self.run.end()
+    }
+}
+
 impl<'o> Run<'o> {
     /// A run of `opts` with every event to `out`.
     pub fn new(opts: &RunOptions, out: &'o mut dyn Output) -> Run<'o> {
@@ -178,30 +215,28 @@ impl<'o> Run<'o> {
     /// Runs over a recording: each read fed in order with its recorded times, nothing sent
     /// (the board is not there), no timers. `pace`: wait for each read's recorded run time
     /// divided by this factor (outputs flushed before each wait); `None`: as fast as
-    /// possible.
-    pub fn replay(mut self, reads: &[super::RawRead], pace: Option<f64>) -> RunStats {
-        self.processor.bridge.begin(0.0);
-        self.processor.bridge.output().clear();
-        let start = std::time::Instant::now();
-        let first_s = reads.first().map_or(0.0, |r| r.now_s);
-        for r in reads {
-            if let Some(f) = pace {
-                let due = Duration::from_secs_f64(((r.now_s - first_s) / f).max(0.0));
-                if let Some(wait) = due.checked_sub(start.elapsed())
-                    && !wait.is_zero()
-                {
-                    let _ = self.out.flush();
-                    std::thread::sleep(wait);
-                }
-            }
-            self.receive(&r.data, r.rx_ns, r.now_s);
-            // What the bridge would have sent is not sent anywhere.
-            self.processor.bridge.output().clear();
-            if self.processor.live.fatal.is_some() || self.error.is_some() || self.stdout_closed {
+    /// possible. [`Run::replayer`] does the same a read at a time.
+    pub fn replay(self, reads: &[super::RawRead], pace: Option<f64>) -> RunStats {
+        let mut r = self.replayer(pace);
+        for read in reads {
+            if !r.feed(read) {
                 break;
             }
         }
-        self.end()
+        r.end()
+    }
+
+    /// A replay fed one recorded read at a time (as a session is read, in bounded memory):
+    /// see [`Run::replay`].
+    pub fn replayer(mut self, pace: Option<f64>) -> Replayer<'o> {
+        self.processor.bridge.begin(0.0);
+        self.processor.bridge.output().clear();
+        Replayer {
+            run: self,
+            pace,
+            start: std::time::Instant::now(),
+            first_s: None,
+        }
     }
 
     /// Bytes read: recorded, then through the processor.

@@ -550,10 +550,11 @@ pub struct Session {
     pub meta: Option<SessionMeta>,
     /// The board as recorded (JSON), once known.
     pub board_json: Option<String>,
-    /// Every link read in order (a SocketCAN session's as [`kframe`] records).
+    /// Every link read in order (a SocketCAN session's as [`kframe`] records): filled by
+    /// [`read`] only; [`stream`] hands them over one by one instead.
     pub raw: Vec<RawRead>,
-    /// Whether `/link/raw` held frames (a SocketCAN session since 0.2).
-    raw_frames: bool,
+    /// Link reads read (handed over or kept).
+    pub link_reads: u64,
     /// Messages per topic.
     pub counts: BTreeMap<String, u64>,
     /// The last `/link/stats` message (JSON).
@@ -569,22 +570,59 @@ pub struct Session {
     pub skipped: Vec<String>,
 }
 
-/// Reads a session; an unfinished file gives everything up to its last whole chunk
-/// (`recovered` says so), a damaged one everything outside its damaged chunks (`skipped`
-/// says which).
+/// Reads a session whole, its link reads kept in [`Session::raw`]; an unfinished file gives
+/// everything up to its last whole chunk (`recovered` says so), a damaged one everything
+/// outside its damaged chunks (`skipped` says which). [`stream`] does the same in bounded
+/// memory.
 pub fn read(path: &Path) -> Result<Session, SessionError> {
-    read_with_progress(path, &mut |_, _| {})
+    let mut raw = Vec::new();
+    let mut s = stream(path, &mut |_, _| {}, &mut |_, r| {
+        raw.push(r);
+        Ok(true)
+    })?;
+    s.raw = raw;
+    Ok(s)
 }
 
-/// [`read`], calling `progress(bytes_done, bytes_total)` after each chunk (for a progress bar
-/// on long files).
-pub fn read_with_progress(
+/// What [`stream`] hands each link read to, with the session as read so far (its metadata,
+/// which our files hold before their first message, is there by then). `Ok(false)` stops
+/// the reading (the consumer is done); an error ends it with that error.
+pub type OnRead<'f> = dyn FnMut(&Session, RawRead) -> Result<bool, String> + 'f;
+
+/// Reads a session as a stream: one chunk in memory at a time, each link read handed to
+/// `on_read` in order and not kept (a SocketCAN session's reads as [`kframe`] records, the
+/// text of sessions before 0.2 converted), `progress(bytes_done, bytes_total)` called after
+/// each chunk. Returns what else the file says (see [`read`]).
+pub fn stream(
     path: &Path,
     progress: &mut dyn FnMut(u64, u64),
+    on_read: &mut OnRead<'_>,
 ) -> Result<Session, SessionError> {
     let mut s = Session::default();
     let mut channels: BTreeMap<u16, String> = BTreeMap::new();
-    let end = walk(path, &mut |rec| {
+    // Reads before the metadata (none in files we write), held until it is known.
+    let mut pending: Vec<(RawRead, bool)> = Vec::new();
+    let mut text = crate::protocol::slcan::SlcanParser::new();
+    let mut done = false;
+    let mut hand_over = |s: &Session,
+                         pending: &mut Vec<(RawRead, bool)>,
+                         text: &mut crate::protocol::slcan::SlcanParser|
+     -> Result<(), String> {
+        let old_can_text = matches!(
+            s.meta.as_ref().map(|m| m.framing),
+            Some(LinkFraming::SocketCan { .. })
+        );
+        for (mut r, frames) in pending.drain(..) {
+            if old_can_text && !frames {
+                r.data = socketcan_text_to_records(text, &r.data);
+            }
+            if !on_read(s, r)? {
+                return Err(String::new());
+            }
+        }
+        Ok(())
+    };
+    let walked = walk(path, &mut |rec| {
         match rec {
             Rec::Channel { id, topic, .. } => {
                 channels.insert(id, topic);
@@ -605,25 +643,35 @@ pub fn read_with_progress(
                 ..
             } => {
                 let topic = channels.get(&channel_id).map_or("", String::as_str);
-                take(&mut s, topic, log_time, data);
+                if let Some(read) = take(&mut s, topic, log_time, data) {
+                    s.link_reads += 1;
+                    pending.push(read);
+                    if s.meta.is_some() {
+                        hand_over(&s, &mut pending, &mut text).inspect_err(|e| {
+                            done = e.is_empty();
+                        })?;
+                    }
+                }
             }
             Rec::Progress { done, total } => progress(done, total),
             Rec::Schema { .. } => {}
         }
         Ok(())
-    })?;
-    s.recovered = !end.finished;
-    s.stopped_at = end.stopped_at;
-    s.skipped = end.skipped;
-    if !s.raw_frames
-        && matches!(
-            s.meta.as_ref().map(|m| m.framing),
-            Some(LinkFraming::SocketCan { .. })
-        )
-    {
-        socketcan_text_to_records(&mut s.raw);
+    });
+    match walked {
+        // The consumer stopped the reading: what was read stands.
+        Err(_) if done => return Ok(s),
+        Err(e) => return Err(e),
+        Ok(end) => {
+            s.recovered = !end.finished;
+            s.stopped_at = end.stopped_at;
+            s.skipped = end.skipped;
+        }
     }
-    Ok(s)
+    match hand_over(&s, &mut pending, &mut text) {
+        Err(e) if !e.is_empty() => Err(SessionError::from(format!("{}: {e}", path.display()))),
+        _ => Ok(s),
+    }
 }
 
 /// Every record of the MCAP file at `path` in order (see [`mcap_read::walk`]); the errors
@@ -733,47 +781,46 @@ fn raw_bytes(r: &LinkReadRecord) -> Option<Vec<u8>> {
 /// receive time, and error frames as `E` lines): its reads as frame records, so that it
 /// replays through today's SocketCAN codec the same. A line that does not parse becomes a
 /// record that does not read either (counted as a framing error, as it was).
-fn socketcan_text_to_records(raw: &mut [RawRead]) {
+fn socketcan_text_to_records(p: &mut crate::protocol::slcan::SlcanParser, text: &[u8]) -> Vec<u8> {
     use crate::protocol::kframe::KernelFrame;
-    use crate::protocol::slcan::{Line, SlcanParser};
-    let mut p = SlcanParser::new();
-    for r in raw {
-        p.push(&r.data);
-        let mut out = Vec::new();
-        while let Some(l) = p.poll() {
-            match l {
-                Ok(Line::Frame { frame, time_ns, .. }) => {
-                    kframe::write(&KernelFrame::Data(frame), time_ns, &mut out)
-                }
-                Ok(Line::ErrorFrame { class, data }) => {
-                    kframe::write(&KernelFrame::Error { class, data }, None, &mut out)
-                }
-                Ok(_) => {}
-                Err(_) => {
-                    let at = out.len();
-                    kframe::write(&KernelFrame::Data(Default::default()), None, &mut out);
-                    out[at + 4] = 0xFF; // a DLC no frame has
-                }
+    use crate::protocol::slcan::Line;
+    p.push(text);
+    let mut out = Vec::new();
+    while let Some(l) = p.poll() {
+        match l {
+            Ok(Line::Frame { frame, time_ns, .. }) => {
+                kframe::write(&KernelFrame::Data(frame), time_ns, &mut out)
+            }
+            Ok(Line::ErrorFrame { class, data }) => {
+                kframe::write(&KernelFrame::Error { class, data }, None, &mut out)
+            }
+            Ok(_) => {}
+            Err(_) => {
+                let at = out.len();
+                kframe::write(&KernelFrame::Data(Default::default()), None, &mut out);
+                out[at + 4] = 0xFF; // a DLC no frame has
             }
         }
-        r.data = out;
     }
+    out
 }
 
-fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) {
+/// Counts a message of `topic` and takes what the session keeps of it; a link read is
+/// returned (with whether it held frames) to be handed over.
+fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) -> Option<(RawRead, bool)> {
     *s.counts.entry(topic.to_string()).or_default() += 1;
     match topic {
         "/link/raw" => {
-            if let Ok(r) = serde_json::from_slice::<LinkReadRecord>(data)
-                && let Some(data) = raw_bytes(&r)
-            {
-                s.raw.push(RawRead {
+            let r = serde_json::from_slice::<LinkReadRecord>(data).ok()?;
+            let data = raw_bytes(&r)?;
+            return Some((
+                RawRead {
                     rx_ns: r.rx_ns,
                     now_s: r.now_s,
                     data,
-                });
-                s.raw_frames |= r.frames.is_some();
-            }
+                },
+                r.frames.is_some(),
+            ));
         }
         "/gyro/samples" => {
             let span = s.sample_span_ns.get_or_insert((log_time, log_time));
@@ -782,6 +829,7 @@ fn take(s: &mut Session, topic: &str, log_time: u64, data: &[u8]) {
         "/link/stats" => s.last_stats = serde_json::from_slice(data).ok(),
         _ => {}
     }
+    None
 }
 
 #[cfg(test)]
@@ -904,8 +952,14 @@ mod tests {
         // How 0.1 decoded it, and how it decodes now.
         let mut old = crate::protocol::codec::CanHost::slcan(0x100, None, false);
         let then = decode_all(&mut old, &reads);
-        let mut converted = reads.clone();
-        socketcan_text_to_records(&mut converted);
+        let mut p = crate::protocol::slcan::SlcanParser::new();
+        let converted: Vec<RawRead> = reads
+            .iter()
+            .map(|r| RawRead {
+                data: socketcan_text_to_records(&mut p, &r.data),
+                ..r.clone()
+            })
+            .collect();
         let mut new = crate::protocol::codec::CanHost::socketcan(0x100, false);
         let now = decode_all(&mut new, &converted);
         assert_eq!(then.1, now.1);
