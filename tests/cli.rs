@@ -935,3 +935,34 @@ fn a_closed_stdout_ends_a_command_quietly() {
     let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
     assert_eq!(info["recovered"], false, "the session is finished: {info}");
 }
+
+#[test]
+fn a_rate_the_line_cannot_carry_is_warned_and_its_lost_samples_counted() {
+    // 32 gyros at 1 kHz need 114 kB/s; 921600 baud carries 92 kB/s.
+    let (sim, link, _dir) = start_sim(&["--gyros", "32", "--rate", "1000", "--seed", "2"]);
+    let out = common::run_uart(&link, &[&"--quiet", &"--json-stats", &"--seconds", &"3"]);
+    let s = last_json(&out.stderr);
+    let sim_out = sim.wait_with_output().unwrap();
+    let sim_err = String::from_utf8_lossy(&sim_out.stderr);
+    assert!(
+        sim_err.contains("carries at most 808 Hz"),
+        "no warning with the largest rate: {sim_err}"
+    );
+    let sim_stats = last_json(&sim_out.stderr);
+    let overruns = sim_stats["tx_overruns"].as_u64().unwrap();
+    assert!(overruns > 300, "{overruns} overruns");
+    // Every sample the board took is numbered: the ones the line could not carry are the
+    // bridge's counted gaps, none unaccounted.
+    // (On a UART every frame is numbered: samples, board info and acks.)
+    let received = s["frames"].as_u64().unwrap();
+    let lost = s["frames_lost"].as_u64().unwrap();
+    assert!(s["seq_gaps"].as_u64().unwrap() > 0);
+    let span = s["seq_last"].as_u64().unwrap() - s["seq_first"].as_u64().unwrap() + 1;
+    assert_eq!(received + lost, span, "{s}");
+    let sent = sim_stats["frames_sent"].as_u64().unwrap();
+    assert!(sent - span <= 20, "{sent} taken, {span} seen");
+    assert!(
+        lost.abs_diff(overruns) <= 20,
+        "{lost} lost, {overruns} overruns"
+    );
+}

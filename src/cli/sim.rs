@@ -253,10 +253,11 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
     let (need, have) = cfg.byte_budget(cfg.rate_hz);
     if need > have && can_base.is_none() {
         eprintln!(
-            "gyrobridge sim: warning: {} Hz x {} bytes = {need:.0} B/s does not fit {} baud ({have:.0} B/s): samples beyond the budget are dropped as tx overruns",
+            "gyrobridge sim: warning: {} Hz x {} bytes = {need:.0} B/s does not fit {} baud ({have:.0} B/s); the line carries at most {} Hz of these samples: the others are taken, numbered and lost as tx overruns (the host counts them in its gaps)",
             cfg.rate_hz,
             cfg.sample_frame_bytes(),
-            a.baud
+            a.baud,
+            (have / cfg.sample_frame_bytes() as f64).floor()
         );
     }
     let serving = Serving {

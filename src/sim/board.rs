@@ -158,9 +158,10 @@ pub struct Playback {
 /// used is in `frames_sent`, whether it reached the wire or was dropped.
 #[derive(Debug, Clone, Default, serde::Serialize)]
 pub struct SimStats {
-    /// Sequence numbers used (frames written plus frames dropped).
+    /// Sequence numbers used: frames written, dropped by fault injection, or lost to a tx
+    /// overrun.
     pub frames_sent: u64,
-    /// Sample frames among them.
+    /// Samples among them (every sample the board took, numbered).
     pub samples_sent: u64,
     /// Frames dropped by fault injection.
     pub frames_dropped: u64,
@@ -168,7 +169,8 @@ pub struct SimStats {
     pub frames_corrupted: u64,
     /// Bytes corrupted (one bit flipped in each).
     pub bytes_corrupted: u64,
-    /// Samples not sent because the UART byte budget was exhausted.
+    /// Samples taken and numbered but not sent because the UART FIFO was full (the line
+    /// cannot carry the rate): the host counts them lost by their sequence numbers.
     pub tx_overruns: u64,
     /// Bytes written to the wire.
     pub bytes_written: u64,
@@ -660,8 +662,9 @@ impl SimBoard {
         ticks
     }
 
-    /// Takes the UART FIFO room `sample` needs on the wire; false (a tx overrun, counted)
-    /// when it does not fit.
+    /// Takes the UART FIFO room `sample` needs on the wire; false when it does not fit: a
+    /// tx overrun, counted, and the sample's sequence number used as a real board's is (it
+    /// numbers every sample it takes), so the host sees the gap and counts it lost.
     fn take_credit(&mut self, sample: &Sample) -> bool {
         let len = self
             .codec
@@ -669,6 +672,9 @@ impl SimBoard {
             as f64;
         if self.tx_credit < len {
             self.stats.tx_overruns += 1;
+            self.stats.frames_sent += 1;
+            self.stats.samples_sent += 1;
+            self.codec.skip(&Message::Sample(*sample));
             return false;
         }
         self.tx_credit -= len;
@@ -693,10 +699,13 @@ impl SimBoard {
             counts: p.counts,
             temperature_centi_c: p.temperature_centi_c.filter(|_| self.cfg.temperature),
         };
+        self.played += 1;
         if !self.take_credit(&sample) {
+            if self.played >= self.cfg.playback.as_ref().map_or(0, |p| p.len()) {
+                self.streaming = false;
+            }
             return;
         }
-        self.played += 1;
         self.stats.samples_sent += 1;
         let (seq, _) = self.send(&Message::Sample(sample));
         self.sent_at.push_back((seq, now_s));
@@ -852,13 +861,31 @@ mod tests {
         let s = b.stats();
         assert_eq!(s.tx_overruns, 0);
         assert_eq!(s.samples_sent, 2001);
+        assert_eq!(s.frames_sent, 2001);
         // Twice what the line carries: about half the samples cannot be sent.
         let mut b = board(2 * 92_160 / 27, 921_600);
         for k in 1..=2000 {
             b.advance(k as f64 * 1e-3);
         }
         let s = b.stats();
-        let share = s.tx_overruns as f64 / (s.tx_overruns + s.samples_sent) as f64;
+        let share = s.tx_overruns as f64 / s.samples_sent as f64;
         assert!((0.45..0.55).contains(&share), "{share}: {s:?}");
+        // Every sample taken is numbered, those lost to the overrun too: the wire holds
+        // what was sent, and the sequence numbers run through the lost ones.
+        assert_eq!(s.samples_sent, 2 * 6826 + 1, "2 s at 6826 Hz, from t = 0");
+        assert_eq!(s.frames_sent, s.samples_sent);
+        let mut dec = crate::protocol::Decoder::new();
+        let mut seqs = Vec::new();
+        dec.push(b.output());
+        while let Some(ev) = dec.poll() {
+            if let crate::protocol::Event::Frame(f) = ev {
+                seqs.push(f.seq);
+            }
+        }
+        assert_eq!(seqs.len() as u64, s.samples_sent - s.tx_overruns);
+        let span = u64::from(*seqs.last().unwrap()) + 1;
+        let c = dec.counters();
+        assert_eq!(c.frames_lost + seqs.len() as u64, span);
+        assert!(c.frames_lost > 6000 && s.samples_sent - span < 3, "{c:?}");
     }
 }
