@@ -107,6 +107,7 @@ fn bench(c: &mut Criterion) {
         lost_before: 0,
         late: false,
         tick_glitch: false,
+        out_of_range: 0,
     };
     let with_estimate = CalibratedSample {
         estimate: Some(gyrobridge::estimate::Estimate {

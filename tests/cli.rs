@@ -966,3 +966,60 @@ fn a_rate_the_line_cannot_carry_is_warned_and_its_lost_samples_counted() {
         "{lost} lost, {overruns} overruns"
     );
 }
+
+#[test]
+fn a_count_outside_the_adcs_range_is_flagged_and_not_calibrated() {
+    // A 16-bit unipolar ADC (0 ..= 65535) whose gyro 1 sends 70000 for 50 ms.
+    let (sim, link, _dir) = start_sim(&[
+        "--adc-bits",
+        "16",
+        "--seed",
+        "3",
+        "--fault",
+        "raw-count@1+0.05:1=70000",
+    ]);
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "2", "--json-stats"])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    sim.wait_with_output().unwrap();
+    let stats = last_json(&out.stderr);
+    let bad = stats["counts_out_of_range"].as_u64().unwrap();
+    assert!((40..=60).contains(&bad), "{bad} samples out of range");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("gyro 1 count 70000 is outside the ADC's 0 ..= 65535"),
+        "{err}"
+    );
+    let lines: Vec<serde_json::Value> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let flagged: Vec<&serde_json::Value> = lines
+        .iter()
+        .filter(|l| l.get("out_of_range").is_some())
+        .collect();
+    assert_eq!(flagged.len() as u64, bad);
+    for l in &flagged {
+        assert_eq!(l["out_of_range"], serde_json::json!([1]), "{l}");
+        assert!(l["rate_dps"][1].is_null(), "{l}");
+        assert!(
+            l["rate_dps"][0].is_f64() && l["rate_dps"][2].is_f64(),
+            "{l}"
+        );
+        assert!(
+            l.get("fused_dps").is_none(),
+            "an estimate from a bad count: {l}"
+        );
+    }
+    // Nothing else is off: no rate anywhere near what 70000 counts would give.
+    for l in &lines {
+        for r in l["rate_dps"].as_array().unwrap() {
+            assert!(r.is_null() || r.as_f64().unwrap().abs() < 100.0, "{l}");
+        }
+    }
+}

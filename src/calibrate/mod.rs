@@ -13,6 +13,9 @@ use crate::board::Board;
 pub struct Calibration {
     gain_dps_per_count: Vec<f64>,
     offset_dps: Vec<f64>,
+    /// The counts the ADC can give, inclusive: unipolar `0 ..= 2^bits - 1`, bipolar
+    /// `-2^(bits-1) ..= 2^(bits-1) - 1`.
+    counts_range: (i32, i32),
 }
 
 impl Calibration {
@@ -27,10 +30,21 @@ impl Calibration {
                 (c.sign * lsb_v / v_per_dps, -c.sign * c.null_v / v_per_dps)
             })
             .unzip();
+        let bits = u32::from(board.adc.bits.clamp(1, 24));
+        let counts_range = match board.adc.polarity {
+            crate::protocol::Polarity::Unipolar => (0, (1 << bits) - 1),
+            crate::protocol::Polarity::Bipolar => (-(1 << (bits - 1)), (1 << (bits - 1)) - 1),
+        };
         Calibration {
             gain_dps_per_count,
             offset_dps,
+            counts_range,
         }
+    }
+
+    /// The counts the board's ADC can give (inclusive); others are out of range.
+    pub fn counts_range(&self) -> (i32, i32) {
+        self.counts_range
     }
 
     /// Number of channels.
@@ -44,17 +58,27 @@ impl Calibration {
     }
 
     /// Writes the rate of each channel, deg/s, into `out` (which must be as long as
-    /// `counts`; both as long as the board has channels).
+    /// `counts`; both as long as the board has channels). A count outside the ADC's range
+    /// ([`Calibration::counts_range`]) is not calibrated: its rate is NaN and its bit (bit
+    /// i: channel i) is set in the mask returned.
     #[inline]
-    pub fn rates_dps(&self, counts: &[i32], out: &mut [f64]) {
-        for (((o, &c), g), k) in out
+    pub fn rates_dps(&self, counts: &[i32], out: &mut [f64]) -> u32 {
+        let (lo, hi) = self.counts_range;
+        let mut out_of_range = 0u32;
+        for (i, (((o, &c), g), k)) in out
             .iter_mut()
             .zip(counts)
             .zip(&self.gain_dps_per_count)
             .zip(&self.offset_dps)
+            .enumerate()
         {
             *o = f64::from(c) * g + k;
+            if c < lo || c > hi {
+                *o = f64::NAN;
+                out_of_range |= 1 << i;
+            }
         }
+        out_of_range
     }
 }
 
@@ -109,5 +133,34 @@ mod tests {
         let mut out = [0.0];
         cal.rates_dps(&[(2.5 / lsb) as i32], &mut out);
         assert!(out[0].abs() < 1e-3);
+    }
+
+    #[test]
+    fn counts_outside_the_adcs_range_are_not_calibrated() {
+        let mut out = [0.0; 3];
+        // Unipolar 24-bit: 0 ..= 2^24 - 1; a negative count (a signed sample) is outside.
+        let cal = Calibration::new(&board3(Polarity::Unipolar));
+        assert_eq!(cal.counts_range(), (0, (1 << 24) - 1));
+        assert_eq!(cal.rates_dps(&[0, (1 << 24) - 1, -1], &mut out), 0b100);
+        assert!(out[0].is_finite() && out[1].is_finite() && out[2].is_nan());
+        // Bipolar 24-bit: -2^23 ..= 2^23 - 1; an unsigned 2^23 (a negative count sent
+        // without flag bit 1) is outside.
+        let cal = Calibration::new(&board3(Polarity::Bipolar));
+        assert_eq!(
+            cal.rates_dps(&[-(1 << 23), 1 << 23, (1 << 23) - 1], &mut out),
+            0b010
+        );
+        assert!(out[1].is_nan() && out[0].is_finite() && out[2].is_finite());
+        // 12-bit unipolar: 4096 is outside.
+        let mut b = board3(Polarity::Unipolar);
+        b.adc.bits = 12;
+        let cal = Calibration::new(&b);
+        assert_eq!(cal.rates_dps(&[4095, 4096, 0], &mut out), 0b010);
+    }
+
+    fn board3(polarity: Polarity) -> Board {
+        let mut b = board(polarity, 1.0);
+        b.channels = vec![b.channels[0].clone(); 3];
+        b
     }
 }

@@ -216,7 +216,7 @@ pub struct SimUartArgs {
     /// A scheduled fault, `KIND@START[+DURATION][:GYRO][=VALUE]` (repeatable; times in s since
     /// start): garbage (VALUE bytes, 64), duplicate, reorder, reset, bus-off (CAN links;
     /// 0.2 s), stuck (1 s), bias-jump (VALUE deg/s, 1; for good), noise-burst (VALUE deg/s
-    /// one sigma, 1; 1 s), dead (1 s). Example: --fault stuck@10+2:1 --fault reset@20
+    /// one sigma, 1; 1 s), dead (1 s), raw-count (VALUE sent as the count, 1 s). Example: --fault stuck@10+2:1 --fault reset@20
     #[arg(long, value_name = "SPEC", value_parser = crate::sim::fault::Fault::parse)]
     pub fault: Vec<crate::sim::fault::Fault>,
 }

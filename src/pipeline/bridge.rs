@@ -37,6 +37,10 @@ pub struct CalibratedSample {
     /// Its tick counter went backwards (a glitch): its board time is held at the previous
     /// sample's, and `tick_glitches` counts it.
     pub tick_glitch: bool,
+    /// Gyros whose count is outside the ADC's range (bit i: gyro i; see SPEC section 4):
+    /// not calibrated (their rate is NaN, null in every output), the estimator skips the
+    /// sample, and `counts_out_of_range` counts it.
+    pub out_of_range: u32,
 }
 
 /// What the bridge delivers downstream, in order.
@@ -81,6 +85,18 @@ pub enum Notice {
     /// The board started again (its sequence numbers and ticks restarted): the time mapping
     /// restarts and the handshake runs again.
     BoardReset,
+    /// A sample held a count outside the ADC's range (the first of a gyro: the first bad
+    /// count seen).
+    OutOfRange {
+        /// Sequence number of the sample.
+        seq: u32,
+        /// The gyro.
+        gyro: usize,
+        /// Its count.
+        count: i32,
+        /// The counts the ADC can give (inclusive).
+        range: (i32, i32),
+    },
     /// A gyro was isolated as failing, or taken back.
     Isolation(crate::estimate::IsolationEvent),
     /// More notices of one kind came in the last second than are told in full
@@ -104,6 +120,7 @@ impl Notice {
             Notice::NoAnswer(_) => "unanswered command",
             Notice::Board => "board info",
             Notice::BoardReset => "board reset",
+            Notice::OutOfRange { .. } => "count out of range",
             Notice::Isolation(_) => "isolation",
             Notice::Suppressed { .. } => "suppressed",
         }
@@ -149,6 +166,7 @@ pub struct Bridge {
     samples_dropped_early: u64,
     samples_link_timed: u64,
     channel_mismatch: u64,
+    counts_out_of_range: u64,
     set_rate_hz: Option<u32>,
     /// The codec's `seq_resets` already handled.
     resets_seen: u64,
@@ -199,6 +217,7 @@ impl Bridge {
             samples: 0,
             samples_dropped_early: 0,
             samples_link_timed: 0,
+            counts_out_of_range: 0,
             channel_mismatch: 0,
             set_rate_hz,
             resets_seen: 0,
@@ -269,6 +288,11 @@ impl Bridge {
     }
 
     /// Samples whose tick counter went backwards (their time held), so far.
+    pub fn counts_out_of_range(&self) -> u64 {
+        self.counts_out_of_range
+    }
+
+    /// Samples whose tick counter went backwards (glitches), over every board epoch.
     pub fn tick_glitches(&self) -> u64 {
         self.ticks.glitches() + self.tick_glitches_before
     }
@@ -613,8 +637,18 @@ impl Bridge {
         // The rate buffer is lent to the output and taken back: no allocation per sample.
         let mut rates_dps = std::mem::take(&mut self.rates_buf);
         rates_dps.resize(cal.len(), 0.0);
-        cal.rates_dps(s.counts.as_slice(), &mut rates_dps);
+        let out_of_range = cal.rates_dps(s.counts.as_slice(), &mut rates_dps);
         self.samples += 1;
+        if out_of_range != 0 {
+            self.counts_out_of_range += 1;
+            let gyro = out_of_range.trailing_zeros() as usize;
+            emit(Delivery::Notice(&Notice::OutOfRange {
+                seq,
+                gyro,
+                count: s.counts.as_slice()[gyro],
+                range: cal.counts_range(),
+            }));
+        }
         let out = CalibratedSample {
             seq,
             board_time_ns,
@@ -627,6 +661,7 @@ impl Bridge {
             lost_before: status.lost_before() + std::mem::take(&mut self.lost_pending),
             late,
             tick_glitch: !late && self.ticks.last_glitched(),
+            out_of_range,
         };
         emit(Delivery::Sample(&out));
         self.rates_buf = out.rates_dps;

@@ -135,6 +135,9 @@ pub struct RunStats {
     /// Samples whose tick counter went backwards: their board time held at the previous
     /// sample's (a glitch, not a wrap).
     pub tick_glitches: u64,
+    /// Samples with a count outside the ADC's range: delivered, flagged (`out_of_range`),
+    /// those gyros' rates null, skipped by the estimator.
+    pub counts_out_of_range: u64,
     /// Samples stamped with the link's own receive time (SocketCAN kernel timestamps).
     pub samples_kernel_timed: u64,
     /// Time since the run began, s.
@@ -194,6 +197,23 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::Board => "board info received".into(),
         Notice::Suppressed { kind, count } => {
             format!("{count} more {kind} notices in the last second (counted, not logged)")
+        }
+        Notice::OutOfRange {
+            seq,
+            gyro,
+            count,
+            range: (lo, hi),
+        } => {
+            let hint = if *lo < 0 && *count >= 1 << 23 {
+                "; a bipolar board marks its counts signed (sample flag bit 1)"
+            } else if *lo == 0 && *count < 0 {
+                "; a unipolar board's counts are unsigned (sample flag bit 1 clear)"
+            } else {
+                ""
+            };
+            format!(
+                "sample {seq}: gyro {gyro} count {count} is outside the ADC's {lo} ..= {hi}: not calibrated (rate null, the estimator skips the sample){hint}"
+            )
         }
         Notice::BoardReset => {
             "board reset (sequence numbers started again): time mapping restarted; handshake again"

@@ -193,6 +193,7 @@ impl Processor {
             samples_dropped_early: b.samples_dropped_early(),
             samples_kernel_timed: b.samples_link_timed(),
             tick_glitches: b.tick_glitches(),
+            counts_out_of_range: b.counts_out_of_range(),
             elapsed_s,
             rate_hz,
             clock_drift_ppm: b.clock().drift_ppm(),
@@ -283,8 +284,13 @@ impl Live {
         results: &mut Vec<ResultMsg>,
         out: &mut dyn Output,
     ) {
-        // A late sample is older than what the estimator has seen: skipped.
-        let Some(est) = self.estimator.as_mut().filter(|_| !s.late) else {
+        // A late sample is older than what the estimator has seen, and an uncalibrated
+        // count is no measurement: skipped.
+        let Some(est) = self
+            .estimator
+            .as_mut()
+            .filter(|_| !s.late && s.out_of_range == 0)
+        else {
             return self.emit(out, &Event::Sample(s));
         };
         let mut owned = s.clone();

@@ -144,6 +144,10 @@ pub struct SampleRecord<G> {
     /// previous sample's. Left out when false.
     #[serde(skip_serializing_if = "is_false", default)]
     pub tick_glitch: bool,
+    /// Indices of the gyros whose count was outside the ADC's range (their rate is null:
+    /// not calibrated; the sample has no estimate). Left out when none.
+    #[serde(skip_serializing_if = "Mask::is_empty", default)]
+    pub out_of_range: Mask,
 }
 
 /// The live estimator's output for one sample (the estimate fields of a JSON line).
@@ -351,6 +355,7 @@ impl<'a, G> SampleRecord<G> {
             lost_before: s.lost_before,
             late: s.late,
             tick_glitch: s.tick_glitch,
+            out_of_range: Mask(s.out_of_range),
         }
     }
 }
@@ -469,6 +474,7 @@ mod tests {
             lost_before: 0,
             late: false,
             tick_glitch: false,
+            out_of_range: 0,
         }
     }
 

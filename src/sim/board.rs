@@ -611,6 +611,7 @@ impl SimBoard {
                 }
                 FaultKind::Stuck => stuck = true,
                 FaultKind::Dead => over = Some(0),
+                FaultKind::RawCount { count } => over = Some(count),
                 _ => {}
             }
         }

@@ -47,6 +47,12 @@ pub enum FaultKind {
     },
     /// The channel reads 0 counts.
     Dead,
+    /// The channel sends this raw count (24 bits on the wire), whatever the ADC's range: a
+    /// firmware or ADC glitch the host must catch.
+    RawCount {
+        /// The count sent.
+        count: i32,
+    },
 }
 
 impl FaultKind {
@@ -58,6 +64,7 @@ impl FaultKind {
                 | FaultKind::BiasJump { .. }
                 | FaultKind::NoiseBurst { .. }
                 | FaultKind::Dead
+                | FaultKind::RawCount { .. }
         )
     }
 
@@ -73,6 +80,7 @@ impl FaultKind {
             FaultKind::BiasJump { .. } => "bias-jump",
             FaultKind::NoiseBurst { .. } => "noise-burst",
             FaultKind::Dead => "dead",
+            FaultKind::RawCount { .. } => "raw-count",
         }
     }
 }
@@ -100,7 +108,7 @@ impl Fault {
     pub fn parse(spec: &str) -> Result<Fault, super::SimError> {
         let bad = |why: &str| {
             super::SimError::from(format!(
-                "fault {spec:?}: {why} (KIND@START[+DURATION][:GYRO][=VALUE]; kinds: garbage, duplicate, reorder, reset, bus-off, stuck, bias-jump, noise-burst, dead)"
+                "fault {spec:?}: {why} (KIND@START[+DURATION][:GYRO][=VALUE]; kinds: garbage, duplicate, reorder, reset, bus-off, stuck, bias-jump, noise-burst, dead, raw-count)"
             ))
         };
         let (rest, value) = match spec.split_once('=') {
@@ -154,6 +162,18 @@ impl Fault {
                 1.0,
             ),
             "dead" => (FaultKind::Dead, 1.0),
+            "raw-count" => {
+                let count = v(f64::from(1 << 24) - 1.0);
+                if !(-8_388_608.0..=16_777_215.0).contains(&count) || count.fract() != 0.0 {
+                    return Err(bad("VALUE must be a 24-bit count (-8388608 ..= 16777215)"));
+                }
+                (
+                    FaultKind::RawCount {
+                        count: count as i32,
+                    },
+                    1.0,
+                )
+            }
             _ => return Err(bad("unknown kind")),
         };
         if kind.is_gyro() != gyro.is_some() {

@@ -24,7 +24,8 @@ pub enum Format {
 ///
 /// JSON line keys: `seq`, `board_time_ns`, `host_time_ns`, `rx_time_ns`, `rate_dps` (array,
 /// one per gyro, deg/s), `temperature_c` (when present), `lost_before` (sequence numbers
-/// missing just before this sample, when any), `late` (true when it arrived after a later
+/// missing just before this sample, when any), `out_of_range` (the gyros whose count was
+/// outside the ADC's range, their rates null, when any), `late` (true when it arrived after a later
 /// one); with an estimator `fused_dps`, `fused_sigma_dps`, `drift_dps`, `drift_sigma_dps`
 /// (arrays, deg/s; null for an isolated gyro), `nis` and `isolated` (indices of the gyros
 /// left out as failing, when any); `counts` (with `raw`).
@@ -234,6 +235,7 @@ mod tests {
             lost_before: 0,
             late: false,
             tick_glitch: false,
+            out_of_range: 0,
         }
     }
 
