@@ -81,9 +81,16 @@ fn vectors_decode_as_the_spec_says() {
     assert!(vectors.len() >= 20);
     for v in vectors {
         let name = v["name"].as_str().unwrap();
-        let (events, _) = decode_all(&hex(v["hex"].as_str().unwrap()));
+        let (events, counters) = decode_all(&hex(v["hex"].as_str().unwrap()));
         let got: Vec<Value> = events.iter().map(event_json).collect();
         assert_eq!(&Value::Array(got), &v["events"], "vector {name}");
+        // The counts a vector states, where it states them.
+        let counted = serde_json::to_value(counters).unwrap();
+        if let Some(want) = v.get("counters").and_then(Value::as_object) {
+            for (k, n) in want {
+                assert_eq!(&counted[k], n, "vector {name}: {k}");
+            }
+        }
     }
 }
 
@@ -94,7 +101,12 @@ fn valid_vectors_reencode_to_the_same_bytes() {
     for v in file["vectors"].as_array().unwrap() {
         let bytes = hex(v["hex"].as_str().unwrap());
         let (events, c) = decode_all(&bytes);
-        if c.resyncs > 0 || c.duplicates > 0 || c.payload_errors > 0 || c.unknown_types > 0 {
+        if c.resyncs > 0
+            || c.duplicates > 0
+            || c.payload_errors > 0
+            || c.unknown_types > 0
+            || c.version_errors > 0
+        {
             continue;
         }
         let mut again = Vec::new();
@@ -310,6 +322,44 @@ proptest! {
         // probability 2^-16, decode to something; it can never eat a later frame).
         prop_assert!(got.len() >= after.len());
         prop_assert_eq!(&got[got.len() - after.len()..], &after[..]);
+    }
+
+    /// Frames, garbage and runs too long to be a frame, fed in random chunkings: the same
+    /// events and the same counts as in one read (read boundaries change nothing).
+    #[test]
+    fn counts_do_not_depend_on_how_the_bytes_were_read(
+        parts in prop::collection::vec(
+            prop_oneof![
+                arb_message().prop_map(|m| (Some(m), Vec::new())),
+                prop::collection::vec(any::<u8>(), 0..100).prop_map(|g| (None, g)),
+                (500usize..700).prop_map(|n| (None, vec![0x55; n])),
+            ],
+            1..12,
+        ),
+        cuts in prop::collection::vec(any::<prop::sample::Index>(), 0..30),
+    ) {
+        let mut enc = Encoder::new();
+        let mut bytes = Vec::new();
+        for (m, g) in &parts {
+            match m {
+                Some(m) => { enc.encode(m, &mut bytes); }
+                None => { bytes.extend_from_slice(g); bytes.push(0); }
+            }
+        }
+        let (whole, c_whole) = decode_all(&bytes);
+        let mut at: Vec<usize> = cuts.iter().map(|i| i.index(bytes.len() + 1)).collect();
+        at.sort_unstable();
+        let mut d = Decoder::new();
+        let mut got = Vec::new();
+        let mut prev = 0;
+        for &c in at.iter().chain(std::iter::once(&bytes.len())) {
+            d.push(&bytes[prev..c]);
+            prev = c;
+            while let Some(e) = d.poll() { got.push(e); }
+        }
+        prop_assert_eq!(*d.counters(), c_whole);
+        let kinds = |v: &[Event]| v.iter().map(event_json).collect::<Vec<_>>();
+        prop_assert_eq!(kinds(&got), kinds(&whole));
     }
 
     #[test]

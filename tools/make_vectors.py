@@ -75,8 +75,11 @@ def f32(x):
 vectors = []
 
 
-def add(name, data: bytes, events, note=""):
-    vectors.append({"name": name, "note": note, "hex": data.hex(), "events": events})
+def add(name, data: bytes, events, note="", counters=None):
+    v = {"name": name, "note": note, "hex": data.hex(), "events": events}
+    if counters is not None:
+        v["counters"] = counters
+    vectors.append(v)
 
 
 chans = [(4.3759, 2.5), (4.3759, 2.512), (4.40, 2.488)]
@@ -148,6 +151,16 @@ bad = bytearray(s1)
 bad[2] ^= 0x10  # the type byte: still a COBS data byte, so only the CRC can catch it
 add("flipped_bit_then_good", bytes(bad) + s2, [{"error": "crc"}, ok2])
 add("unknown_version", frame(T_SAMPLE, 20, sample_payload(1000, [1, 2, 3]), version=2), [{"error": "version"}])
+ok22 = {"frame": {"seq": 22, "type": "sample", "tick": 3000, "counts": [7, 8, 9], "temperature_centi_c": None}}
+add("version_2_between_version_1",
+    s1 + frame(T_SAMPLE, 21, sample_payload(2000, [4, 5, 6]), version=2)
+    + frame(T_SAMPLE, 22, sample_payload(3000, [7, 8, 9])),
+    [ok1, {"error": "version"}, ok22],
+    "a frame of another version is skipped and counted, and its sequence number counts: no phantom loss",
+    counters={"frames": 2, "version_errors": 1, "seq_gaps": 0, "frames_lost": 0, "resyncs": 0})
+add("oversize_600_then_frame", b"\x01" * 600 + b"\x00" + s1, [{"error": "oversize"}, ok1],
+    "600 bytes without a delimiter are oversize however they were read (in one read here)",
+    counters={"oversize": 1, "framing_errors": 0, "resyncs": 1, "bytes_discarded": 600})
 add("unknown_type", frame(0x7E, 30, b"\x01\x02"), [{"error": "unknown_type"}])
 add("sample_length_mismatch", frame(T_SAMPLE, 31, sample_payload(1000, [1, 2, 3])[:-1]), [{"error": "payload"}],
     "n = 3 needs 15 payload bytes; 14 received")

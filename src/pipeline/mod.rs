@@ -138,6 +138,10 @@ pub struct RunStats {
     /// Samples with a count outside the ADC's range: delivered, flagged (`out_of_range`),
     /// those gyros' rates null, skipped by the estimator.
     pub counts_out_of_range: u64,
+    /// Board restarts seen (a power-up status, or sequence numbers that started again:
+    /// `seq_resets` counts the latter alone); each restarts the time mapping and the
+    /// handshake.
+    pub board_resets: u64,
     /// Samples stamped with the link's own receive time (SocketCAN kernel timestamps).
     pub samples_kernel_timed: u64,
     /// Time since the run began, s.

@@ -194,6 +194,7 @@ impl Processor {
             samples_kernel_timed: b.samples_link_timed(),
             tick_glitches: b.tick_glitches(),
             counts_out_of_range: b.counts_out_of_range(),
+            board_resets: b.board_resets(),
             elapsed_s,
             rate_hz,
             clock_drift_ppm: b.clock().drift_ppm(),

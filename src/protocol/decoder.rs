@@ -31,10 +31,13 @@ pub enum DecodeErrorKind {
         /// CRC computed over the frame.
         computed: u16,
     },
-    /// Unsupported protocol version.
+    /// Another protocol version (its CRC good: skipped, its sequence number counted, as
+    /// versions share the header).
     Version {
         /// Version byte received.
         got: u8,
+        /// The frame's sequence number.
+        seq: u32,
     },
     /// Unknown message type (the frame is otherwise valid and is skipped).
     UnknownType {
@@ -108,7 +111,7 @@ impl std::fmt::Display for DecodeError {
                 f,
                 "CRC mismatch (received {received:#06x}, computed {computed:#06x})"
             ),
-            DecodeErrorKind::Version { got } => write!(f, "unsupported version {got}"),
+            DecodeErrorKind::Version { got, .. } => write!(f, "unsupported version {got}"),
             DecodeErrorKind::UnknownType { got, seq } => {
                 write!(f, "unknown message type {got:#04x} (seq {seq})")
             }
@@ -125,6 +128,11 @@ impl std::fmt::Display for DecodeError {
                 PayloadError::Field { field, reason } => write!(
                     f,
                     "{} (seq {seq}): field {field}: {reason}",
+                    msg_type.name()
+                ),
+                PayloadError::UnknownCommand { code } => write!(
+                    f,
+                    "{} (seq {seq}): field command: unknown code {code}",
                     msg_type.name()
                 ),
             },
@@ -319,6 +327,18 @@ impl Decoder {
             if end == 0 {
                 continue; // idle delimiter
             }
+            if end > MAX_ENCODED {
+                // Too long to be a frame, whether it came in one read or many: the same
+                // count as when the run outgrew the limit before its delimiter arrived.
+                self.counters.oversize += 1;
+                self.counters.resyncs += 1;
+                self.counters.bytes_discarded += end as u64;
+                return Some(EventRef::Error(DecodeError {
+                    offset,
+                    len: end,
+                    kind: DecodeErrorKind::Oversize,
+                }));
+            }
             let encoded = &self.buf[frame_start..frame_start + end];
             match decode_into(encoded, &mut self.scratch, &mut self.frame) {
                 Ok(()) => {
@@ -353,10 +373,11 @@ impl Decoder {
             DecodeErrorKind::UnknownType { .. } => c.unknown_types += 1,
             DecodeErrorKind::Payload { .. } => c.payload_errors += 1,
         }
-        // A frame of unknown type or refused payload passed its CRC: its sequence number is
-        // real and counts for gap detection.
-        if let DecodeErrorKind::UnknownType { seq, .. } | DecodeErrorKind::Payload { seq, .. } =
-            kind
+        // A frame of another version, unknown type or refused payload passed its CRC: its
+        // sequence number is real and counts for gap detection (no phantom loss).
+        if let DecodeErrorKind::UnknownType { seq, .. }
+        | DecodeErrorKind::Payload { seq, .. }
+        | DecodeErrorKind::Version { seq, .. } = kind
         {
             self.track_seq(*seq);
         } else {
@@ -398,10 +419,10 @@ fn decode_into(
     if received != computed {
         return Err(DecodeErrorKind::Crc { received, computed });
     }
-    if body[0] != VERSION {
-        return Err(DecodeErrorKind::Version { got: body[0] });
-    }
     let seq = u32::from_le_bytes([body[2], body[3], body[4], body[5]]);
+    if body[0] != VERSION {
+        return Err(DecodeErrorKind::Version { got: body[0], seq });
+    }
     let Some(msg_type) = MsgType::from_byte(body[1]) else {
         return Err(DecodeErrorKind::UnknownType { got: body[1], seq });
     };

@@ -374,6 +374,12 @@ pub enum PayloadError {
         /// What is wrong.
         reason: String,
     },
+    /// A command whose code this receiver does not know (a board answers it with an ack
+    /// of status 1, unknown command).
+    UnknownCommand {
+        /// The command code received.
+        code: u8,
+    },
 }
 
 fn le_u32(b: &[u8], at: usize) -> u32 {
@@ -669,7 +675,7 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
                 2 => Command::Stop,
                 3 => Command::SetRate { hz: arg },
                 4 => Command::RequestInfo,
-                x => return Err(field("command", format!("unknown code {x}"))),
+                code => return Err(PayloadError::UnknownCommand { code }),
             };
             Ok(Message::Command(c))
         }

@@ -468,8 +468,28 @@ impl SimBoard {
     pub fn receive(&mut self, bytes: &[u8], now_s: f64) {
         self.codec.push(bytes);
         while let Some(ev) = self.codec.poll_ref() {
-            let Event::Frame(f) = ev.to_event() else {
-                continue;
+            let f = match ev.to_event() {
+                Event::Frame(f) => f,
+                // A command it does not know: answered, as SPEC section 4 says, with an ack
+                // of status 1.
+                Event::Error(crate::protocol::DecodeError {
+                    kind:
+                        crate::protocol::DecodeErrorKind::Payload {
+                            msg_type: crate::protocol::MsgType::Command,
+                            seq,
+                            error: crate::protocol::PayloadError::UnknownCommand { code },
+                        },
+                    ..
+                }) => {
+                    self.stats.commands += 1;
+                    self.send(&Message::Ack(Ack {
+                        command_seq: seq,
+                        command: code,
+                        status: AckStatus::UnknownCommand,
+                    }));
+                    continue;
+                }
+                Event::Error(_) => continue,
             };
             match f.message {
                 Message::Command(c) => {
@@ -848,6 +868,39 @@ mod tests {
         cfg.baud = baud;
         cfg.autostart = true;
         SimBoard::new(cfg).unwrap()
+    }
+
+    #[test]
+    fn an_unknown_command_is_answered_with_status_1() {
+        let mut b = board(1000, 921_600);
+        b.output().clear();
+        // A command frame (type 0x04, seq 7) with code 9, which no version-1 board knows.
+        let mut body = vec![1u8, 0x04, 7, 0, 0, 0, 9, 0, 0, 0, 0, 0, 0, 0];
+        let crc = crate::protocol::crc16(&body);
+        body.extend_from_slice(&crc.to_le_bytes());
+        let mut wire = Vec::new();
+        crate::protocol::cobs::encode(&body, &mut wire);
+        wire.push(0);
+        b.receive(&wire, 0.0);
+        let mut dec = crate::protocol::Decoder::new();
+        dec.push(b.output());
+        let acks: Vec<_> = std::iter::from_fn(|| dec.poll())
+            .filter_map(|e| match e {
+                crate::protocol::Event::Frame(f) => match f.message {
+                    Message::Ack(a) => Some(a),
+                    _ => None,
+                },
+                _ => None,
+            })
+            .collect();
+        assert_eq!(
+            acks,
+            vec![Ack {
+                command_seq: 7,
+                command: 9,
+                status: AckStatus::UnknownCommand
+            }]
+        );
     }
 
     #[test]
