@@ -258,6 +258,8 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         (990..=1010).contains(&samples),
         "{samples} samples in 2 s at 500 Hz"
     );
+    // 500 Hz with results fits 1 Mbit/s (607 kbit/s at worst): no bus-load warning.
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("frames will be lost"));
     for k in [
         "crc_errors",
         "seq_gaps",
@@ -404,4 +406,36 @@ fn can_faults_over_slcan_are_counted_and_survived() {
         "board time always forward"
     );
     assert_eq!(lines.iter().filter(|l| l["late"] == true).count(), 1);
+}
+
+#[test]
+fn a_bus_too_slow_for_the_boards_frames_is_warned_of() {
+    // The defaults: 3 gyros at 1 kHz with temperature, a result for every sample, on the
+    // default 500 kbit/s: 999 - 1215 kbit/s needed (SPEC section 7).
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("slcan0");
+    let bin = env!("CARGO_BIN_EXE_gyrobridge");
+    let sim = Proc::new(bin)
+        .args(["sim", "slcan", "--once", "--link"])
+        .arg(&link)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    wait_for(&link);
+    let out = Proc::new(bin)
+        .args(["run", "--slcan"])
+        .arg(&link)
+        .args(["--seconds", "1", "--output", "/dev/null"])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let _ = sim.wait_with_output();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("need 999 - 1215 kbit/s of CAN")
+            && err.contains("200 - 243 % of the 500 kbit/s bus")
+            && err.contains("--send-results"),
+        "{err}"
+    );
 }

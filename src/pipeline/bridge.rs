@@ -85,6 +85,17 @@ pub enum Notice {
     /// The board started again (its sequence numbers and ticks restarted): the time mapping
     /// restarts and the handshake runs again.
     BoardReset,
+    /// The board's CAN frames and the results sent back need more than the bus carries
+    /// (SPEC section 7's bus load): frames will be lost.
+    BusLoad {
+        /// Bits per second needed: unstuffed, and with worst-case bit stuffing.
+        need_bps: (f64, f64),
+        /// The bus bitrate, bit/s (`None`: not known, as on vcan; compared with the
+        /// 1 Mbit/s of the fastest classic CAN bus).
+        bus_bps: Option<u32>,
+        /// Gyros, sample rate (Hz), results per second (Hz): what the load is made of.
+        made_of: (usize, u32, f64),
+    },
     /// A sample held a count outside the ADC's range (the first of a gyro: the first bad
     /// count seen).
     OutOfRange {
@@ -121,6 +132,7 @@ impl Notice {
             Notice::Board => "board info",
             Notice::BoardReset => "board reset",
             Notice::OutOfRange { .. } => "count out of range",
+            Notice::BusLoad { .. } => "bus load",
             Notice::Isolation(_) => "isolation",
             Notice::Suppressed { .. } => "suppressed",
         }

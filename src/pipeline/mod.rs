@@ -219,6 +219,34 @@ pub fn notice_text(n: &Notice) -> String {
                 "sample {seq}: gyro {gyro} count {count} is outside the ADC's {lo} ..= {hi}: not calibrated (rate null, the estimator skips the sample){hint}"
             )
         }
+        Notice::BusLoad {
+            need_bps: (lo, hi),
+            bus_bps,
+            made_of: (n, rate_hz, results_hz),
+        } => {
+            let bus = f64::from(bus_bps.unwrap_or(1_000_000));
+            format!(
+                "warning: {n} gyros at {rate_hz} Hz{} need {:.0} - {:.0} kbit/s of CAN (SPEC section 7; worst-case bit stuffing last), {:.0} - {:.0} % of {}: frames will be lost; lower the rate{}, or use a faster bus",
+                if *results_hz > 0.0 {
+                    format!(" with results at {results_hz:.0} Hz")
+                } else {
+                    String::new()
+                },
+                lo / 1e3,
+                hi / 1e3,
+                lo / bus * 100.0,
+                hi / bus * 100.0,
+                match bus_bps {
+                    Some(b) => format!("the {} kbit/s bus", b / 1000),
+                    None => "the fastest classic CAN bus (1 Mbit/s; this interface's bitrate is not known)".into(),
+                },
+                if *results_hz > 0.0 {
+                    ", send results less often (--send-results HZ)"
+                } else {
+                    ""
+                },
+            )
+        }
         Notice::BoardReset => {
             "board reset (sequence numbers started again): time mapping restarted; handshake again"
                 .into()

@@ -72,6 +72,8 @@ pub struct Processor {
 
 /// The live estimator, the results due and the processor's counts.
 pub struct Live {
+    /// The link's framing (for the bus load of a CAN link).
+    framing: super::LinkFraming,
     estimator_cfg: Option<EstimatorConfig>,
     estimator: Option<Box<dyn Estimator>>,
     /// Gyro count and sample rate (Hz) the estimator was built for.
@@ -138,6 +140,15 @@ impl Processor {
             Delivery::Board(b) => {
                 live.board_known(b);
                 live.emit(out, &Event::Board(b));
+                if let Some(n) = live.bus_load(b) {
+                    live.emit(
+                        out,
+                        &Event::Notice {
+                            t_ns: rx_ns,
+                            notice: &n,
+                        },
+                    );
+                }
             }
             Delivery::Sample(s) => live.sample(s, &mut results, out),
             Delivery::Notice(n) => live.emit(
@@ -211,6 +222,7 @@ impl Live {
     fn new(opts: &RunOptions) -> Live {
         Live {
             estimator_cfg: opts.estimator.clone(),
+            framing: opts.framing,
             estimator: None,
             built_for: None,
             last_result_ns: None,
@@ -262,6 +274,32 @@ impl Live {
         if let Err(e) = out.event(ev) {
             self.output_error.get_or_insert(e);
         }
+    }
+
+    /// A warning when the board's CAN frames and our results need more than the bus
+    /// carries (with worst-case bit stuffing); `None` on a UART or when they fit.
+    fn bus_load(&self, b: &crate::board::Board) -> Option<Notice> {
+        let bus_bps = match self.framing {
+            super::LinkFraming::Uart => return None,
+            super::LinkFraming::Slcan { bitrate_index, .. } => crate::protocol::slcan::BITRATES
+                .get(usize::from(bitrate_index))
+                .copied(),
+            super::LinkFraming::SocketCan { .. } => None,
+        };
+        let rate_hz = f64::from(b.sample_rate_hz);
+        let results_hz = match (&self.estimator_cfg, self.result_period_ns) {
+            (Some(_), Some(0)) => rate_hz,
+            (Some(_), Some(p)) => (1e9 / p as f64).min(rate_hz),
+            _ => 0.0,
+        };
+        let n = b.channels.len();
+        let need_bps =
+            crate::protocol::can::bus_load_bps(n, b.has_temperature, rate_hz, results_hz);
+        (need_bps.1 > f64::from(bus_bps.unwrap_or(1_000_000))).then_some(Notice::BusLoad {
+            need_bps,
+            bus_bps,
+            made_of: (n, b.sample_rate_hz, results_hz),
+        })
     }
 
     /// Builds the estimator for a board, again only when the array changed: board info

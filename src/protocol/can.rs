@@ -589,8 +589,125 @@ impl CanDecoder {
     }
 }
 
+/// Bits one classic CAN frame occupies on the bus, bit stuffing counted exactly: start of
+/// frame to the end of the CRC field stuffed (a complementary bit after five equal ones), then
+/// the CRC delimiter, the ACK slot and delimiter, 7 end-of-frame bits and the 3-bit
+/// interframe space. An 8-byte frame with an 11-bit identifier: 111 bits unstuffed, at most
+/// 135 ([`MAX_FRAME_BITS_8`]).
+pub fn frame_bits(f: &CanFrame) -> u32 {
+    let mut bits: Vec<bool> = Vec::with_capacity(128);
+    let put = |v: u32, n: u32, bits: &mut Vec<bool>| {
+        for k in (0..n).rev() {
+            bits.push(v >> k & 1 == 1);
+        }
+    };
+    put(0, 1, &mut bits); // SOF
+    if f.extended {
+        put(f.id >> 18, 11, &mut bits);
+        put(1, 1, &mut bits); // SRR
+        put(1, 1, &mut bits); // IDE
+        put(f.id & 0x3FFFF, 18, &mut bits);
+        put(u32::from(f.remote), 1, &mut bits); // RTR
+        put(0, 2, &mut bits); // r1, r0
+    } else {
+        put(f.id & 0x7FF, 11, &mut bits);
+        put(u32::from(f.remote), 1, &mut bits); // RTR
+        put(0, 2, &mut bits); // IDE, r0
+    }
+    let len = f.len.min(8);
+    put(u32::from(len), 4, &mut bits);
+    if !f.remote {
+        for &b in &f.data[..usize::from(len)] {
+            put(u32::from(b), 8, &mut bits);
+        }
+    }
+    // CRC-15/CAN: polynomial 0x4599 over every bit so far.
+    let mut crc: u16 = 0;
+    for &b in &bits {
+        let next = (crc >> 14 & 1 == 1) ^ b;
+        crc = (crc << 1) & 0x7FFF;
+        if next {
+            crc ^= 0x4599;
+        }
+    }
+    put(u32::from(crc), 15, &mut bits);
+    let mut stuffed = 0u32;
+    let (mut last, mut run) = (None, 0u32);
+    for &b in &bits {
+        if Some(b) == last {
+            run += 1;
+        } else {
+            last = Some(b);
+            run = 1;
+        }
+        if run == 5 {
+            // The stuff bit is the complement, and starts the next run.
+            stuffed += 1;
+            last = Some(!b);
+            run = 1;
+        }
+    }
+    bits.len() as u32 + stuffed + 1 + 2 + 7 + 3
+}
+
+/// Unstuffed bits of an 8-byte frame with an 11-bit identifier, interframe space included.
+pub const MIN_FRAME_BITS_8: u32 = 111;
+/// The most bits an 8-byte frame with an 11-bit identifier can take (worst-case stuffing).
+pub const MAX_FRAME_BITS_8: u32 = 135;
+
+/// Frames per sample a board of `n` gyros sends: a sync, `ceil(n / 2)` data frames and a
+/// temperature frame when it reports temperature.
+pub fn board_frames_per_sample(n: usize, temperature: bool) -> u32 {
+    1 + n.div_ceil(2) as u32 + u32::from(temperature)
+}
+
+/// The bus load, bits per second as (unstuffed, worst-case stuffing), of a board of `n`
+/// gyros at `rate_hz` and of the host's results at `results_hz` (2 + `n` frames each: a
+/// result, its sigma and a drift per gyro). Every frame is 8 data bytes.
+pub fn bus_load_bps(n: usize, temperature: bool, rate_hz: f64, results_hz: f64) -> (f64, f64) {
+    let frames =
+        f64::from(board_frames_per_sample(n, temperature)) * rate_hz + (2 + n) as f64 * results_hz;
+    (
+        frames * f64::from(MIN_FRAME_BITS_8),
+        frames * f64::from(MAX_FRAME_BITS_8),
+    )
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn frame_bits_count_the_stuffing_exactly() {
+        let frame = |id: u32, data: [u8; 8]| CanFrame {
+            id,
+            extended: false,
+            remote: false,
+            len: 8,
+            data,
+        };
+        // Alternating bits need no stuffing; SOF..CRC of an 8-byte base frame is 98 bits.
+        let b = frame_bits(&frame(0x555, [0x55; 8]));
+        assert!(
+            (MIN_FRAME_BITS_8..=MIN_FRAME_BITS_8 + 4).contains(&b),
+            "{b}"
+        );
+        // All zeros: a stuff bit after every 5 equal bits of the long zero runs.
+        let z = frame_bits(&frame(0, [0; 8]));
+        assert!(z > 125 && z <= MAX_FRAME_BITS_8, "{z}");
+        // Every frame lies within the bounds SPEC section 7 uses.
+        for id in [0x100, 0x102, 0x110, 0x7FF] {
+            for d in [[0xFF; 8], [0x0F; 8], [1, 2, 3, 4, 5, 6, 7, 8]] {
+                let n = frame_bits(&frame(id, d));
+                assert!(
+                    (MIN_FRAME_BITS_8..=MAX_FRAME_BITS_8).contains(&n),
+                    "{id:#x} {d:?}: {n}"
+                );
+            }
+        }
+        // The table's first row: N = 3 with temperature at 1 kHz, results at 1 kHz.
+        let (lo, hi) = bus_load_bps(3, true, 1000.0, 1000.0);
+        assert_eq!((lo, hi), (999_000.0, 1_215_000.0));
+    }
     use super::*;
     use crate::protocol::{
         Ack, AckStatus, BoardInfo, ChannelInfo, Command, GyroEstimate, Level, Polarity, Status,
