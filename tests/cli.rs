@@ -1023,3 +1023,49 @@ fn a_count_outside_the_adcs_range_is_flagged_and_not_calibrated() {
         }
     }
 }
+
+#[test]
+fn messages_name_every_choice_and_no_rust_names_show() {
+    // `run` with no link names all three.
+    let out = bin().args(["run", "--seconds", "1"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--uart") && err.contains("--slcan") && err.contains("--can"),
+        "{err}"
+    );
+    // A session's link for people, not a Rust debug print.
+    let fixture = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/slcan-v0.1.mcap"
+    );
+    let out = bin().args(["info", fixture]).output().unwrap();
+    common::assert_ok(&out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("link SLCAN (base 0x100, 1000 kbit/s)"),
+        "{text}"
+    );
+    assert!(
+        !text.contains("Slcan {") && !text.contains("bitrate_index"),
+        "{text}"
+    );
+    // The demo's banner: the preset and profile as the command line writes them.
+    let out = bin().args(["demo", "--seconds", "0.5"]).output().unwrap();
+    common::assert_ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("preset mpu6000, profile static:10") && !err.contains("Mpu6000"),
+        "{err}"
+    );
+    // `sim can` where SocketCAN is missing says how to get vcan (on a machine that has it
+    // and lets us create the interface, the simulator starts instead: nothing to check).
+    let out = bin()
+        .args(["sim", "can", "--iface", "gbtest0", "--seconds", "0.2"])
+        .output()
+        .unwrap();
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("modprobe vcan"), "{err}");
+    }
+}

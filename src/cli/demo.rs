@@ -74,10 +74,11 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
             async move { serve_pty(board, &pty, ServeOptions::default(), sim_shutdown).await },
         );
     eprintln!(
-        "gyrobridge demo: simulated board ({} gyros, {} Hz, {:?}, profile {:?}) on {}; bridging for {} s",
+        "gyrobridge demo: simulated board ({} gyros, {} Hz, preset {}, profile {}) on {}; bridging for {} s",
         a.board.gyros,
         a.board.rate,
-        a.board.preset,
+        clap::ValueEnum::to_possible_value(&a.board.preset)
+            .map_or_else(String::new, |v| v.get_name().to_string()),
         a.board.profile,
         path.display(),
         a.seconds

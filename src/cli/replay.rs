@@ -501,7 +501,7 @@ pub fn info(a: InfoArgs) -> anyhow::Result<()> {
             ""
         }
     );
-    super::outln!("  gyrobridge {}, link {:?}", meta.version, meta.framing);
+    super::outln!("  gyrobridge {}, link {}", meta.version, meta.framing);
     super::outln!(
         "  estimator: {}",
         meta.estimator.as_ref().map_or("none", |e| e.kind.name())

@@ -11,19 +11,15 @@ use std::path::PathBuf;
 
 /// `run` arguments.
 #[derive(Args, Debug)]
+#[command(group(clap::ArgGroup::new("link").required(true).args(["uart", "slcan", "can"])))]
 pub struct RunArgs {
     /// Serial port and optional line speed in bit/s (default 921600); `usb:SERIAL` finds the
     /// port by its USB adapter's serial number (again at every reconnection, whatever
     /// /dev/ttyUSB* name it comes back under).
-    #[arg(
-        long,
-        value_name = "PATH[@BAUD]",
-        required_unless_present_any = ["slcan", "can"],
-        conflicts_with_all = ["slcan", "can"]
-    )]
+    #[arg(long, value_name = "PATH[@BAUD]")]
     pub uart: Option<UartSpec>,
     /// A SocketCAN interface (vcan0, can0, ...) with the board on its bus.
-    #[arg(long, value_name = "IFACE", conflicts_with = "slcan")]
+    #[arg(long, value_name = "IFACE")]
     pub can: Option<String>,
     /// An SLCAN (Lawicel) adapter on this serial port, with the board on its CAN bus
     /// (`usb:SERIAL` as for --uart).

@@ -323,8 +323,11 @@ pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
                 Ok(false) => {}
                 Err(e) => eprintln!("gyrobridge sim: warning: {e}"),
             }
-            let stream = crate::transport::socketcan::open(iface)
-                .with_context(|| format!("cannot open SocketCAN interface {iface}"))?;
+            let stream = crate::transport::socketcan::open(iface).with_context(|| {
+                format!(
+                    "cannot open SocketCAN interface {iface} (no vcan here? load the module with `sudo modprobe vcan`, then run sim can as root or with CAP_NET_ADMIN so it can create {iface}, or create it: `sudo ip link add dev {iface} type vcan && sudo ip link set up {iface}`)"
+                )
+            })?;
             eprintln!(
                 "gyrobridge sim: {gyros} gyros at {rate} Hz on {iface} (CAN ids {:#05x}..)",
                 s.can_base.unwrap_or_default()

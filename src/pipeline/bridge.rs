@@ -563,12 +563,7 @@ impl Bridge {
                 self.attempts = 0;
                 return;
             }
-            let status = match a.status {
-                AckStatus::Busy => "busy",
-                AckStatus::BadArgument => "bad argument",
-                AckStatus::UnknownCommand => "unknown command",
-                AckStatus::Ok => "ok",
-            };
+            let status = a.status.name();
             self.failure = Some(format!(
                 "the board refused {what}: {status}{}",
                 if self.busy > 0 {

@@ -184,6 +184,23 @@ pub fn codec_for(framing: LinkFraming, log: bool) -> Box<dyn crate::protocol::co
     }
 }
 
+impl std::fmt::Display for LinkFraming {
+    /// For people: `UART`, `SLCAN (base 0x100, 1000 kbit/s)`, `SocketCAN (base 0x100)`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            LinkFraming::Uart => write!(f, "UART"),
+            LinkFraming::Slcan {
+                base,
+                bitrate_index,
+            } => match crate::protocol::slcan::BITRATES.get(usize::from(*bitrate_index)) {
+                Some(b) => write!(f, "SLCAN (base {base:#05x}, {} kbit/s)", b / 1000),
+                None => write!(f, "SLCAN (base {base:#05x}, bitrate S{bitrate_index})"),
+            },
+            LinkFraming::SocketCan { base } => write!(f, "SocketCAN (base {base:#05x})"),
+        }
+    }
+}
+
 /// Host time now, ns since the UNIX epoch.
 pub fn host_now_ns() -> i64 {
     SystemTime::now()
@@ -195,8 +212,8 @@ pub fn host_now_ns() -> i64 {
 pub fn notice_text(n: &Notice) -> String {
     match n {
         Notice::Decode(e) => format!("link: {e}"),
-        Notice::Status(s) => format!("board status {:?} {}: {}", s.level, s.code, s.text),
-        Notice::Nack(c, st) => format!("board refused command {c}: {st:?}"),
+        Notice::Status(s) => format!("board status {} {}: {}", s.level.name(), s.code, s.text),
+        Notice::Nack(c, st) => format!("board refused command {c}: {}", st.name()),
         Notice::NoAnswer(what) => format!("board did not answer {what} after every retry"),
         Notice::Board => "board info received".into(),
         Notice::Suppressed { kind, count } => {

@@ -233,6 +233,29 @@ impl CommandKind {
     }
 }
 
+impl AckStatus {
+    /// For people: `ok`, `unknown command`, `bad argument`, `busy`.
+    pub fn name(self) -> &'static str {
+        match self {
+            AckStatus::Ok => "ok",
+            AckStatus::UnknownCommand => "unknown command",
+            AckStatus::BadArgument => "bad argument",
+            AckStatus::Busy => "busy",
+        }
+    }
+}
+
+impl Level {
+    /// For people: `info`, `warning`, `error`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::Info => "info",
+            Level::Warning => "warning",
+            Level::Error => "error",
+        }
+    }
+}
+
 /// Outcome of a command in an [`Ack`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum AckStatus {

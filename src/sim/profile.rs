@@ -27,6 +27,25 @@ pub enum Profile {
     Table(Vec<(f64, f64)>),
 }
 
+impl std::fmt::Display for Profile {
+    /// As the command line writes it (`static:0`, `sine:10,0.5`, ...; a table by its size).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Profile::Static(r) => write!(f, "static:{r}"),
+            Profile::Sine { amp_dps, freq_hz } => write!(f, "sine:{amp_dps},{freq_hz}"),
+            Profile::Steps {
+                period_s,
+                rates_dps,
+            } => {
+                let r: Vec<String> = rates_dps.iter().map(f64::to_string).collect();
+                write!(f, "steps:{period_s}:{}", r.join(","))
+            }
+            Profile::Ramp(s) => write!(f, "ramp:{s}"),
+            Profile::Table(t) => write!(f, "a table of {} points", t.len()),
+        }
+    }
+}
+
 impl Profile {
     /// True rate at board time `t_s` seconds, deg/s.
     pub fn rate_dps(&self, t_s: f64) -> f64 {
