@@ -66,6 +66,24 @@ fn decode_all(bytes: &[u8]) -> (Vec<Event>, LinkCounters) {
     (out, *d.counters())
 }
 
+/// `bytes` decoded as if read in pieces, cut at the `cuts` (indices into the bytes, in any
+/// order): the events and the counts.
+fn decode_in_pieces(bytes: &[u8], cuts: &[prop::sample::Index]) -> (Vec<Event>, LinkCounters) {
+    let mut at: Vec<usize> = cuts.iter().map(|i| i.index(bytes.len() + 1)).collect();
+    at.sort_unstable();
+    let mut d = Decoder::new();
+    let mut got = Vec::new();
+    let mut prev = 0;
+    for &c in at.iter().chain(std::iter::once(&bytes.len())) {
+        d.push(&bytes[prev..c]);
+        prev = c;
+        while let Some(e) = d.poll() {
+            got.push(e);
+        }
+    }
+    (got, *d.counters())
+}
+
 fn hex(s: &str) -> Vec<u8> {
     (0..s.len())
         .step_by(2)
@@ -290,16 +308,7 @@ proptest! {
         cuts in prop::collection::vec(any::<prop::sample::Index>(), 0..20),
     ) {
         let bytes = encode_all(&msgs);
-        let mut at: Vec<usize> = cuts.iter().map(|i| i.index(bytes.len() + 1)).collect();
-        at.sort_unstable();
-        let mut d = Decoder::new();
-        let mut got = Vec::new();
-        let mut prev = 0;
-        for &c in at.iter().chain(std::iter::once(&bytes.len())) {
-            d.push(&bytes[prev..c]);
-            prev = c;
-            while let Some(e) = d.poll() { got.push(e); }
-        }
+        let (got, _) = decode_in_pieces(&bytes, &cuts);
         prop_assert_eq!(frames_of(got), msgs);
     }
 
@@ -347,17 +356,8 @@ proptest! {
             }
         }
         let (whole, c_whole) = decode_all(&bytes);
-        let mut at: Vec<usize> = cuts.iter().map(|i| i.index(bytes.len() + 1)).collect();
-        at.sort_unstable();
-        let mut d = Decoder::new();
-        let mut got = Vec::new();
-        let mut prev = 0;
-        for &c in at.iter().chain(std::iter::once(&bytes.len())) {
-            d.push(&bytes[prev..c]);
-            prev = c;
-            while let Some(e) = d.poll() { got.push(e); }
-        }
-        prop_assert_eq!(*d.counters(), c_whole);
+        let (got, counters) = decode_in_pieces(&bytes, &cuts);
+        prop_assert_eq!(counters, c_whole);
         let kinds = |v: &[Event]| v.iter().map(event_json).collect::<Vec<_>>();
         prop_assert_eq!(kinds(&got), kinds(&whole));
     }
