@@ -306,10 +306,42 @@ fn a_rotated_recording_loses_no_sample_and_its_parts_replay_as_the_live_run() {
     // The parts in order replay as the live run, line for line.
     let out = bin().arg("replay").args(&files).output().unwrap();
     common::assert_ok(&out);
-    assert_eq!(
-        String::from_utf8_lossy(&out.stdout),
-        std::fs::read_to_string(&live).unwrap()
+    let live = std::fs::read_to_string(&live).unwrap();
+    assert_eq!(String::from_utf8_lossy(&out.stdout), live);
+    // A later part stands alone (issue 15): its own board record calibrates it, every
+    // sample it holds comes out with the live run's rates, and the user is told.
+    let by_seq: std::collections::HashMap<u64, serde_json::Value> = live
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .map(|v| (v["seq"].as_u64().unwrap(), v["rate_dps"].clone()))
+        .collect();
+    let out = bin().arg("replay").arg(&files[1]).output().unwrap();
+    common::assert_ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("calibrated with the board it records"),
+        "{err}"
     );
+    let info = bin()
+        .arg("info")
+        .arg(&files[1])
+        .arg("--json")
+        .output()
+        .unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        lines.len() as u64,
+        info["messages"]["/gyro/samples"].as_u64().unwrap()
+    );
+    assert!(lines.len() > 500, "{} samples", lines.len());
+    for v in &lines {
+        let seq = v["seq"].as_u64().unwrap();
+        assert_eq!(v["rate_dps"], by_seq[&seq], "seq {seq}");
+    }
 }
 
 #[test]

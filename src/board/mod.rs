@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use toml::Spanned;
 
 /// One gyro channel, ready for calibration.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Channel {
     /// Name used in outputs.
     pub name: String,
@@ -34,7 +34,7 @@ pub struct Channel {
 }
 
 /// ADC description.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Adc {
     /// Resolution, bits.
     pub bits: u8,
@@ -56,7 +56,7 @@ impl Adc {
 }
 
 /// Everything the bridge knows about the board.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Board {
     /// Serial number / id.
     pub serial: String,

@@ -148,10 +148,24 @@ fn read_session(path: &Path, on_read: &mut session::OnRead<'_>) -> anyhow::Resul
 /// The `gyrobridge` metadata of the session at `path`, read from its start (its first
 /// chunk): what a replay is set up from before its link reads are played.
 fn meta_of(path: &Path) -> anyhow::Result<session::SessionMeta> {
-    let s =
-        session::stream(path, &mut |_, _| {}, &mut |_, _| Ok(false)).map_err(anyhow::Error::msg)?;
-    s.meta
+    head_of(path)?
+        .meta
         .with_context(|| format!("{}: no gyrobridge metadata record", path.display()))
+}
+
+/// The session at `path` read up to its first link read: its metadata and board records.
+fn head_of(path: &Path) -> anyhow::Result<Session> {
+    session::stream(path, &mut |_, _| {}, &mut |_, _| Ok(false)).map_err(anyhow::Error::msg)
+}
+
+/// The board the session at `path` records (board.toml applied), if any.
+fn recorded_board(path: &Path) -> anyhow::Result<Option<crate::board::Board>> {
+    let Some(json) = head_of(path)?.board_json else {
+        return Ok(None);
+    };
+    serde_json::from_str(&json)
+        .map(Some)
+        .with_context(|| format!("{}: its board record does not read", path.display()))
 }
 
 /// The metadata of a session's first part, each further part checked to be of the same
@@ -258,11 +272,22 @@ fn play(
     let mut link_reads = 0;
     let mut ended = false;
     for (i, part) in parts.iter().enumerate() {
+        // A later part of a rotated session, played on its own, has no board info on its
+        // link: its own board record calibrates it.
+        if let Some(b) = recorded_board(part)? {
+            replay.use_recorded_board(b);
+        }
         let s = read_session(part, &mut |_, r| {
             ended = !replay.feed(&r);
             Ok(!ended)
         })?;
         link_reads += s.link_reads;
+        if i == 0 && replay.board_from_record() {
+            eprintln!(
+                "gyrobridge: {}: no board info before its first sample (a later part of a rotated session?): calibrated with the board it records; board times start at its first sample",
+                part.display()
+            );
+        }
         skipped.extend(s.skipped.into_iter().map(|w| match i {
             0 => w,
             _ => format!("{}: {w}", part.display()),

@@ -197,6 +197,10 @@ pub struct Bridge {
     busy: u32,
     /// Why the run failed on the board's side (a refused or unanswered start or stop).
     failure: Option<String>,
+    /// The board as a recording holds it, for samples that come before any board info.
+    recorded_board: Option<Board>,
+    /// The board in use came from [`Bridge::use_recorded_board`].
+    board_from_record: bool,
 }
 
 impl Bridge {
@@ -240,7 +244,23 @@ impl Bridge {
             tick_glitches_before: 0,
             busy: 0,
             failure: None,
+            recorded_board: None,
+            board_from_record: false,
         }
+    }
+
+    /// The board as a recording holds it (its `board` record, board.toml applied): used when
+    /// a sample arrives before any board info frame, as in a later part of a rotated session
+    /// replayed on its own (the board's info is in the first part). Board info on the link
+    /// always wins.
+    pub fn use_recorded_board(&mut self, board: Board) {
+        self.recorded_board = Some(board);
+    }
+
+    /// The samples were calibrated with a recorded board ([`Bridge::use_recorded_board`]),
+    /// not with board info from the link.
+    pub fn board_from_record(&self) -> bool {
+        self.board_from_record
     }
 
     /// Current phase.
@@ -430,13 +450,18 @@ impl Bridge {
         if let Some(f) = &self.board_file {
             board.apply(f)?;
         }
+        self.install(board);
+        Ok(())
+    }
+
+    /// Calibrates from `board` on.
+    fn install(&mut self, board: Board) {
         self.cal = Some(Calibration::new(&board));
         if self.board.as_ref().map(|b| b.tick_rate_hz) != Some(board.tick_rate_hz) {
             self.tick_glitches_before += self.ticks.glitches();
             self.ticks = TickUnwrapper::new(board.tick_rate_hz);
         }
         self.board = Some(board);
-        Ok(())
     }
 
     /// Bytes received at host time `rx_ns` (UNIX ns) and monotonic time `now_s`. Calibrated
@@ -503,9 +528,14 @@ impl Bridge {
     ) -> Result<(), BoardFileError> {
         match f.message {
             Message::BoardInfo(info) => {
+                let known = self.board.clone();
                 self.set_board(&info)?;
-                emit(Delivery::Notice(&Notice::Board));
-                emit(Delivery::Board(self.board.as_ref().expect("just set")));
+                // The recorded board confirmed by the link's own is not news.
+                if !(self.board_from_record && known == self.board) {
+                    emit(Delivery::Notice(&Notice::Board));
+                    emit(Delivery::Board(self.board.as_ref().expect("just set")));
+                }
+                self.board_from_record = false;
                 if self.phase == Phase::Info {
                     self.phase = Phase::Start;
                     self.attempts = 1;
@@ -518,6 +548,14 @@ impl Bridge {
                 }
             }
             Message::Sample(s) => {
+                if self.cal.is_none()
+                    && let Some(b) = self.recorded_board.take()
+                {
+                    self.install(b);
+                    self.board_from_record = true;
+                    emit(Delivery::Notice(&Notice::Board));
+                    emit(Delivery::Board(self.board.as_ref().expect("just set")));
+                }
                 if self.cal.is_some() {
                     self.deliver(f.seq, &s, rx_ns, emit);
                 } else if self.early.len() < MAX_EARLY_SAMPLES {

@@ -118,6 +118,17 @@ impl Replayer<'_> {
         !(run.processor.live.fatal.is_some() || run.error.is_some() || run.stdout_closed)
     }
 
+    /// Calibrate with the recorded `board` should a sample come before any board info (see
+    /// [`super::Bridge::use_recorded_board`]).
+    pub fn use_recorded_board(&mut self, board: crate::board::Board) {
+        self.run.processor.bridge.use_recorded_board(board);
+    }
+
+    /// Whether the samples so far were calibrated with a recorded board.
+    pub fn board_from_record(&self) -> bool {
+        self.run.processor.bridge.board_from_record()
+    }
+
     /// Ends the replay: the final statistics.
     pub fn end(self) -> RunStats {
         self.run.end()
