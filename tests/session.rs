@@ -146,6 +146,19 @@ fn a_recorded_session_replays_line_for_line_and_info_matches_the_live_stats() {
         text.lines().count() as u64,
         stats["samples"].as_u64().unwrap() + 1
     );
+    // allan reads that CSV (the one `run --out csv` writes) to the same figures as the
+    // session itself (issue 15).
+    let out = bin()
+        .arg("allan")
+        .arg(&csv)
+        .args(["--json", "--bootstrap", "2"])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let w: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(w["samples"], v["samples"]);
+    assert_eq!(w["rate_hz"], v["rate_hz"]);
+    assert_eq!(w["gyros"], v["gyros"]);
 }
 
 #[test]
@@ -342,6 +355,16 @@ fn a_rotated_recording_loses_no_sample_and_its_parts_replay_as_the_live_run() {
         let seq = v["seq"].as_u64().unwrap();
         assert_eq!(v["rate_dps"], by_seq[&seq], "seq {seq}");
     }
+    // allan takes every part at once.
+    let out = bin()
+        .arg("allan")
+        .args(&files)
+        .args(["--json", "--bootstrap", "0"])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["samples"], stats["samples"]);
 }
 
 #[test]

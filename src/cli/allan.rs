@@ -9,9 +9,14 @@ use std::path::PathBuf;
 /// `allan` arguments.
 #[derive(Args, Debug)]
 pub struct AllanArgs {
-    /// Rate record: CSV with header `time_s,<name>,...`, rates in deg/s, one row per sample;
-    /// or a recorded session (.mcap), whose samples are calibrated again.
+    /// Rate record: CSV with header `time_s,<name>,...`, rates in deg/s, one row per sample,
+    /// or the CSV `run --out csv` writes (header `seq,board_time_ns,...`); or a recorded
+    /// session (.mcap), whose samples are calibrated again, and the further parts of a
+    /// rotated session after it, in order (`allan sessions/gyro-*.mcap`).
     pub input: PathBuf,
+    /// The later parts of a rotated session (.mcap), in order.
+    #[arg(value_name = "PART.mcap")]
+    pub parts: Vec<PathBuf>,
     /// Print everything as one JSON object (units in the key names, with each gyro's curve).
     #[arg(long)]
     pub json: bool,
@@ -289,12 +294,22 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         ("--kalibr", a.kalibr.as_deref()),
         ("--plot", a.plot.as_deref()),
     ]);
-    super::files::distinct(&[("INPUT", &a.input)], &outputs)?;
+    let mcap = |p: &std::path::Path| p.extension().is_some_and(|e| e == "mcap");
+    anyhow::ensure!(
+        a.parts.is_empty() || (mcap(&a.input) && a.parts.iter().all(|p| mcap(p))),
+        "several inputs are the parts of one rotated session (.mcap files, in order); give one CSV"
+    );
+    let parts: Vec<PathBuf> = std::iter::once(a.input.clone())
+        .chain(a.parts.iter().cloned())
+        .collect();
+    let inputs: Vec<(&str, &std::path::Path)> =
+        parts.iter().map(|p| ("INPUT", p.as_path())).collect();
+    super::files::distinct(&inputs, &outputs)?;
     // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
     // terminal).
     let bar = indicatif::ProgressBar::new(0);
-    let (rec, skipped) = if a.input.extension().is_some_and(|e| e == "mcap") {
-        super::replay::rate_record(&a.input)?
+    let (rec, skipped) = if mcap(&a.input) {
+        super::replay::rate_record(&parts)?
     } else {
         let text = crate::input::data_text(&a.input)
             .with_context(|| format!("cannot read {}", a.input.display()))?;

@@ -307,14 +307,19 @@ fn play(
     }
 }
 
-/// The calibrated rates of a session as a rate record (for `allan`): the recorded link reads
-/// through the pipeline without an estimator; the sample period from the board times.
-/// Also returns the damaged parts of the session skipped (see [`damaged`]).
-pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord, Vec<String>)> {
+/// The calibrated rates of a session (its `parts` in order) as a rate record (for `allan`):
+/// the recorded link reads through the pipeline without an estimator; the sample period
+/// from the board times. Also returns the damaged parts skipped (see [`damaged`]).
+pub fn rate_record(
+    parts: &[PathBuf],
+) -> anyhow::Result<(crate::noise::csv::RateRecord, Vec<String>)> {
+    let path = parts[0].as_path();
     struct Collect {
         names: Vec<String>,
         t_ns: Vec<u64>,
         channels: Vec<Vec<f64>>,
+        /// The first and last sequence numbers.
+        seqs: Option<(u32, u32)>,
     }
     impl crate::pipeline::Output for Collect {
         fn event(&mut self, ev: &crate::pipeline::Event<'_>) -> std::io::Result<()> {
@@ -325,7 +330,10 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
                     if self.channels.len() != s.rates_dps.len() {
                         self.channels = vec![Vec::new(); s.rates_dps.len()];
                         self.t_ns.clear();
+                        self.seqs = None;
                     }
+                    let first = self.seqs.map_or(s.seq, |(f, _)| f);
+                    self.seqs = Some((first, s.seq));
                     self.t_ns.push(s.board_time_ns);
                     for (c, r) in self.channels.iter_mut().zip(&s.rates_dps) {
                         c.push(*r);
@@ -336,15 +344,16 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
             Ok(())
         }
     }
-    let meta = meta_of(path)?;
+    let meta = meta_of_parts(parts)?;
     let mut opts = options(&meta, None)?;
     opts.estimator = None;
     let mut c = Collect {
         names: Vec::new(),
         t_ns: Vec::new(),
         channels: Vec::new(),
+        seqs: None,
     };
-    let played = play(&[path.to_path_buf()], &opts, &mut c, None)?;
+    let played = play(parts, &opts, &mut c, None)?;
     let n = c.t_ns.len();
     anyhow::ensure!(
         n >= crate::noise::csv::MIN_ROWS,
@@ -352,7 +361,12 @@ pub fn rate_record(path: &Path) -> anyhow::Result<(crate::noise::csv::RateRecord
         path.display(),
         crate::noise::csv::MIN_ROWS
     );
-    let dt_s = c.t_ns[n - 1].saturating_sub(c.t_ns[0]) as f64 * 1e-9 / (n - 1) as f64;
+    let seq_steps = c.seqs.map_or(0, |(f, l)| l.wrapping_sub(f));
+    let dt_s = crate::noise::csv::sample_period_s(
+        (c.t_ns[n - 1] as f64 - c.t_ns[0] as f64) * 1e-9,
+        n,
+        f64::from(seq_steps),
+    );
     anyhow::ensure!(
         dt_s > 0.0,
         "{}: board time does not advance over its {n} samples (a frozen tick counter)",

@@ -112,6 +112,13 @@ impl<'t> Table<'t> {
     fn number(&self, c: usize) -> Result<f64, super::NoiseError> {
         let cell = self.rec.get(c).unwrap_or_default();
         let text = std::str::from_utf8(cell).unwrap_or("");
+        if text.is_empty() {
+            return Err(format!(
+                "{}: empty (no value: in a run's CSV, a count outside the ADC's range)",
+                self.cell_place(c)
+            )
+            .into());
+        }
         let v: f64 = text.parse().map_err(|_| {
             format!(
                 "{}: {:?} is not a number",
@@ -200,9 +207,12 @@ pub fn parse_with_progress(
 ) -> Result<RateRecord, super::NoiseError> {
     let p = path.display();
     let mut t = Table::new(path, text, "`time_s,<name>,...`")?;
+    if t.columns.first().map(String::as_str) == Some("seq") {
+        return parse_run_csv(t, progress);
+    }
     if t.columns.first().map(String::as_str) != Some("time_s") {
         return Err(format!(
-            "{p}:1: column 1: header starts with {:?}, want `time_s`",
+            "{p}:1: column 1: header starts with {:?}, want `time_s` (or `seq`, as `run --out csv` writes)",
             t.columns.first().map_or("", String::as_str)
         )
         .into());
@@ -248,6 +258,110 @@ pub fn parse_with_progress(
         .into());
     }
     let dt_s = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
+    Ok(RateRecord {
+        names,
+        dt_s,
+        channels,
+    })
+}
+
+/// The sample period, s, of `rows` samples over `span_s` of board time whose sequence
+/// numbers advanced by `seq_steps`: the span over the steps when they number between every
+/// row and twice as many (lost samples do not stretch the period), else over the rows (a
+/// board reset restarted the numbers).
+pub fn sample_period_s(span_s: f64, rows: usize, seq_steps: f64) -> f64 {
+    let row_steps = rows.saturating_sub(1).max(1) as f64;
+    let steps = if (row_steps..=2.0 * row_steps).contains(&seq_steps) {
+        seq_steps
+    } else {
+        row_steps
+    };
+    span_s / steps
+}
+
+/// The CSV that `run --out csv` writes (`seq,board_time_ns,host_time_ns,rx_time_ns,
+/// <name>_dps...`, then temperature, estimates and counts, which are not read): the time
+/// from the board's, the rates from the `_dps` columns before any other. A second block
+/// (the board changed under the run) ends the reading with an error naming its line.
+fn parse_run_csv(
+    mut t: Table<'_>,
+    progress: &mut dyn FnMut(u64),
+) -> Result<RateRecord, super::NoiseError> {
+    let p = t.path.display().to_string();
+    const HEAD: [&str; 4] = ["seq", "board_time_ns", "host_time_ns", "rx_time_ns"];
+    if t.columns.len() < 5 || t.columns[..4] != HEAD {
+        return Err(format!(
+            "{p}:1: a header starting `seq` is read as `run --out csv` writes it: {}, <name>_dps, ...",
+            HEAD.join(",")
+        )
+        .into());
+    }
+    let rate_cols: Vec<usize> = (4..t.columns.len())
+        .take_while(|&c| t.columns[c].ends_with("_dps") && t.columns[c] != "fused_dps")
+        .collect();
+    if rate_cols.is_empty() {
+        return Err(format!("{p}:1: no `<name>_dps` rate columns after `rx_time_ns`").into());
+    }
+    let names: Vec<String> = rate_cols
+        .iter()
+        .map(|&c| t.columns[c].trim_end_matches("_dps").to_string())
+        .collect();
+    let cols: Vec<usize> = [0, 1]
+        .into_iter()
+        .chain(rate_cols.iter().copied())
+        .collect();
+    let mut first = None;
+    let mut last_ns = 0.0;
+    let mut last_seq = 0.0;
+    let mut rows = 0usize;
+    let mut channels = vec![Vec::new(); names.len()];
+    let mut row = Vec::with_capacity(cols.len());
+    loop {
+        let more = t.next_row_of(Some(&cols), &mut row).map_err(|e| {
+            if t.rec.get(0) == Some(b"seq".as_slice()) {
+                format!(
+                    "{}: a new block (the board changed under the run): analyse each block on its own",
+                    t.place()
+                )
+                .into()
+            } else {
+                e
+            }
+        })?;
+        if !more {
+            break;
+        }
+        if t.rows.is_multiple_of(65_536) {
+            progress(t.bytes_read());
+        }
+        if first.is_some() && row[1] <= last_ns {
+            return Err(format!(
+                "{}: {} does not increase (previous {last_ns})",
+                t.cell_place(1),
+                row[1]
+            )
+            .into());
+        }
+        first.get_or_insert((row[0], row[1]));
+        last_ns = row[1];
+        last_seq = row[0];
+        rows += 1;
+        for ((ch, v), &c) in channels.iter_mut().zip(&row[2..]).zip(&rate_cols) {
+            if v.abs() > MAX_RATE_DPS {
+                return Err(format!(
+                    "{}: {v} deg/s is not a rate a gyro measures (|rate| <= {MAX_RATE_DPS:e})",
+                    t.cell_place(c)
+                )
+                .into());
+            }
+            ch.push(*v);
+        }
+    }
+    if rows < MIN_ROWS {
+        return Err(format!("{p}: {rows} data rows; at least {MIN_ROWS} are needed").into());
+    }
+    let (seq0, t0) = first.unwrap_or_default();
+    let dt_s = sample_period_s((last_ns - t0) * 1e-9, rows, last_seq - seq0);
     Ok(RateRecord {
         names,
         dt_s,
