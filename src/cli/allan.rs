@@ -268,23 +268,89 @@ fn json(a: &Analysis) -> serde_json::Value {
     })
 }
 
-fn kalibr(a: &Analysis, input: &std::path::Path) -> String {
-    let n = a.gyros.len() as f64;
-    let nd = a.gyros.iter().map(|g| g.fit.n_dpss.value).sum::<f64>() / n * DEG;
-    let rw = a.gyros.iter().map(|g| g.fit.k_dpss.value).sum::<f64>() / n * DEG;
-    format!(
-        "# Kalibr imu.yaml from gyrobridge allan {} (mean over {} gyros)\n\
-         # Gyroscope terms only: the accelerometer terms are not measured here; fill them in.\n\
+/// A number as YAML 1.1 (PyYAML, Kalibr's reader) reads a float: a mantissa with a point and
+/// a signed exponent (`1.5e-4` and `0e0` read as strings there).
+fn yaml_float(v: f64) -> String {
+    let s = format!("{v:.6e}");
+    match s.split_once('e') {
+        Some((m, e)) if !e.starts_with('-') => format!("{m}e+{e}"),
+        _ => s,
+    }
+}
+
+/// Accelerometer terms Kalibr requires and `allan` does not measure: the values of Kalibr's
+/// own example imu.yaml (an ADIS16448), m/s^2/sqrt(Hz) and m/s^3/sqrt(Hz), to be replaced.
+const KALIBR_ACCEL_PLACEHOLDER: (f64, f64) = (1.86e-3, 4.33e-4);
+
+/// One gyroscope term for Kalibr over the array, rad-based: the largest identified value over
+/// the gyros (Kalibr wants the noisiest), or, where no gyro's fit identified it, the largest
+/// detection limit (an upper bound), flagged. `k`: the term's index (1 = N, 3 = K).
+fn kalibr_term(a: &Analysis, k: usize) -> (f64, bool) {
+    let param = |g: &crate::noise::analyse::GyroAnalysis| match k {
+        1 => g.fit.n_dpss,
+        _ => g.fit.k_dpss,
+    };
+    let identified = a
+        .gyros
+        .iter()
+        .map(|g| param(g).value)
+        .filter(|v| *v > 0.0)
+        .fold(0.0, f64::max);
+    if identified > 0.0 {
+        return (identified * DEG, true);
+    }
+    let bound = a
+        .gyros
+        .iter()
+        .map(|g| {
+            crate::noise::analyse::detection_limit(&g.fit_curve, k, a.samples).max(param(g).hi)
+        })
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    (bound * DEG, false)
+}
+
+/// A complete Kalibr imu.yaml (every key Kalibr's ImuParameters reads, each a positive
+/// float), and the names of the values in it that were not identified from the data.
+fn kalibr(a: &Analysis, input: &std::path::Path) -> (String, Vec<&'static str>) {
+    let (nd, nd_ok) = kalibr_term(a, 1);
+    let (rw, rw_ok) = kalibr_term(a, 3);
+    let mut unknown = vec!["accelerometer_noise_density", "accelerometer_random_walk"];
+    let note = |ok: bool| {
+        if ok {
+            "the largest over the gyros"
+        } else {
+            "NOT IDENTIFIED (no gyro's fit resolved it): the upper 95 % bound the curve allows"
+        }
+    };
+    if !nd_ok {
+        unknown.push("gyroscope_noise_density");
+    }
+    if !rw_ok {
+        unknown.push("gyroscope_random_walk");
+    }
+    let (an, ar) = KALIBR_ACCEL_PLACEHOLDER;
+    let text = format!(
+        "# Kalibr imu.yaml from gyrobridge allan {input} ({gyros} gyros)\n\
+         # NOT MEASURED: gyrobridge measures no accelerometer. The two accelerometer values are\n\
+         # Kalibr's own example (ADIS16448), only so that the file loads: replace them.\n\
+         accelerometer_noise_density: {an} # m/s^2/sqrt(Hz), placeholder\n\
+         accelerometer_random_walk: {ar} # m/s^3/sqrt(Hz), placeholder\n\
+         gyroscope_noise_density: {nd} # rad/s/sqrt(Hz) (ARW N), {ndn}\n\
+         gyroscope_random_walk: {rw} # rad/s^2/sqrt(Hz) (RRW K), {rwn}\n\
          rostopic: /imu0\n\
-         update_rate: {:.6} # Hz\n\
-         gyroscope_noise_density: {:e} # rad/s/sqrt(Hz) (ARW)\n\
-         gyroscope_random_walk: {:e} # rad/s^2/sqrt(Hz) (RRW)\n",
-        input.display(),
-        a.gyros.len(),
-        a.rate_hz,
-        nd,
-        rw
-    )
+         update_rate: {rate} # Hz\n",
+        input = input.display(),
+        gyros = a.gyros.len(),
+        an = yaml_float(an),
+        ar = yaml_float(ar),
+        nd = yaml_float(nd),
+        ndn = note(nd_ok),
+        rw = yaml_float(rw),
+        rwn = note(rw_ok),
+        rate = yaml_float(a.rate_hz),
+    );
+    (text, unknown)
 }
 
 /// Runs the analysis.
@@ -342,7 +408,13 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         super::files::write_whole(p, an.model().to_toml().as_bytes())?;
     }
     if let Some(p) = &a.kalibr {
-        super::files::write_whole(p, kalibr(&an, &a.input).as_bytes())?;
+        let (text, unknown) = kalibr(&an, &a.input);
+        super::files::write_whole(p, text.as_bytes())?;
+        eprintln!(
+            "gyrobridge allan: {}: not identified from the data (marked in the file): {}",
+            p.display(),
+            unknown.join(", ")
+        );
     }
     if let Some(p) = &a.plot {
         let svg = plot(&an, &format!("Allan deviation of {}", a.input.display()));
@@ -431,4 +503,18 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         }
     );
     super::replay::damaged(&a.input, &skipped)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::yaml_float;
+
+    /// YAML 1.1's float: digits, a point, and a signed exponent (PyYAML reads `1e-4`, `0e0`
+    /// and `1.0e4` as strings).
+    #[test]
+    fn numbers_are_yaml_1_1_floats() {
+        assert_eq!(yaml_float(0.0), "0.000000e+0");
+        assert_eq!(yaml_float(1000.0), "1.000000e+3");
+        assert_eq!(yaml_float(8.745291e-5), "8.745291e-5");
+    }
 }

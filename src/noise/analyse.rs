@@ -307,7 +307,7 @@ fn fit_pair(cross: &[(f64, f64)], sizes: &[usize], fi: &Fit, fj: &Fit, n: usize)
 /// pointwise bounds is not a 95 % bound, so each point's bound is taken at 2.5 % divided by
 /// the number of octaves the curve spans (about that many independent points: Bonferroni).
 /// `n` is the record's length in samples.
-fn detection_limit(curve: &[AdevPoint], k: usize, n: usize) -> f64 {
+pub fn detection_limit(curve: &[AdevPoint], k: usize, n: usize) -> f64 {
     let octaves = curve.last().map_or(1.0, |p| (p.m as f64).log2().max(1.0));
     let p_point = 0.025 / octaves;
     curve
