@@ -415,6 +415,44 @@ fn calibrate_recovers_scale_factor_and_null_from_a_rate_table_session() {
         );
         assert!(c["nonlinearity_pct_fs"].as_f64().unwrap() < 0.05);
     }
+    // Four segments at only two distinct rates determine a line, not a quadratic term: it
+    // is left out and the user told why (issue 15), in the JSON, the file and on stderr.
+    let two_rates = ["0.6,1.2,0", "1.3,1.9,0", "3.6,4.2,60", "4.3,4.9,60"];
+    let mut cmd = bin();
+    cmd.arg("calibrate").arg(&csv);
+    for s in two_rates {
+        cmd.args(["--segment", s]);
+    }
+    let board = dir.path().join("board.toml");
+    let out = cmd
+        .arg("--json")
+        .arg("--output")
+        .arg(&board)
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("quadratic term not fitted: the segments hold 2 distinct rates"),
+        "{err}"
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for c in v["channels"].as_array().unwrap() {
+        assert!(c["quadratic_v_per_dps2"].is_null(), "{c}");
+        assert!(
+            c["left_out"][0]
+                .as_str()
+                .unwrap()
+                .contains("2 distinct rates")
+        );
+        assert!((c["scale_factor_mv_per_dps"].as_f64().unwrap() - 4.1).abs() < 1e-3);
+    }
+    let text = std::fs::read_to_string(&board).unwrap();
+    assert!(
+        !text.contains("quadratic term 0") && !text.contains("V/(deg/s)^2"),
+        "{text}"
+    );
+    assert!(text.contains("quadratic term not fitted"), "{text}");
 }
 
 /// Every fault kind of a UART link over 60 s (bus-off is CAN's: tests/can.rs): the bridge

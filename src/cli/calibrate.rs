@@ -209,6 +209,22 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         "every segment is at {} deg/s: a scale factor needs segments at two rates or more",
         rates[0]
     );
+    // The terms the data can determine: a polynomial of degree d needs d + 1 distinct rates.
+    let mut distinct = rates.clone();
+    distinct.sort_by(f64::total_cmp);
+    distinct.dedup();
+    let quad_fitted = distinct.len() >= 3;
+    let left_out = (!quad_fitted).then(|| {
+        format!(
+            "quadratic term not fitted: the segments hold {} distinct rates, 3 are needed",
+            distinct.len()
+        )
+    });
+    if let Some(why) = &left_out
+        && segs.len() >= 3
+    {
+        eprintln!("gyrobridge calibrate: {why}");
+    }
     let full_scale = rates.iter().fold(0.0f64, |m, r| m.max(r.abs()));
     let mut out = String::from(
         "# from gyrobridge calibrate: scale factor and null voltage by least squares\n",
@@ -232,16 +248,18 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
             .map(|(r, v)| (v - (null_v + sf_v_per_dps * r)).abs())
             .fold(0.0, f64::max);
         let nonlinearity_pct_fs = 100.0 * worst / (sf_v_per_dps.abs() * full_scale).max(1e-300);
-        let quad = (segs.len() >= 3)
-            .then(|| polyfit(&rates, &volts, 2))
-            .flatten();
+        let quad = quad_fitted.then(|| polyfit(&rates, &volts, 2)).flatten();
+        let quad_note = match (&quad, &left_out) {
+            (Some(q), _) => format!("; quadratic term {:.3e} V/(deg/s)^2", q[2]),
+            (None, Some(why)) => format!("; {why}"),
+            (None, None) => String::new(),
+        };
         out.push_str(&format!(
-            "\n[[channel]]\nname = \"{name}\"\nscale_factor_mv_per_dps = {}\nnull_v = {}\n# nonlinearity {:.4} % of full scale ({} deg/s){}\n",
+            "\n[[channel]]\nname = \"{name}\"\nscale_factor_mv_per_dps = {}\nnull_v = {}\n# nonlinearity {:.4} % of full scale ({} deg/s){quad_note}\n",
             sf_v_per_dps * 1000.0,
             null_v,
             nonlinearity_pct_fs,
             full_scale,
-            quad.as_ref().map_or(String::new(), |q| format!("; quadratic term {:.3e} V/(deg/s)^2", q[2]))
         ));
         json.push(serde_json::json!({
             "name": name,
@@ -250,6 +268,7 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
             "nonlinearity_pct_fs": nonlinearity_pct_fs,
             "quadratic_v_per_dps2": quad.map(|q| q[2]),
             "segment_mean_v": volts,
+            "left_out": left_out.iter().collect::<Vec<_>>(),
         }));
     }
     if let Some(p) = &a.output {
