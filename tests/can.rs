@@ -298,7 +298,13 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         );
         let (iface, frame) = rest.split_once(' ').unwrap();
         assert_eq!(iface, "slcan0");
+        // The direction, as candump -x marks it: T for what the bridge sent (commands,
+        // results: offsets 0x00 and 0x20..0x3F), R for what the board sent.
+        let (frame, dir) = frame.split_once(' ').expect("id#data R|T");
         let (id, data) = frame.split_once('#').unwrap();
+        let offset = u32::from_str_radix(id, 16).unwrap() - 0x100;
+        let sent = offset == 0 || (0x20..0x40).contains(&offset);
+        assert_eq!(dir, if sent { "T" } else { "R" }, "{l}");
         assert!(id.len() == 3 && data.len() % 2 == 0, "{l}");
         assert_eq!(data, data.to_uppercase());
         if id == "110" {
@@ -316,6 +322,58 @@ fn sim_slcan_and_run_slcan_over_a_pty_with_a_candump_capture() {
         last["counts"][0].as_i64(),
         "the capture holds the counts the bridge printed"
     );
+    // The capture replays (issue 15): `replay cap.log` decodes the board's frames (R) to
+    // the very samples the bridge printed live, and `replay --serve slcan cap.log` plays
+    // them back as a board, as canplayer would, to a bridge that prints them again.
+    let counts = |text: &str| -> Vec<serde_json::Value> {
+        text.lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["counts"].clone())
+            .collect()
+    };
+    let live = counts(&String::from_utf8_lossy(&out.stdout));
+    let replayed = Proc::new(bin)
+        .arg("replay")
+        .arg(&cap)
+        .arg("--raw")
+        .output()
+        .unwrap();
+    common::assert_ok(&replayed);
+    let r: Vec<serde_json::Value> = String::from_utf8_lossy(&replayed.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(r.len(), printed.len());
+    for (a, b) in r.iter().zip(&printed) {
+        for k in ["seq", "counts", "rate_dps", "board_time_ns"] {
+            assert_eq!(a[k], b[k], "{k}");
+        }
+    }
+    let link2 = dir.path().join("played");
+    let board = Proc::new(bin)
+        .args(["replay", "--serve", "slcan", "--once", "--link"])
+        .arg(&link2)
+        .arg(&cap)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for(&link2);
+    let again = Proc::new(bin)
+        .args(["run", "--slcan"])
+        .arg(&link2)
+        .args([
+            "--can-bitrate",
+            "1000000",
+            "--seconds",
+            "3",
+            "--raw",
+            "--quiet",
+        ])
+        .output()
+        .unwrap();
+    common::assert_ok(&again);
+    common::assert_ok(&board.wait_with_output().unwrap());
+    assert_eq!(counts(&String::from_utf8_lossy(&again.stdout)), live);
 }
 
 /// CAN faults through an SLCAN adapter: garbage on the serial line, a duplicated sample, a

@@ -63,9 +63,13 @@ def capture_check(d):
     printed = {j["seq"]: j for j in map(json.loads, run.stdout.splitlines())}
     syncs, counts, fused = {}, {}, {}
     frames = 0
+    sent_by_us = {"command", "result", "result_sigma"}
     for msg in can.LogReader(cap):
         frames += 1
         m = DBC.get_message_by_frame_id(msg.arbitration_id)
+        # The capture marks direction as candump -x does: T sent by the bridge, R received.
+        ours = m.name in sent_by_us or m.name.startswith("drift_")
+        assert msg.is_rx != ours, (m.name, msg.is_rx)
         v = DBC.decode_message(msg.arbitration_id, msg.data)
         assert v["crc8"] == crc8(msg.arbitration_id.to_bytes(2, "little") + bytes(msg.data[:7])), m.name
         if m.name == "sync":
@@ -85,7 +89,8 @@ def capture_check(d):
         assert abs(f - j["fused_dps"]) <= 2e-6 + 1e-6 * abs(j["fused_dps"]), (seq, f, j["fused_dps"])
         matched += 1
     assert matched >= 990, matched
-    print(f"cantools: {frames} frames of cap.log decoded with the DBC; counts and fused rate of all "
+    print(f"cantools: {frames} frames of cap.log decoded with the DBC, python-can read each one's "
+          f"direction (T sent, R received); counts and fused rate of all "
           f"{matched} printed samples match")
 
 

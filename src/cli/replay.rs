@@ -12,7 +12,8 @@ use std::path::{Path, PathBuf};
 #[derive(Args, Debug)]
 pub struct ReplayArgs {
     /// The session (.mcap, finished or not); the parts of a rotated session in order
-    /// (their link reads are played as one stream).
+    /// (their link reads are played as one stream); or a candump `-L` log of the board's
+    /// CAN frames (from `run --candump`, candump or python-can), as canplayer plays one.
     #[arg(required = true, num_args = 1..)]
     pub session: Vec<PathBuf>,
     /// Another live estimator instead of the recorded one (or `none`).
@@ -52,8 +53,9 @@ pub struct ReplayArgs {
     /// With --serve can: the SocketCAN interface.
     #[arg(long, default_value = "vcan0", requires = "serve")]
     pub iface: String,
-    /// With --serve slcan|can: base CAN id (default: the recorded one, else 0x100).
-    #[arg(long, value_parser = super::run::parse_can_id, requires = "serve")]
+    /// With --serve slcan|can, or a candump log: base CAN id (default: the recorded one,
+    /// else 0x100).
+    #[arg(long, value_parser = super::run::parse_can_id)]
     pub can_base: Option<u16>,
     /// With --serve: end when the host stops the stream (after the recording ran out).
     #[arg(long, requires = "serve")]
@@ -200,6 +202,22 @@ pub fn damaged(path: &Path, skipped: &[String]) -> anyhow::Result<()> {
     }
 }
 
+/// A live estimator of `kind` with the defaults `run` starts from (the MPU-6000 noise).
+fn fresh_estimator(kind: crate::estimate::EstimatorKind) -> crate::pipeline::EstimatorConfig {
+    crate::pipeline::EstimatorConfig {
+        kind,
+        model: None,
+        default_gyro: crate::noise::GyroNoise {
+            arw_dpsh: 0.30,
+            bias_instability_dph: 4.6,
+            rrw_dphsh: 10.0,
+            ..Default::default()
+        },
+        tuning: crate::estimate::Tuning::default(),
+        isolate: true,
+    }
+}
+
 fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Result<RunOptions> {
     let board_file = match &meta.board_toml {
         Some(t) => Some(
@@ -212,18 +230,7 @@ fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Resul
     if let Some(a) = a {
         if let Some(choice) = a.estimator {
             estimator = choice.kind().map(|kind| {
-                let mut e = estimator.unwrap_or_else(|| crate::pipeline::EstimatorConfig {
-                    kind,
-                    model: None,
-                    default_gyro: crate::noise::GyroNoise {
-                        arw_dpsh: 0.30,
-                        bias_instability_dph: 4.6,
-                        rrw_dphsh: 10.0,
-                        ..Default::default()
-                    },
-                    tuning: crate::estimate::Tuning::default(),
-                    isolate: true,
-                });
+                let mut e = estimator.unwrap_or_else(|| fresh_estimator(kind));
                 e.kind = kind;
                 e
             });
@@ -389,10 +396,10 @@ pub fn rate_record(
     ))
 }
 
-/// The recorded board and ADC counts of a session as a simulated board's configuration.
+/// The recorded board and ADC counts of a session (or candump log) as a simulated board's
+/// configuration: `feed` plays the recording into the output it is given.
 fn playback_config(
-    parts: &[PathBuf],
-    opts: &RunOptions,
+    feed: &mut dyn FnMut(&mut dyn crate::pipeline::Output) -> anyhow::Result<()>,
 ) -> anyhow::Result<crate::sim::board::SimConfig> {
     let mut counts = Vec::new();
     let mut board = None;
@@ -404,13 +411,11 @@ fn playback_config(
         }),
         _ => {}
     };
-    let mut opts = opts.clone();
-    opts.estimator = None;
-    play(parts, &opts, &mut crate::pipeline::OnEvent(&mut c), None)?;
-    let board = board.context("the session has no board info (nothing to play back)")?;
+    feed(&mut crate::pipeline::OnEvent(&mut c))?;
+    let board = board.context("the recording has no board info (nothing to play back)")?;
     anyhow::ensure!(
         !counts.is_empty(),
-        "the session has no samples to play back"
+        "the recording has no samples to play back"
     );
     let n = board.channels.len();
     let mut cfg = crate::sim::board::SimConfig::new(crate::noise::NoiseModel::uniform(
@@ -434,15 +439,86 @@ fn playback_config(
     Ok(cfg)
 }
 
-/// Runs `replay --serve`: the session as a board.
+/// Whether `path` is a candump `-L` log (its first byte `(`) rather than a session.
+fn is_candump(path: &Path) -> bool {
+    use std::io::Read as _;
+    let mut first = [0u8; 1];
+    std::fs::File::open(path).is_ok_and(|mut f| f.read_exact(&mut first).is_ok())
+        && first[0] == b'('
+}
+
+/// Plays the board's frames of the candump `-L` log at `path` (every frame but those marked
+/// ` T`, sent by the host that logged them) through a fresh pipeline into `out` (as SLCAN
+/// text at their logged times, identifiers from `base`), as the file is read; an estimator
+/// only if `opts` has one. Bad lines are errors naming the line.
+fn play_candump(
+    path: &Path,
+    base: u16,
+    opts: &RunOptions,
+    out: &mut dyn crate::pipeline::Output,
+) -> anyhow::Result<crate::pipeline::RunStats> {
+    use std::io::BufRead as _;
+    anyhow::ensure!(
+        std::fs::metadata(path).is_ok_and(|m| m.is_file()),
+        "{}: not a regular file",
+        path.display()
+    );
+    let file =
+        std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let mut opts = opts.clone();
+    opts.framing = crate::pipeline::LinkFraming::Slcan {
+        base,
+        bitrate_index: 8,
+    };
+    let mut replay = crate::pipeline::Run::new(&opts, out).replayer(None);
+    let mut first_ns = None;
+    let mut text = Vec::with_capacity(32);
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.with_context(|| format!("{}:{}", path.display(), i + 1))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let l = crate::sink::candump::parse_line(&line)
+            .map_err(|e| anyhow::anyhow!("{}:{}: {e}", path.display(), i + 1))?;
+        if l.sent == Some(true) {
+            continue;
+        }
+        let t0 = *first_ns.get_or_insert(l.t_ns);
+        text.clear();
+        crate::protocol::slcan::write_frame(&l.frame, None, &mut text);
+        let read = crate::pipeline::RawRead {
+            rx_ns: l.t_ns,
+            now_s: (l.t_ns - t0) as f64 * 1e-9,
+            data: text.clone(),
+        };
+        if !replay.feed(&read) {
+            break;
+        }
+    }
+    let stats = replay.end();
+    match stats.error {
+        Some(e) => anyhow::bail!("{e}"),
+        None => Ok(stats),
+    }
+}
+
+/// Runs `replay --serve`: the session (or candump log) as a board.
 async fn serve(a: &ReplayArgs, opts: &RunOptions, how: ServeLink) -> anyhow::Result<()> {
-    let mut cfg = playback_config(&a.session, opts)?;
     let recorded_base = match opts.framing {
         crate::pipeline::LinkFraming::Slcan { base, .. }
         | crate::pipeline::LinkFraming::SocketCan { base } => Some(base),
         crate::pipeline::LinkFraming::Uart => None,
     };
     let base = a.can_base.or(recorded_base).unwrap_or(0x100);
+    let mut cfg = if is_candump(&a.session[0]) {
+        let mut opts = opts.clone();
+        opts.estimator = None;
+        playback_config(&mut |out| play_candump(&a.session[0], base, &opts, out).map(|_| ()))?
+    } else {
+        let mut opts = opts.clone();
+        opts.estimator = None;
+        playback_config(&mut |out| play(&a.session, &opts, out, None).map(|_| ()))?
+    };
     if how == ServeLink::Can {
         // No serial line: pace by the sample clock only.
         cfg.baud = 100_000_000;
@@ -472,6 +548,42 @@ async fn serve(a: &ReplayArgs, opts: &RunOptions, how: ServeLink) -> anyhow::Res
     .await
 }
 
+/// `replay` of a candump `-L` log (`--serve`: as a board; else its samples calibrated as
+/// the board describes itself, with `--estimator` if given).
+async fn replay_candump(a: &ReplayArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.session.len() == 1,
+        "a candump log is replayed on its own (several inputs are the parts of one session)"
+    );
+    let opts = RunOptions {
+        estimator: a.estimator.and_then(|c| c.kind()).map(|kind| {
+            let mut e = fresh_estimator(kind);
+            e.isolate = a.isolate.unwrap_or(true);
+            e
+        }),
+        ..RunOptions::default()
+    };
+    if let Some(how) = a.serve {
+        return serve(a, &opts, how).await;
+    }
+    let base = a.can_base.unwrap_or(0x100);
+    let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw, false)?;
+    let st = play_candump(&a.session[0], base, &opts, &mut sink)?;
+    sink.finish()?;
+    eprintln!(
+        "gyrobridge replay: {} samples from the candump log {}",
+        st.samples,
+        a.session[0].display()
+    );
+    if a.json_stats {
+        eprintln!(
+            "{}",
+            serde_json::json!({ "samples": st.samples, "link": st.link })
+        );
+    }
+    Ok(())
+}
+
 /// Runs `replay`.
 pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
     if let Some(out) = &a.output {
@@ -481,6 +593,9 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
             inputs.push(("--noise-model", m));
         }
         super::files::distinct(&inputs, &[("--output", out)])?;
+    }
+    if is_candump(&a.session[0]) {
+        return replay_candump(&a).await;
     }
     let meta = meta_of_parts(&a.session)?;
     if let Some(how) = a.serve {
