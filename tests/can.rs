@@ -30,19 +30,40 @@ fn decode(dbc: &can_dbc::Dbc, f: &CanFrame) -> (String, HashMap<String, f64>) {
         .unwrap_or_else(|| panic!("id {:#x} not in the DBC", f.id));
     assert_eq!(m.size, u64::from(f.len), "{}: DLC", m.name);
     let raw = u64::from_le_bytes(f.data);
-    let mut out = HashMap::new();
-    for s in &m.signals {
+    let bits = |s: &can_dbc::Signal| {
         assert_eq!(s.byte_order, can_dbc::ByteOrder::LittleEndian, "{}", s.name);
         let mask = if s.size == 64 {
             u64::MAX
         } else {
             (1 << s.size) - 1
         };
-        let mut v = ((raw >> s.start_bit) & mask) as i64;
-        if s.value_type == can_dbc::ValueType::Signed && v >= 1 << (s.size - 1) {
-            v -= 1 << s.size;
+        (raw >> s.start_bit) & mask
+    };
+    // A multiplexed message: only the signals of the multiplexor's value.
+    let mux = m
+        .signals
+        .iter()
+        .find(|s| s.multiplexer_indicator == can_dbc::MultiplexIndicator::Multiplexor)
+        .map(bits);
+    let mut out = HashMap::new();
+    for s in &m.signals {
+        if let can_dbc::MultiplexIndicator::MultiplexedSignal(k) = s.multiplexer_indicator
+            && Some(k) != mux
+        {
+            continue;
         }
-        out.insert(s.name.clone(), v as f64 * s.factor + s.offset);
+        let float = dbc.extended_value_type_for_signal(m.id, &s.name)
+            == Some(&can_dbc::SignalExtendedValueType::IEEEfloat32Bit);
+        let v = if float {
+            f64::from(f32::from_bits(bits(s) as u32))
+        } else {
+            let mut v = bits(s) as i64;
+            if s.value_type == can_dbc::ValueType::Signed && v >= 1 << (s.size - 1) {
+                v -= 1 << s.size;
+            }
+            v as f64
+        };
+        out.insert(s.name.clone(), v * s.factor + s.offset);
     }
     (m.name.clone(), out)
 }
@@ -135,6 +156,7 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
     enc.encode(&Message::BoardInfo(info), &mut frames);
     let mut seen = std::collections::HashSet::new();
     let mut info_chunks = Vec::new();
+    let mut info_fields = HashMap::new();
     for f in &frames {
         let (name, v) = decode(&dbc, f);
         seen.insert(name.clone());
@@ -176,10 +198,10 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
                 close("code", 4242.0, 0.0);
             }
             "board_info" => {
+                // Multiplexed on its index: each chunk shows the fields it holds.
                 info_chunks.push(v["index"] as u64);
-                if v["index"] == 0.0 {
-                    // The first 6 payload bytes: the serial, NUL-padded.
-                    close("chunk", f64::from(u32::from_le_bytes(*b"DBC\0")), 0.0);
+                for (k, want) in v.iter().filter(|(k, _)| *k != "index" && *k != "crc8") {
+                    info_fields.insert(k.clone(), *want);
                 }
             }
             n if n.starts_with("data_") => {
@@ -204,6 +226,42 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
         (0..10).collect::<Vec<u64>>(),
         "36 + 24 bytes in 6-byte chunks"
     );
+    // The board's fields as a DBC decoder shows them; a float split across two chunks
+    // from its halves, as the DBC's comment says.
+    let field = |k: &str| info_fields[k];
+    let split = |k: &str| {
+        let bits = field(&format!("{k}_lo16")) as u32 | (field(&format!("{k}_hi16")) as u32) << 16;
+        f64::from(f32::from_bits(bits))
+    };
+    let serial: Vec<u8> = (0..3)
+        .map(|i| field(&format!("serial_char_{i}")) as u8)
+        .collect();
+    assert_eq!(serial, b"DBC");
+    assert_eq!(field("serial_char_3"), 0.0);
+    assert_eq!(field("n_gyros"), 3.0);
+    assert_eq!(field("sample_rate_hz"), 1000.0);
+    assert_eq!(field("tick_rate_hz"), 1e6);
+    assert_eq!(field("adc_bits"), 24.0);
+    assert_eq!(field("flags"), 1.0);
+    assert_eq!(field("vref_v"), 5.0);
+    let sf = f64::from(4.3759f32);
+    assert_eq!(field("scale_factor_mv_per_dps_0"), sf);
+    assert_eq!(field("scale_factor_mv_per_dps_1"), sf);
+    assert_eq!(split("scale_factor_mv_per_dps_2"), sf);
+    assert_eq!(split("null_v_0"), 2.5);
+    assert_eq!(field("null_v_1"), 2.5);
+    assert_eq!(field("null_v_2"), 2.5);
+    // The value tables name the codes.
+    let names = |msg: u32, sig: &str| -> Vec<(i64, String)> {
+        dbc.value_descriptions_for_signal(can_dbc::MessageId::Standard((b + msg) as u16), sig)
+            .unwrap_or_else(|| panic!("no value table for {sig}"))
+            .iter()
+            .map(|d| (d.id, d.description.clone()))
+            .collect()
+    };
+    assert!(names(1, "status").contains(&(3, "busy".into())));
+    assert!(names(0, "command").contains(&(4, "request_info".into())));
+    assert!(names(5, "code").contains(&(1, "power_up".into())));
     assert_eq!(seen.len(), 8 + 16 + 32, "every message was exercised");
 }
 

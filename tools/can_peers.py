@@ -64,6 +64,7 @@ def capture_check(d):
     syncs, counts, fused = {}, {}, {}
     frames = 0
     sent_by_us = {"command", "result", "result_sigma"}
+    info, acks = {}, []
     for msg in can.LogReader(cap):
         frames += 1
         m = DBC.get_message_by_frame_id(msg.arbitration_id)
@@ -72,7 +73,11 @@ def capture_check(d):
         assert msg.is_rx != ours, (m.name, msg.is_rx)
         v = DBC.decode_message(msg.arbitration_id, msg.data)
         assert v["crc8"] == crc8(msg.arbitration_id.to_bytes(2, "little") + bytes(msg.data[:7])), m.name
-        if m.name == "sync":
+        if m.name == "board_info":
+            info.update({k: x for k, x in v.items() if k not in ("index", "crc8")})
+        elif m.name == "ack":
+            acks.append((str(v["command"]), str(v["status"])))
+        elif m.name == "sync":
             syncs[v["seq"] & 0xFF] = v["seq"]
         elif m.name.startswith("data_"):
             g = int(m.name[5:])
@@ -81,6 +86,11 @@ def capture_check(d):
             counts[seq][2 * g + 1] = v[f"ch{2 * g + 1}"]
         elif m.name == "result":
             fused[v["seq"]] = v["fused_rate"]
+    # board_info multiplexed: cantools shows each chunk's fields; the value tables name codes.
+    assert info["sample_rate_hz"] == 500 and info["n_gyros"] == 3, info
+    assert bytes(int(info[f"serial_char_{i}"]) for i in range(8)).rstrip(b"\0") == b"SIM-0001", info
+    assert abs(info["vref_v"] - 5.0) < 1e-6 and abs(info["scale_factor_mv_per_dps_0"]) > 0, info
+    assert ("request_info", "ok") in acks and ("start", "ok") in acks, acks
     matched = 0
     for seq, j in printed.items():
         c = counts[seq & 0xFFFF]
@@ -89,7 +99,8 @@ def capture_check(d):
         assert abs(f - j["fused_dps"]) <= 2e-6 + 1e-6 * abs(j["fused_dps"]), (seq, f, j["fused_dps"])
         matched += 1
     assert matched >= 990, matched
-    print(f"cantools: {frames} frames of cap.log decoded with the DBC, python-can read each one's "
+    print(f"cantools: {frames} frames of cap.log decoded with the DBC (board_info by its multiplexor: "
+          f"{info['n_gyros']} gyros at {info['sample_rate_hz']} Hz; acks {sorted(set(acks))}), python-can read each one's "
           f"direction (T sent, R received); counts and fused rate of all "
           f"{matched} printed samples match")
 
