@@ -1,10 +1,15 @@
 //! gyrobridge binary: parse arguments, set up tracing, run, pick the exit code once.
 
-use clap::Parser;
 use std::process::ExitCode;
 
 fn main() -> ExitCode {
-    let cli = gyrobridge::cli::Cli::parse();
+    let cli = match gyrobridge::cli::parse_args() {
+        Ok(cli) => cli,
+        Err(e) => {
+            eprintln!("gyrobridge: error: {e:#}");
+            return ExitCode::from(2);
+        }
+    };
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
         .with_writer(std::io::stderr)

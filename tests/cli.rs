@@ -1107,3 +1107,159 @@ fn messages_name_every_choice_and_no_rust_names_show() {
         assert!(err.contains("modprobe vcan"), "{err}");
     }
 }
+
+/// Issue 15, leaving it running: run's options from gyrobridge.toml in the working
+/// directory, GYROBRIDGE_* variables over it, the command line over both; a key that is not
+/// an option names the file and line (exit 2).
+#[test]
+fn run_options_come_from_the_config_file_the_environment_and_the_command_line_in_that_order() {
+    let (sim, link, dir) = start_sim(&["--rate", "500", "--seed", "2"]);
+    let cfg = format!(
+        "# a bench\n[run]\nuart = {:?}\nseconds = 0.6\nquiet = true\njson-stats = true\nestimator = \"none\"\n",
+        link.display().to_string()
+    );
+    std::fs::write(dir.path().join("gyrobridge.toml"), cfg).unwrap();
+    let elapsed = |out: &std::process::Output| -> f64 {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let stats: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+        stats["elapsed_s"].as_f64().unwrap()
+    };
+    // The file alone, but the environment's seconds.
+    let out = bin()
+        .arg("run")
+        .current_dir(dir.path())
+        .env("GYROBRIDGE_SECONDS", "1.8")
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    sim.wait_with_output().unwrap();
+    let t = elapsed(&out);
+    assert!(
+        (1.6..2.8).contains(&t),
+        "GYROBRIDGE_SECONDS=1.8 over the file's 0.6: {t} s"
+    );
+    let first = String::from_utf8_lossy(&out.stdout);
+    let first: serde_json::Value = serde_json::from_str(first.lines().next().unwrap()).unwrap();
+    assert!(
+        first.get("fused_dps").is_none(),
+        "the file's estimator = none"
+    );
+    // The command line over both.
+    let (sim, link2, _d) = start_sim(&["--rate", "500", "--seed", "3"]);
+    let out = bin()
+        .args(["run", "--seconds", "0.6", "--uart"])
+        .arg(&link2)
+        .current_dir(dir.path())
+        .env("GYROBRIDGE_SECONDS", "1.8")
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    sim.wait_with_output().unwrap();
+    let t = elapsed(&out);
+    assert!(t < 1.5, "--seconds 0.6 over the environment's 1.8: {t} s");
+    // A key that is not an option.
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[run]\nseconds = 1\ngive-up = 3\n").unwrap();
+    let out = bin().args(["run", "--config"]).arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("bad.toml:3: `give-up` is not a run option"),
+        "{err}"
+    );
+}
+
+/// Shell completions that bash parses, and manual pages that groff renders without a
+/// warning, both from the clap definition (so they cannot drift from --help).
+#[test]
+fn completions_and_man_pages_load_in_bash_and_groff() {
+    let out = bin().args(["completions", "bash"]).output().unwrap();
+    common::assert_ok(&out);
+    let script = String::from_utf8(out.stdout).unwrap();
+    assert!(script.contains("--give-up-after") && script.contains("--max-loss"));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("gyrobridge.bash");
+    std::fs::write(&path, &script).unwrap();
+    let check = std::process::Command::new("bash")
+        .arg("-n")
+        .arg(&path)
+        .output()
+        .unwrap();
+    common::assert_ok(&check);
+    for page in [None, Some("run")] {
+        let out = bin().arg("man").args(page).output().unwrap();
+        common::assert_ok(&out);
+        let Ok(mut groff) = std::process::Command::new("groff")
+            .args(["-man", "-Tutf8", "-ww", "-rHY=0", "-P-cbou"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+        else {
+            panic!("groff is needed (Debian: groff-base, installed by .ci/run)");
+        };
+        std::io::Write::write_all(groff.stdin.as_mut().unwrap(), &out.stdout).unwrap();
+        let shown = groff.wait_with_output().unwrap();
+        common::assert_ok(&shown);
+        assert_eq!(String::from_utf8_lossy(&shown.stderr), "", "groff warned");
+        let text = String::from_utf8_lossy(&shown.stdout);
+        match page {
+            None => assert!(text.contains("completions") && text.contains("Exit codes")),
+            Some(_) => assert!(
+                text.contains("give-up-after") && text.contains("GYROBRIDGE_GIVE_UP_AFTER"),
+                "{text}"
+            ),
+        }
+    }
+    let out = bin().args(["man", "nosuch"]).output().unwrap();
+    assert!(!out.status.success());
+}
+
+/// The example systemd unit verifies (systemd-analyze) and its bench configuration runs.
+#[test]
+fn the_example_systemd_unit_verifies_and_its_bench_config_runs() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/systemd");
+    let dir = tempfile::tempdir().unwrap();
+    let unit = std::fs::read_to_string(root.join("gyrobridge@.service"))
+        .unwrap()
+        .replace(
+            "/usr/local/bin/gyrobridge",
+            env!("CARGO_BIN_EXE_gyrobridge"),
+        );
+    std::fs::write(dir.path().join("gyrobridge@.service"), unit).unwrap();
+    let verify = std::process::Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(dir.path().join("gyrobridge@bench1.service"))
+        .output()
+        .expect("systemd-analyze (Debian: systemd)");
+    common::assert_ok(&verify);
+    assert_eq!(
+        String::from_utf8_lossy(&verify.stderr),
+        "",
+        "systemd-analyze warned"
+    );
+    // Its configuration, with the board and the directory of this machine.
+    let (sim, link, sdir) = start_sim(&["--rate", "500", "--seed", "4"]);
+    let rec = sdir.path().join("rec");
+    std::fs::create_dir(&rec).unwrap();
+    let out = bin()
+        .arg("run")
+        .arg("--config")
+        .arg(root.join("bench.toml"))
+        .arg("--uart")
+        .arg(&link)
+        .args(["--seconds", "0.8", "--record"])
+        .arg(format!("{}/", rec.display()))
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    sim.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    let stats: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+    assert!(stats["samples"].as_u64().unwrap() > 200, "{err}");
+    assert_eq!(
+        std::fs::read_dir(&rec).unwrap().count(),
+        1,
+        "one session file"
+    );
+}

@@ -2,6 +2,7 @@
 
 pub mod allan;
 pub mod calibrate;
+pub mod config;
 pub mod demo;
 pub mod eval;
 pub mod files;
@@ -142,11 +143,91 @@ pub enum Cmd {
     Export(replay::ExportArgs),
     /// List serial ports.
     Ports,
+    /// Print a shell completion script (bash, zsh, fish, powershell, elvish) on stdout:
+    /// `gyrobridge completions bash > /etc/bash_completion.d/gyrobridge`.
+    Completions {
+        /// The shell.
+        shell: clap_complete::Shell,
+    },
+    /// Print a manual page (roff) on stdout: `gyrobridge man > gyrobridge.1`, and one per
+    /// subcommand: `gyrobridge man run > gyrobridge-run.1`.
+    Man {
+        /// The subcommand whose page to print (default: the overview).
+        subcommand: Option<String>,
+    },
+}
+
+/// The parsed command line: `run`'s configuration file and environment variables merged in
+/// (see [`config`]); clap's own errors, `--help` and `--version` end the process as usual.
+pub fn parse_args() -> anyhow::Result<Cli> {
+    use clap::FromArgMatches as _;
+    let (argv, from) = config::expand(std::env::args_os().collect())?;
+    let matches = match config::command().try_get_matches_from(argv) {
+        Ok(m) => m,
+        Err(e) => {
+            if let Some(p) = &from.path {
+                eprintln!(
+                    "gyrobridge: with the run options of {}: {}",
+                    p.display(),
+                    from.keys.join(", ")
+                );
+            }
+            e.exit()
+        }
+    };
+    let cli = Cli::from_arg_matches(&matches).map_err(|e| anyhow::anyhow!("{e}"))?;
+    if let (Some(p), Cmd::Run(r)) = (&from.path, &cli.command)
+        && !r.quiet
+    {
+        let over = if from.overridden.is_empty() {
+            String::new()
+        } else {
+            format!(
+                " (given on the command line or in the environment instead: {})",
+                from.overridden.join(", ")
+            )
+        };
+        eprintln!(
+            "gyrobridge run: options from {}: {}{over}",
+            p.display(),
+            from.keys.join(", ")
+        );
+    }
+    Ok(cli)
 }
 
 /// Runs the parsed command.
 pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Cmd::Completions { shell } => {
+            let mut cmd = config::command();
+            clap_complete::generate(shell, &mut cmd, "gyrobridge", &mut std::io::stdout());
+            Ok(())
+        }
+        Cmd::Man { subcommand } => {
+            let top = config::command();
+            let page = match subcommand {
+                None => top,
+                Some(name) => {
+                    let sub =
+                        anyhow::Context::with_context(top.find_subcommand(&name).cloned(), || {
+                            format!(
+                                "no subcommand {name:?} (one of: {})",
+                                top.get_subcommands()
+                                    .map(|c| c.get_name().to_string())
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            )
+                        })?;
+                    let title = format!("gyrobridge-{name}");
+                    sub.name(title.clone()).bin_name(title)
+                }
+            };
+            let mut out = Vec::new();
+            clap_mangen::Man::new(page).render(&mut out)?;
+            std::io::Write::write_all(&mut std::io::stdout(), &out)?;
+            Ok(())
+        }
         Cmd::Demo(a) => demo::main(a).await,
         Cmd::Sim(c) => sim::main(c).await,
         Cmd::Run(a) => run::main(*a).await,

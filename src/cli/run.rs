@@ -87,6 +87,11 @@ pub struct RunArgs {
     /// No live statistics on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// Read run options from this TOML file's `[run]` table (keys: the long option names);
+    /// default ./gyrobridge.toml when it exists. The command line and GYROBRIDGE_*
+    /// environment variables override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
     /// The live array estimator.
     #[command(flatten)]
     pub estimator: EstimatorArgs,

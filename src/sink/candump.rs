@@ -42,7 +42,7 @@ pub struct LogLine<'l> {
     pub sent: Option<bool>,
 }
 
-/// Reads one candump `-L` line (as [`line`] writes it, and candump, canplayer and
+/// Reads one candump `-L` line (as [`line()`] writes it, and candump, canplayer and
 /// python-can): `(SECS.FRACTION) IFACE ID#DATA [R|T]`; the error says what is wrong.
 pub fn parse_line(l: &str) -> Result<LogLine<'_>, String> {
     let mut words = l.split_whitespace();
