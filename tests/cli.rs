@@ -1263,3 +1263,68 @@ fn the_example_systemd_unit_verifies_and_its_bench_config_runs() {
         "one session file"
     );
 }
+
+/// Issue 15, serial line options: `run --parity even --stop-bits 2 --flow software` sets the
+/// line so (stop bits and flow control read back from the pty's own termios), and `--dtr off` on a pseudo-terminal,
+/// which has no modem lines, is said, not failed on.
+#[test]
+fn serial_line_options_set_the_line_and_a_pty_without_modem_lines_is_told() {
+    use nix::sys::termios::{ControlFlags, InputFlags, tcgetattr};
+    let pty = nix::pty::openpty(None, None).unwrap();
+    let slave = nix::unistd::ttyname(&pty.slave).unwrap();
+    let run = bin()
+        .args(["run", "--seconds", "2", "--quiet", "--uart"])
+        .arg(&slave)
+        .args([
+            "--parity",
+            "even",
+            "--stop-bits",
+            "2",
+            "--flow",
+            "software",
+            "--dtr",
+            "off",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Our descriptor of the slave stays valid while the bridge holds it exclusively.
+    let mut seen = None;
+    for _ in 0..100 {
+        let t = tcgetattr(&pty.slave).unwrap();
+        if t.control_flags.contains(ControlFlags::CSTOPB) {
+            seen = Some(t);
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    // Two stop bits; Linux's pty driver forces 8 bits without parity (pty.c), so parity
+    // cannot be read back here.
+    let t = seen.expect("the bridge set two stop bits on the line");
+    assert!(
+        t.input_flags.contains(InputFlags::IXON | InputFlags::IXOFF),
+        "XON/XOFF"
+    );
+    assert!(!t.control_flags.contains(ControlFlags::CRTSCTS));
+    let out = run.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--dtr:") && err.contains("a pseudo-terminal, which has no modem lines"),
+        "{err}"
+    );
+    drop(pty);
+    let out = bin()
+        .args([
+            "run",
+            "--uart",
+            "/dev/null",
+            "--flow",
+            "hardware",
+            "--rts",
+            "on",
+        ])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--rts: with --flow hardware"));
+}

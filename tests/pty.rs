@@ -39,8 +39,10 @@ async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSa
     let link = uart::open(&uart::UartSpec {
         path,
         baud: 921_600,
+        line: Default::default(),
     })
-    .unwrap();
+    .unwrap()
+    .0;
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
     let stats = run(link, opts, &mut sink, shutdown).await;
@@ -191,8 +193,10 @@ async fn a_silent_port_is_an_error_not_an_empty_success() {
     let link = uart::open(&uart::UartSpec {
         path: pty.path().to_path_buf(),
         baud: 921_600,
+        line: Default::default(),
     })
-    .unwrap();
+    .unwrap()
+    .0;
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
     let stats = run(link, secs(1.0), &mut sink, shutdown).await;
@@ -302,8 +306,10 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
     let link = uart::open(&uart::UartSpec {
         path,
         baud: 921_600,
+        line: Default::default(),
     })
-    .unwrap();
+    .unwrap()
+    .0;
     let opts = RunOptions {
         seconds: Some(4.0),
         estimator: Some(gyrobridge::pipeline::EstimatorConfig {
@@ -347,8 +353,10 @@ async fn misbehaving_board(frames: Vec<u8>, opts: RunOptions) -> RunStats {
     let link = uart::open(&uart::UartSpec {
         path: pty.path().to_path_buf(),
         baud: 921_600,
+        line: Default::default(),
     })
-    .unwrap();
+    .unwrap()
+    .0;
     let board = tokio::spawn(async move {
         loop {
             let _ = pty.try_write(&frames);

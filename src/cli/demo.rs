@@ -83,9 +83,10 @@ pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
         path.display(),
         a.seconds
     );
-    let link = uart::open(&uart::UartSpec {
+    let (link, _) = uart::open(&uart::UartSpec {
         path: path.clone(),
         baud: uart::DEFAULT_BAUD,
+        line: uart::LineOptions::default(),
     })?;
     let mut sink = Moments::default();
     let opts = RunOptions {

@@ -50,6 +50,18 @@ value_enum!(crate::noise::analyse::Taus {
     All => "all": "every cluster size 1 ..= n / 2 (O(n^2); no modified or total deviation)",
 });
 
+value_enum!(crate::transport::uart::Parity {
+    None => "none": "no parity bit (8N1)",
+    Odd => "odd": "odd parity",
+    Even => "even": "even parity",
+});
+
+value_enum!(crate::transport::uart::Flow {
+    None => "none": "no flow control",
+    Software => "software": "XON/XOFF",
+    Hardware => "hardware": "RTS/CTS",
+});
+
 value_enum!(crate::sink::Format {
     Jsonl => "jsonl": "one JSON object per line",
     Csv => "csv": "comma-separated values with a header line",

@@ -7,7 +7,7 @@ use crate::sink::Format;
 use crate::transport::uart::{self, UartSpec};
 use anyhow::Context;
 use clap::Args;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// `run` arguments.
 #[derive(Args, Debug)]
@@ -25,6 +25,22 @@ pub struct RunArgs {
     /// (`usb:SERIAL` as for --uart).
     #[arg(long, value_name = "PATH[@BAUD]")]
     pub slcan: Option<UartSpec>,
+    /// Serial line (--uart, --slcan): parity bit.
+    #[arg(long, value_enum, default_value = "none")]
+    pub parity: uart::Parity,
+    /// Serial line: stop bits, 1 or 2.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub stop_bits: u8,
+    /// Serial line: flow control.
+    #[arg(long, value_enum, default_value = "none")]
+    pub flow: uart::Flow,
+    /// Serial line: set DTR on or off once open (many boards reset on DTR: `off` keeps
+    /// them running); default: as the driver leaves it.
+    #[arg(long, value_name = "on|off", value_parser = super::values::on_off)]
+    pub dtr: Option<bool>,
+    /// Serial line: set RTS on or off once open (not with --flow hardware).
+    #[arg(long, value_name = "on|off", value_parser = super::values::on_off)]
+    pub rts: Option<bool>,
     /// CAN bitrate, bit/s: 10000, 20000, 50000, 100000, 125000, 250000, 500000, 800000 or
     /// 1000000 (SLCAN S0 .. S8).
     #[arg(long, default_value_t = 500_000, value_name = "BIT_S")]
@@ -280,6 +296,22 @@ fn recorder(
     Ok(r)
 }
 
+/// Opens the serial port of `spec` the first time: says what the user should know of the
+/// line (modem lines a pty lacks, a USB adapter's latency timer above 1 ms).
+fn open_serial(spec: &UartSpec) -> anyhow::Result<tokio_serial::SerialStream> {
+    let (port, notes) = uart::open(spec).context("cannot open the serial port")?;
+    for n in notes {
+        eprintln!("gyrobridge run: {n}");
+    }
+    if let Ok(path) = uart::resolve(spec)
+        && let Some(w) = uart::latency_timer_ms(Path::new(uart::SYS_USB_SERIAL), &path)
+            .and_then(|ms| uart::latency_warning(&path, ms))
+    {
+        eprintln!("gyrobridge run: warning: {w}");
+    }
+    Ok(port)
+}
+
 /// Any link the pipeline can run over.
 trait Link: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
 impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T {}
@@ -287,6 +319,20 @@ impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T 
 /// Runs the bridge.
 pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     refuse_overwrites(&a)?;
+    let line = uart::LineOptions {
+        parity: a.parity,
+        stop_bits: a.stop_bits,
+        flow: a.flow,
+        dtr: a.dtr,
+        rts: a.rts,
+    };
+    anyhow::ensure!(
+        !(a.rts.is_some() && a.flow == uart::Flow::Hardware),
+        "--rts: with --flow hardware the driver drives RTS"
+    );
+    for spec in [a.uart.as_mut(), a.slcan.as_mut()].into_iter().flatten() {
+        spec.line = line;
+    }
     let board_file = a
         .board
         .as_deref()
@@ -305,7 +351,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
                 iface,
             ),
             (None, Some(s), None) => (
-                Box::new(uart::open(s).context("cannot open the serial port")?),
+                Box::new(open_serial(s)?),
                 crate::pipeline::LinkFraming::Slcan {
                     base: a.can_base,
                     bitrate_index: crate::protocol::slcan::bitrate_index(a.can_bitrate)
@@ -326,7 +372,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
                     "--candump needs a CAN link (--slcan or --can)"
                 );
                 (
-                    Box::new(uart::open(u).context("cannot open the serial port")?),
+                    Box::new(open_serial(u)?),
                     crate::pipeline::LinkFraming::Uart,
                     u.path.display().to_string(),
                     "",
@@ -391,7 +437,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     let serial = a.uart.clone().or_else(|| a.slcan.clone());
     let mut reopen = move || -> std::io::Result<Box<dyn Link>> {
         match &serial {
-            Some(spec) => Ok(Box::new(uart::open(spec)?)),
+            Some(spec) => Ok(Box::new(uart::open(spec)?.0)),
             None => Err(std::io::Error::other("not a serial link")),
         }
     };

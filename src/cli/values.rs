@@ -82,6 +82,15 @@ pub fn speed(s: &str) -> Result<f64, String> {
     )
 }
 
+/// `on` or `off` (also true/false, 1/0) as a flag's state.
+pub fn on_off(s: &str) -> Result<bool, String> {
+    match s {
+        "on" | "true" | "1" => Ok(true),
+        "off" | "false" | "0" => Ok(false),
+        _ => Err(format!("{s:?}: want on or off")),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
