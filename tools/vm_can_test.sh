@@ -5,7 +5,8 @@
 #   1. the SocketCAN test binary (tests/socketcan.rs, static musl build, `--ignored`);
 #   2. `gyrobridge sim can --iface vcan0` with `gyrobridge run --can vcan0 --seconds 5`
 #      (recorded; the session replayed line for line and exported as candump),
-#      and again with injected faults (bus-off, reorder, duplicate, reset).
+#      and again with injected faults (bus-off, reorder, duplicate, reset);
+#   3. docs/ci.md's example job steps, tools/ci/bench-ci.sh can.
 # Results come back on a second serial port, the exit status through isa-debug-exit.
 # Needs: qemu-system-x86, busybox-static, the x86_64-unknown-linux-musl target (.ci/run installs
 # them). Usage: tools/vm_can_test.sh   (from the repository root)
@@ -45,6 +46,7 @@ cp "$work"/k/lib/modules/*/kernel/drivers/net/can/dev/can-dev.ko \
    "$work"/k/lib/modules/*/kernel/net/can/can-raw.ko "$root/mods/"
 cp "target/$target/release/gyrobridge" "$root/bin/gyrobridge"
 cp "$testbin" "$root/bin/socketcan-tests"
+cp tools/ci/bench-ci.sh "$root/bin/bench-ci"
 cat > "$root/init" <<'INIT'
 #!/bin/busybox sh
 /bin/busybox --install -s /bin
@@ -119,6 +121,9 @@ if [ "$((s3 + l3))" = "$sent3" ] && [ "$bo" = 1 ] && [ "$br" = 1 ] && [ "$ro" = 
 else
     echo "faults: FAILED: received $s3 lost $l3 sent $sent3 bus-off $bo restart $br reordered $ro duplicates $du resets $rs"; status=1
 fi
+echo "== docs/ci.md's job steps (tools/ci/bench-ci.sh can) on vcan0"
+# Loss bounded as the VM test above bounds it: TCG's speed varies from run to run.
+MAX_LOSS=0.25 bench-ci can gyrobridge || status=1
 echo "exit status $status"
 printf "\\$(printf %o $status)" | dd of=/dev/port bs=1 seek=244 count=1 2>/dev/null
 sleep 5
