@@ -1,9 +1,12 @@
 //! `gyrobridge demo`: the simulator on a real pty in-process, the bridge on its path.
+#![cfg_attr(not(target_os = "linux"), allow(unused_imports, dead_code))]
 
 use super::sim::BoardArgs;
 use crate::pipeline::{Event, Output, RunOptions};
 use crate::sim::SimBoard;
+#[cfg(target_os = "linux")]
 use crate::sim::serve::{ServeOptions, serve_pty};
+#[cfg(target_os = "linux")]
 use crate::transport::{pty::Pty, uart};
 use anyhow::Context;
 use clap::Args;
@@ -54,6 +57,13 @@ impl Output for Moments {
 }
 
 /// Runs the demo.
+#[cfg(not(target_os = "linux"))]
+pub async fn main(_a: DemoArgs) -> anyhow::Result<()> {
+    anyhow::bail!("the demo serves a simulated board on a pseudo-terminal, which needs Linux")
+}
+
+/// Runs the demo.
+#[cfg(target_os = "linux")]
 pub async fn main(mut a: DemoArgs) -> anyhow::Result<()> {
     if a.board.profile == crate::sim::Profile::Static(0.0) {
         a.board.profile = crate::sim::Profile::Static(10.0);

@@ -257,8 +257,12 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
 pub fn shutdown_on_signals() -> watch::Receiver<bool> {
     let (tx, rx) = watch::channel(false);
     tokio::spawn(async move {
+        #[cfg(unix)]
         let mut term =
             tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        // No SIGTERM elsewhere: Ctrl-C (Ctrl-Break, a console close) only.
+        #[cfg(not(unix))]
+        let mut term: Option<tokio::sync::mpsc::Receiver<()>> = None;
         tokio::select! {
             _ = tokio::signal::ctrl_c() => {}
             _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}

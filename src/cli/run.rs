@@ -312,6 +312,21 @@ fn open_serial(spec: &UartSpec) -> anyhow::Result<tokio_serial::SerialStream> {
     Ok(port)
 }
 
+/// The SocketCAN interface `iface` as a link.
+#[cfg(target_os = "linux")]
+fn socketcan_link(iface: &str) -> anyhow::Result<Box<dyn Link>> {
+    Ok(Box::new(
+        crate::transport::socketcan::open(iface)
+            .with_context(|| format!("cannot open SocketCAN interface {iface}"))?,
+    ))
+}
+
+/// SocketCAN is Linux's.
+#[cfg(not(target_os = "linux"))]
+fn socketcan_link(iface: &str) -> anyhow::Result<Box<dyn Link>> {
+    anyhow::bail!("--can {iface}: SocketCAN is Linux's; here use an SLCAN adapter (--slcan PORT)")
+}
+
 /// Any link the pipeline can run over.
 trait Link: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
 impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T {}
@@ -342,10 +357,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     let (link, framing, place, iface): (Box<dyn Link>, _, String, &str) =
         match (&a.uart, &a.slcan, &a.can) {
             (_, _, Some(iface)) => (
-                Box::new(
-                    crate::transport::socketcan::open(iface)
-                        .with_context(|| format!("cannot open SocketCAN interface {iface}"))?,
-                ),
+                socketcan_link(iface)?,
                 crate::pipeline::LinkFraming::SocketCan { base: a.can_base },
                 iface.clone(),
                 iface,

@@ -1,8 +1,12 @@
 //! `gyrobridge sim uart`: a simulated board on a pseudo-tty.
+#![cfg_attr(not(target_os = "linux"), allow(dead_code))]
 
 use crate::noise::{NoiseModel, equicorrelation};
-use crate::sim::serve::{ServeOptions, serve_pty};
+use crate::sim::serve::ServeOptions;
+#[cfg(target_os = "linux")]
+use crate::sim::serve::serve_pty;
 use crate::sim::{Preset, Profile, SimBoard, SimConfig};
+#[cfg(target_os = "linux")]
 use crate::transport::pty::{Link, Pty};
 use anyhow::Context;
 use clap::{Args, Subcommand};
@@ -301,7 +305,16 @@ pub(crate) struct Serving {
     pub json_stats: bool,
 }
 
+/// Serving a board needs a pseudo-terminal or SocketCAN: Linux only.
+#[cfg(not(target_os = "linux"))]
+pub(crate) async fn serve(_cfg: SimConfig, _s: Serving) -> anyhow::Result<()> {
+    anyhow::bail!(
+        "a simulated board is served on a pseudo-terminal or SocketCAN, which need Linux; here: sim csv, or a real board"
+    )
+}
+
 /// Serves the board `cfg` describes until the options or a signal end it, then reports.
+#[cfg(target_os = "linux")]
 pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
     let (gyros, rate) = (cfg.gyros(), cfg.rate_hz);
     let board = match (s.can_base, &s.iface) {

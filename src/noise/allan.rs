@@ -99,6 +99,7 @@ impl Cumsum {
             && let Ok(m) = memmap2::MmapMut::map_anon(bytes)
         {
             // Advice only: without huge pages it is the same memory, only slower to touch.
+            #[cfg(target_os = "linux")]
             let _ = m.advise(memmap2::Advice::HugePage);
             return Cumsum {
                 store: Store::Mapped(m),

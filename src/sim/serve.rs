@@ -1,6 +1,8 @@
 //! Serving the simulated board on a pseudo-tty in real time.
+#![cfg_attr(not(target_os = "linux"), allow(dead_code))]
 
 use super::board::SimBoard;
+#[cfg(target_os = "linux")]
 use crate::transport::pty::Pty;
 use std::time::Duration;
 use tokio::sync::watch;
@@ -32,6 +34,7 @@ const LINGER_S: f64 = 0.5;
 
 /// Serves `board` on `pty` until `shutdown` turns true or the options say stop; returns the
 /// board for its final statistics.
+#[cfg(target_os = "linux")]
 pub async fn serve_pty(
     mut board: SimBoard,
     pty: &Pty,
