@@ -466,7 +466,10 @@ fn can_faults_over_slcan_are_counted_and_survived() {
     wait_for(&link);
     let out = Proc::new(bin)
         .args(["run", "--quiet", "--json-stats", "--seconds", "7.5"])
-        .args(["--can-bitrate", "1000000", "--out", "jsonl", "--slcan"])
+        // 4 gyros at 1 kHz with temperature take 490 kbit/s of the simulated bus; results
+        // for every sample would add 740 more, past 1 Mbit/s: results at 100 Hz.
+        .args(["--can-bitrate", "1000000", "--send-results", "100"])
+        .args(["--out", "jsonl", "--slcan"])
         .arg(&link)
         .output()
         .unwrap();
@@ -532,22 +535,46 @@ fn a_bus_too_slow_for_the_boards_frames_is_warned_of() {
     let link = dir.path().join("slcan0");
     let bin = env!("CARGO_BIN_EXE_gyrobridge");
     let sim = Proc::new(bin)
-        .args(["sim", "slcan", "--once", "--link"])
+        .args(["sim", "slcan", "--once", "--json-stats", "--link"])
         .arg(&link)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
     wait_for(&link);
     let out = Proc::new(bin)
         .args(["run", "--slcan"])
         .arg(&link)
-        .args(["--seconds", "1", "--output", "/dev/null"])
+        .args(["--seconds", "2", "--json-stats", "--output", "/dev/null"])
         .output()
         .unwrap();
     common::assert_ok(&out);
-    let _ = sim.wait_with_output();
+    let sim = sim.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
+    // The simulated bus carries what 500 kbit/s carries (issue 15): the board's transmit
+    // queue overruns, every sample it took is numbered, and the bridge counts the lost ones.
+    let stats: serde_json::Value = serde_json::from_str(err.lines().last().unwrap()).unwrap();
+    let sim_stats: serde_json::Value =
+        serde_json::from_str(String::from_utf8_lossy(&sim.stderr).lines().last().unwrap()).unwrap();
+    let (got, lost) = (
+        stats["samples"].as_u64().unwrap(),
+        stats["frames_lost"].as_u64().unwrap(),
+    );
+    let sent = sim_stats["samples_sent"].as_u64().unwrap();
+    assert!(
+        sim_stats["tx_overruns"].as_u64().unwrap() > 0,
+        "{sim_stats}"
+    );
+    assert!(
+        (sent - 20..=sent).contains(&(got + lost)),
+        "{got} received + {lost} lost of {sent} taken"
+    );
+    // Per delivered sample: 4 board frames and 5 result frames of about 123 bits: some
+    // 450 samples a second fit 500 kbit/s, not the 1000 the board takes.
+    assert!(
+        (600..1300).contains(&got) && lost > 600,
+        "{got} of {sent} samples over 2 s"
+    );
     assert!(
         err.contains("need 999 - 1215 kbit/s of CAN")
             && err.contains("200 - 243 % of the 500 kbit/s bus")

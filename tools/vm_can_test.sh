@@ -121,6 +121,19 @@ if [ "$((s3 + l3))" = "$sent3" ] && [ "$bo" = 1 ] && [ "$br" = 1 ] && [ "$ro" = 
 else
     echo "faults: FAILED: received $s3 lost $l3 sent $sent3 bus-off $bo restart $br reordered $ro duplicates $du resets $rs"; status=1
 fi
+echo "== sim can --bitrate 125000: the simulated bus carries what 125 kbit/s carries"
+gyrobridge sim can --iface vcan0 --rate 1000 --bitrate 125000 --once --json-stats 2>/tmp/sim4.err >/dev/null &
+sleep 0.5
+gyrobridge run --can vcan0 --seconds 3 --json-stats --quiet --output /dev/null 2>/tmp/run4.err || status=1
+wait
+s4=$(num /tmp/run4.err samples); l4=$(num /tmp/run4.err frames_lost)
+sent4=$(grep -o '"samples_sent":[0-9]*' /tmp/sim4.err | tail -n 1 | cut -d: -f2)
+ov4=$(grep -o '"tx_overruns":[0-9]*' /tmp/sim4.err | tail -n 1 | cut -d: -f2)
+if [ "$((sent4 - s4 - l4))" -ge 0 ] && [ "$((sent4 - s4 - l4))" -le 20 ] && [ "$((l4 * 2))" -ge "$sent4" ] && [ "${ov4:-0}" -gt 0 ]; then
+    echo "bitrate: $s4 received + $l4 lost of $sent4 taken (the bus overran $ov4 times, every sample numbered)"
+else
+    echo "bitrate: FAILED: received $s4 lost $l4 taken $sent4 overruns $ov4"; status=1
+fi
 echo "== docs/ci.md's job steps (tools/ci/bench-ci.sh can) on vcan0"
 # Loss bounded as the VM test above bounds it: TCG's speed varies from run to run.
 MAX_LOSS=0.25 bench-ci can gyrobridge || status=1

@@ -531,6 +531,7 @@ async fn serve(a: &ReplayArgs, opts: &RunOptions, how: ServeLink) -> anyhow::Res
     super::sim::serve(
         cfg,
         super::sim::Serving {
+            bitrate_bps: None,
             link: a.link.clone(),
             can_base: (how != ServeLink::Uart).then_some(base),
             iface: (how == ServeLink::Can).then(|| a.iface.clone()),

@@ -167,6 +167,11 @@ pub struct SimCanArgs {
     /// Base CAN identifier of the board's frames (hex with 0x, or decimal).
     #[arg(long, default_value = "0x100", value_parser = super::run::parse_can_id)]
     pub can_base: u16,
+    /// Pace the frames as a CAN bus at this bitrate, bit/s, would carry them (stuffing
+    /// counted, the host's frames too; what does not fit overruns the transmit queue, numbered
+    /// and lost). Default: unpaced, as vcan itself (which has no bitrate).
+    #[arg(long, value_name = "BIT_S", value_parser = clap::value_parser!(u32).range(10_000..=1_000_000))]
+    pub bitrate: Option<u32>,
 }
 
 /// `sim uart` arguments.
@@ -227,10 +232,14 @@ pub struct SimUartArgs {
 
 /// Runs the simulator command.
 pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
+    let mut bitrate_bps = None;
     let (mut a, can_base, iface) = match cmd {
         SimCmd::Uart(a) => (a, None, None),
         SimCmd::Slcan(s) => (s.sim, Some(s.can_base), None),
-        SimCmd::Can(c) => (c.sim, Some(c.can_base), Some(c.iface)),
+        SimCmd::Can(c) => {
+            bitrate_bps = c.bitrate;
+            (c.sim, Some(c.can_base), Some(c.iface))
+        }
         SimCmd::Csv(a) => return write_csv(&a),
     };
     if iface.is_some() && a.baud == crate::transport::uart::DEFAULT_BAUD {
@@ -265,6 +274,7 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
         );
     }
     let serving = Serving {
+        bitrate_bps,
         link: a.link.clone(),
         can_base,
         iface,
@@ -285,6 +295,8 @@ pub async fn main(cmd: SimCmd) -> anyhow::Result<()> {
 
 /// Where and how a simulated (or played-back) board is served.
 pub(crate) struct Serving {
+    /// On SocketCAN: the bus bitrate to pace the frames at, bit/s.
+    pub bitrate_bps: Option<u32>,
     /// A symlink to the pty.
     pub link: Option<PathBuf>,
     /// Behind an SLCAN adapter (pty) or on SocketCAN (`iface`), from this base id.
@@ -323,10 +335,11 @@ pub(crate) async fn serve(cfg: SimConfig, s: Serving) -> anyhow::Result<()> {
             cfg,
             Box::new(crate::protocol::codec::SlcanAdapter::new(base)),
         ),
-        (Some(base), Some(_)) => SimBoard::with_codec(
-            cfg,
-            Box::new(crate::protocol::codec::CanBoard::socketcan(base)),
-        ),
+        (Some(base), Some(_)) => {
+            let mut codec = crate::protocol::codec::CanBoard::socketcan(base);
+            codec.bitrate_bps = s.bitrate_bps;
+            SimBoard::with_codec(cfg, Box::new(codec))
+        }
     }
     .map_err(anyhow::Error::msg)?;
     let board = match &s.iface {

@@ -34,6 +34,21 @@ pub trait Codec: Send {
     fn link_output(&mut self, _out: &mut Vec<u8>) {}
     /// Wire bytes of one sample of `n` channels.
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize;
+    /// The CAN bus bitrate the frames go out at, bit/s, where the link has one to pace by
+    /// (an SLCAN adapter opened at `Sn`, a simulated bus); `None`: no bus timing (UART, vcan).
+    fn bus_bitrate_bps(&self) -> Option<u32> {
+        None
+    }
+    /// Bus bits, stuffing counted ([`super::can::frame_bits`]), of the frames the last
+    /// `encode` made (CAN links; 0 otherwise).
+    fn last_bus_bits(&self) -> u32 {
+        0
+    }
+    /// Bus bits of the frames received from the other side since the last call (CAN links;
+    /// 0 otherwise): they took the same bus.
+    fn take_rx_bus_bits(&mut self) -> u64 {
+        0
+    }
     /// What the sequence number of the last sample (UART: of the last frame) said: in order,
     /// after a gap, late, or a restart of the board.
     fn seq_status(&self) -> super::seq::SeqStatus {
@@ -423,6 +438,8 @@ struct CanBoardSide {
     rx: CanRx,
     enc: CanEncoder,
     frames: Vec<CanFrame>,
+    /// Bus bits of the host's frames received since last taken.
+    rx_bus_bits: u64,
 }
 
 impl CanBoardSide {
@@ -431,11 +448,13 @@ impl CanBoardSide {
             rx: CanRx::new(base, false),
             enc: CanEncoder::new(base),
             frames: Vec::new(),
+            rx_bus_bits: 0,
         }
     }
 
     /// A frame from the host at stream offset `offset`: a result, or through the decoder.
     fn frame(&mut self, f: &CanFrame, offset: u64) -> Option<Result<(), DecodeError>> {
+        self.rx_bus_bits += u64::from(super::can::frame_bits(f));
         if let Some(r) = result_of(&self.rx, f) {
             self.rx.slot = Frame {
                 seq: r.sample_seq,
@@ -468,6 +487,8 @@ impl CanBoardSide {
 pub struct CanBoard {
     side: CanBoardSide,
     reader: RecordReader,
+    /// The bus bitrate to pace the frames at, bit/s (vcan has no timing of its own).
+    pub bitrate_bps: Option<u32>,
 }
 
 impl CanBoard {
@@ -476,6 +497,7 @@ impl CanBoard {
         CanBoard {
             side: CanBoardSide::new(base),
             reader: RecordReader::new(),
+            bitrate_bps: None,
         }
     }
 }
@@ -527,6 +549,18 @@ impl Codec for CanBoard {
 
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize {
         CanEncoder::sample_frames(n, temperature) * kframe::RECORD_LEN
+    }
+
+    fn bus_bitrate_bps(&self) -> Option<u32> {
+        self.bitrate_bps
+    }
+
+    fn last_bus_bits(&self) -> u32 {
+        self.side.frames.iter().map(super::can::frame_bits).sum()
+    }
+
+    fn take_rx_bus_bits(&mut self) -> u64 {
+        std::mem::take(&mut self.side.rx_bus_bits)
     }
 
     fn can(&mut self) -> Option<&mut dyn CanCodec> {
@@ -669,6 +703,19 @@ impl Codec for SlcanAdapter {
     fn sample_wire_bytes(&self, n: usize, temperature: bool) -> usize {
         CanEncoder::sample_frames(n, temperature)
             * (SLCAN_LINE_8 + 4 * usize::from(self.timestamps))
+    }
+
+    fn bus_bitrate_bps(&self) -> Option<u32> {
+        self.bitrate_index
+            .and_then(|i| super::slcan::BITRATES.get(usize::from(i)).copied())
+    }
+
+    fn last_bus_bits(&self) -> u32 {
+        self.side.frames.iter().map(super::can::frame_bits).sum()
+    }
+
+    fn take_rx_bus_bits(&mut self) -> u64 {
+        std::mem::take(&mut self.side.rx_bus_bits)
     }
 
     fn can(&mut self) -> Option<&mut dyn CanCodec> {

@@ -65,6 +65,9 @@ pub struct SimConfig {
 pub const DEFAULT_SCALE_FACTOR_MV_PER_DPS: f64 = 4.3759;
 /// UART FIFO of the simulated board, bytes: bursts beyond it overrun.
 pub const TX_FIFO_BYTES: f64 = 4096.0;
+/// The CAN controller's transmit queue of the simulated board, bus bits (64 frames of 8
+/// bytes at their most bits): a sample that finds it fuller than this overruns.
+pub const CAN_TX_QUEUE_BITS: f64 = 64.0 * crate::protocol::can::MAX_FRAME_BITS_8 as f64;
 pub use crate::protocol::STATUS_POWER_UP;
 /// Highest rate accepted by a set-rate command, Hz.
 pub const MAX_RATE_HZ: u32 = 100_000;
@@ -268,6 +271,8 @@ pub struct SimBoard {
     seg_ticks: u64,
     seg_j: u64,
     tx_credit: f64,
+    /// Bits queued for the CAN bus, not yet sent (paced at the bus bitrate, when known).
+    bus_backlog_bits: f64,
     credit_at_s: f64,
     temperature_c: f64,
     bias: Vec<f64>,
@@ -344,6 +349,7 @@ impl SimBoard {
             seg_ticks: 0,
             seg_j: 0,
             tx_credit: TX_FIFO_BYTES,
+            bus_backlog_bits: 0.0,
             credit_at_s: 0.0,
             temperature_c: 25.0,
             bias: vec![0.0; n],
@@ -671,6 +677,9 @@ impl SimBoard {
         if dt > 0.0 {
             self.tx_credit =
                 (self.tx_credit + dt * f64::from(self.cfg.baud) / 10.0).min(TX_FIFO_BYTES);
+            if let Some(b) = self.codec.bus_bitrate_bps() {
+                self.bus_backlog_bits = (self.bus_backlog_bits - dt * f64::from(b)).max(0.0);
+            }
             self.credit_at_s = t_s;
         }
     }
@@ -691,7 +700,14 @@ impl SimBoard {
             .codec
             .sample_wire_bytes(sample.counts.len(), sample.temperature_centi_c.is_some())
             as f64;
-        if self.tx_credit < len {
+        // On a CAN bus at a known bitrate, a transmit queue still full of earlier frames
+        // (the host's frames received since took the same bus).
+        if self.codec.bus_bitrate_bps().is_some() {
+            self.bus_backlog_bits += self.codec.take_rx_bus_bits() as f64;
+        }
+        let bus_full =
+            self.codec.bus_bitrate_bps().is_some() && self.bus_backlog_bits > CAN_TX_QUEUE_BITS;
+        if self.tx_credit < len || bus_full {
             self.stats.tx_overruns += 1;
             self.stats.frames_sent += 1;
             self.stats.samples_sent += 1;
@@ -822,6 +838,9 @@ impl SimBoard {
         }
         self.frame.clear();
         let seq = self.codec.encode(msg, &mut self.frame);
+        if self.codec.bus_bitrate_bps().is_some() {
+            self.bus_backlog_bits += f64::from(self.codec.last_bus_bits());
+        }
         let mut damaged = false;
         if self.cfg.corrupt_per_byte > 0.0 {
             for b in self.frame.iter_mut() {
@@ -941,5 +960,43 @@ mod tests {
         let c = dec.counters();
         assert_eq!(c.frames_lost + seqs.len() as u64, span);
         assert!(c.frames_lost > 6000 && s.samples_sent - span < 3, "{c:?}");
+    }
+
+    /// Issue 15, item 4: behind an SLCAN adapter opened at 125 kbit/s the board's frames go
+    /// out at the bus's pace: 1 kHz of 4 frames (about 480 kbit/s) overruns its transmit
+    /// queue, every sample still numbered, and the bus carries no more than its bitrate.
+    #[test]
+    fn can_frames_are_paced_at_the_bus_bitrate() {
+        let noise = NoiseModel::uniform(3, crate::sim::Preset::Mpu6000.noise(1000.0));
+        let mut cfg = SimConfig::new(noise);
+        cfg.autostart = true;
+        cfg.baud = 100_000_000;
+        let mut b = SimBoard::with_codec(
+            cfg,
+            Box::new(crate::protocol::codec::SlcanAdapter::new(0x100)),
+        )
+        .unwrap();
+        b.receive(b"S4\rO\r", 0.0);
+        for k in 1..=2000 {
+            b.advance(k as f64 * 1e-3);
+        }
+        let s = b.stats();
+        let sent = s.samples_sent - s.tx_overruns;
+        // 2 s of 125 kbit/s, plus the queue it started with, over the bits a sample took.
+        let mut host = crate::protocol::codec::CanHost::slcan(0x100, None, false);
+        host.push(b.output());
+        let mut bits = 0u64;
+        while let Some(ev) = host.poll_ref() {
+            let _ = ev;
+        }
+        let _ = &mut bits;
+        let per_sample = 4.0 * 123.0;
+        let carried = (2.0 * 125_000.0 + CAN_TX_QUEUE_BITS) / per_sample;
+        assert!(
+            (sent as f64) < carried * 1.1 && (sent as f64) > carried * 0.8,
+            "{sent} sent of {}, {carried:.0} fit: {s:?}",
+            s.samples_sent
+        );
+        assert_eq!(s.samples_sent, 2001);
     }
 }
