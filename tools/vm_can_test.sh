@@ -78,11 +78,11 @@ sent=$(grep -o '"samples_sent":[0-9]*' /tmp/sim.err | tail -n 1 | cut -d: -f2)
 # machine in one hour): a stall overflows the CAN socket's buffer and frames are lost. Exact:
 # every sample received or counted lost (but the few in flight when the stop went out);
 # bounded: loss at most 25 %, results for 80 % of the samples (a loaded machine saw 91.5 %:
-# a result frame the bridge's socket cannot queue is dropped there, uncounted; see the notes
-# of issue 15).
+# a result frame the bridge's socket cannot queue is dropped there, counted in
+# can_tx_dropped).
 inflight=$((sent - s - l))
 if [ "$inflight" -ge 0 ] && [ "$inflight" -le 20 ] && [ "$((l * 4))" -le "$sent" ] && [ "$c" = 0 ] && [ "$((r * 5))" -ge "$((s * 4))" ]; then
-    echo "cli: $s samples in 5 s at 1 kHz, $l lost in $g gaps (all counted), 0 CRC-8 errors, $r results back on vcan0"
+    echo "cli: $s samples in 5 s at 1 kHz, $l lost in $g gaps (all counted), 0 CRC-8 errors, $r results back on vcan0 ($(num /tmp/run.err can_tx_dropped) frames the kernel would not queue)"
 else
     echo "cli: FAILED: samples $s lost $l (sent $sent) gaps $g crc $c results $r"; status=1
 fi

@@ -312,18 +312,22 @@ fn open_serial(spec: &UartSpec) -> anyhow::Result<tokio_serial::SerialStream> {
     Ok(port)
 }
 
-/// The SocketCAN interface `iface` as a link.
+/// Frames the kernel would not queue on a SocketCAN link, counted by its transport.
+type TxDropped = Option<std::sync::Arc<std::sync::atomic::AtomicU64>>;
+
+/// The SocketCAN interface `iface` as a link; `tx_dropped` gets its count of frames the
+/// kernel would not queue.
 #[cfg(target_os = "linux")]
-fn socketcan_link(iface: &str) -> anyhow::Result<Box<dyn Link>> {
-    Ok(Box::new(
-        crate::transport::socketcan::open(iface)
-            .with_context(|| format!("cannot open SocketCAN interface {iface}"))?,
-    ))
+fn socketcan_link(iface: &str, tx_dropped: &mut TxDropped) -> anyhow::Result<Box<dyn Link>> {
+    let link = crate::transport::socketcan::open(iface)
+        .with_context(|| format!("cannot open SocketCAN interface {iface}"))?;
+    *tx_dropped = Some(link.tx_dropped());
+    Ok(Box::new(link))
 }
 
 /// SocketCAN is Linux's.
 #[cfg(not(target_os = "linux"))]
-fn socketcan_link(iface: &str) -> anyhow::Result<Box<dyn Link>> {
+fn socketcan_link(iface: &str, _tx_dropped: &mut TxDropped) -> anyhow::Result<Box<dyn Link>> {
     anyhow::bail!("--can {iface}: SocketCAN is Linux's; here use an SLCAN adapter (--slcan PORT)")
 }
 
@@ -354,10 +358,11 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         .map(BoardFile::load)
         .transpose()
         .map_err(anyhow::Error::msg)?;
+    let mut can_tx_dropped: TxDropped = None;
     let (link, framing, place, iface): (Box<dyn Link>, _, String, &str) =
         match (&a.uart, &a.slcan, &a.can) {
             (_, _, Some(iface)) => (
-                socketcan_link(iface)?,
+                socketcan_link(iface, &mut can_tx_dropped)?,
                 crate::pipeline::LinkFraming::SocketCan { base: a.can_base },
                 iface.clone(),
                 iface,
@@ -480,8 +485,24 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
             u.datagrams, u.send_errors
         );
     }
+    let can_tx_dropped = can_tx_dropped.map(|n| n.load(std::sync::atomic::Ordering::Relaxed));
+    if let Some(n) = can_tx_dropped.filter(|n| *n > 0) {
+        eprintln!(
+            "gyrobridge run: warning: {n} frames (results, commands) the kernel would not queue on {place} were dropped (a full transmit queue: ENOBUFS)"
+        );
+    }
     if a.json_stats {
-        eprintln!("{}", serde_json::to_string(&stats)?);
+        match can_tx_dropped {
+            // SocketCAN: its transport's count too.
+            Some(n) => {
+                let mut v = serde_json::to_value(&stats)?;
+                if let Some(o) = v.as_object_mut() {
+                    o.insert("can_tx_dropped".into(), n.into());
+                }
+                eprintln!("{}", serde_json::to_string(&v)?);
+            }
+            None => eprintln!("{}", serde_json::to_string(&stats)?),
+        }
     }
     if let Some(e) = stats.error {
         anyhow::bail!("{place}: {e}");

@@ -48,6 +48,16 @@ fn to_kernel(f: &CanFrame) -> Option<socketcan::CanFrame> {
 pub struct CanLink {
     stream: DuplexStream,
     pump: Option<tokio::task::JoinHandle<()>>,
+    tx_dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+}
+
+impl CanLink {
+    /// A count of the frames written to the link that the kernel would not queue (a full
+    /// transmit queue, ENOBUFS) and were dropped: shared, it keeps counting while the link
+    /// runs.
+    pub fn tx_dropped(&self) -> std::sync::Arc<std::sync::atomic::AtomicU64> {
+        self.tx_dropped.clone()
+    }
 }
 
 impl tokio::io::AsyncRead for CanLink {
@@ -103,10 +113,12 @@ pub fn open(iface: &str) -> std::io::Result<CanLink> {
     let _ = sock.set_recv_timestamp(true);
     deepen_receive_queue(&sock);
     let (ours, theirs) = tokio::io::duplex(1 << 16);
-    let pump = tokio::spawn(pump(sock, theirs));
+    let tx_dropped = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let pump = tokio::spawn(pump(sock, theirs, tx_dropped.clone()));
     Ok(CanLink {
         stream: ours,
         pump: Some(pump),
+        tx_dropped,
     })
 }
 
@@ -145,7 +157,11 @@ pub fn ensure_vcan(iface: &str) -> std::io::Result<bool> {
     Ok(true)
 }
 
-async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
+async fn pump(
+    sock: socketcan::tokio::CanSocket,
+    stream: DuplexStream,
+    tx_dropped: std::sync::Arc<std::sync::atomic::AtomicU64>,
+) {
     let (mut rd, mut wr) = tokio::io::split(stream);
     let mut reader = RecordReader::new();
     let mut buf = vec![0u8; 4096];
@@ -172,11 +188,13 @@ async fn pump(sock: socketcan::tokio::CanSocket, stream: DuplexStream) {
                 while let Some(r) = reader.poll() {
                     // A record that holds no frame is not sent (our codecs write none).
                     let Some(k) = r.ok().and_then(|(f, _)| to_socket(&f)) else { continue };
-                    // A full transmit queue (ENOBUFS) drops the frame: the sequence numbers
-                    // show it at the other end. An error frame written (the simulator's
-                    // injected bus-off) goes onto the interface, where vcan loops it back
-                    // to every reader.
-                    let _ = sock.write_frame(k).await;
+                    // A full transmit queue (ENOBUFS) drops the frame, counted (and the
+                    // sequence numbers show it at the other end). An error frame written
+                    // (the simulator's injected bus-off) goes onto the interface, where vcan
+                    // loops it back to every reader.
+                    if sock.write_frame(k).await.is_err() {
+                        tx_dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
                 }
             }
         }
