@@ -353,6 +353,22 @@ fn kalibr(a: &Analysis, input: &std::path::Path) -> (String, Vec<&'static str>) 
     (text, unknown)
 }
 
+/// Whether `p` names a recorded session.
+fn is_mcap(p: &std::path::Path) -> bool {
+    p.extension().is_some_and(|e| e == "mcap")
+}
+
+/// INPUT and its further parts: one CSV, or the .mcap parts of one session in order.
+fn inputs(a: &AllanArgs) -> anyhow::Result<Vec<PathBuf>> {
+    anyhow::ensure!(
+        a.parts.is_empty() || (is_mcap(&a.input) && a.parts.iter().all(|p| is_mcap(p))),
+        "several inputs are the parts of one rotated session (.mcap files, in order); give one CSV"
+    );
+    Ok(std::iter::once(a.input.clone())
+        .chain(a.parts.iter().cloned())
+        .collect())
+}
+
 /// Runs the analysis.
 pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     let outputs = super::files::given(&[
@@ -360,21 +376,14 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         ("--kalibr", a.kalibr.as_deref()),
         ("--plot", a.plot.as_deref()),
     ]);
-    let mcap = |p: &std::path::Path| p.extension().is_some_and(|e| e == "mcap");
-    anyhow::ensure!(
-        a.parts.is_empty() || (mcap(&a.input) && a.parts.iter().all(|p| mcap(p))),
-        "several inputs are the parts of one rotated session (.mcap files, in order); give one CSV"
-    );
-    let parts: Vec<PathBuf> = std::iter::once(a.input.clone())
-        .chain(a.parts.iter().cloned())
-        .collect();
+    let parts = inputs(&a)?;
     let inputs: Vec<(&str, &std::path::Path)> =
         parts.iter().map(|p| ("INPUT", p.as_path())).collect();
     super::files::distinct(&inputs, &outputs)?;
     // A progress bar on stderr for long inputs (indicatif hides it when stderr is not a
     // terminal).
     let bar = indicatif::ProgressBar::new(0);
-    let (rec, skipped) = if mcap(&a.input) {
+    let (rec, skipped) = if is_mcap(&a.input) {
         super::replay::rate_record(&parts)?
     } else {
         let text = crate::input::data_text(&a.input)

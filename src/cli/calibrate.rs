@@ -110,6 +110,20 @@ fn polyfit(x: &[f64], y: &[f64], degree: usize) -> Option<Vec<f64>> {
         .then(|| sol.iter().copied().collect())
 }
 
+/// Why the quadratic term is not fitted, if it is not: a polynomial of degree d needs d + 1
+/// distinct rates (deg/s) among the segments.
+fn quadratic_left_out(rates: &[f64]) -> Option<String> {
+    let mut distinct = rates.to_vec();
+    distinct.sort_by(f64::total_cmp);
+    distinct.dedup();
+    (distinct.len() < 3).then(|| {
+        format!(
+            "quadratic term not fitted: the segments hold {} distinct rates, 3 are needed",
+            distinct.len()
+        )
+    })
+}
+
 /// Runs the calibration.
 pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
     if let Some(out) = &a.output {
@@ -209,17 +223,8 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         "every segment is at {} deg/s: a scale factor needs segments at two rates or more",
         rates[0]
     );
-    // The terms the data can determine: a polynomial of degree d needs d + 1 distinct rates.
-    let mut distinct = rates.clone();
-    distinct.sort_by(f64::total_cmp);
-    distinct.dedup();
-    let quad_fitted = distinct.len() >= 3;
-    let left_out = (!quad_fitted).then(|| {
-        format!(
-            "quadratic term not fitted: the segments hold {} distinct rates, 3 are needed",
-            distinct.len()
-        )
-    });
+    let left_out = quadratic_left_out(&rates);
+    let quad_fitted = left_out.is_none();
     if let Some(why) = &left_out
         && segs.len() >= 3
     {

@@ -296,6 +296,25 @@ fn recorder(
     Ok(r)
 }
 
+/// The serial line options (`--parity` ... `--rts`) into the --uart or --slcan port's spec.
+fn apply_line_options(a: &mut RunArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        !(a.rts.is_some() && a.flow == uart::Flow::Hardware),
+        "--rts: with --flow hardware the driver drives RTS"
+    );
+    let line = uart::LineOptions {
+        parity: a.parity,
+        stop_bits: a.stop_bits,
+        flow: a.flow,
+        dtr: a.dtr,
+        rts: a.rts,
+    };
+    for spec in [a.uart.as_mut(), a.slcan.as_mut()].into_iter().flatten() {
+        spec.line = line;
+    }
+    Ok(())
+}
+
 /// Opens the serial port of `spec` the first time: says what the user should know of the
 /// line (modem lines a pty lacks, a USB adapter's latency timer above 1 ms).
 fn open_serial(spec: &UartSpec) -> anyhow::Result<tokio_serial::SerialStream> {
@@ -338,20 +357,7 @@ impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T 
 /// Runs the bridge.
 pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     refuse_overwrites(&a)?;
-    let line = uart::LineOptions {
-        parity: a.parity,
-        stop_bits: a.stop_bits,
-        flow: a.flow,
-        dtr: a.dtr,
-        rts: a.rts,
-    };
-    anyhow::ensure!(
-        !(a.rts.is_some() && a.flow == uart::Flow::Hardware),
-        "--rts: with --flow hardware the driver drives RTS"
-    );
-    for spec in [a.uart.as_mut(), a.slcan.as_mut()].into_iter().flatten() {
-        spec.line = line;
-    }
+    apply_line_options(&mut a)?;
     let board_file = a
         .board
         .as_deref()
@@ -485,25 +491,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
             u.datagrams, u.send_errors
         );
     }
-    let can_tx_dropped = can_tx_dropped.map(|n| n.load(std::sync::atomic::Ordering::Relaxed));
-    if let Some(n) = can_tx_dropped.filter(|n| *n > 0) {
-        eprintln!(
-            "gyrobridge run: warning: {n} frames (results, commands) the kernel would not queue on {place} were dropped (a full transmit queue: ENOBUFS)"
-        );
-    }
-    if a.json_stats {
-        match can_tx_dropped {
-            // SocketCAN: its transport's count too.
-            Some(n) => {
-                let mut v = serde_json::to_value(&stats)?;
-                if let Some(o) = v.as_object_mut() {
-                    o.insert("can_tx_dropped".into(), n.into());
-                }
-                eprintln!("{}", serde_json::to_string(&v)?);
-            }
-            None => eprintln!("{}", serde_json::to_string(&stats)?),
-        }
-    }
+    report_can_tx_dropped(&place, &stats, can_tx_dropped, a.json_stats)?;
     if let Some(e) = stats.error {
         anyhow::bail!("{place}: {e}");
     }
@@ -511,6 +499,38 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         Some(max) => check_loss(&place, max, &stats),
         None => Ok(()),
     }
+}
+
+/// The end of a run on stderr: a warning for SocketCAN frames the kernel would not queue,
+/// and with `json_stats` the final counters as one JSON object (on SocketCAN with
+/// `can_tx_dropped` too).
+fn report_can_tx_dropped(
+    place: &str,
+    stats: &crate::pipeline::RunStats,
+    can_tx_dropped: TxDropped,
+    json_stats: bool,
+) -> anyhow::Result<()> {
+    let dropped = can_tx_dropped.map(|n| n.load(std::sync::atomic::Ordering::Relaxed));
+    if let Some(n) = dropped.filter(|n| *n > 0) {
+        eprintln!(
+            "gyrobridge run: warning: {n} frames (results, commands) the kernel would not queue on {place} were dropped (a full transmit queue: ENOBUFS)"
+        );
+    }
+    if !json_stats {
+        return Ok(());
+    }
+    match dropped {
+        // SocketCAN: its transport's count too.
+        Some(n) => {
+            let mut v = serde_json::to_value(stats)?;
+            if let Some(o) = v.as_object_mut() {
+                o.insert("can_tx_dropped".into(), n.into());
+            }
+            eprintln!("{}", serde_json::to_string(&v)?);
+        }
+        None => eprintln!("{}", serde_json::to_string(stats)?),
+    }
+    Ok(())
 }
 
 /// `--max-loss`: exit 3 when more than `max` of the board's samples were lost (frames lost
