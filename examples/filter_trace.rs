@@ -1,6 +1,11 @@
 //! Writes a JSON trace of the `optimal` filter (model, measurements, state and covariance
 //! after every update) for tools/filterpy_check.py to replay with filterpy.
-//! Usage: cargo run --release --example filter_trace > trace.json
+//! Usage: cargo run --release --example filter_trace [uniform] > trace.json
+//!
+//! By default gyros that differ (the joint filter as written); with `uniform`, `run`'s
+//! default model (the MPU-6000 preset, independent gyros) and steady-state forms on, so the
+//! trace is the uniform array's split filter (`estimate/split.rs`), checked against
+//! filterpy's joint filter.
 
 use gyrobridge::estimate::{ArrayNoise, Estimator, Optimal, OptimalConfig};
 use nalgebra::DMatrix;
@@ -17,23 +22,29 @@ fn mat(m: &DMatrix<f64>) -> serde_json::Value {
 
 fn main() {
     let n = 3;
+    let uniform = std::env::args().nth(1).as_deref() == Some("uniform");
     let corr = |r: f64| DMatrix::from_fn(n, n, |i, j| if i == j { 1.0 } else { r });
-    let noise = ArrayNoise::from_ieee952(
-        &[0.3, 0.35, 0.4],
-        &[10.0, 12.0, 8.0],
-        &corr(0.3),
-        &corr(0.2),
-        1000.0,
-    );
+    let noise = if uniform {
+        ArrayNoise::from_ieee952(&[0.3; 3], &[10.0; 3], &corr(0.0), &corr(0.0), 1000.0)
+    } else {
+        ArrayNoise::from_ieee952(
+            &[0.3, 0.35, 0.4],
+            &[10.0, 12.0, 8.0],
+            &corr(0.3),
+            &corr(0.2),
+            1000.0,
+        )
+    };
     let cfg = OptimalConfig {
         jerk_psd: 1e3,
         static_until_s: None,
         zupt_sigma_dps: 1e-4,
         drift_prior_dps: 1.0,
         rate_prior_dps: 100.0,
-        steady_state: false,
+        steady_state: uniform,
     };
     let mut f = Optimal::new(&noise, &cfg).unwrap();
+    assert_eq!(f.is_split(), uniform);
     let (fm, q, h, r) = f.model();
     let x0 = f.state();
     let p0 = f.covariance();

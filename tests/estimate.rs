@@ -315,9 +315,15 @@ fn rts_is_at_least_as_good_as_the_filter() {
 
 #[test]
 fn the_frozen_gain_gives_what_the_time_varying_filter_gives() {
-    // Fast-converging drifts (large RRW) so that the steady state is reached quickly.
-    let noise =
-        ArrayNoise::from_ieee952(&[0.3; 3], &[5e4; 3], &equi(3, 0.2), &equi(3, 0.1), 1000.0);
+    // Fast-converging drifts (large RRW) so that the steady state is reached quickly; gyros
+    // that differ, so that the filter is not the uniform array's exact split.
+    let noise = ArrayNoise::from_ieee952(
+        &[0.3, 0.35, 0.4],
+        &[5e4; 3],
+        &equi(3, 0.2),
+        &equi(3, 0.1),
+        1000.0,
+    );
     let truth = simulate(&noise, 1e3, 20_000, 12, 0.0);
     let mut cfg = OptimalConfig {
         jerk_psd: 1e3,
@@ -328,6 +334,7 @@ fn the_frozen_gain_gives_what_the_time_varying_filter_gives() {
         steady_state: true,
     };
     let mut fast = Optimal::new(&noise, &cfg).unwrap();
+    assert!(!fast.is_split());
     cfg.steady_state = false;
     let mut exact = Optimal::new(&noise, &cfg).unwrap();
     let (mut worst, mut worst_sigma): (f64, f64) = (0.0, 0.0);
@@ -431,5 +438,77 @@ fn the_paper_filters_frozen_give_what_the_time_varying_filters_give() {
             "{name}: froze at {froze_at}, worst {worst:e} deg/s, sigma {worst_sigma:e}, \
              drift sigma {worst_drift_sigma:e}"
         );
+    }
+}
+
+#[test]
+fn a_uniform_array_runs_the_joint_filter_split_exactly_from_the_first_sample() {
+    // The default model (MPU-6000 preset: ARW 0.3 deg/sqrt(h), RRW 10 deg/h/sqrt(h)) with
+    // independent gyros, and an equicorrelated one; a zero-rate update at the start in one.
+    let cases = [
+        (3, 0.0, 0.0, None, 40_000),
+        (3, 0.3, 0.2, Some(0.5), 40_000),
+        (8, -0.1, 0.4, None, 10_000),
+        (32, 0.1, 0.0, Some(0.2), 1_500),
+    ];
+    for (n, rho_white, rho_drift, zupt, steps) in cases {
+        let noise = ArrayNoise::from_ieee952(
+            &vec![0.3; n],
+            &vec![10.0; n],
+            &equi(n, rho_white),
+            &equi(n, rho_drift),
+            1000.0,
+        );
+        let tuning = Tuning {
+            static_until_s: zupt,
+            ..Tuning::default()
+        };
+        let mut cfg = OptimalConfig::from_tuning(&tuning);
+        let mut fast = Optimal::new(&noise, &cfg).unwrap();
+        assert!(fast.is_split(), "n = {n}: uniform, so split");
+        cfg.steady_state = false;
+        let mut exact = Optimal::new(&noise, &cfg).unwrap();
+        let truth = simulate(&noise, tuning.jerk_psd, steps, 40 + n as u64, 0.05);
+        let (mut worst, mut worst_sigma, mut worst_nis): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for (k, y) in truth.y.iter().enumerate() {
+            let t = k as f64 * noise.dt_s;
+            let a = fast.update(t, y).clone();
+            let b = exact.update(t, y).clone();
+            worst = worst.max((a.rate_dps - b.rate_dps).abs());
+            worst_sigma = worst_sigma.max((a.rate_sigma_dps / b.rate_sigma_dps - 1.0).abs());
+            for i in 0..n {
+                worst = worst.max((a.drift_dps[i] - b.drift_dps[i]).abs());
+                worst_sigma =
+                    worst_sigma.max((a.drift_sigma_dps[i] / b.drift_sigma_dps[i] - 1.0).abs());
+            }
+            let (na, nb) = (a.nis.unwrap(), b.nis.unwrap());
+            worst_nis = worst_nis.max((na - nb).abs() / (1.0 + nb));
+        }
+        eprintln!(
+            "n = {n}: outputs {worst:.2e} deg/s, sigma {worst_sigma:.2e}, nis {worst_nis:.2e}"
+        );
+        assert!(worst < 1e-9, "n = {n}: output differs by {worst} deg/s");
+        assert!(
+            worst_sigma < 1e-6,
+            "n = {n}: sigma differs by {worst_sigma}"
+        );
+        assert!(worst_nis < 1e-6, "n = {n}: nis differs by {worst_nis}");
+        // The covariance and state the split reports are the joint filter's.
+        let (pa, pb) = (fast.covariance(), exact.covariance());
+        for i in 1..n + 3 {
+            for j in 1..n + 3 {
+                let scale = (pb[(i, i)] * pb[(j, j)]).sqrt();
+                assert!(
+                    (pa[(i, j)] - pb[(i, j)]).abs() < 1e-6 * scale,
+                    "n = {n}: P[{i},{j}] {} vs {}",
+                    pa[(i, j)],
+                    pb[(i, j)]
+                );
+            }
+        }
+        let (xa, xb) = (fast.state(), exact.state());
+        for i in 1..n + 3 {
+            assert!((xa[i] - xb[i]).abs() < 1e-9, "n = {n}: x[{i}]");
+        }
     }
 }

@@ -502,6 +502,78 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
 /// Sessions recorded by gyrobridge 0.1 before the event-stream rebuild (tests/fixtures: a
 /// UART and an SLCAN session of 1 s at 200 Hz, with what that version's `replay` and
 /// `export` wrote) read, replay and export the same today.
+/// A replayed line equals the recorded one: every field exactly, except the estimator's
+/// outputs, which may differ in rounding (1e-9 relative) when the same filter is computed
+/// another way (the uniform array's split, `estimate/split.rs`).
+fn assert_same_line(got: &serde_json::Value, want: &serde_json::Value, at: &str) {
+    const ESTIMATES: [&str; 5] = [
+        "fused_dps",
+        "fused_sigma_dps",
+        "drift_dps",
+        "drift_sigma_dps",
+        "nis",
+    ];
+    fn close(g: &serde_json::Value, w: &serde_json::Value) -> bool {
+        match (g, w) {
+            (serde_json::Value::Array(a), serde_json::Value::Array(b)) => {
+                a.len() == b.len() && a.iter().zip(b).all(|(x, y)| close(x, y))
+            }
+            (serde_json::Value::Number(a), serde_json::Value::Number(b)) => {
+                let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+                (a - b).abs() <= 1e-9 * (1.0 + b.abs())
+            }
+            (a, b) => a == b,
+        }
+    }
+    let (g, w) = (got.as_object().unwrap(), want.as_object().unwrap());
+    let mut keys: Vec<_> = g.keys().collect();
+    keys.sort();
+    let mut want_keys: Vec<_> = w.keys().collect();
+    want_keys.sort();
+    assert_eq!(keys, want_keys, "{at}: fields");
+    for key in keys {
+        if ESTIMATES.contains(&key.as_str()) {
+            assert!(
+                close(&g[key], &w[key]),
+                "{at}: {key}: {} vs {}",
+                g[key],
+                w[key]
+            );
+        } else {
+            assert_eq!(g[key], w[key], "{at}: {key}");
+        }
+    }
+}
+
+/// An exported CSV equals the recorded one: the same header and cells, the estimator's
+/// columns to 1e-9 relative (see [`assert_same_line`]).
+fn assert_same_csv(got: &str, want: &str, kind: &str) {
+    let (mut g, mut w) = (got.lines(), want.lines());
+    let header = g.next().unwrap();
+    assert_eq!(header, w.next().unwrap(), "{kind}: CSV header");
+    let columns: Vec<&str> = header.split(',').collect();
+    let estimate = |c: &str| c.starts_with("fused") || c.ends_with("_drift_dps") || c == "nis";
+    assert_eq!(
+        got.lines().count(),
+        want.lines().count(),
+        "{kind}: CSV rows"
+    );
+    for (row, (gl, wl)) in g.zip(w).enumerate() {
+        for ((c, a), b) in columns.iter().zip(gl.split(',')).zip(wl.split(',')) {
+            if estimate(c) && a != b {
+                let (a, b): (f64, f64) = (a.parse().unwrap(), b.parse().unwrap());
+                assert!(
+                    (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                    "{kind}: CSV row {} {c}: {a} vs {b}",
+                    row + 2
+                );
+            } else {
+                assert_eq!(a, b, "{kind}: CSV row {} {c}", row + 2);
+            }
+        }
+    }
+}
+
 #[test]
 fn sessions_recorded_by_the_earlier_version_replay_and_export_the_same() {
     let fx = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
@@ -527,7 +599,9 @@ fn sessions_recorded_by_the_earlier_version_replay_and_export_the_same() {
         let want = std::fs::read_to_string(fx.join(format!("{kind}-replay.jsonl"))).unwrap();
         let got = lines(&String::from_utf8(out.stdout).unwrap());
         assert_eq!(got.len(), want.lines().count(), "{kind}: sample count");
-        assert_eq!(got, lines(&want), "{kind}: replayed lines");
+        for (k, (g, w)) in got.iter().zip(lines(&want)).enumerate() {
+            assert_same_line(g, &w, &format!("{kind}: line {}", k + 1));
+        }
         let csv = dir.path().join(format!("{kind}.csv"));
         let mut export = bin();
         export.arg("export").arg(&session).arg("--csv").arg(&csv);
@@ -536,10 +610,10 @@ fn sessions_recorded_by_the_earlier_version_replay_and_export_the_same() {
             export.arg("--candump").arg(&log);
         }
         assert!(export.status().unwrap().success(), "{kind}: export failed");
-        assert_eq!(
-            std::fs::read_to_string(&csv).unwrap(),
-            std::fs::read_to_string(fx.join(format!("{kind}.csv"))).unwrap(),
-            "{kind}: exported CSV"
+        assert_same_csv(
+            &std::fs::read_to_string(&csv).unwrap(),
+            &std::fs::read_to_string(fx.join(format!("{kind}.csv"))).unwrap(),
+            kind,
         );
         if kind == "slcan" {
             assert_eq!(

@@ -15,6 +15,7 @@
 //! the common-mode drift observable).
 
 use super::kalman::{Kf, Meas, Model};
+use super::split::{Split, Uniform};
 use super::steady::{Frozen, Watch};
 use super::{ArrayNoise, Estimate, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
@@ -32,7 +33,9 @@ pub struct OptimalConfig {
     pub drift_prior_dps: f64,
     /// Prior standard deviation of the rate, deg/s.
     pub rate_prior_dps: f64,
-    /// Freeze the gain once converged.
+    /// The fast forms: a uniform array's exact split (`split.rs`) from the first sample,
+    /// otherwise the gain frozen once converged. `false`: the plain time-varying joint
+    /// filter (the reference the fast forms are tested against).
     pub steady_state: bool,
 }
 
@@ -58,8 +61,14 @@ pub struct Optimal {
     y_zupt: Vec<f64>,
     watch: Watch,
     steady: Option<Frozen>,
+    /// The exact split of a uniform array (then `kf` is not used).
+    split: Option<Split>,
     out: Estimate,
 }
+
+/// Floor on each drift's increment variance per step, (deg/s)^2: keeps the drift covariance
+/// positive when the model has no RRW.
+const DRIFT_Q_FLOOR_DPS2: f64 = 1e-18;
 
 /// The model matrices of the joint filter.
 pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
@@ -85,8 +94,7 @@ pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
         for j in 0..n {
             q[(3 + i, 3 + j)] = noise.drift_rw_dps2_per_s[(i, j)] * t;
         }
-        // A floor keeps the drift covariance positive when the model has no RRW.
-        q[(3 + i, 3 + i)] += 1e-18;
+        q[(3 + i, 3 + i)] += DRIFT_Q_FLOOR_DPS2;
     }
     let mut h = DMatrix::zeros(n, dim);
     for i in 0..n {
@@ -124,9 +132,14 @@ impl Optimal {
         let mut r_zupt = DMatrix::zeros(n + 1, n + 1);
         r_zupt.view_mut((0, 0), (n, n)).copy_from(&model_r);
         r_zupt[(n, n)] = cfg.zupt_sigma_dps.powi(2);
+        let split = match Uniform::of(noise, DRIFT_Q_FLOOR_DPS2) {
+            Some(u) if cfg.steady_state => Some(Split::new(n, u, &model, cfg)?),
+            _ => None,
+        };
         let mut kf = Kf::new(model, DVector::zeros(dim), p0)?;
         kf.alt = Some(Meas::new(h_zupt, r_zupt)?);
         Ok(Optimal {
+            split,
             kf,
             n,
             cfg: cfg.clone(),
@@ -149,14 +162,23 @@ impl Optimal {
         (k.f.clone(), k.q.clone(), k.meas.h.clone(), k.meas.r.clone())
     }
 
-    /// True once the gain is frozen.
+    /// True once the gain is frozen (never for a uniform array: its split filter is exact
+    /// and as cheap from the first sample).
     pub fn is_steady(&self) -> bool {
         self.steady.is_some()
+    }
+
+    /// True when the filter runs as the exact split of a uniform array (see `split.rs`).
+    pub fn is_split(&self) -> bool {
+        self.split.is_some()
     }
 
     /// Current covariance, state order `[phi, omega, alpha, b..]` (in steady state
     /// `p0 + k dp`).
     pub fn covariance(&self) -> DMatrix<f64> {
+        if let Some(s) = &self.split {
+            return s.covariance();
+        }
         match &self.steady {
             Some(s) => s.covariance(),
             None => self.kf.p.clone(),
@@ -165,6 +187,9 @@ impl Optimal {
 
     /// Current state.
     pub fn state(&self) -> Vec<f64> {
+        if let Some(s) = &self.split {
+            return s.state();
+        }
         match &self.steady {
             Some(s) => s.x().to_vec(),
             None => self.kf.x.iter().copied().collect(),
@@ -191,6 +216,11 @@ impl Estimator for Optimal {
     }
 
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
+        if let Some(s) = &mut self.split {
+            let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
+            s.update(rates_dps, zupt, &mut self.out);
+            return &self.out;
+        }
         if self.steady.is_some() {
             self.update_steady(rates_dps);
             return &self.out;

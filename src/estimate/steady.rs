@@ -10,7 +10,7 @@
 //! Convergence test, every [`Watch::EVERY`] steps: the gain (each row relative to its largest
 //! entry) and the covariance increment `dp` (entry (i, j) relative to `sqrt(|dp_ii dp_jj|) +
 //! 1e-5 sqrt(P_ii P_jj)`, indices in `skip` left out) change by less than 1e-9 per step,
-//! [`Watch::CALM_CHECKS`] checks in a row (200 steps). Measuring `dp` against itself where
+//! [`Watch::CALM_CHECKS`] checks in a row (512 steps). Measuring `dp` against itself where
 //! the covariance grows matters: a slow mode's last decay, small against P, would otherwise
 //! add up over a long run (the frozen sigmas then drift from the exact ones by 1e-5).
 
@@ -30,9 +30,9 @@ pub struct Watch {
 
 impl Watch {
     /// Steps between two checks.
-    pub const EVERY: u32 = 8;
+    pub const EVERY: u32 = 64;
     /// Calm checks in a row that freeze the gain.
-    pub const CALM_CHECKS: u32 = 25;
+    pub const CALM_CHECKS: u32 = 8;
 
     /// A watch that leaves the state indices `skip` out of the covariance test (states whose
     /// variance does not grow linearly, e.g. an angle integrating an unobservable rate).

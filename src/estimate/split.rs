@@ -1,0 +1,288 @@
+//! The joint filter of a uniform array, split exactly into independent parts.
+//!
+//! When every gyro has the same white noise and drift, and the gyros are equicorrelated
+//! (`R = r_d I + r_c 1 1'`, the same form for the drift's `Q_b`; every simulator preset, and
+//! any model file whose gyros agree), the joint filter of `optimal.rs` separates exactly:
+//!
+//! - the array mean `z = 1'y / N = omega + c + n_z` sees the motion and the common-mode
+//!   drift `c = 1'b / N` only, with noise `n_z` independent of the rest: a four-state filter
+//!   `[phi, omega, alpha, c]` with one measurement (two during a zero-rate update);
+//! - the deviations `e = y - z 1 = d + (n - n_z 1)` see the differential drifts
+//!   `d = b - c 1` only; in any orthonormal basis of the sum-zero subspace their N - 1 modes
+//!   are independent random walks observed in white noise, all with the same variances, so
+//!   one scalar Riccati recursion gives every mode's gain.
+//!
+//! Prior, process noise and measurement noise of the parts are uncorrelated (that is what
+//! the uniform form buys), so the parts' estimates and covariances are the joint filter's,
+//! from the first sample, with no convergence to wait for: each sample costs a 4 x 4 update
+//! and O(N). `b_i = c + d_i`, `var b_i = P_cc + P_d (1 - 1/N)`, and the NIS is the sum of
+//! the parts' (the innovation covariance is block diagonal in the split coordinates).
+
+use super::kalman::Model;
+use super::{ArrayNoise, Estimate, OptimalConfig};
+use nalgebra::DMatrix;
+
+/// The split of a uniform array's noise: the parts' variances per sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Uniform {
+    /// White-noise variance of the array mean, (deg/s)^2.
+    r_mean_dps2: f64,
+    /// White-noise variance of one differential mode, (deg/s)^2.
+    r_mode_dps2: f64,
+    /// Drift increment variance of the common mode per step, (deg/s)^2.
+    q_mean_dps2: f64,
+    /// Drift increment variance of one differential mode per step, (deg/s)^2.
+    q_mode_dps2: f64,
+}
+
+impl Uniform {
+    /// The split of `noise`, if its covariances have the uniform form (to 1e-12 relative).
+    /// `q_floor_dps2` is the joint filter's floor on each drift's increment variance.
+    pub(crate) fn of(noise: &ArrayNoise, q_floor_dps2: f64) -> Option<Uniform> {
+        let n = noise.n();
+        let (r_diag, r_off) = uniform_form(&noise.white_cov_dps2)?;
+        let (k_diag, k_off) = uniform_form(&noise.drift_rw_dps2_per_s)?;
+        let (q_diag, q_off) = (k_diag * noise.dt_s + q_floor_dps2, k_off * noise.dt_s);
+        let nf = n as f64;
+        let u = Uniform {
+            r_mean_dps2: (r_diag + (nf - 1.0) * r_off) / nf,
+            r_mode_dps2: r_diag - r_off,
+            q_mean_dps2: (q_diag + (nf - 1.0) * q_off) / nf,
+            q_mode_dps2: q_diag - q_off,
+        };
+        let positive = u.r_mean_dps2 > 0.0 && u.q_mean_dps2 >= 0.0 && u.q_mode_dps2 >= 0.0;
+        (positive && (n == 1 || u.r_mode_dps2 > 0.0)).then_some(u)
+    }
+}
+
+/// `(diagonal, off-diagonal)` of a matrix with one value on its diagonal and one off it.
+fn uniform_form(m: &DMatrix<f64>) -> Option<(f64, f64)> {
+    let n = m.nrows();
+    let diag = m[(0, 0)];
+    let off = if n > 1 { m[(0, 1)] } else { 0.0 };
+    let scale = diag.abs().max(off.abs()).max(1e-300);
+    let same = |a: f64, b: f64| (a - b).abs() <= 1e-12 * scale;
+    let ok = (0..n).all(|i| (0..n).all(|j| same(m[(i, j)], if i == j { diag } else { off })));
+    ok.then_some((diag, off))
+}
+
+/// The split filter (see the module doc).
+pub(crate) struct Split {
+    n: usize,
+    /// `[phi, omega, alpha, c]`, measuring the array mean (and omega = 0 in a zero-rate
+    /// update).
+    motion: Motion4,
+    /// Differential drift estimate, deg/s (sums to zero).
+    d: Vec<f64>,
+    /// Posterior variance of one differential mode, (deg/s)^2.
+    p_mode_dps2: f64,
+    u: Uniform,
+}
+
+impl Split {
+    /// The split filter of a uniform array (motion model from `joint_model`'s first three
+    /// states, `dt_s` the sample period).
+    pub(crate) fn new(
+        n: usize,
+        u: Uniform,
+        joint: &Model,
+        cfg: &OptimalConfig,
+    ) -> Result<Split, super::EstimateError> {
+        let mut f = [[0.0; 4]; 4];
+        let mut q = [[0.0; 4]; 4];
+        for i in 0..3 {
+            for j in 0..3 {
+                f[i][j] = joint.f[(i, j)];
+                q[i][j] = joint.q[(i, j)];
+            }
+        }
+        f[3][3] = 1.0;
+        q[3][3] = u.q_mean_dps2;
+        let prior = [
+            1.0,
+            cfg.rate_prior_dps.powi(2),
+            (cfg.rate_prior_dps * 10.0).powi(2),
+            cfg.drift_prior_dps.powi(2) / n as f64,
+        ];
+        let mut p = [[0.0; 4]; 4];
+        for (i, v) in prior.into_iter().enumerate() {
+            p[i][i] = v;
+        }
+        if !(u.r_mean_dps2 > 0.0 && cfg.zupt_sigma_dps > 0.0) {
+            return Err("measurement noise covariance is not positive definite".into());
+        }
+        let motion = Motion4 {
+            f,
+            q,
+            x: [0.0; 4],
+            p,
+            inv_sd_mean: 1.0 / u.r_mean_dps2.sqrt(),
+            inv_sd_zupt: 1.0 / cfg.zupt_sigma_dps,
+        };
+        Ok(Split {
+            n,
+            motion,
+            d: vec![0.0; n],
+            p_mode_dps2: cfg.drift_prior_dps.powi(2),
+            u,
+        })
+    }
+
+    /// One sample; `zupt`: with the zero-rate pseudo-measurement. Writes `out`.
+    pub(crate) fn update(&mut self, rates_dps: &[f64], zupt: bool, out: &mut Estimate) {
+        let n = self.n;
+        let nf = n as f64;
+        let z = rates_dps.iter().sum::<f64>() / nf;
+        self.motion.predict();
+        let m = &mut self.motion;
+        let mut nis_mean = m.update([0.0, 1.0, 0.0, 1.0], z, m.inv_sd_mean);
+        if zupt {
+            nis_mean += m.update([0.0, 1.0, 0.0, 0.0], 0.0, m.inv_sd_zupt);
+        }
+        m.symmetrize();
+        if !nis_mean.is_finite() {
+            out.rate_dps = f64::NAN;
+            out.nis = None;
+            return;
+        }
+        // One scalar Riccati step for every differential mode.
+        let p_pred = self.p_mode_dps2 + self.u.q_mode_dps2;
+        let s = p_pred + self.u.r_mode_dps2;
+        let gain = p_pred / s;
+        self.p_mode_dps2 = p_pred * self.u.r_mode_dps2 / s;
+        let mut nis_modes = 0.0;
+        let x = &self.motion.x;
+        let c = x[3];
+        let var_b = self.motion.p[3][3].max(0.0) + self.p_mode_dps2 * (1.0 - 1.0 / nf);
+        let sigma_b = var_b.sqrt();
+        for (i, (di, &y)) in self.d.iter_mut().zip(rates_dps).enumerate() {
+            let innov = (y - z) - *di;
+            nis_modes += innov * innov;
+            *di += gain * innov;
+            out.drift_dps[i] = c + *di;
+            out.drift_sigma_dps[i] = sigma_b;
+        }
+        out.rate_dps = x[1];
+        out.rate_sigma_dps = self.motion.p[1][1].max(0.0).sqrt();
+        out.nis = Some(if n > 1 {
+            nis_mean + nis_modes / s
+        } else {
+            nis_mean
+        });
+    }
+
+    /// The joint state `[phi, omega, alpha, b_1 .. b_N]`.
+    pub(crate) fn state(&self) -> Vec<f64> {
+        let x = &self.motion.x;
+        let mut s = vec![x[0], x[1], x[2]];
+        s.extend(self.d.iter().map(|d| x[3] + d));
+        s
+    }
+
+    /// The joint covariance, state order `[phi, omega, alpha, b_1 .. b_N]`.
+    pub(crate) fn covariance(&self) -> DMatrix<f64> {
+        let n = self.n;
+        let p = &self.motion.p;
+        // Motion and c: the four-state filter's; b_i = c + d_i with d independent of both.
+        let part = |a: usize| if a < 3 { a } else { 3 };
+        DMatrix::from_fn(n + 3, n + 3, |a, b| {
+            let mut v = p[part(a)][part(b)];
+            if a >= 3 && b >= 3 {
+                let delta = if a == b { 1.0 } else { 0.0 };
+                v += self.p_mode_dps2 * (delta - 1.0 / n as f64);
+            }
+            v
+        })
+    }
+}
+
+/// The four-state filter `[phi, omega, alpha, c]` on fixed-size arrays: the same sequential
+/// Joseph-form updates as `kalman::Kf`, at a size where its loops cost more than the
+/// arithmetic.
+struct Motion4 {
+    f: [[f64; 4]; 4],
+    q: [[f64; 4]; 4],
+    x: [f64; 4],
+    p: [[f64; 4]; 4],
+    /// 1 / sd of the array mean's noise, 1 / (deg/s).
+    inv_sd_mean: f64,
+    /// 1 / sd of the zero-rate pseudo-measurement, 1 / (deg/s).
+    inv_sd_zupt: f64,
+}
+
+impl Motion4 {
+    #[inline]
+    fn predict(&mut self) {
+        let (f, p) = (&self.f, &self.p);
+        let mut x = [0.0; 4];
+        let mut fp = [[0.0; 4]; 4];
+        for i in 0..4 {
+            for l in 0..4 {
+                x[i] += f[i][l] * self.x[l];
+                for j in 0..4 {
+                    fp[i][j] += f[i][l] * p[l][j];
+                }
+            }
+        }
+        let mut np = self.q;
+        for i in 0..4 {
+            for j in 0..4 {
+                for l in 0..4 {
+                    np[i][j] += fp[i][l] * f[j][l];
+                }
+            }
+        }
+        self.x = x;
+        self.p = np;
+    }
+
+    /// One scalar measurement `y = h x + v`, `v` with standard deviation `1 / inv_sd`
+    /// (whitened, as `Kf` does); returns its NIS (not finite when the covariance is
+    /// indefinite).
+    #[inline]
+    fn update(&mut self, h: [f64; 4], y: f64, inv_sd: f64) -> f64 {
+        let h = h.map(|v| v * inv_sd);
+        let p = &mut self.p;
+        let mat_vec = |p: &[[f64; 4]; 4]| {
+            let mut out = [0.0; 4];
+            for i in 0..4 {
+                for j in 0..4 {
+                    out[i] += p[i][j] * h[j];
+                }
+            }
+            out
+        };
+        let dot = |a: &[f64; 4], b: &[f64; 4]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+        let ph = mat_vec(p);
+        let s = dot(&h, &ph) + 1.0;
+        if !(s > 0.0 && s.is_finite()) {
+            return f64::NAN;
+        }
+        let innov = y * inv_sd - dot(&h, &self.x);
+        let k = ph.map(|v| v / s);
+        for i in 0..4 {
+            self.x[i] += innov * k[i];
+            for j in 0..4 {
+                p[i][j] -= k[i] * ph[j];
+            }
+        }
+        // Joseph form (see `kalman.rs`): P = M - (M h') k' + k k' with M = P - k ph'.
+        let mh = mat_vec(p);
+        for i in 0..4 {
+            for j in 0..4 {
+                p[i][j] += (k[i] - mh[i]) * k[j];
+            }
+        }
+        innov * innov / s
+    }
+
+    fn symmetrize(&mut self) {
+        for i in 0..4 {
+            for j in 0..i {
+                let v = 0.5 * (self.p[i][j] + self.p[j][i]);
+                self.p[i][j] = v;
+                self.p[j][i] = v;
+            }
+        }
+    }
+}
