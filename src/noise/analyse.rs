@@ -28,6 +28,7 @@ use super::model::{GyroNoise, NoiseModel};
 use super::process::NoiseState;
 use nalgebra::DMatrix;
 use rand::SeedableRng;
+use rayon::prelude::*;
 use serde::Serialize;
 
 /// One point of a curve, deg/s, with its 95 % confidence bounds.
@@ -166,9 +167,10 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
     let sizes = allan::dense_sizes(n, 20);
     let curve_sizes = taus.sizes(n);
     let modified = modified && taus != Taus::All;
+    // Gyros, then pairs, on every core.
     let gyros: Vec<GyroAnalysis> = rec
         .channels
-        .iter()
+        .par_iter()
         .zip(&rec.names)
         .map(|(y, name)| {
             let cs = allan::cumsum(y);
@@ -218,14 +220,17 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
         })
         .collect();
     let c = rec.channels.len();
-    let mut pairs = Vec::new();
-    for i in 0..c {
-        for j in i + 1..c {
+    let ij: Vec<(usize, usize)> = (0..c)
+        .flat_map(|i| (i + 1..c).map(move |j| (i, j)))
+        .collect();
+    let pairs: Vec<PairCorrelation> = ij
+        .into_par_iter()
+        .map(|(i, j)| {
             let cross = allan::cross_avar(&rec.channels[i], &rec.channels[j], rec.dt_s, &sizes);
             let (white, drift) = fit_pair(&cross, &sizes, &gyros[i].fit, &gyros[j].fit, n);
-            pairs.push(PairCorrelation { i, j, white, drift });
-        }
-    }
+            PairCorrelation { i, j, white, drift }
+        })
+        .collect();
     let matrix = |f: &dyn Fn(&PairCorrelation) -> f64| {
         let mut m = vec![vec![0.0; c]; c];
         for (i, row) in m.iter_mut().enumerate() {
@@ -407,34 +412,17 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     let model = fitted_model(a);
     let samples = a.samples;
     let reps = opts.bootstrap;
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(reps);
     // Copy r always uses seed + r, whichever thread runs it: the result does not depend on
-    // the number of threads.
-    let mut copies: Vec<(usize, Vec<f64>)> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let model = &model;
-                s.spawn(move || {
-                    (t..reps)
-                        .step_by(threads)
-                        .map(|r| {
-                            let rec = simulate_model(model, samples, dt_s, opts.seed + r as u64);
-                            let v = flat(&estimate(&rec, false, Taus::Dense));
-                            progress();
-                            (r, v)
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("bootstrap thread"))
-            .collect()
-    });
-    copies.sort_by_key(|c| c.0);
+    // the number of threads. The copies run on every core (rayon).
+    let copies: Vec<(usize, Vec<f64>)> = (0..reps)
+        .into_par_iter()
+        .map(|r| {
+            let rec = simulate_model(&model, samples, dt_s, opts.seed + r as u64);
+            let v = flat(&estimate(&rec, false, Taus::Dense));
+            progress();
+            (r, v)
+        })
+        .collect();
     // The values the copies were simulated with.
     let mut truth = Vec::new();
     for g in &model.gyros {

@@ -103,6 +103,12 @@ impl<'t> Table<'t> {
         format!("{}: column {} `{name}`", self.place(), c + 1)
     }
 
+    /// The text after the header line (for the fast reader).
+    fn body(&self) -> &'t [u8] {
+        let at = (self.bytes_read() as usize).min(self.text.len());
+        &self.text.as_bytes()[at..]
+    }
+
     /// Bytes read so far.
     pub fn bytes_read(&self) -> u64 {
         self.rdr.position().byte()
@@ -221,6 +227,18 @@ pub fn parse_with_progress(
         return Err(format!("{p}:1: no rate columns after `time_s`").into());
     }
     let names = t.columns[1..].to_vec();
+    let every: Vec<usize> = (0..t.columns.len()).collect();
+    if let Some(mut cols) = super::fastcsv::columns(t.body(), every.len(), &every, progress) {
+        let times = cols.remove(0);
+        if times.len() >= MIN_ROWS && increasing(&times) && cols.iter().all(|c| rates_ok(c)) {
+            return Ok(RateRecord {
+                names,
+                dt_s: (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64,
+                channels: cols,
+            });
+        }
+    }
+    // The careful reader, which names the place of the first problem.
     let mut times: Vec<f64> = Vec::new();
     let mut channels = vec![Vec::new(); names.len()];
     let mut row = Vec::with_capacity(t.columns.len());
@@ -263,6 +281,16 @@ pub fn parse_with_progress(
         dt_s,
         channels,
     })
+}
+
+/// Every value larger than the one before.
+fn increasing(v: &[f64]) -> bool {
+    v.windows(2).all(|w| w[1] > w[0])
+}
+
+/// Every value a rate a gyro measures (`|v| <= MAX_RATE_DPS`).
+fn rates_ok(v: &[f64]) -> bool {
+    v.iter().all(|x| x.abs() <= MAX_RATE_DPS)
 }
 
 /// The sample period, s, of `rows` samples over `span_s` of board time whose sequence
@@ -310,6 +338,20 @@ fn parse_run_csv(
         .into_iter()
         .chain(rate_cols.iter().copied())
         .collect();
+    if let Some(mut v) = super::fastcsv::columns(t.body(), t.columns.len(), &cols, progress) {
+        let channels = v.split_off(2);
+        let (seq, ns) = (&v[0], &v[1]);
+        let rows = ns.len();
+        if rows >= MIN_ROWS && increasing(ns) && channels.iter().all(|c| rates_ok(c)) {
+            let dt_s = sample_period_s((ns[rows - 1] - ns[0]) * 1e-9, rows, seq[rows - 1] - seq[0]);
+            return Ok(RateRecord {
+                names,
+                dt_s,
+                channels,
+            });
+        }
+    }
+    // The careful reader, which names the place of the first problem.
     let mut first = None;
     let mut last_ns = 0.0;
     let mut last_seq = 0.0;
@@ -379,6 +421,26 @@ mod tests {
             s.push_str(&format!("{},{},{}\n", k as f64 * 0.01, k, -(k as f64)));
         }
         s
+    }
+
+    #[test]
+    fn the_fast_reader_and_the_careful_one_agree() {
+        // Large enough for several blocks of the fast reader; CRLF, a byte-order mark and
+        // spaces around cells it reads itself; a quote sends the file to the careful reader.
+        let text = rows(400_000);
+        let crlf = format!("\u{feff}{}", text.replace('\n', "\r\n").replace(",", " , "));
+        let quoted = text.replace("time_s,a,b\n0,", "time_s,a,b\n\"0\",");
+        let p = Path::new("d.csv");
+        let want = parse(p, &text).unwrap();
+        assert_eq!(want.channels[0].len(), 400_000);
+        assert_eq!(parse(p, &crlf).unwrap(), want);
+        assert_eq!(parse(p, &quoted).unwrap(), want);
+        // A bad cell deep in the file is found and named by the careful reader.
+        let bad = text.replace("\n3000.01,300001,", "\n3000.01,30x0001,");
+        let e = parse(p, &bad).unwrap_err();
+        assert!(e.starts_with("d.csv:300003: column 2 `a`"), "{e}");
+        let e = parse(p, &text.replace("\n3000.01,", "\n2000,")).unwrap_err();
+        assert!(e.starts_with("d.csv:300003: column 1 `time_s`"), "{e}");
     }
 
     #[test]

@@ -12,6 +12,7 @@ message_error!(
 pub mod allan;
 pub mod analyse;
 pub mod csv;
+mod fastcsv;
 pub mod fit;
 pub mod model;
 pub mod process;
