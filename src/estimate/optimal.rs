@@ -6,7 +6,8 @@
 //! random walks with `Q_b = K^2 C_b T`. Measurements `y_i = omega + b_i + n_i`,
 //! `R = sigma^2 C_a` (correlated). Joseph-form updates while the covariance is time-varying;
 //! once the gain has converged (`steady::Watch`: largest relative change below 1e-9 per step
-//! over 200 steps, and no zero-rate update pending) the gain is frozen: each sample then
+//! checked every 64 steps over 512, and no zero-rate update pending; a uniform array runs
+//! split instead, `split.rs`) the gain is frozen: each sample then
 //! costs one small matrix-vector product. `phi` integrates the rate and is never observed, so its variance
 //! grows without bound; it is reported but does not take part in the convergence test.
 //!

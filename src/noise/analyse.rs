@@ -196,7 +196,7 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
                 readoff_bias_instability_dph: b,
                 readoff_rrw_dphsh: k,
                 curve: shown
-                    .iter()
+                    .par_iter()
                     .map(|p| {
                         let (lo, hi) = allan::ci95(p, n);
                         let md = modified

@@ -1,0 +1,61 @@
+//! ns per sample of `run`'s default live estimator (optimal behind the failing-gyro
+//! detector) under each preset's noise model, independent gyros at 1 kHz, from the first
+//! sample (a fresh estimator over 200 000 samples of seeded noisy input), at N = 3, 8, 16,
+//! 32; one JSON object per line (for tools/bench_cli.py, which times filterpy beside it).
+//! Usage: cargo run --release --example estimator_speed
+
+use gyrobridge::estimate::{ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning};
+use gyrobridge::sim::Preset;
+use nalgebra::DMatrix;
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+
+fn main() {
+    let presets = [
+        ("mpu6000", Preset::Mpu6000),
+        ("stim300", Preset::Stim300),
+        ("adis16448", Preset::Adis16448),
+        ("low", Preset::Low),
+        ("mid", Preset::Mid),
+        ("high", Preset::High),
+        ("array", Preset::Array),
+        ("paper", Preset::Paper),
+    ];
+    let steps = 200_000;
+    for (name, preset) in presets {
+        for n in [3usize, 8, 16, 32] {
+            let g = preset.noise(1000.0);
+            let eye = DMatrix::identity(n, n);
+            let noise = ArrayNoise::from_ieee952(
+                &vec![g.arw_dpsh; n],
+                &vec![g.rrw_dphsh; n],
+                &eye,
+                &eye,
+                1000.0,
+            );
+            let sigma = noise.white_cov_dps2[(0, 0)].sqrt();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+            let ys: Vec<Vec<f64>> = (0..4096)
+                .map(|_| {
+                    (0..n)
+                        .map(|i| {
+                            let w: f64 = StandardNormal.sample(&mut rng);
+                            0.5 + 0.01 * i as f64 + sigma * w
+                        })
+                        .collect()
+                })
+                .collect();
+            let mut e = Isolating::new(EstimatorKind::Optimal, &noise, &Tuning::default()).unwrap();
+            let t0 = std::time::Instant::now();
+            let mut sink = 0.0;
+            for k in 0..steps {
+                sink += e.update(k as f64 * 1e-3, &ys[k % ys.len()]).rate_dps;
+            }
+            let ns = t0.elapsed().as_secs_f64() * 1e9 / steps as f64;
+            println!(
+                "{}",
+                serde_json::json!({"preset": name, "n": n, "ns_per_sample": ns, "check": sink.is_finite()})
+            );
+        }
+    }
+}
