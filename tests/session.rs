@@ -230,22 +230,18 @@ fn the_udp_json_stream_carries_every_sample_with_a_timestamp_and_named_fields() 
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    // By default one bare object per datagram (every PlotJuggler reads those).
     let mut objects = Vec::new();
     let mut buf = vec![0u8; 65536];
-    let mut datagrams = 0;
     while let Ok(n) = listener.recv(&mut buf) {
-        datagrams += 1;
         let v: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
-        objects.extend(v.as_array().expect("a batch is an array").iter().cloned());
+        assert!(v.is_object(), "a bare object per datagram: {v}");
+        objects.push(v);
     }
     let out = run.wait_with_output().unwrap();
     s.wait().unwrap();
     let stats: serde_json::Value = common::last_json(&out.stderr);
     assert_eq!(objects.len() as u64, stats["samples"].as_u64().unwrap());
-    assert!(
-        datagrams * 10 < objects.len(),
-        "batched: {datagrams} datagrams"
-    );
     let t: Vec<f64> = objects
         .iter()
         .map(|o| o["timestamp"].as_f64().unwrap())
@@ -254,6 +250,37 @@ fn the_udp_json_stream_carries_every_sample_with_a_timestamp_and_named_fields() 
     assert!(t[0] > 1.6e9, "UNIX seconds");
     assert_eq!(objects[0]["rate_dps"].as_object().unwrap().len(), 3);
     assert!(objects[0]["fused_dps"].is_number());
+
+    // `--udp-batch 20`: arrays of up to 20 samples, every sample still there.
+    let (mut s, link) = sim(dir.path(), "g2b");
+    let run = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "2", "--quiet", "--json-stats", "--output"])
+        .arg(dir.path().join("out2.jsonl"))
+        .args([
+            "--udp-json",
+            &format!("127.0.0.1:{port}"),
+            "--udp-batch",
+            "20",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let (mut samples, mut datagrams) = (0, 0);
+    while let Ok(n) = listener.recv(&mut buf) {
+        datagrams += 1;
+        let v: serde_json::Value = serde_json::from_slice(&buf[..n]).unwrap();
+        let batch = v.as_array().expect("a batch is an array");
+        assert!(batch.len() <= 20);
+        samples += batch.len();
+    }
+    let out = run.wait_with_output().unwrap();
+    s.wait().unwrap();
+    let stats: serde_json::Value = common::last_json(&out.stderr);
+    assert_eq!(samples as u64, stats["samples"].as_u64().unwrap());
+    assert!(datagrams * 10 < samples, "batched: {datagrams} datagrams");
 }
 
 #[test]

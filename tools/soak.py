@@ -4,6 +4,8 @@ for a stated time, checking zero loss and flat memory, and measuring the bridge'
 
     tools/soak.py --seconds 600          # the soak: zero loss, RSS growth <= 1 MB
     tools/soak.py --seconds 20 --bench   # the CPU bench only: CPU ms per 1000 samples
+    tools/soak.py --seconds 20 --bench --gyros 32 --record [--estimator none]
+                                         # (--run-arg=--send-results=0: any run option)
 
 The bridge runs as a user runs it: the live estimator (optimal, with failing-gyro isolation),
 JSON lines out (to /dev/null), results back to the board for every sample. Its resident set
@@ -39,6 +41,9 @@ def main():
     ap.add_argument("--baud", type=int, default=3_000_000)
     ap.add_argument("--fill", type=float, default=0.97, help="share of the line's byte budget")
     ap.add_argument("--bench", action="store_true", help="report CPU only, no loss/RSS verdict")
+    ap.add_argument("--estimator", default=None, help="run's --estimator (default: its own)")
+    ap.add_argument("--record", action="store_true", help="also record the session (MCAP)")
+    ap.add_argument("--run-arg", action="append", default=[], help="one more argument for run")
     ap.add_argument("--max-rss-growth-kb", type=float, default=1024.0)
     a = ap.parse_args()
     if not os.path.exists(BIN):
@@ -56,9 +61,13 @@ def main():
         if os.path.exists(link):
             break
         time.sleep(0.02)
+    extra = ["--estimator", a.estimator] if a.estimator else []
+    if a.record:
+        extra += ["--record", os.path.join(tmp, "soak.mcap")]
+    extra += a.run_arg
     run = subprocess.Popen(
         [BIN, "run", "--uart", f"{link}@{a.baud}", "--set-rate", str(rate), "--seconds",
-         str(a.seconds), "--quiet", "--json-stats"],
+         str(a.seconds), "--quiet", "--json-stats", *extra],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     t0 = time.monotonic()
     warm = min(60.0, max(10.0, 0.1 * a.seconds))

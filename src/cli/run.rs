@@ -55,8 +55,10 @@ pub struct RunArgs {
     /// parser, timestamp field `timestamp`).
     #[arg(long, value_name = "HOST:PORT", value_parser = super::values::host_port)]
     pub udp_json: Option<String>,
-    /// Samples per UDP datagram (a JSON array; 1: bare objects).
-    #[arg(long, default_value_t = 20, value_name = "N")]
+    /// Samples per UDP datagram: 1 (the default) sends one bare JSON object per datagram,
+    /// what every PlotJuggler reads; more sends JSON arrays (PlotJuggler after its PR #1285,
+    /// newer than the builds ROS Humble and Jazzy install).
+    #[arg(long, default_value_t = 1, value_name = "N")]
     pub udp_batch: usize,
     /// Record the session to MCAP: FILE.mcap, or a directory for gyro-YYYY-MM-DD_HHMMSS.mcap.
     #[arg(long, value_name = "DIR|FILE.mcap")]

@@ -79,6 +79,9 @@ pub struct NoiseState {
     rrw: Vec<f64>,
     z: DVector<f64>,
     w: DVector<f64>,
+    /// The GM terms' `(phi, drive)` for the last step's `dt_s` (s): the same every step at
+    /// a fixed rate, so computed once.
+    gm_step: (f64, Vec<(f64, f64)>),
 }
 
 impl NoiseState {
@@ -109,6 +112,7 @@ impl NoiseState {
             rrw: vec![0.0; n],
             z: DVector::zeros(n),
             w: DVector::zeros(n),
+            gm_step: (f64::NAN, Vec::new()),
             model,
         };
         for t in 0..terms {
@@ -142,10 +146,15 @@ impl NoiseState {
     pub fn step<R: Rng>(&mut self, dt_s: f64, rng: &mut R, bias: &mut [f64], white: &mut [f64]) {
         let n = self.len();
         // Drift: Gauss-Markov terms.
+        if self.gm_step.0 != dt_s {
+            let terms = self.model.gm_tau_s.iter().map(|tc| {
+                let phi = (-dt_s / tc).exp();
+                (phi, (1.0 - phi * phi).sqrt())
+            });
+            self.gm_step = (dt_s, terms.collect());
+        }
         for t in 0..self.model.gm_tau_s.len() {
-            let tc = self.model.gm_tau_s[t];
-            let phi = (-dt_s / tc).exp();
-            let drive = (1.0 - phi * phi).sqrt();
+            let (phi, drive) = self.gm_step.1[t];
             self.correlated_drift(rng);
             for i in 0..n {
                 let x = &mut self.gm[t * n + i];
