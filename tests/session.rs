@@ -529,6 +529,11 @@ fn nothing_received_is_lost_on_sigint_or_sigterm() {
 /// Sessions recorded by gyrobridge 0.1 before the event-stream rebuild (tests/fixtures: a
 /// UART and an SLCAN session of 1 s at 200 Hz, with what that version's `replay` and
 /// `export` wrote) read, replay and export the same today.
+/// `a` equals the recorded `b` to 1e-9 relative (an estimator's output computed another way).
+fn near(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * (1.0 + b.abs())
+}
+
 /// A replayed line equals the recorded one: every field exactly, except the estimator's
 /// outputs, which may differ in rounding (1e-9 relative) when the same filter is computed
 /// another way (the uniform array's split, `estimate/split.rs`).
@@ -546,8 +551,7 @@ fn assert_same_line(got: &serde_json::Value, want: &serde_json::Value, at: &str)
                 a.len() == b.len() && a.iter().zip(b).all(|(x, y)| close(x, y))
             }
             (serde_json::Value::Number(a), serde_json::Value::Number(b)) => {
-                let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
-                (a - b).abs() <= 1e-9 * (1.0 + b.abs())
+                near(a.as_f64().unwrap(), b.as_f64().unwrap())
             }
             (a, b) => a == b,
         }
@@ -589,11 +593,7 @@ fn assert_same_csv(got: &str, want: &str, kind: &str) {
         for ((c, a), b) in columns.iter().zip(gl.split(',')).zip(wl.split(',')) {
             if estimate(c) && a != b {
                 let (a, b): (f64, f64) = (a.parse().unwrap(), b.parse().unwrap());
-                assert!(
-                    (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
-                    "{kind}: CSV row {} {c}: {a} vs {b}",
-                    row + 2
-                );
+                assert!(near(a, b), "{kind}: CSV row {} {c}: {a} vs {b}", row + 2);
             } else {
                 assert_eq!(a, b, "{kind}: CSV row {} {c}", row + 2);
             }

@@ -217,8 +217,8 @@ impl Estimator for Optimal {
     }
 
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
+        let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
         if let Some(s) = &mut self.split {
-            let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
             s.update(rates_dps, zupt, &mut self.out);
             return &self.out;
         }
@@ -228,7 +228,6 @@ impl Estimator for Optimal {
         }
         let n = self.n;
         self.kf.predict();
-        let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
         let res = if zupt {
             self.y_zupt[..n].copy_from_slice(rates_dps);
             self.y_zupt[n] = 0.0;

@@ -80,8 +80,8 @@ pub(crate) struct Split {
 }
 
 impl Split {
-    /// The split filter of a uniform array (motion model from `joint_model`'s first three
-    /// states, `dt_s` the sample period).
+    /// The split filter of a uniform array of `n` gyros (motion model from the joint
+    /// model's first three states).
     pub(crate) fn new(
         n: usize,
         u: Uniform,
