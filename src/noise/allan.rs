@@ -25,9 +25,7 @@ pub struct AdevPoint {
 ///
 /// Speed (1e7 samples: 80 MB): the mean is an eight-lane sum; the running sum runs as four
 /// independent chains over the four quarters of the data (each starts at the sum of the
-/// quarters before it), which hides the latency of the additions; and a large buffer is
-/// mapped with transparent huge pages where the kernel offers them, because touching 80 MB
-/// of 4 KiB pages for the first time costs more than the arithmetic.
+/// quarters before it), which hides the latency of the additions.
 pub fn cumsum(y: &[f64]) -> Cumsum {
     let n = y.len();
     let mut s = Cumsum::zeroed(n + 1);
@@ -77,58 +75,30 @@ pub fn cumsum(y: &[f64]) -> Cumsum {
     s
 }
 
-/// Cumulative sums as [`cumsum`] returns them: a slice of f64 (`Deref`), held on the heap
-/// or, when large, in an anonymous mapping advised to use huge pages.
-pub struct Cumsum {
-    store: Store,
-    len: usize,
-}
-
-enum Store {
-    Heap(Vec<f64>),
-    Mapped(memmap2::MmapMut),
-}
+/// Cumulative sums as [`cumsum`] returns them: a slice of f64 (`Deref`).
+///
+/// (Mapping large buffers with transparent huge pages was tried and dropped: on a machine whose
+/// memory the hypervisor backs on first touch, the kernel zeroing fresh 2 MiB pages cost 6 s of
+/// system time on a 1e7-sample `allan`, against 0.8 s with plain pages.)
+pub struct Cumsum(Vec<f64>);
 
 impl Cumsum {
-    /// Buffers from this size (bytes) up are mapped (below, the heap is as fast).
-    const MAP_FROM_BYTES: usize = 4 << 20;
-
     fn zeroed(len: usize) -> Cumsum {
-        let bytes = len * std::mem::size_of::<f64>();
-        if bytes >= Self::MAP_FROM_BYTES
-            && let Ok(m) = memmap2::MmapMut::map_anon(bytes)
-        {
-            // Advice only: without huge pages it is the same memory, only slower to touch.
-            #[cfg(target_os = "linux")]
-            let _ = m.advise(memmap2::Advice::HugePage);
-            return Cumsum {
-                store: Store::Mapped(m),
-                len,
-            };
-        }
-        Cumsum {
-            store: Store::Heap(vec![0.0; len]),
-            len,
-        }
+        // Zeroed allocation: large ones come straight from the kernel, untouched.
+        Cumsum(vec![0.0; len])
     }
 }
 
 impl std::ops::Deref for Cumsum {
     type Target = [f64];
     fn deref(&self) -> &[f64] {
-        match &self.store {
-            Store::Heap(v) => v,
-            Store::Mapped(m) => &bytemuck::cast_slice(&m[..])[..self.len],
-        }
+        &self.0
     }
 }
 
 impl std::ops::DerefMut for Cumsum {
     fn deref_mut(&mut self) -> &mut [f64] {
-        match &mut self.store {
-            Store::Heap(v) => v,
-            Store::Mapped(m) => &mut bytemuck::cast_slice_mut(&mut m[..])[..self.len],
-        }
+        &mut self.0
     }
 }
 
@@ -335,6 +305,196 @@ pub fn mdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
     })
 }
 
+/// Modified Allan deviation (as [`mdev_at`]) at each of `sizes` from cumulative sums `s`
+/// (length n + 1); `None` where [`mdev_at`] gives none.
+///
+/// The window sum of [`mdev_at`] is a third difference of the twice-summed record:
+/// with `T_0 = 0`, `T_{k+1} = T_k + S_k`, `sum_{i=j}^{j+m-1} d_i = T_{j+3m} - 3 T_{j+2m} +
+/// 3 T_{j+m} - T_j`, so every size is taken in one blocked pass like
+/// [`oadev_from_cumsum`]'s (vectorised, the windows shared in cache) instead of a serial
+/// sliding sum per size. `T` grows like `n^1.5` times the noise, so it is kept as two parts,
+/// the running sum and its compensation (Neumaier), and the third difference is taken of the
+/// running sums first: each of those differences is rounded relative to itself, not to `T`.
+/// On 1e7 samples of white noise with a strong random walk the two ways agree within 2e-13 at
+/// every size below [`MDEV_ROUNDED_FROM`] and 3e-12 above it
+/// (`mdev_third_differences_equal_the_sliding_sum`).
+pub fn mdev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<Option<AdevPoint>> {
+    let big_n = s.len();
+    let valid: Vec<usize> = sizes
+        .iter()
+        .copied()
+        .filter(|&m| m > 0 && 3 * m <= big_n)
+        .collect();
+    let mut lanes = vec![[0.0f64; 8]; valid.len()];
+    let mut rest = vec![0.0f64; valid.len()];
+    if !valid.is_empty() {
+        let (hi, lo) = twice_summed(s);
+        pulp::Arch::new().dispatch(Pass3 {
+            hi: &hi,
+            lo: &lo,
+            big_n,
+            sizes: &valid,
+            lanes: &mut lanes,
+            rest: &mut rest,
+        });
+    }
+    sizes
+        .iter()
+        .map(|&m| {
+            let j = valid.iter().position(|&l| l == m)?;
+            let terms = big_n - 3 * m + 1;
+            let acc = lanes[j].iter().sum::<f64>() + rest[j];
+            let mvar = acc / (2.0 * (m as f64).powi(4) * terms as f64);
+            Some(AdevPoint {
+                tau_s: m as f64 * dt_s,
+                m,
+                adev: mvar.sqrt(),
+                terms,
+            })
+        })
+        .collect()
+}
+
+/// `T_0 = 0`, `T_{k+1} = T_k + s_k` (length `s.len() + 1`) as two parts, `T = hi + lo`:
+/// summed with Neumaier's compensation, `hi` the compensated sum rounded once (within half an
+/// ulp of `T`), `lo` what that rounding left.
+fn twice_summed(s: &[f64]) -> (Cumsum, Cumsum) {
+    let mut hi = Cumsum::zeroed(s.len() + 1);
+    let mut lo = Cumsum::zeroed(s.len() + 1);
+    let (mut sum, mut comp) = (0.0f64, 0.0f64);
+    for (k, &x) in s.iter().enumerate() {
+        let next = sum + x;
+        comp += if sum.abs() >= x.abs() {
+            (sum - next) + x
+        } else {
+            (x - next) + sum
+        };
+        sum = next;
+        // T rounded once, and what the rounding left.
+        let t = sum + comp;
+        hi[k + 1] = t;
+        lo[k + 1] = (sum - t) + comp;
+    }
+    (hi, lo)
+}
+
+/// The windows of one size: `T` (as its two parts) at offsets `3 m`, `2 m`, `m` and 0.
+struct Windows<'a> {
+    hi: [&'a [f64]; 4],
+    lo: [&'a [f64]; 4],
+}
+
+/// The third difference `T_{j+3m} - 3 T_{j+2m} + 3 T_{j+m} - T_j` at element `i` of the
+/// windows: the large parts differenced first (each difference is rounded relative to
+/// itself, not to `T`), then the compensations.
+#[inline(always)]
+fn third(w: &Windows, i: usize) -> f64 {
+    let [a, b, c, d] = w.hi;
+    let [e, f, g, h] = w.lo;
+    ((a[i] - d[i]) - 3.0 * (b[i] - c[i])) + ((e[i] - h[i]) - 3.0 * (f[i] - g[i]))
+}
+
+/// Adds the squared third differences of equal-length windows into eight lanes (as
+/// [`sum_d2`]) and returns the sum over the remainder.
+#[inline(always)]
+fn sum_d3(w: &Windows, lanes: &mut [f64; 8]) -> f64 {
+    let len = w.hi[0].len();
+    let n8 = len / 8 * 8;
+    let [a, b, c, d] = w.hi.map(|x| &x[..n8]);
+    let [e, f, g, h] = w.lo.map(|x| &x[..n8]);
+    let chunks = a
+        .chunks_exact(8)
+        .zip(b.chunks_exact(8))
+        .zip(c.chunks_exact(8))
+        .zip(d.chunks_exact(8))
+        .zip(e.chunks_exact(8))
+        .zip(f.chunks_exact(8))
+        .zip(g.chunks_exact(8))
+        .zip(h.chunks_exact(8));
+    for (((((((a, b), c), d), e), f), g), h) in chunks {
+        for l in 0..8 {
+            let t = ((a[l] - d[l]) - 3.0 * (b[l] - c[l])) + ((e[l] - h[l]) - 3.0 * (f[l] - g[l]));
+            lanes[l] += t * t;
+        }
+    }
+    (n8..len).map(|i| third(w, i).powi(2)).sum()
+}
+
+/// Cluster sizes from which the modified deviation's third differences are taken of `T`
+/// rounded (`hi` alone: half the memory traffic). Its rounding error, a few ulps of `T`,
+/// is then far below the window sums, which grow as `m^1.5` (within 3e-12 from here up
+/// on the random-walk test record of 1e7 samples; allantools is matched to 1e-9).
+const MDEV_ROUNDED_FROM: usize = 2048;
+
+/// As [`sum_d3`] with `T` rounded: `(a_i - d_i) - 3 (b_i - c_i)`.
+#[inline(always)]
+fn sum_d3_rounded(hi: &[&[f64]; 4], lanes: &mut [f64; 8]) -> f64 {
+    let [a, b, c, d] = *hi;
+    let len = a.len();
+    let n8 = len / 8 * 8;
+    let mut i = 0;
+    while i < n8 {
+        let w = |s: &[f64]| -> [f64; 8] { s[i..i + 8].try_into().expect("8") };
+        let (a, b, c, d) = (w(a), w(b), w(c), w(d));
+        for l in 0..8 {
+            let t = (a[l] - d[l]) - 3.0 * (b[l] - c[l]);
+            lanes[l] += t * t;
+        }
+        i += 8;
+    }
+    (n8..len)
+        .map(|i| ((a[i] - d[i]) - 3.0 * (b[i] - c[i])).powi(2))
+        .sum()
+}
+
+/// The arguments of the modified deviation's blocked pass, for `pulp`'s dispatch.
+struct Pass3<'a> {
+    hi: &'a [f64],
+    lo: &'a [f64],
+    big_n: usize,
+    sizes: &'a [usize],
+    lanes: &'a mut [[f64; 8]],
+    rest: &'a mut [f64],
+}
+
+impl pulp::WithSimd for Pass3<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let (hi, lo, big_n) = (self.hi, self.lo, self.big_n);
+        let mut k0 = 0;
+        while k0 < big_n {
+            for (j, &m) in self.sizes.iter().enumerate() {
+                let terms = big_n - 3 * m + 1;
+                if k0 >= terms {
+                    continue;
+                }
+                let end = (k0 + BLOCK).min(terms);
+                let w = Windows {
+                    hi: [
+                        &hi[k0 + 3 * m..end + 3 * m],
+                        &hi[k0 + 2 * m..end + 2 * m],
+                        &hi[k0 + m..end + m],
+                        &hi[k0..end],
+                    ],
+                    lo: [
+                        &lo[k0 + 3 * m..end + 3 * m],
+                        &lo[k0 + 2 * m..end + 2 * m],
+                        &lo[k0 + m..end + m],
+                        &lo[k0..end],
+                    ],
+                };
+                self.rest[j] += if m >= MDEV_ROUNDED_FROM {
+                    sum_d3_rounded(&w.hi, &mut self.lanes[j])
+                } else {
+                    sum_d3(&w, &mut self.lanes[j])
+                };
+            }
+            k0 += BLOCK;
+        }
+    }
+}
+
 /// Total deviation at cluster size `m` from cumulative sums `s` (length n + 1), in the unit
 /// of the data; `None` when `m` is 0 or `m > n / 2`. The phase `S` (N = n + 1 points) is
 /// extended by reflection at both ends, `S*_{-j} = 2 S_0 - S_j` and
@@ -348,36 +508,56 @@ pub fn totdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
     if m == 0 || big_n < 3 || 2 * m > big_n - 1 {
         return None;
     }
-    let last = big_n - 1;
-    let at = |k: isize| -> f64 {
-        if k < 0 {
-            2.0 * s[0] - s[(-k) as usize]
-        } else if k as usize > last {
-            2.0 * s[last] - s[2 * last - k as usize]
-        } else {
-            s[k as usize]
-        }
-    };
-    let term = |c: usize| {
-        let d = at(c as isize - m as isize) - 2.0 * s[c] + at((c + m) as isize);
-        d * d
-    };
     // Centres whose both neighbours lie inside the record need no reflection.
-    let (lo, hi) = (m.max(1), last - m);
-    let mut acc: f64 = (1..lo).map(term).sum();
+    let (lo, hi) = (m, big_n - 1 - m);
     let mut lanes = [0.0f64; 8];
     let (a, b, c) = (&s[lo - m..=hi - m], &s[lo..=hi], &s[lo + m..=hi + m]);
-    acc += sum_d2(a, b, c, &mut lanes);
-    acc += lanes.iter().sum::<f64>();
-    acc += (hi + 1..last).map(term).sum::<f64>();
+    let interior = sum_d2(a, b, c, &mut lanes) + lanes.iter().sum::<f64>();
+    Some(totdev_point(s, m, dt_s, interior))
+}
+
+/// Total deviation from the overlapping ADEV point `p` of the same record (cumulative sums
+/// `s`, length n + 1), as [`totdev_at`]: the centres that need no reflection give exactly the
+/// Allan variance's sum, so only the `2 (m - 1)` reflected terms at the ends are added, O(m)
+/// instead of O(n). `None` where [`totdev_at`] gives none.
+pub fn totdev_from_adev(s: &[f64], p: &AdevPoint, dt_s: f64) -> Option<AdevPoint> {
+    let (big_n, m) = (s.len(), p.m);
+    if m == 0 || big_n < 3 || 2 * m > big_n - 1 || p.terms != big_n - 2 * m {
+        return None;
+    }
+    let interior = p.adev * p.adev * 2.0 * (m * m) as f64 * p.terms as f64;
+    Some(totdev_point(s, m, dt_s, interior))
+}
+
+/// The total deviation at size `m` from the sum of its unreflected terms (`interior`): adds
+/// the reflected ones at both ends and normalises.
+fn totdev_point(s: &[f64], m: usize, dt_s: f64, interior: f64) -> AdevPoint {
+    let last = s.len() - 1;
+    // Left end, centres 1 .. m: the left neighbour c - m < 0 reflected to 2 S_0 - S_{m-c}.
+    let left: f64 = (1..m)
+        .map(|c| {
+            let d = (2.0 * s[0] - s[m - c]) - 2.0 * s[c] + s[c + m];
+            d * d
+        })
+        .sum();
+    // Right end, centres last - m + 1 .. last: the right neighbour past the end reflected to
+    // 2 S_last - S_{2 last - c - m}.
+    let right: f64 = (last + 1 - m..last)
+        .map(|c| {
+            let d = s[c - m] - 2.0 * s[c] + (2.0 * s[last] - s[2 * last - c - m]);
+            d * d
+        })
+        .sum();
+    let edges = left + right;
+    let big_n = s.len();
     let terms = big_n - 2;
-    let totvar = acc / (2.0 * (m * m) as f64 * terms as f64);
-    Some(AdevPoint {
+    let totvar = (interior + edges) / (2.0 * (m * m) as f64 * terms as f64);
+    AdevPoint {
         tau_s: m as f64 * dt_s,
         m,
         adev: totvar.sqrt(),
         terms,
-    })
+    }
 }
 
 /// Time deviation from a modified Allan deviation point: `TDEV = tau MDEV / sqrt(3)`, in the
@@ -424,16 +604,101 @@ pub fn ci95(p: &AdevPoint, n: usize) -> (f64, f64) {
 }
 
 /// Cross Allan variance of two channels at each cluster size (Vaccaro & Zaki 2017):
-/// `(AVAR(x + y) - AVAR(x - y)) / 4`, in the squared unit of the data.
+/// `(AVAR(x + y) - AVAR(x - y)) / 4`, in the squared unit of the data. See
+/// [`cross_from_cumsum`].
 pub fn cross_avar(x: &[f64], y: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<(f64, f64)> {
-    let sum: Vec<f64> = x.iter().zip(y).map(|(a, b)| a + b).collect();
-    let diff: Vec<f64> = x.iter().zip(y).map(|(a, b)| a - b).collect();
-    let a = oadev_at_sizes(&sum, dt_s, sizes);
-    let b = oadev_at_sizes(&diff, dt_s, sizes);
-    a.iter()
-        .zip(&b)
-        .map(|(p, q)| (p.tau_s, (p.adev * p.adev - q.adev * q.adev) / 4.0))
+    cross_from_cumsum(&cumsum(x), &cumsum(y), dt_s, sizes)
+}
+
+/// Cross Allan variance `(AVAR(x + y) - AVAR(x - y)) / 4` from the two channels' cumulative
+/// sums (as [`cumsum`] gives them, equal lengths), as `(tau s, value)` at each size with
+/// `2 m <= n`. The sum's and the difference's second differences are `d_x + d_y` and
+/// `d_x - d_y`, so the value is `sum_k d_x(k) d_y(k) / (2 m^2 (n - 2m + 1))`: one blocked
+/// pass over the two records (as [`oadev_from_cumsum`]'s), with no sum or difference
+/// series built.
+pub fn cross_from_cumsum(sx: &[f64], sy: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<(f64, f64)> {
+    assert_eq!(sx.len(), sy.len(), "two records of one length");
+    let n = sx.len().saturating_sub(1);
+    let valid: Vec<usize> = sizes
+        .iter()
+        .copied()
+        .filter(|&m| m > 0 && 2 * m <= n)
+        .collect();
+    let mut lanes = vec![[0.0f64; 8]; valid.len()];
+    let mut rest = vec![0.0f64; valid.len()];
+    pulp::Arch::new().dispatch(CrossPass {
+        sx,
+        sy,
+        n,
+        sizes: &valid,
+        lanes: &mut lanes,
+        rest: &mut rest,
+    });
+    valid
+        .iter()
+        .enumerate()
+        .map(|(j, &m)| {
+            let terms = n - 2 * m + 1;
+            let acc = lanes[j].iter().sum::<f64>() + rest[j];
+            (m as f64 * dt_s, acc / (2.0 * (m * m) as f64 * terms as f64))
+        })
         .collect()
+}
+
+/// The arguments of [`cross_from_cumsum`]'s blocked pass, for `pulp`'s dispatch.
+struct CrossPass<'a> {
+    sx: &'a [f64],
+    sy: &'a [f64],
+    n: usize,
+    sizes: &'a [usize],
+    lanes: &'a mut [[f64; 8]],
+    rest: &'a mut [f64],
+}
+
+impl pulp::WithSimd for CrossPass<'_> {
+    type Output = ();
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let (sx, sy, n) = (self.sx, self.sy, self.n);
+        let mut k0 = 0;
+        while k0 < n {
+            for (j, &m) in self.sizes.iter().enumerate() {
+                let terms = n - 2 * m + 1;
+                if k0 >= terms {
+                    continue;
+                }
+                let end = (k0 + BLOCK).min(terms);
+                let len = end - k0;
+                let (xa, xb, xc) = (
+                    &sx[k0 + 2 * m..end + 2 * m],
+                    &sx[k0 + m..end + m],
+                    &sx[k0..end],
+                );
+                let (ya, yb, yc) = (
+                    &sy[k0 + 2 * m..end + 2 * m],
+                    &sy[k0 + m..end + m],
+                    &sy[k0..end],
+                );
+                let lanes = &mut self.lanes[j];
+                let n8 = len / 8 * 8;
+                let mut i = 0;
+                while i < n8 {
+                    let w = |s: &[f64]| -> [f64; 8] { s[i..i + 8].try_into().expect("8") };
+                    let (xa, xb, xc, ya, yb, yc) = (w(xa), w(xb), w(xc), w(ya), w(yb), w(yc));
+                    for l in 0..8 {
+                        let dx = xa[l] - 2.0 * xb[l] + xc[l];
+                        let dy = ya[l] - 2.0 * yb[l] + yc[l];
+                        lanes[l] += dx * dy;
+                    }
+                    i += 8;
+                }
+                self.rest[j] += (n8..len)
+                    .map(|k| (xa[k] - 2.0 * xb[k] + xc[k]) * (ya[k] - 2.0 * yb[k] + yc[k]))
+                    .sum::<f64>();
+            }
+            k0 += BLOCK;
+        }
+    }
 }
 
 /// The classic IEEE 952 read-offs from an ADEV curve of data in deg/h, returned as
@@ -564,6 +829,15 @@ mod tests {
             );
         }
         assert!(totdev_at(&s, 501, 1.0).is_none());
+        // From the Allan deviation's own sum: the same, at O(m).
+        for p in oadev_from_cumsum(&s, 1.0, &(1..=500).collect::<Vec<_>>()) {
+            let (a, b) = (
+                totdev_from_adev(&s, &p, 1.0).unwrap(),
+                totdev_at(&s, p.m, 1.0).unwrap(),
+            );
+            assert_eq!(a.terms, b.terms);
+            assert!((a.adev / b.adev - 1.0).abs() < 1e-13, "m {}", p.m);
+        }
     }
 
     #[test]
@@ -585,6 +859,89 @@ mod tests {
         // Fractional nu lies between its integer neighbours.
         let q = chi2_quantile(1.5, 0.025);
         assert!(q > 0.000_982 && q < 0.0507, "{q}");
+    }
+
+    /// The third differences of the twice-summed record give the sliding sum's modified
+    /// deviation at every size, on white noise with a strong random walk and a large rate
+    /// offset (the hardest case for `T`'s precision). The record's length comes from
+    /// `GYROBRIDGE_MDEV_N` (default 2^20; 1e7 by hand in release: within 2e-13 below
+    /// [`MDEV_ROUNDED_FROM`], 3e-12 from there).
+    #[test]
+    fn mdev_third_differences_equal_the_sliding_sum() {
+        let n: usize = std::env::var("GYROBRIDGE_MDEV_N")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(1 << 20);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut walk = 0.0;
+        let y: Vec<f64> = (0..n)
+            .map(|_| {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                let w: f64 = StandardNormal.sample(&mut rng);
+                walk += 1e-3 * w;
+                50.0 + z + walk
+            })
+            .collect();
+        let s = cumsum(&y);
+        let mut sizes = dense_sizes(n, 20);
+        sizes.extend([0, n / 3, n / 3 + 1, n]);
+        let fast = mdev_from_cumsum(&s, 1.0, &sizes);
+        let mut worst = 0.0f64;
+        for (p, &m) in fast.iter().zip(&sizes) {
+            let slow = mdev_at(&s, m, 1.0);
+            assert_eq!(p.is_some(), slow.is_some(), "m {m}");
+            if let (Some(p), Some(q)) = (p, slow) {
+                assert_eq!(p.terms, q.terms);
+                let rel = (p.adev / q.adev - 1.0).abs();
+                worst = worst.max(rel);
+                // T rounded (large sizes) carries a few ulps of T; the two parts, none.
+                let tol = if m >= MDEV_ROUNDED_FROM { 1e-11 } else { 1e-12 };
+                assert!(rel < tol, "m {m}: {} vs {} ({rel:.1e})", p.adev, q.adev);
+            }
+        }
+        eprintln!("n {n}: worst relative difference {worst:.1e}");
+    }
+
+    /// The cross variance from the two cumulative sums equals its definition from the sum
+    /// and the difference series, relative to the two channels' own variances.
+    #[test]
+    fn cross_variance_from_the_cumsums_equals_sum_minus_difference() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let n = 3 * BLOCK + 123;
+        let (mut x, mut y) = (Vec::new(), Vec::new());
+        for _ in 0..n {
+            let (a, b): (f64, f64) = (
+                StandardNormal.sample(&mut rng),
+                StandardNormal.sample(&mut rng),
+            );
+            x.push(3.0 + a);
+            y.push(-1.0 + 0.6 * a + 0.8 * b);
+        }
+        let sizes: Vec<usize> = (1..=n / 2 + 2).collect();
+        let sum: Vec<f64> = x.iter().zip(&y).map(|(a, b)| a + b).collect();
+        let diff: Vec<f64> = x.iter().zip(&y).map(|(a, b)| a - b).collect();
+        let (ps, pd) = (
+            oadev_at_sizes(&sum, 1.0, &sizes),
+            oadev_at_sizes(&diff, 1.0, &sizes),
+        );
+        let (px, py) = (
+            oadev_at_sizes(&x, 1.0, &sizes),
+            oadev_at_sizes(&y, 1.0, &sizes),
+        );
+        let cross = cross_avar(&x, &y, 1.0, &sizes);
+        assert_eq!(cross.len(), n / 2);
+        for (k, &(tau, c)) in cross.iter().enumerate() {
+            assert_eq!(tau, ps[k].tau_s);
+            let want = (ps[k].adev.powi(2) - pd[k].adev.powi(2)) / 4.0;
+            let scale = px[k].adev * py[k].adev;
+            assert!(
+                (c - want).abs() < 1e-12 * scale,
+                "m {}: {c} vs {want}",
+                ps[k].m
+            );
+        }
+        // Short at 1: about 0.6 for these two channels.
+        assert!((cross[0].1 / (px[0].adev * py[0].adev) - 0.6).abs() < 0.05);
     }
 
     #[test]

@@ -167,67 +167,31 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
     let sizes = allan::dense_sizes(n, 20);
     let curve_sizes = taus.sizes(n);
     let modified = modified && taus != Taus::All;
-    // Gyros, then pairs, on every core.
-    let gyros: Vec<GyroAnalysis> = rec
-        .channels
-        .par_iter()
-        .zip(&rec.names)
-        .map(|(y, name)| {
-            let cs = allan::cumsum(y);
-            let pts: Vec<AdevPoint> = allan::oadev_from_cumsum(&cs, rec.dt_s, &sizes);
-            let dph: Vec<AdevPoint> = pts
-                .iter()
-                .map(|p| AdevPoint {
-                    adev: p.adev * 3600.0,
-                    ..*p
-                })
-                .collect();
-            let (a, b, k) = allan::readoffs_dph(&dph);
-            let shown = if curve_sizes == sizes {
-                pts.clone()
-            } else {
-                allan::oadev_from_cumsum(&cs, rec.dt_s, &curve_sizes)
-            };
-            GyroAnalysis {
-                name: name.clone(),
-                fit: fit::fit(&pts, n),
-                fit_curve: pts.clone(),
-                readoff_arw_dpsh: a,
-                readoff_bias_instability_dph: b,
-                readoff_rrw_dphsh: k,
-                curve: shown
-                    .par_iter()
-                    .map(|p| {
-                        let (lo, hi) = allan::ci95(p, n);
-                        let md = modified
-                            .then(|| allan::mdev_at(&cs, p.m, rec.dt_s))
-                            .flatten();
-                        CurvePoint {
-                            tau_s: p.tau_s,
-                            adev_dps: p.adev,
-                            adev_lo_dps: lo,
-                            adev_hi_dps: hi,
-                            mdev_dps: md.map(|q| q.adev),
-                            tdev_deg: md.as_ref().map(allan::tdev),
-                            totdev_dps: modified
-                                .then(|| allan::totdev_at(&cs, p.m, rec.dt_s))
-                                .flatten()
-                                .map(|q| q.adev),
-                        }
-                    })
-                    .collect(),
-            }
-        })
-        .collect();
     let c = rec.channels.len();
+    // Every channel's cumulative sums, then the gyros' curves and the pairs' cross variances
+    // (both from those sums) as tasks on every core.
+    let sums: Vec<allan::Cumsum> = rec.channels.par_iter().map(|y| allan::cumsum(y)).collect();
     let ij: Vec<(usize, usize)> = (0..c)
         .flat_map(|i| (i + 1..c).map(move |j| (i, j)))
         .collect();
+    let (gyros, crosses): (Vec<GyroAnalysis>, Vec<Vec<(f64, f64)>>) = rayon::join(
+        || {
+            sums.par_iter()
+                .zip(&rec.names)
+                .map(|(cs, name)| gyro(cs, name, rec.dt_s, &sizes, &curve_sizes, modified))
+                .collect()
+        },
+        || {
+            ij.par_iter()
+                .map(|&(i, j)| allan::cross_from_cumsum(&sums[i], &sums[j], rec.dt_s, &sizes))
+                .collect()
+        },
+    );
     let pairs: Vec<PairCorrelation> = ij
-        .into_par_iter()
-        .map(|(i, j)| {
-            let cross = allan::cross_avar(&rec.channels[i], &rec.channels[j], rec.dt_s, &sizes);
-            let (white, drift) = fit_pair(&cross, &sizes, &gyros[i].fit, &gyros[j].fit, n);
+        .iter()
+        .zip(&crosses)
+        .map(|(&(i, j), cross)| {
+            let (white, drift) = fit_pair(cross, &sizes, &gyros[i].fit, &gyros[j].fit, n);
             PairCorrelation { i, j, white, drift }
         })
         .collect();
@@ -250,6 +214,81 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
         gyros,
         pairs,
         bootstrap: 0,
+    }
+}
+
+/// One gyro from its cumulative sums `cs`: the dense curve (`sizes`) and its fit, the
+/// read-offs, and the reported curve at `curve_sizes` (with the modified, time and total
+/// deviations when `modified`; the Allan and modified deviations' passes run side by side).
+fn gyro(
+    cs: &[f64],
+    name: &str,
+    dt_s: f64,
+    sizes: &[usize],
+    curve_sizes: &[usize],
+    modified: bool,
+) -> GyroAnalysis {
+    let n = cs.len() - 1;
+    let ((pts, shown), mdev) = rayon::join(
+        || {
+            let pts = allan::oadev_from_cumsum(cs, dt_s, sizes);
+            let shown = if curve_sizes == sizes {
+                pts.clone()
+            } else {
+                allan::oadev_from_cumsum(cs, dt_s, curve_sizes)
+            };
+            (pts, shown)
+        },
+        || {
+            if modified {
+                // The sizes the reported curve has: those with 2 m <= n.
+                let valid: Vec<usize> = curve_sizes
+                    .iter()
+                    .copied()
+                    .filter(|&m| m > 0 && 2 * m <= n)
+                    .collect();
+                allan::mdev_from_cumsum(cs, dt_s, &valid)
+            } else {
+                Vec::new()
+            }
+        },
+    );
+    let dph: Vec<AdevPoint> = pts
+        .iter()
+        .map(|p| AdevPoint {
+            adev: p.adev * 3600.0,
+            ..*p
+        })
+        .collect();
+    let (a, b, k) = allan::readoffs_dph(&dph);
+    let curve = shown
+        .iter()
+        .enumerate()
+        .map(|(idx, p)| {
+            let (lo, hi) = allan::ci95(p, n);
+            let md = mdev.get(idx).copied().flatten();
+            CurvePoint {
+                tau_s: p.tau_s,
+                adev_dps: p.adev,
+                adev_lo_dps: lo,
+                adev_hi_dps: hi,
+                mdev_dps: md.map(|q| q.adev),
+                tdev_deg: md.as_ref().map(allan::tdev),
+                totdev_dps: modified
+                    .then(|| allan::totdev_from_adev(cs, p, dt_s))
+                    .flatten()
+                    .map(|q| q.adev),
+            }
+        })
+        .collect();
+    GyroAnalysis {
+        name: name.to_string(),
+        fit: fit::fit(&pts, n),
+        fit_curve: pts,
+        readoff_arw_dpsh: a,
+        readoff_bias_instability_dph: b,
+        readoff_rrw_dphsh: k,
+        curve,
     }
 }
 
