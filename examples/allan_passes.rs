@@ -1,6 +1,7 @@
 //! Times each pass `allan` makes over one channel of 1e7 samples on the dense grid (20 sizes
 //! per decade): the Allan deviation, the modified deviation, the total deviation from the
-//! Allan points, and one pair's cross variance. Prints one line per pass, seconds (best of 3).
+//! Allan points, one pair's cross variance, and a bootstrap copy's simulation of three gyros.
+//! Prints one line per pass, seconds (best of 3).
 //! Usage: allan_passes [SAMPLES]
 
 use gyrobridge::noise::allan;
@@ -43,5 +44,20 @@ fn main() {
     });
     best("cross (dense)", &|| {
         allan::cross_from_cumsum(&sx, &sy, 1e-3, &sizes).len()
+    });
+    // One bootstrap copy's simulation: three gyros with every noise term.
+    let model = gyrobridge::noise::NoiseModel::uniform(
+        3,
+        gyrobridge::noise::GyroNoise {
+            arw_dpsh: 0.3,
+            bias_instability_dph: 4.6,
+            rrw_dphsh: 30.0,
+            ..Default::default()
+        },
+    );
+    best("simulate 3 gyros", &|| {
+        gyrobridge::noise::analyse::simulate_model(&model, n, 1e-3, 1)
+            .channels
+            .len()
     });
 }
