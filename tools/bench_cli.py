@@ -10,8 +10,9 @@
   allantools' oadev(taus="octave") of every column;
 - the wavelet baseline beside PyWavelets (tools/wavelet_check.py).
 
-Usage: python3 tools/bench_cli.py [--samples 10000000]   (from the repository root; a few
-minutes; needs tools/.venv with filterpy, numpy, allantools, PyWavelets)
+Usage: python3 tools/bench_cli.py [--samples 10000000] [--only run|allan|wavelet]   (from the
+repository root; a few minutes; needs tools/.venv with filterpy, numpy, allantools,
+PyWavelets)
 """
 import argparse
 import json
@@ -61,55 +62,59 @@ def best(f, k=1):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--samples", type=int, default=10_000_000)
+    ap.add_argument("--only", choices=["run", "allan", "wavelet"],
+                    help="one part of the three (default: all)")
     a = ap.parse_args()
     os.chdir(ROOT)
     subprocess.run(["cargo", "build", "--quiet", "--release", "--examples", "--bins"], check=True)
 
-    print("== run's default estimator, ns per sample from the first sample (filterpy same N)")
-    rows = [json.loads(l) for l in subprocess.run(
-        ["target/release/examples/estimator_speed"], check=True, capture_output=True,
-        text=True).stdout.splitlines()]
-    fp = {n: filterpy_ns(n) for n in (3, 8, 16, 32)}
-    print(f"{'preset':<10}" + "".join(f"{'N=' + str(n):>22}" for n in (3, 8, 16, 32)))
-    for preset in dict.fromkeys(r["preset"] for r in rows):
-        cells = []
-        for n in (3, 8, 16, 32):
-            ns = next(r["ns_per_sample"] for r in rows if r["preset"] == preset and r["n"] == n)
-            cells.append(f"{ns:7.0f} ns ({fp[n] / ns:6.0f}x)")
-        print(f"{preset:<10}" + "".join(f"{c:>22}" for c in cells))
-    print("filterpy  " + "".join(f"{fp[n] / 1000:19.1f} us" for n in (3, 8, 16, 32)))
+    if a.only in (None, "run"):
+        print("== run's default estimator, ns per sample from the first sample (filterpy same N)")
+        rows = [json.loads(l) for l in subprocess.run(
+            ["target/release/examples/estimator_speed"], check=True, capture_output=True,
+            text=True).stdout.splitlines()]
+        fp = {n: filterpy_ns(n) for n in (3, 8, 16, 32)}
+        print(f"{'preset':<10}" + "".join(f"{'N=' + str(n):>22}" for n in (3, 8, 16, 32)))
+        for preset in dict.fromkeys(r["preset"] for r in rows):
+            cells = []
+            for n in (3, 8, 16, 32):
+                ns = next(r["ns_per_sample"] for r in rows if r["preset"] == preset and r["n"] == n)
+                cells.append(f"{ns:7.0f} ns ({fp[n] / ns:6.0f}x)")
+            print(f"{preset:<10}" + "".join(f"{c:>22}" for c in cells))
+        print("filterpy  " + "".join(f"{fp[n] / 1000:19.1f} us" for n in (3, 8, 16, 32)))
 
-    print(f"\n== allan on {a.samples} samples of 3 gyros (CSV)")
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "rates.csv")
-        rng = np.random.default_rng(1)
-        n = a.samples
-        cols = [np.arange(n) / 1000.0] + [
-            rng.normal(0, 0.16, n) + np.cumsum(rng.normal(0, 1.5e-6, n)) for _ in range(3)]
-        np.savetxt(path, np.column_stack(cols), delimiter=",", header="time_s,g0,g1,g2",
-                   comments="", fmt="%.9g")
-        mb = os.path.getsize(path) / 1e6
+    if a.only in (None, "allan"):
+        print(f"\n== allan on {a.samples} samples of 3 gyros (CSV)")
+        with tempfile.TemporaryDirectory() as d:
+            path = os.path.join(d, "rates.csv")
+            rng = np.random.default_rng(1)
+            n = a.samples
+            cols = [np.arange(n) / 1000.0] + [
+                rng.normal(0, 0.16, n) + np.cumsum(rng.normal(0, 1.5e-6, n)) for _ in range(3)]
+            np.savetxt(path, np.column_stack(cols), delimiter=",", header="time_s,g0,g1,g2",
+                       comments="", fmt="%.9g")
+            mb = os.path.getsize(path) / 1e6
 
-        def peer():
-            data = np.loadtxt(path, delimiter=",", skiprows=1)
-            for c in range(1, data.shape[1]):
-                allantools.oadev(data[:, c], rate=1000.0, data_type="freq", taus="octave")
+            def peer():
+                data = np.loadtxt(path, delimiter=",", skiprows=1)
+                for c in range(1, data.shape[1]):
+                    allantools.oadev(data[:, c], rate=1000.0, data_type="freq", taus="octave")
 
-        def ours(*extra):
-            return lambda: subprocess.run([BIN, "allan", path, "--json", *extra], check=True,
-                                          stdout=subprocess.DEVNULL)
+            def ours(*extra):
+                return lambda: subprocess.run([BIN, "allan", path, "--json", *extra], check=True,
+                                              stdout=subprocess.DEVNULL)
 
-        t_peer = best(peer)
-        t_fast = best(ours("--bootstrap", "0"))
-        t_default = best(ours())
-        print(f"file {mb:.0f} MB; numpy loadtxt + allantools oadev(octave): {t_peer:.2f} s")
-        print(f"gyrobridge allan --json --bootstrap 0: {t_fast:.2f} s ({t_peer / t_fast:.2f}x)")
-        print(f"gyrobridge allan --json (defaults, 20 bootstrap copies): {t_default:.2f} s "
-              f"({t_peer / t_default:.2f}x)")
+            t_peer = best(peer)
+            t_fast = best(ours("--bootstrap", "0"))
+            t_default = best(ours())
+            print(f"file {mb:.0f} MB; numpy loadtxt + allantools oadev(octave): {t_peer:.2f} s")
+            print(f"gyrobridge allan --json --bootstrap 0: {t_fast:.2f} s ({t_peer / t_fast:.2f}x)")
+            print(f"gyrobridge allan --json (defaults, 20 bootstrap copies): {t_default:.2f} s "
+                  f"({t_peer / t_default:.2f}x)")
 
-    print("\n== wavelet baseline")
-    subprocess.run([sys.executable, os.path.join(ROOT, "tools", "wavelet_check.py")], check=True)
-
+    if a.only in (None, "wavelet"):
+        print("\n== wavelet baseline")
+        subprocess.run([sys.executable, os.path.join(ROOT, "tools", "wavelet_check.py")], check=True)
 
 if __name__ == "__main__":
     main()
