@@ -255,7 +255,15 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
 
 /// A shutdown flag that turns true on Ctrl-C or SIGTERM.
 pub fn shutdown_on_signals() -> watch::Receiver<bool> {
+    shutdown_channel().1
+}
+
+/// As [`shutdown_on_signals`], with the sender too, for anything else that may end the run
+/// the same way (the dashboard's `q`): send `true`.
+pub fn shutdown_channel() -> (std::sync::Arc<watch::Sender<bool>>, watch::Receiver<bool>) {
     let (tx, rx) = watch::channel(false);
+    let tx = std::sync::Arc::new(tx);
+    let signals = tx.clone();
     tokio::spawn(async move {
         #[cfg(unix)]
         let mut term =
@@ -267,11 +275,11 @@ pub fn shutdown_on_signals() -> watch::Receiver<bool> {
             _ = tokio::signal::ctrl_c() => {}
             _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
         }
-        let _ = tx.send(true);
+        let _ = signals.send(true);
         // Keep the sender alive so receivers do not see a closed channel.
         std::future::pending::<()>().await;
     });
-    rx
+    (tx, rx)
 }
 
 /// One-line live statistics.

@@ -105,6 +105,12 @@ pub struct RunArgs {
     /// No live statistics on stderr.
     #[arg(long)]
     pub quiet: bool,
+    /// A terminal dashboard instead of the status line: every gyro's rate, drift, sigma and
+    /// health with a sparkline of the last 10 s, the fused rate, the link line, the last
+    /// notices; `q` quits (the run ends as on Ctrl-C, a recording finished). Samples go only
+    /// to --output / --record then. When stdout is not a terminal: the plain status line.
+    #[arg(long)]
+    pub tui: bool,
     /// Read run options from this TOML file's `[run]` table (keys: the long option names);
     /// default ./gyrobridge.toml when it exists. The command line and GYROBRIDGE_*
     /// environment variables override it.
@@ -409,7 +415,20 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         a.out = Format::Jsonl;
         a.output = (j.as_os_str() != "-").then_some(j);
     }
-    let sink = super::text_sink(a.output.as_deref(), a.out, a.raw, true)?;
+    // The dashboard takes the terminal (stdout) when there is one.
+    let tui = a.tui && {
+        use std::io::IsTerminal;
+        let tty = std::io::stdout().is_terminal();
+        if !tty {
+            eprintln!("gyrobridge run: --tui: stdout is not a terminal; the plain status line");
+        }
+        tty
+    };
+    let sink = if tui && a.output.is_none() {
+        None
+    } else {
+        Some(super::text_sink(a.output.as_deref(), a.out, a.raw, true)?)
+    };
     // The paper preset's noise depends on the rate; the board's rate is the one asked for
     // or, until the board says, 1000 Hz.
     let (estimator, send_results_hz) = a.estimator.config(f64::from(a.set_rate.unwrap_or(1000)))?;
@@ -445,9 +464,22 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         None => None,
     };
     // The outputs: one line each.
+    let (stop, shutdown) = super::shutdown_channel();
     let mut out = crate::pipeline::Fanout::new();
-    out.add(sink);
-    out.add(super::StatusLine::new(a.quiet));
+    if let Some(s) = sink {
+        out.add(s);
+    }
+    if tui {
+        use clap::ValueEnum;
+        let name = a
+            .estimator
+            .estimator
+            .to_possible_value()
+            .map_or_else(String::new, |v| v.get_name().to_string());
+        out.add(crate::sink::tui::Tui::start(&name, stop));
+    } else {
+        out.add(super::StatusLine::new(a.quiet));
+    }
     if let Some(r) = recorder.as_mut() {
         out.add(r);
     }
@@ -469,7 +501,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     let reopen: Option<crate::pipeline::Reopen<'_, Box<dyn Link>>> =
         (a.uart.is_some() || a.slcan.is_some()).then_some(&mut reopen);
     let stats = crate::pipeline::Run::new(&opts, &mut out)
-        .live(link, reopen, super::shutdown_on_signals())
+        .live(link, reopen, shutdown)
         .await;
     drop(out);
     if let Some(r) = recorder.as_ref()

@@ -313,9 +313,10 @@ pub fn mdev_at(s: &[f64], m: usize, dt_s: f64) -> Option<AdevPoint> {
 /// 3 T_{j+m} - T_j`, so every size is taken in one blocked pass like
 /// [`oadev_from_cumsum`]'s (vectorised, the windows shared in cache) instead of a serial
 /// sliding sum per size. `T` grows like `n^1.5` times the noise, so it is kept as two parts,
-/// the running sum and its compensation (Neumaier), and the third difference is taken of the
-/// running sums first: each of those differences is rounded relative to itself, not to `T`.
-/// On 1e7 samples of white noise with a strong random walk the two ways agree within 2e-13 at
+/// `T` rounded once from a compensated (Neumaier) sum and what the rounding left, and the
+/// third difference is taken of the rounded parts first: each of those differences is
+/// rounded relative to itself, not to `T`; from [`MDEV_ROUNDED_FROM`] up the rounded part
+/// alone is enough (half the memory traffic). On 1e7 samples of white noise with a strong random walk the two ways agree within 2e-13 at
 /// every size below [`MDEV_ROUNDED_FROM`] and 3e-12 above it
 /// (`mdev_third_differences_equal_the_sliding_sum`).
 pub fn mdev_from_cumsum(s: &[f64], dt_s: f64, sizes: &[usize]) -> Vec<Option<AdevPoint>> {
@@ -424,7 +425,7 @@ fn sum_d3(w: &Windows, lanes: &mut [f64; 8]) -> f64 {
 /// rounded (`hi` alone: half the memory traffic). Its rounding error, a few ulps of `T`,
 /// is then far below the window sums, which grow as `m^1.5` (within 3e-12 from here up
 /// on the random-walk test record of 1e7 samples; allantools is matched to 1e-9).
-const MDEV_ROUNDED_FROM: usize = 2048;
+pub const MDEV_ROUNDED_FROM: usize = 2048;
 
 /// As [`sum_d3`] with `T` rounded: `(a_i - d_i) - 3 (b_i - c_i)`.
 #[inline(always)]

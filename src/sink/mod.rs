@@ -3,6 +3,7 @@
 
 pub mod candump;
 pub mod detached;
+pub mod tui;
 pub mod udp;
 
 pub use detached::{Detached, Drain};
