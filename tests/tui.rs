@@ -169,3 +169,119 @@ fn the_dashboard_shows_every_gyro_the_link_and_an_isolation_and_q_finishes_the_r
 fn has_status(p: &Path) -> bool {
     std::fs::read_to_string(p).is_ok_and(|s| s.ends_with('\n'))
 }
+
+/// `monitor` attaches to a bridge that runs (and records) with `--monitor`, shows its gyros
+/// and link line, and `q` leaves it without stopping the bridge.
+#[test]
+fn monitor_attaches_to_a_running_bridge_and_q_leaves_it_running() {
+    use std::io::BufRead;
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("gyro0");
+    let session = dir.path().join("bench.mcap");
+    let done = dir.path().join("monitor-status");
+    let mut sim = common::sim(
+        "uart",
+        &link,
+        &["--rate", "500", "--seed", "4"],
+        Stdio::null(),
+    );
+    let mut bridge = common::bin()
+        .args([
+            "run",
+            "--quiet",
+            "--seconds",
+            "6",
+            "--monitor",
+            "127.0.0.1:0",
+        ])
+        .arg("--uart")
+        .arg(&link)
+        .arg("--record")
+        .arg(&session)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut lines = std::io::BufReader::new(bridge.stderr.take().unwrap()).lines();
+    let addr = loop {
+        let l = lines
+            .next()
+            .expect("the bridge tells its monitor address")
+            .unwrap();
+        if let Some(a) = l.strip_prefix("gyrobridge run: monitor on ") {
+            break a.to_string();
+        }
+    };
+    std::thread::spawn(move || lines.for_each(drop));
+    let tmux = Tmux {
+        socket: format!("gyrobridge-monitor-{}", std::process::id()),
+    };
+    let cmd = format!(
+        "{} monitor {addr}; echo $? > {}",
+        env!("CARGO_BIN_EXE_gyrobridge"),
+        done.display()
+    );
+    let st = tmux
+        .cmd()
+        .args([
+            "new-session",
+            "-d",
+            "-s",
+            "bench",
+            "-x",
+            "80",
+            "-y",
+            "24",
+            &cmd,
+        ])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let (screen, seen) = tmux.wait(Duration::from_secs(5), |s| {
+        ["g0 ", "g1 ", "g2 "]
+            .iter()
+            .all(|g| s.lines().any(|l| l.starts_with(g) && l.contains("healthy")))
+            && s.contains("reconnects 0")
+            && s.contains("estimator optimal")
+            && s.contains("SIM-")
+            && s.contains(" +- ")
+    });
+    assert!(seen.is_some(), "the monitor shows no gyros:\n{screen}");
+    eprintln!("{screen}");
+    // Numbers and sparklines, not dashes: the samples and their estimates arrive.
+    let (screen, seen) = tmux.wait(Duration::from_secs(2), |s| {
+        ["g0 ", "g1 ", "g2 ", "fused"].iter().all(|g| {
+            s.lines().any(|l| {
+                l.starts_with(g) && !l.contains(" - ") && l.chars().any(|c| "▁▂▃▄▅▆▇█".contains(c))
+            })
+        })
+    });
+    assert!(seen.is_some(), "no samples on the monitor:\n{screen}");
+    let st = tmux
+        .cmd()
+        .args(["send-keys", "-t", "bench", "q"])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let t0 = Instant::now();
+    while !has_status(&done) && t0.elapsed() < Duration::from_secs(5) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(std::fs::read_to_string(&done).unwrap().trim(), "0");
+    assert!(
+        bridge.try_wait().unwrap().is_none(),
+        "the bridge stopped with the monitor"
+    );
+    let st = bridge.wait().unwrap();
+    assert!(st.success());
+    let info = common::bin()
+        .args(["info", "--json"])
+        .arg(&session)
+        .output()
+        .unwrap();
+    common::assert_ok(&info);
+    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(v["recovered"], false, "{v}");
+    let _ = sim.kill();
+    let _ = sim.wait();
+}

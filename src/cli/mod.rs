@@ -155,6 +155,13 @@ pub enum Cmd {
     Export(replay::ExportArgs),
     /// List serial ports.
     Ports,
+    /// The terminal dashboard of a bridge running elsewhere with `run --monitor`: attach,
+    /// look, `q` to leave (the bridge and its recording go on).
+    Monitor {
+        /// The bridge's `--monitor` address.
+        #[arg(default_value = "127.0.0.1:8766")]
+        addr: String,
+    },
     /// Print a shell completion script (bash, zsh, fish, powershell, elvish) on stdout:
     /// `gyrobridge completions bash > /etc/bash_completion.d/gyrobridge`.
     Completions {
@@ -250,6 +257,9 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Info(a) => replay::info(a),
         Cmd::Export(a) => replay::export(a),
         Cmd::Ports => ports::main(),
+        Cmd::Monitor { addr } => {
+            crate::sink::tui::monitor(&addr).map_err(|e| anyhow::anyhow!("monitor {addr}: {e}"))
+        }
     }
 }
 

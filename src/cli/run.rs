@@ -111,6 +111,11 @@ pub struct RunArgs {
     /// to --output / --record then. When stdout is not a terminal: the plain status line.
     #[arg(long)]
     pub tui: bool,
+    /// Serve the dashboard's view of this run on TCP at HOST:PORT (default 127.0.0.1:8766),
+    /// for `gyrobridge monitor` to attach to while it runs (and records). Port 0: any free
+    /// port; the address is told on stderr.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8766")]
+    pub monitor: Option<String>,
     /// Read run options from this TOML file's `[run]` table (keys: the long option names);
     /// default ./gyrobridge.toml when it exists. The command line and GYROBRIDGE_*
     /// environment variables override it.
@@ -465,18 +470,31 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     };
     // The outputs: one line each.
     let (stop, shutdown) = super::shutdown_channel();
+    let estimator_name = {
+        use clap::ValueEnum;
+        a.estimator
+            .estimator
+            .to_possible_value()
+            .map_or_else(String::new, |v| v.get_name().to_string())
+    };
+    let monitor = match &a.monitor {
+        Some(addr) => {
+            let m = crate::sink::tui::MonitorServer::bind(addr, &estimator_name)
+                .with_context(|| format!("--monitor {addr}"))?;
+            eprintln!("gyrobridge run: monitor on {}", m.local_addr());
+            Some(m)
+        }
+        None => None,
+    };
     let mut out = crate::pipeline::Fanout::new();
     if let Some(s) = sink {
         out.add(s);
     }
+    if let Some(m) = monitor {
+        out.add(m);
+    }
     if tui {
-        use clap::ValueEnum;
-        let name = a
-            .estimator
-            .estimator
-            .to_possible_value()
-            .map_or_else(String::new, |v| v.get_name().to_string());
-        out.add(crate::sink::tui::Tui::start(&name, stop));
+        out.add(crate::sink::tui::Tui::start(&estimator_name, stop));
     } else {
         out.add(super::StatusLine::new(a.quiet));
     }

@@ -8,13 +8,22 @@
 //! (or Ctrl-C, which the terminal's raw mode turns into a key) asks the run to stop exactly as
 //! a signal does, so the board is stopped, the link drained and a recording finished.
 //! [`Output::finish`] (the run ended) stops the thread and gives the terminal back.
+//!
+//! The dashboard is fed [`DashMsg`]s, one small JSON-able message per thing it shows. `run
+//! --monitor HOST:PORT` ([`MonitorServer`]) sends the same messages as JSON lines over TCP to
+//! every `gyrobridge monitor HOST:PORT` that connects ([`monitor`]), so a person can look at a
+//! running bridge (a recording, a service) without stopping it: the board message first to a
+//! client that connects late, samples at most 50 times a second (the newest one; the
+//! dashboard shows 10 points a second), and a client too slow to keep up loses messages, which
+//! it is told of, never the bridge's time.
 
-use crate::pipeline::{Event, Notice, Output, RunStats};
+use crate::pipeline::{Event, Notice, Output};
 use ratatui::crossterm::event::{self as term, KeyCode, KeyEventKind, KeyModifiers};
 use ratatui::layout::{Constraint, Layout, Rect};
 use ratatui::style::{Color, Style};
 use ratatui::text::Line;
 use ratatui::widgets::{Paragraph, Sparkline, Wrap};
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -43,12 +52,12 @@ struct View {
     fused: Option<(f64, f64)>,
     /// Gyros isolated (bit i: gyro i), and the test that isolated each.
     isolated_mask: u32,
-    why: Vec<Option<&'static str>>,
+    why: Vec<Option<String>>,
     /// Rate history of each gyro and of the fused rate, deg/s, one point per 100 ms.
     history: Vec<VecDeque<f64>>,
     fused_history: VecDeque<f64>,
     last_point_ns: i64,
-    stats: Option<RunStats>,
+    stats: Option<LinkLine>,
     notices: VecDeque<String>,
 }
 
@@ -85,6 +94,197 @@ impl View {
     }
 }
 
+/// The link line's figures, from the run's statistics.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct LinkLine {
+    /// Samples per second over the last second, Hz.
+    pub rate_hz: f64,
+    /// Samples received.
+    pub samples: u64,
+    /// Frames with a bad CRC.
+    pub crc_errors: u64,
+    /// Gaps in the sequence numbers, and the frames lost in them.
+    pub seq_gaps: u64,
+    /// Frames lost in the gaps.
+    pub frames_lost: u64,
+    /// Decoder resynchronisations.
+    pub resyncs: u64,
+    /// Duplicate frames dropped.
+    pub duplicates: u64,
+    /// Times the link was opened again.
+    pub reconnects: u64,
+}
+
+/// One thing the dashboard shows: what [`Tui`] makes of the run's events, and the JSON lines
+/// (`{"board":{...}}`, `{"sample":{...}}`, ...) `run --monitor` sends.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+#[serde(rename_all = "snake_case")]
+pub enum DashMsg {
+    /// The board: serial, sample rate (Hz), channel names.
+    Board {
+        /// Board serial.
+        serial: String,
+        /// Sample rate, Hz.
+        rate_hz: u32,
+        /// Channel names.
+        names: Vec<String>,
+    },
+    /// A sample and its estimate.
+    Sample {
+        /// Board time mapped to host time, ns since the UNIX epoch.
+        host_time_ns: i64,
+        /// Each gyro's rate, deg/s (null: not calibrated).
+        rates_dps: Vec<Option<f64>>,
+        /// The estimate, when an estimator runs.
+        estimate: Option<DashEstimate>,
+    },
+    /// A gyro isolated (`test` names the test) or taken back (`test` null).
+    Isolation {
+        /// Gyro index.
+        gyro: usize,
+        /// The test that isolated it.
+        test: Option<String>,
+    },
+    /// The live estimator's name (for the title).
+    Estimator {
+        /// As on the command line.
+        name: String,
+    },
+    /// A notice for the bottom lines.
+    Notice {
+        /// Its text.
+        text: String,
+    },
+    /// The link line.
+    Stats(LinkLine),
+}
+
+/// The estimate of a sample as the dashboard shows it (deg/s; null where not estimated).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct DashEstimate {
+    /// Fused rate, deg/s.
+    pub rate_dps: f64,
+    /// Its one-sigma uncertainty, deg/s.
+    pub rate_sigma_dps: f64,
+    /// Each gyro's drift estimate, deg/s.
+    pub drift_dps: Vec<Option<f64>>,
+    /// Their one-sigma uncertainties, deg/s.
+    pub drift_sigma_dps: Vec<Option<f64>>,
+    /// Gyros isolated (bit i: gyro i).
+    pub isolated_mask: u32,
+}
+
+/// NaN (not calibrated, not estimated) as null.
+fn opt(v: &[f64]) -> Vec<Option<f64>> {
+    v.iter().map(|x| x.is_finite().then_some(*x)).collect()
+}
+
+fn unopt(v: &[Option<f64>]) -> Vec<f64> {
+    v.iter().map(|x| x.unwrap_or(f64::NAN)).collect()
+}
+
+/// The dashboard's messages for one event (none for most).
+pub fn dash_msgs(ev: &Event<'_>) -> Vec<DashMsg> {
+    match ev {
+        Event::Board(b) => vec![DashMsg::Board {
+            serial: b.serial.clone(),
+            rate_hz: b.sample_rate_hz,
+            names: b.channels.iter().map(|c| c.name.clone()).collect(),
+        }],
+        Event::Sample(s) => vec![DashMsg::Sample {
+            host_time_ns: s.host_time_ns,
+            rates_dps: opt(&s.rates_dps),
+            estimate: s.estimate.as_ref().map(|e| DashEstimate {
+                rate_dps: e.rate_dps,
+                rate_sigma_dps: e.rate_sigma_dps,
+                drift_dps: opt(&e.drift_dps),
+                drift_sigma_dps: opt(&e.drift_sigma_dps),
+                isolated_mask: e.isolated_mask,
+            }),
+        }],
+        Event::Notice {
+            notice: Notice::Isolation(e),
+            ..
+        } => {
+            let mut v = vec![DashMsg::Isolation {
+                gyro: e.gyro,
+                test: e.isolated.then(|| e.test.name().to_string()),
+            }];
+            v.extend(ev.log_text().map(|text| DashMsg::Notice { text }));
+            v
+        }
+        Event::Notice {
+            notice: Notice::Decode(_) | Notice::Board,
+            ..
+        } => Vec::new(),
+        Event::Notice { .. } | Event::LinkLost { .. } | Event::LinkUp { .. } => ev
+            .log_text()
+            .map(|text| DashMsg::Notice { text })
+            .into_iter()
+            .collect(),
+        Event::Stats { stats, .. } => vec![DashMsg::Stats(LinkLine {
+            rate_hz: stats.rate_hz,
+            samples: stats.samples,
+            crc_errors: stats.link.crc_errors,
+            seq_gaps: stats.link.seq_gaps,
+            frames_lost: stats.link.frames_lost,
+            resyncs: stats.link.resyncs,
+            duplicates: stats.link.duplicates,
+            reconnects: stats.reconnects,
+        })],
+        _ => Vec::new(),
+    }
+}
+
+impl View {
+    fn apply(&mut self, m: &DashMsg) {
+        match m {
+            DashMsg::Board {
+                serial,
+                rate_hz,
+                names,
+            } => {
+                self.serial.clone_from(serial);
+                self.board_rate_hz = *rate_hz;
+                self.names.clone_from(names);
+                self.sized(names.len());
+            }
+            DashMsg::Sample {
+                host_time_ns,
+                rates_dps,
+                estimate,
+            } => {
+                self.sized(rates_dps.len());
+                self.rates_dps = unopt(rates_dps);
+                if let Some(e) = estimate {
+                    self.drift_dps = unopt(&e.drift_dps);
+                    self.drift_sigma_dps = unopt(&e.drift_sigma_dps);
+                    self.sized(rates_dps.len());
+                    self.fused = Some((e.rate_dps, e.rate_sigma_dps));
+                    self.isolated_mask = e.isolated_mask;
+                }
+                if host_time_ns.saturating_sub(self.last_point_ns) >= POINT_NS {
+                    self.last_point_ns = *host_time_ns;
+                    let rates = self.rates_dps.clone();
+                    for (h, r) in self.history.iter_mut().zip(rates) {
+                        push(h, r);
+                    }
+                    if let Some((f, _)) = self.fused {
+                        push(&mut self.fused_history, f);
+                    }
+                }
+            }
+            DashMsg::Isolation { gyro, test } => {
+                self.sized(gyro + 1);
+                self.why[*gyro].clone_from(test);
+            }
+            DashMsg::Estimator { name } => self.estimator.clone_from(name),
+            DashMsg::Notice { text } => self.notice(text.clone()),
+            DashMsg::Stats(l) => self.stats = Some(l.clone()),
+        }
+    }
+}
+
 /// The dashboard: an output, and the thread that draws it.
 pub struct Tui {
     view: Arc<Mutex<View>>,
@@ -103,7 +303,11 @@ impl Tui {
         }));
         let done = Arc::new(AtomicBool::new(false));
         let (v, d) = (view.clone(), done.clone());
-        let thread = std::thread::spawn(move || draw_loop(&v, &d, &stop));
+        let thread = std::thread::spawn(move || {
+            draw_loop(&v, &d, &|| {
+                let _ = stop.send(true);
+            })
+        });
         Tui {
             view,
             done,
@@ -129,55 +333,12 @@ impl Drop for Tui {
 
 impl Output for Tui {
     fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
-        let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
-        match ev {
-            Event::Board(b) => {
-                v.serial = b.serial.clone();
-                v.board_rate_hz = b.sample_rate_hz;
-                v.names = b.channels.iter().map(|c| c.name.clone()).collect();
-                v.sized(b.channels.len());
+        let msgs = dash_msgs(ev);
+        if !msgs.is_empty() {
+            let mut v = self.view.lock().unwrap_or_else(|p| p.into_inner());
+            for m in &msgs {
+                v.apply(m);
             }
-            Event::Sample(s) => {
-                v.sized(s.rates_dps.len());
-                v.rates_dps.clone_from(&s.rates_dps);
-                if let Some(e) = &s.estimate {
-                    v.drift_dps.clone_from(&e.drift_dps);
-                    v.drift_sigma_dps.clone_from(&e.drift_sigma_dps);
-                    v.fused = Some((e.rate_dps, e.rate_sigma_dps));
-                    v.isolated_mask = e.isolated_mask;
-                }
-                if s.host_time_ns - v.last_point_ns >= POINT_NS {
-                    v.last_point_ns = s.host_time_ns;
-                    let rates = s.rates_dps.clone();
-                    for (h, r) in v.history.iter_mut().zip(rates) {
-                        push(h, r);
-                    }
-                    if let Some((f, _)) = v.fused {
-                        push(&mut v.fused_history, f);
-                    }
-                }
-            }
-            Event::Notice {
-                notice: Notice::Isolation(e),
-                ..
-            } => {
-                v.sized(e.gyro + 1);
-                v.why[e.gyro] = e.isolated.then(|| e.test.name());
-                if let Some(t) = ev.log_text() {
-                    v.notice(t);
-                }
-            }
-            Event::Notice {
-                notice: Notice::Decode(_) | Notice::Board,
-                ..
-            } => {}
-            Event::Notice { .. } | Event::LinkLost { .. } | Event::LinkUp { .. } => {
-                if let Some(t) = ev.log_text() {
-                    v.notice(t);
-                }
-            }
-            Event::Stats { stats, .. } => v.stats = Some((*stats).clone()),
-            _ => {}
         }
         Ok(())
     }
@@ -194,12 +355,8 @@ fn push(h: &mut VecDeque<f64>, v: f64) {
     h.push_back(v);
 }
 
-/// Draws ten times a second until `done`; `q` or Ctrl-C sends `stop`.
-fn draw_loop(
-    view: &Mutex<View>,
-    done: &AtomicBool,
-    stop: &tokio::sync::watch::Sender<bool>,
-) -> std::io::Result<()> {
+/// Draws ten times a second until `done`; `q` or Ctrl-C calls `quit`.
+fn draw_loop(view: &Mutex<View>, done: &AtomicBool, quit: &dyn Fn()) -> std::io::Result<()> {
     let mut terminal = ratatui::try_init()?;
     let result = (|| -> std::io::Result<()> {
         while !done.load(Ordering::Relaxed) {
@@ -214,7 +371,7 @@ fn draw_loop(
                 let ctrl_c =
                     k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
                 if k.code == KeyCode::Char('q') || ctrl_c {
-                    let _ = stop.send(true);
+                    quit();
                 }
             }
         }
@@ -289,7 +446,7 @@ fn render(f: &mut ratatui::Frame, v: &View) {
     );
     for i in 0..shown {
         let isolated = v.isolated_mask & (1 << i) != 0;
-        let health = match (isolated, v.why.get(i).copied().flatten()) {
+        let health = match (isolated, v.why.get(i).cloned().flatten()) {
             (true, Some(t)) => format!("ISOLATED ({t})"),
             (true, None) => "ISOLATED".to_string(),
             (false, _) => "healthy".to_string(),
@@ -346,20 +503,17 @@ fn render(f: &mut ratatui::Frame, v: &View) {
         Style::default().fg(Color::Yellow),
     );
     let link = match &v.stats {
-        Some(s) => {
-            let l = &s.link;
-            format!(
-                "link {:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
-                s.rate_hz,
-                s.samples,
-                l.crc_errors,
-                l.seq_gaps,
-                l.frames_lost,
-                l.resyncs,
-                l.duplicates,
-                s.reconnects
-            )
-        }
+        Some(l) => format!(
+            "link {:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
+            l.rate_hz,
+            l.samples,
+            l.crc_errors,
+            l.seq_gaps,
+            l.frames_lost,
+            l.resyncs,
+            l.duplicates,
+            l.reconnects
+        ),
         None => "link: waiting for the first second of statistics".to_string(),
     };
     f.render_widget(
@@ -378,4 +532,182 @@ fn render(f: &mut ratatui::Frame, v: &View) {
         Paragraph::new(lines).style(Style::default().fg(Color::Gray)),
         last,
     );
+}
+
+/// Messages a monitor client may fall behind by before it loses some.
+const CLIENT_QUEUE: usize = 4096;
+/// The shortest spacing of the samples sent to monitors, ns (50 a second).
+const MONITOR_SAMPLE_NS: i64 = 20_000_000;
+
+struct Client {
+    tx: std::sync::mpsc::SyncSender<std::sync::Arc<str>>,
+    /// Messages it lost since the last one it got.
+    dropped: u64,
+}
+
+/// `run --monitor HOST:PORT`: the dashboard's messages as JSON lines to every TCP client (see
+/// the module doc). An output; the listener and each client's writer are threads of their own.
+pub struct MonitorServer {
+    clients: Arc<Mutex<Vec<Client>>>,
+    /// What a client that connects late gets first: the estimator, the board.
+    latched: Arc<Mutex<Vec<Arc<str>>>>,
+    last_sample_ns: i64,
+    addr: std::net::SocketAddr,
+}
+
+impl MonitorServer {
+    /// Listens on `addr` (port 0: any free port; [`MonitorServer::local_addr`] tells which).
+    pub fn bind(addr: &str, estimator: &str) -> std::io::Result<MonitorServer> {
+        let listener = std::net::TcpListener::bind(addr)?;
+        let addr = listener.local_addr()?;
+        let clients: Arc<Mutex<Vec<Client>>> = Arc::default();
+        let first = line(&DashMsg::Estimator {
+            name: estimator.to_string(),
+        });
+        let latched = Arc::new(Mutex::new(vec![first]));
+        let (c, l) = (clients.clone(), latched.clone());
+        std::thread::spawn(move || {
+            for stream in listener.incoming().flatten() {
+                let (tx, rx) = std::sync::mpsc::sync_channel::<Arc<str>>(CLIENT_QUEUE);
+                let mut clients = c.lock().unwrap_or_else(|p| p.into_inner());
+                for m in l.lock().unwrap_or_else(|p| p.into_inner()).iter() {
+                    let _ = tx.try_send(m.clone());
+                }
+                clients.push(Client { tx, dropped: 0 });
+                drop(clients);
+                std::thread::spawn(move || {
+                    use std::io::Write;
+                    let mut w = std::io::BufWriter::new(stream);
+                    while let Ok(m) = rx.recv() {
+                        let more = w.write_all(m.as_bytes()).is_ok();
+                        // Flush when the queue is empty: a batch per write, no waiting.
+                        let flushed = rx.try_iter().all(|m| w.write_all(m.as_bytes()).is_ok())
+                            && w.flush().is_ok();
+                        if !(more && flushed) {
+                            break;
+                        }
+                    }
+                });
+            }
+        });
+        Ok(MonitorServer {
+            clients,
+            latched,
+            last_sample_ns: i64::MIN,
+            addr,
+        })
+    }
+
+    /// The address it listens on.
+    pub fn local_addr(&self) -> std::net::SocketAddr {
+        self.addr
+    }
+}
+
+/// A message as one JSON line.
+fn line(m: &DashMsg) -> Arc<str> {
+    let mut s = serde_json::to_string(m).unwrap_or_default();
+    s.push('\n');
+    s.into()
+}
+
+impl Output for MonitorServer {
+    fn event(&mut self, ev: &Event<'_>) -> std::io::Result<()> {
+        for m in dash_msgs(ev) {
+            if let DashMsg::Sample { host_time_ns, .. } = m {
+                if host_time_ns.saturating_sub(self.last_sample_ns) < MONITOR_SAMPLE_NS {
+                    continue;
+                }
+                self.last_sample_ns = host_time_ns;
+            }
+            let l = line(&m);
+            if matches!(m, DashMsg::Board { .. }) {
+                let mut latched = self.latched.lock().unwrap_or_else(|p| p.into_inner());
+                latched.truncate(1);
+                latched.push(l.clone());
+            }
+            let mut clients = self.clients.lock().unwrap_or_else(|p| p.into_inner());
+            clients.retain_mut(|c| {
+                use std::sync::mpsc::TrySendError;
+                if c.dropped > 0 {
+                    let told = line(&DashMsg::Notice {
+                        text: format!(
+                            "monitor: {} messages lost (this client fell behind)",
+                            c.dropped
+                        ),
+                    });
+                    match c.tx.try_send(told) {
+                        Ok(()) => c.dropped = 0,
+                        Err(TrySendError::Full(_)) => {
+                            c.dropped += 1;
+                            return true;
+                        }
+                        Err(TrySendError::Disconnected(_)) => return false,
+                    }
+                }
+                match c.tx.try_send(l.clone()) {
+                    Ok(()) => true,
+                    Err(TrySendError::Full(_)) => {
+                        c.dropped += 1;
+                        true
+                    }
+                    Err(TrySendError::Disconnected(_)) => false,
+                }
+            });
+        }
+        Ok(())
+    }
+}
+
+/// `gyrobridge monitor HOST:PORT`: the dashboard of a bridge running with `--monitor`,
+/// drawn from its messages; `q` ends the monitor only. When stdout is not a terminal it
+/// prints the link line as it comes instead. Returns when `q` is pressed or, without a
+/// terminal, when the bridge closes the connection.
+pub fn monitor(addr: &str) -> std::io::Result<()> {
+    use std::io::{BufRead, IsTerminal};
+    let stream = std::net::TcpStream::connect(addr)?;
+    let reader = std::io::BufReader::new(stream);
+    if !std::io::stdout().is_terminal() {
+        for l in reader.lines() {
+            if let Ok(DashMsg::Stats(s)) = serde_json::from_str::<DashMsg>(&l?) {
+                println!(
+                    "{:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
+                    s.rate_hz,
+                    s.samples,
+                    s.crc_errors,
+                    s.seq_gaps,
+                    s.frames_lost,
+                    s.resyncs,
+                    s.duplicates,
+                    s.reconnects
+                );
+            }
+        }
+        return Ok(());
+    }
+    let view = Arc::new(Mutex::new(View::default()));
+    let done = Arc::new(AtomicBool::new(false));
+    let v = view.clone();
+    let from = addr.to_string();
+    std::thread::spawn(move || {
+        let mut bad = 0u64;
+        for l in reader.lines() {
+            let Ok(l) = l else { break };
+            match serde_json::from_str::<DashMsg>(&l) {
+                Ok(m) => v.lock().unwrap_or_else(|p| p.into_inner()).apply(&m),
+                Err(_) => bad += 1,
+            }
+        }
+        let mut v = v.lock().unwrap_or_else(|p| p.into_inner());
+        if bad > 0 {
+            v.notice(format!(
+                "monitor: {bad} lines from {from} were not dashboard messages"
+            ));
+        }
+        v.notice(format!(
+            "monitor: {from} closed the connection (the run ended); q quits"
+        ));
+    });
+    let d = done.clone();
+    draw_loop(&view, &done, &move || d.store(true, Ordering::Relaxed))
 }
