@@ -13,6 +13,56 @@ struct Tmux {
 }
 
 impl Tmux {
+    /// A server of its own named after `what`, running the gyrobridge binary with `args` in
+    /// an 80 x 24 pane; the command's exit status goes to the file `status`.
+    fn start(what: &str, args: &str, status: &Path) -> Tmux {
+        let tmux = Tmux {
+            socket: format!("gyrobridge-{what}-{}", std::process::id()),
+        };
+        let cmd = format!(
+            "{} {args}; echo $? > {}",
+            env!("CARGO_BIN_EXE_gyrobridge"),
+            status.display()
+        );
+        let st = tmux
+            .cmd()
+            .args([
+                "new-session",
+                "-d",
+                "-s",
+                "bench",
+                "-x",
+                "80",
+                "-y",
+                "24",
+                &cmd,
+            ])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        tmux
+    }
+
+    /// Presses `q` in the pane; returns the command's exit status (waits up to 10 s for it).
+    fn quit(&self, status: &Path) -> String {
+        let st = self
+            .cmd()
+            .args(["send-keys", "-t", "bench", "q"])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        let t0 = Instant::now();
+        while !std::fs::read_to_string(status).is_ok_and(|s| s.ends_with('\n'))
+            && t0.elapsed() < Duration::from_secs(10)
+        {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        std::fs::read_to_string(status)
+            .expect("the command ended after q")
+            .trim()
+            .to_string()
+    }
+
     fn cmd(&self) -> Command {
         assert!(
             Command::new("tmux").arg("-V").output().is_ok(),
@@ -66,33 +116,16 @@ fn the_dashboard_shows_every_gyro_the_link_and_an_isolation_and_q_finishes_the_r
         &["--rate", "500", "--seed", "3", "--fault", "stuck@4+3:1"],
         Stdio::null(),
     );
-    let tmux = Tmux {
-        socket: format!("gyrobridge-test-{}", std::process::id()),
-    };
     // The bridge in an 80 x 24 terminal; its exit status written where the test can see it.
-    let run = format!(
-        "{} run --uart {} --tui --record {}; echo $? > {}",
-        env!("CARGO_BIN_EXE_gyrobridge"),
-        link.display(),
-        session.display(),
-        done.display()
+    let tmux = Tmux::start(
+        "tui",
+        &format!(
+            "run --uart {} --tui --record {}",
+            link.display(),
+            session.display()
+        ),
+        &done,
     );
-    let st = tmux
-        .cmd()
-        .args([
-            "new-session",
-            "-d",
-            "-s",
-            "bench",
-            "-x",
-            "80",
-            "-y",
-            "24",
-            &run,
-        ])
-        .status()
-        .unwrap();
-    assert!(st.success());
     // The first sample on the screen: board time about 0.
     let (screen, first) = tmux.wait(Duration::from_secs(5), |s| s.contains("healthy"));
     let first = first.unwrap_or_else(|| panic!("no sample shown:\n{screen}"));
@@ -137,25 +170,8 @@ fn the_dashboard_shows_every_gyro_the_link_and_an_isolation_and_q_finishes_the_r
     }
     assert!(screen.contains("gyro 1 isolated"), "the notice:\n{screen}");
     // q quits: the run ends as on a signal, with status 0 and a finished recording.
-    let st = tmux
-        .cmd()
-        .args(["send-keys", "-t", "bench", "q"])
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let t0 = Instant::now();
-    while !has_status(&done) && t0.elapsed() < Duration::from_secs(10) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let status = std::fs::read_to_string(&done).expect("the bridge ended after q");
-    assert_eq!(status.trim(), "0");
-    let info = common::bin()
-        .args(["info", "--json"])
-        .arg(&session)
-        .output()
-        .unwrap();
-    common::assert_ok(&info);
-    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(tmux.quit(&done), "0");
+    let v = info(&session);
     // Finished: read whole, nothing recovered from an unfinished file; the final
     // statistics in it, every sample accounted for.
     assert_eq!(v["recovered"], false, "{v}");
@@ -166,8 +182,15 @@ fn the_dashboard_shows_every_gyro_the_link_and_an_isolation_and_q_finishes_the_r
     let _ = sim.wait();
 }
 
-fn has_status(p: &Path) -> bool {
-    std::fs::read_to_string(p).is_ok_and(|s| s.ends_with('\n'))
+/// `info --json` of a session.
+fn info(session: &Path) -> serde_json::Value {
+    let out = common::bin()
+        .args(["info", "--json"])
+        .arg(session)
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    serde_json::from_slice(&out.stdout).unwrap()
 }
 
 /// `monitor` attaches to a bridge that runs (and records) with `--monitor`, shows its gyros
@@ -213,30 +236,7 @@ fn monitor_attaches_to_a_running_bridge_and_q_leaves_it_running() {
         }
     };
     std::thread::spawn(move || lines.for_each(drop));
-    let tmux = Tmux {
-        socket: format!("gyrobridge-monitor-{}", std::process::id()),
-    };
-    let cmd = format!(
-        "{} monitor {addr}; echo $? > {}",
-        env!("CARGO_BIN_EXE_gyrobridge"),
-        done.display()
-    );
-    let st = tmux
-        .cmd()
-        .args([
-            "new-session",
-            "-d",
-            "-s",
-            "bench",
-            "-x",
-            "80",
-            "-y",
-            "24",
-            &cmd,
-        ])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    let tmux = Tmux::start("monitor", &format!("monitor {addr}"), &done);
     let (screen, seen) = tmux.wait(Duration::from_secs(5), |s| {
         ["g0 ", "g1 ", "g2 "]
             .iter()
@@ -257,30 +257,14 @@ fn monitor_attaches_to_a_running_bridge_and_q_leaves_it_running() {
         })
     });
     assert!(seen.is_some(), "no samples on the monitor:\n{screen}");
-    let st = tmux
-        .cmd()
-        .args(["send-keys", "-t", "bench", "q"])
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let t0 = Instant::now();
-    while !has_status(&done) && t0.elapsed() < Duration::from_secs(5) {
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    assert_eq!(std::fs::read_to_string(&done).unwrap().trim(), "0");
+    assert_eq!(tmux.quit(&done), "0");
     assert!(
         bridge.try_wait().unwrap().is_none(),
         "the bridge stopped with the monitor"
     );
     let st = bridge.wait().unwrap();
     assert!(st.success());
-    let info = common::bin()
-        .args(["info", "--json"])
-        .arg(&session)
-        .output()
-        .unwrap();
-    common::assert_ok(&info);
-    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let v = info(&session);
     assert_eq!(v["recovered"], false, "{v}");
     let _ = sim.kill();
     let _ = sim.wait();

@@ -420,15 +420,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         a.out = Format::Jsonl;
         a.output = (j.as_os_str() != "-").then_some(j);
     }
-    // The dashboard takes the terminal (stdout) when there is one.
-    let tui = a.tui && {
-        use std::io::IsTerminal;
-        let tty = std::io::stdout().is_terminal();
-        if !tty {
-            eprintln!("gyrobridge run: --tui: stdout is not a terminal; the plain status line");
-        }
-        tty
-    };
+    let tui = tui_wanted(&a);
     let sink = if tui && a.output.is_none() {
         None
     } else {
@@ -470,34 +462,11 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     };
     // The outputs: one line each.
     let (stop, shutdown) = super::shutdown_channel();
-    let estimator_name = {
-        use clap::ValueEnum;
-        a.estimator
-            .estimator
-            .to_possible_value()
-            .map_or_else(String::new, |v| v.get_name().to_string())
-    };
-    let monitor = match &a.monitor {
-        Some(addr) => {
-            let m = crate::sink::tui::MonitorServer::bind(addr, &estimator_name)
-                .with_context(|| format!("--monitor {addr}"))?;
-            eprintln!("gyrobridge run: monitor on {}", m.local_addr());
-            Some(m)
-        }
-        None => None,
-    };
     let mut out = crate::pipeline::Fanout::new();
     if let Some(s) = sink {
         out.add(s);
     }
-    if let Some(m) = monitor {
-        out.add(m);
-    }
-    if tui {
-        out.add(crate::sink::tui::Tui::start(&estimator_name, stop));
-    } else {
-        out.add(super::StatusLine::new(a.quiet));
-    }
+    add_views(&mut out, &a, tui, stop)?;
     if let Some(r) = recorder.as_mut() {
         out.add(r);
     }
@@ -603,4 +572,47 @@ fn check_loss(place: &str, max: f64, stats: &crate::pipeline::RunStats) -> anyho
         ),
     }
     .into())
+}
+
+/// `--tui` and a terminal on stdout: the dashboard takes it (else the plain status line, and
+/// the person is told why).
+fn tui_wanted(a: &RunArgs) -> bool {
+    use std::io::IsTerminal;
+    if !a.tui {
+        return false;
+    }
+    let tty = std::io::stdout().is_terminal();
+    if !tty {
+        eprintln!("gyrobridge run: --tui: stdout is not a terminal; the plain status line");
+    }
+    tty
+}
+
+/// What a person watching sees: `--monitor`'s server, then the dashboard (`tui`; its `q`
+/// sends `stop`) or the status line.
+fn add_views(
+    out: &mut crate::pipeline::Fanout<'_>,
+    a: &RunArgs,
+    tui: bool,
+    stop: std::sync::Arc<tokio::sync::watch::Sender<bool>>,
+) -> anyhow::Result<()> {
+    let estimator = {
+        use clap::ValueEnum;
+        a.estimator
+            .estimator
+            .to_possible_value()
+            .map_or_else(String::new, |v| v.get_name().to_string())
+    };
+    if let Some(addr) = &a.monitor {
+        let m = crate::sink::tui::MonitorServer::bind(addr, &estimator)
+            .with_context(|| format!("--monitor {addr}"))?;
+        eprintln!("gyrobridge run: monitor on {}", m.local_addr());
+        out.add(m);
+    }
+    if tui {
+        out.add(crate::sink::tui::Tui::start(&estimator, stop));
+    } else {
+        out.add(super::StatusLine::new(a.quiet));
+    }
+    Ok(())
 }

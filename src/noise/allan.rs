@@ -258,6 +258,8 @@ impl pulp::WithSimd for Pass<'_> {
 /// differences, block by block.
 #[inline(always)]
 fn blocked_pass(s: &[f64], n: usize, valid: &[usize], lanes: &mut [[f64; 8]], rest: &mut [f64]) {
+    // The loop of [`blocks`] written out: through the closure this pass, the hottest of
+    // `allan`, ran 20 % slower (examples/allan_passes: 0.53 s against 0.43 s on 1e7 samples).
     let mut k0 = 0;
     while k0 < n {
         for (j, &m) in valid.iter().enumerate() {
@@ -273,6 +275,37 @@ fn blocked_pass(s: &[f64], n: usize, valid: &[usize], lanes: &mut [[f64; 8]], re
             );
             // Only the last block of a size has a remainder (BLOCK is a multiple of 8).
             rest[j] += sum_d2(a, b, c, &mut lanes[j]);
+        }
+        k0 += BLOCK;
+    }
+}
+
+/// Terms `k0..end` of `t` at the offsets `(K - 1) m`, ..., `m`, 0 (largest first).
+#[inline(always)]
+fn windows<const K: usize>(t: &[f64], m: usize, k0: usize, end: usize) -> [&[f64]; K] {
+    std::array::from_fn(|i| {
+        let o = (K - 1 - i) * m;
+        &t[k0 + o..end + o]
+    })
+}
+
+/// The order every one-pass routine here shares: block by block of [`BLOCK`] terms (the
+/// record is `n` long), each size adds its terms of that block; `terms(m)` is the number of
+/// terms of size `m`, `add(j, m, k0, end)` adds terms `k0..end` of the `j`-th size.
+#[inline(always)]
+fn blocks(
+    n: usize,
+    sizes: &[usize],
+    terms: impl Fn(usize) -> usize,
+    mut add: impl FnMut(usize, usize, usize, usize),
+) {
+    let mut k0 = 0;
+    while k0 < n {
+        for (j, &m) in sizes.iter().enumerate() {
+            let t = terms(m);
+            if k0 < t {
+                add(j, m, k0, (k0 + BLOCK).min(t));
+            }
         }
         k0 += BLOCK;
     }
@@ -463,36 +496,23 @@ impl pulp::WithSimd for Pass3<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
         let (hi, lo, big_n) = (self.hi, self.lo, self.big_n);
-        let mut k0 = 0;
-        while k0 < big_n {
-            for (j, &m) in self.sizes.iter().enumerate() {
-                let terms = big_n - 3 * m + 1;
-                if k0 >= terms {
-                    continue;
-                }
-                let end = (k0 + BLOCK).min(terms);
+        let (lanes, rest) = (self.lanes, self.rest);
+        blocks(
+            big_n,
+            self.sizes,
+            |m| big_n - 3 * m + 1,
+            |j, m, k0, end| {
                 let w = Windows {
-                    hi: [
-                        &hi[k0 + 3 * m..end + 3 * m],
-                        &hi[k0 + 2 * m..end + 2 * m],
-                        &hi[k0 + m..end + m],
-                        &hi[k0..end],
-                    ],
-                    lo: [
-                        &lo[k0 + 3 * m..end + 3 * m],
-                        &lo[k0 + 2 * m..end + 2 * m],
-                        &lo[k0 + m..end + m],
-                        &lo[k0..end],
-                    ],
+                    hi: windows(hi, m, k0, end),
+                    lo: windows(lo, m, k0, end),
                 };
-                self.rest[j] += if m >= MDEV_ROUNDED_FROM {
-                    sum_d3_rounded(&w.hi, &mut self.lanes[j])
+                rest[j] += if m >= MDEV_ROUNDED_FROM {
+                    sum_d3_rounded(&w.hi, &mut lanes[j])
                 } else {
-                    sum_d3(&w, &mut self.lanes[j])
+                    sum_d3(&w, &mut lanes[j])
                 };
-            }
-            k0 += BLOCK;
-        }
+            },
+        );
     }
 }
 
@@ -661,45 +681,40 @@ impl pulp::WithSimd for CrossPass<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
         let (sx, sy, n) = (self.sx, self.sy, self.n);
-        let mut k0 = 0;
-        while k0 < n {
-            for (j, &m) in self.sizes.iter().enumerate() {
-                let terms = n - 2 * m + 1;
-                if k0 >= terms {
-                    continue;
-                }
-                let end = (k0 + BLOCK).min(terms);
-                let len = end - k0;
-                let (xa, xb, xc) = (
-                    &sx[k0 + 2 * m..end + 2 * m],
-                    &sx[k0 + m..end + m],
-                    &sx[k0..end],
-                );
-                let (ya, yb, yc) = (
-                    &sy[k0 + 2 * m..end + 2 * m],
-                    &sy[k0 + m..end + m],
-                    &sy[k0..end],
-                );
-                let lanes = &mut self.lanes[j];
-                let n8 = len / 8 * 8;
-                let mut i = 0;
-                while i < n8 {
-                    let w = |s: &[f64]| -> [f64; 8] { s[i..i + 8].try_into().expect("8") };
-                    let (xa, xb, xc, ya, yb, yc) = (w(xa), w(xb), w(xc), w(ya), w(yb), w(yc));
-                    for l in 0..8 {
-                        let dx = xa[l] - 2.0 * xb[l] + xc[l];
-                        let dy = ya[l] - 2.0 * yb[l] + yc[l];
-                        lanes[l] += dx * dy;
-                    }
-                    i += 8;
-                }
-                self.rest[j] += (n8..len)
-                    .map(|k| (xa[k] - 2.0 * xb[k] + xc[k]) * (ya[k] - 2.0 * yb[k] + yc[k]))
-                    .sum::<f64>();
-            }
-            k0 += BLOCK;
-        }
+        let (lanes, rest) = (self.lanes, self.rest);
+        blocks(
+            n,
+            self.sizes,
+            |m| n - 2 * m + 1,
+            |j, m, k0, end| {
+                let (x, y) = (windows(sx, m, k0, end), windows(sy, m, k0, end));
+                rest[j] += sum_dxdy(x, y, &mut lanes[j]);
+            },
+        );
     }
+}
+
+/// Adds the products of two records' second differences `(a - 2 b + c)` of equal-length
+/// windows into eight lanes (as [`sum_d2`]) and returns the sum over the remainder.
+#[inline(always)]
+fn sum_dxdy(x: [&[f64]; 3], y: [&[f64]; 3], lanes: &mut [f64; 8]) -> f64 {
+    let ([xa, xb, xc], [ya, yb, yc]) = (x, y);
+    let len = xa.len();
+    let n8 = len / 8 * 8;
+    let mut i = 0;
+    while i < n8 {
+        let w = |s: &[f64]| -> [f64; 8] { s[i..i + 8].try_into().expect("8") };
+        let (xa, xb, xc, ya, yb, yc) = (w(xa), w(xb), w(xc), w(ya), w(yb), w(yc));
+        for l in 0..8 {
+            let dx = xa[l] - 2.0 * xb[l] + xc[l];
+            let dy = ya[l] - 2.0 * yb[l] + yc[l];
+            lanes[l] += dx * dy;
+        }
+        i += 8;
+    }
+    (n8..len)
+        .map(|k| (xa[k] - 2.0 * xb[k] + xc[k]) * (ya[k] - 2.0 * yb[k] + yc[k]))
+        .sum()
 }
 
 /// The classic IEEE 952 read-offs from an ADEV curve of data in deg/h, returned as

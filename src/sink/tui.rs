@@ -115,6 +115,23 @@ pub struct LinkLine {
     pub reconnects: u64,
 }
 
+impl LinkLine {
+    /// The line as the dashboard shows it (after `link `).
+    fn text(&self) -> String {
+        format!(
+            "{:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
+            self.rate_hz,
+            self.samples,
+            self.crc_errors,
+            self.seq_gaps,
+            self.frames_lost,
+            self.resyncs,
+            self.duplicates,
+            self.reconnects
+        )
+    }
+}
+
 /// One thing the dashboard shows: what [`Tui`] makes of the run's events, and the JSON lines
 /// (`{"board":{...}}`, `{"sample":{...}}`, ...) `run --monitor` sends.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
@@ -259,6 +276,7 @@ impl View {
                 if let Some(e) = estimate {
                     self.drift_dps = unopt(&e.drift_dps);
                     self.drift_sigma_dps = unopt(&e.drift_sigma_dps);
+                    // (Estimates as long as the sample: the drift rows stay in step.)
                     self.sized(rates_dps.len());
                     self.fused = Some((e.rate_dps, e.rate_sigma_dps));
                     self.isolated_mask = e.isolated_mask;
@@ -503,17 +521,7 @@ fn render(f: &mut ratatui::Frame, v: &View) {
         Style::default().fg(Color::Yellow),
     );
     let link = match &v.stats {
-        Some(l) => format!(
-            "link {:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
-            l.rate_hz,
-            l.samples,
-            l.crc_errors,
-            l.seq_gaps,
-            l.frames_lost,
-            l.resyncs,
-            l.duplicates,
-            l.reconnects
-        ),
+        Some(l) => format!("link {}", l.text()),
         None => "link: waiting for the first second of statistics".to_string(),
     };
     f.render_widget(
@@ -670,17 +678,7 @@ pub fn monitor(addr: &str) -> std::io::Result<()> {
     if !std::io::stdout().is_terminal() {
         for l in reader.lines() {
             if let Ok(DashMsg::Stats(s)) = serde_json::from_str::<DashMsg>(&l?) {
-                println!(
-                    "{:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
-                    s.rate_hz,
-                    s.samples,
-                    s.crc_errors,
-                    s.seq_gaps,
-                    s.frames_lost,
-                    s.resyncs,
-                    s.duplicates,
-                    s.reconnects
-                );
+                println!("{}", s.text());
             }
         }
         return Ok(());
