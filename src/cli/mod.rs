@@ -6,6 +6,7 @@ pub mod config;
 pub mod demo;
 pub mod eval;
 pub mod files;
+mod playback;
 pub mod ports;
 pub mod replay;
 pub mod run;

@@ -41,6 +41,12 @@ pub struct ReplayArgs {
     /// faster); without it, as fast as possible. Output is flushed as it is paced.
     #[arg(long, value_name = "FACTOR", value_parser = super::values::speed)]
     pub speed: Option<f64>,
+    /// Serve the session to the Foxglove app (or Lichtblick) over WebSocket at HOST:PORT
+    /// (default 127.0.0.1:8765) instead of printing it: the topics of `run --foxglove`,
+    /// with the app's playback controls (play, pause, seek, speed; --speed the first
+    /// speed). Plays when a client connects; runs until Ctrl-C.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sink::foxglove::DEFAULT_ADDR, conflicts_with_all = ["serve", "output"])]
+    pub foxglove: Option<String>,
     /// Play the session back as a board instead (re-simulation from a real recording): its
     /// board info and recorded ADC counts, at its sample rate, on a pty (`uart`, or `slcan`
     /// behind a simulated adapter) or a SocketCAN interface (`can`). The board stops after
@@ -111,7 +117,10 @@ fn reading_bar() -> indicatif::ProgressBar {
 
 /// Reads `path` as a stream, each link read handed to `on_read` (see [`session::stream`]),
 /// with a progress bar; says on stderr what was recovered or skipped.
-fn read_session(path: &Path, on_read: &mut session::OnRead<'_>) -> anyhow::Result<Session> {
+pub(super) fn read_session(
+    path: &Path,
+    on_read: &mut session::OnRead<'_>,
+) -> anyhow::Result<Session> {
     let bar = reading_bar();
     let s = session::stream(
         path,
@@ -161,7 +170,7 @@ fn head_of(path: &Path) -> anyhow::Result<Session> {
 }
 
 /// The board the session at `path` records (board.toml applied), if any.
-fn recorded_board(path: &Path) -> anyhow::Result<Option<crate::board::Board>> {
+pub(super) fn recorded_board(path: &Path) -> anyhow::Result<Option<crate::board::Board>> {
     let Some(json) = head_of(path)?.board_json else {
         return Ok(None);
     };
@@ -604,6 +613,9 @@ pub async fn replay(a: ReplayArgs) -> anyhow::Result<()> {
         return serve(&a, &opts, how).await;
     }
     let opts = options(&meta, Some(&a))?;
+    if let Some(addr) = &a.foxglove {
+        return super::playback::serve(a.session.clone(), opts, addr, a.speed).await;
+    }
     let mut sink = super::text_sink(a.output.as_deref(), a.out, a.raw, false)?;
     let played = play(&a.session, &opts, &mut sink, a.speed)?;
     let st = &played.stats;

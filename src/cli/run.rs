@@ -116,6 +116,13 @@ pub struct RunArgs {
     /// port; the address is told on stderr.
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8766")]
     pub monitor: Option<String>,
+    /// Serve the run to the Foxglove app (or Lichtblick) over WebSocket at HOST:PORT
+    /// (default 127.0.0.1:8765, the app's default): the session's topics, `/board`
+    /// (latched), `/log` (foxglove.Log), the services start, stop, set_rate, zero_rate and
+    /// reset_estimator (answered with the board's ack), the estimator's settings as
+    /// read-only parameters. Port 0: any free port; the address is told on stderr.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sink::foxglove::DEFAULT_ADDR)]
+    pub foxglove: Option<String>,
     /// Read run options from this TOML file's `[run]` table (keys: the long option names);
     /// default ./gyrobridge.toml when it exists. The command line and GYROBRIDGE_*
     /// environment variables override it.
@@ -460,6 +467,11 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         )),
         None => None,
     };
+    let (controller, calls) = crate::pipeline::control::channel();
+    let mut foxglove = match &a.foxglove {
+        Some(addr) => Some(foxglove_server(&a, addr, controller).await?),
+        None => None,
+    };
     // The outputs: one line each.
     let (stop, shutdown) = super::shutdown_channel();
     let mut out = crate::pipeline::Fanout::new();
@@ -487,10 +499,17 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     };
     let reopen: Option<crate::pipeline::Reopen<'_, Box<dyn Link>>> =
         (a.uart.is_some() || a.slcan.is_some()).then_some(&mut reopen);
+    if let Some(f) = foxglove.as_mut() {
+        out.add(f);
+    }
     let stats = crate::pipeline::Run::new(&opts, &mut out)
+        .with_control(calls)
         .live(link, reopen, shutdown)
         .await;
     drop(out);
+    if let Some(f) = foxglove.as_mut() {
+        f.shutdown().await;
+    }
     if let Some(r) = recorder.as_ref()
         && r.files.len() > 1
     {
@@ -586,6 +605,55 @@ fn tui_wanted(a: &RunArgs) -> bool {
         eprintln!("gyrobridge run: --tui: stdout is not a terminal; the plain status line");
     }
     tty
+}
+
+/// `--foxglove`'s server: the run's services, and the estimator's settings as parameters.
+async fn foxglove_server(
+    a: &RunArgs,
+    addr: &str,
+    controller: crate::pipeline::control::Controller,
+) -> anyhow::Result<crate::sink::foxglove::FoxgloveServer> {
+    use clap::ValueEnum;
+    let e = &a.estimator;
+    let name = |v: Option<clap::builder::PossibleValue>| {
+        v.map_or_else(String::new, |v| v.get_name().to_string())
+    };
+    let mut parameters = vec![
+        (
+            "estimator".to_string(),
+            name(e.estimator.to_possible_value()),
+        ),
+        (
+            "noise_model".to_string(),
+            match &e.noise_model {
+                Some(p) => p.display().to_string(),
+                None => format!("preset {}", name(e.noise_preset.to_possible_value())),
+            },
+        ),
+        ("jerk_psd_deg2_per_s5".to_string(), e.jerk_psd.to_string()),
+        ("drift_prior_dps".to_string(), e.drift_prior.to_string()),
+        ("paper_rho".to_string(), e.paper_rho.to_string()),
+        ("isolate".to_string(), (!e.no_isolate).to_string()),
+    ];
+    if let Some(s) = e.static_start {
+        parameters.push(("static_start_s".to_string(), s.to_string()));
+    }
+    if let Some(hz) = e.send_results {
+        parameters.push(("send_results_hz".to_string(), hz.to_string()));
+    }
+    let f = crate::sink::foxglove::FoxgloveServer::start(crate::sink::foxglove::Setup {
+        addr: addr.to_string(),
+        services: Some(controller),
+        parameters,
+        playback: None,
+    })
+    .await
+    .with_context(|| format!("--foxglove {addr}"))?;
+    eprintln!(
+        "gyrobridge run: Foxglove WebSocket on ws://{} (open it in the app: Open connection, Foxglove WebSocket)",
+        f.local_addr()
+    );
+    Ok(f)
 }
 
 /// What a person watching sees: `--monitor`'s server, then the dashboard (`tui`; its `q`

@@ -404,6 +404,13 @@ impl Estimator for Isolating {
         self.name
     }
 
+    fn zero_rate_until(&mut self, until_s: f64) -> Result<(), String> {
+        self.inner.zero_rate_until(until_s)?;
+        // Kept for the filters rebuilt over the healthy gyros.
+        self.tuning.static_until_s = Some(until_s);
+        Ok(())
+    }
+
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
         if self.detector.update(t_s, rates_dps) {
             self.rebuild();

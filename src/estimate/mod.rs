@@ -55,6 +55,16 @@ pub trait Estimator: Send {
     fn take_isolation_events(&mut self) -> Vec<IsolationEvent> {
         Vec::new()
     }
+    /// From now until board time `until_s` (s), a zero-rate pseudo-measurement joins every
+    /// update: the array is held still, and the drifts are calibrated at rest. `Err` says
+    /// why this estimator cannot (only the joint filter has the update).
+    fn zero_rate_until(&mut self, until_s: f64) -> Result<(), String> {
+        let _ = until_s;
+        Err(format!(
+            "the {} estimator has no zero-rate update",
+            self.name()
+        ))
+    }
 }
 
 /// The noise the estimators assume, per sample at period `dt_s`.

@@ -255,6 +255,21 @@ impl Estimator for Optimal {
         }
         &self.out
     }
+
+    fn zero_rate_until(&mut self, until_s: f64) -> Result<(), String> {
+        if self.split.is_none() && self.steady.is_some() {
+            // The frozen gain has no zero-rate form; the time-varying filter's state was
+            // left behind when it froze.
+            return Err(
+                "the optimal filter froze its gain (a model whose gyros differ): \
+                        reset the estimator and ask again before it converges, or give \
+                        --static-until"
+                    .into(),
+            );
+        }
+        self.cfg.static_until_s = Some(until_s);
+        Ok(())
+    }
 }
 
 /// Rauch-Tung-Striebel smoothing of the joint filter over a recorded sequence: returns the

@@ -110,6 +110,13 @@ pub enum Notice {
     },
     /// A gyro was isolated as failing, or taken back.
     Isolation(crate::estimate::IsolationEvent),
+    /// A request from outside the run loop ([`crate::pipeline::control`]) and its answer.
+    Control {
+        /// The request's name (`stop`, `set_rate`, ...).
+        request: &'static str,
+        /// Its answer, for people.
+        answer: String,
+    },
     /// More notices of one kind came in the last second than are told in full
     /// ([`crate::pipeline::processor::NOTICES_PER_S`]): how many were left out (all of them
     /// are counted in the statistics).
@@ -134,6 +141,7 @@ impl Notice {
             Notice::OutOfRange { .. } => "count out of range",
             Notice::BusLoad { .. } => "bus load",
             Notice::Isolation(_) => "isolation",
+            Notice::Control { .. } => "control",
             Notice::Suppressed { .. } => "suppressed",
         }
     }
@@ -201,6 +209,11 @@ pub struct Bridge {
     recorded_board: Option<Board>,
     /// The board in use came from [`Bridge::use_recorded_board`].
     board_from_record: bool,
+    /// Sequence numbers of commands asked from outside ([`Bridge::user_command`]) not yet
+    /// acknowledged.
+    user_cmds: Vec<u32>,
+    /// Their acknowledgements, for [`Bridge::take_user_acks`].
+    user_acks: Vec<crate::protocol::Ack>,
 }
 
 impl Bridge {
@@ -246,6 +259,8 @@ impl Bridge {
             failure: None,
             recorded_board: None,
             board_from_record: false,
+            user_cmds: Vec::new(),
+            user_acks: Vec::new(),
         }
     }
 
@@ -352,6 +367,31 @@ impl Bridge {
     /// When [`Bridge::tick`] next needs calling (monotonic s), if at all.
     pub fn next_timer_s(&self) -> Option<f64> {
         matches!(self.phase, Phase::Info | Phase::Start | Phase::Stop).then_some(self.retry_at_s)
+    }
+
+    /// Sends a command asked for from outside the run loop (start, set-rate) while the board
+    /// streams, and returns its sequence number: its acknowledgement comes back through
+    /// [`Bridge::take_user_acks`] (an `ok` to set-rate asks for the new board info). Not
+    /// retried; `Err` says why it cannot be sent now.
+    pub fn user_command(&mut self, c: Command) -> Result<u32, &'static str> {
+        match self.phase {
+            Phase::Start | Phase::Stream => {}
+            Phase::Info => return Err("the board has not sent its board info yet"),
+            Phase::Stop | Phase::Done => return Err("the run is ending"),
+        }
+        let seq = self.codec.encode(&Message::Command(c), &mut self.out);
+        self.user_cmds.push(seq);
+        Ok(seq)
+    }
+
+    /// Forgets a command of [`Bridge::user_command`] that went unanswered.
+    pub fn forget_user_command(&mut self, seq: u32) {
+        self.user_cmds.retain(|&s| s != seq);
+    }
+
+    /// The acknowledgements of [`Bridge::user_command`]s received since the last call.
+    pub fn take_user_acks(&mut self) -> Vec<crate::protocol::Ack> {
+        std::mem::take(&mut self.user_acks)
     }
 
     fn command(&mut self, c: Command, now_s: f64) {
@@ -582,6 +622,17 @@ impl Bridge {
 
     /// An acknowledgement: the handshake moves on when it answers what the phase waits for.
     fn on_ack(&mut self, a: &crate::protocol::Ack, now_s: f64, emit: &mut dyn FnMut(Delivery<'_>)) {
+        if let Some(i) = self.user_cmds.iter().position(|&s| s == a.command_seq) {
+            self.user_cmds.swap_remove(i);
+            if a.status == AckStatus::Ok && a.answers() == Some(CommandKind::SetRate) {
+                // Board info changes with the rate: asked for (not retried: the samples'
+                // own board times go on either way).
+                self.codec
+                    .encode(&Message::Command(Command::RequestInfo), &mut self.out);
+            }
+            self.user_acks.push(*a);
+            return;
+        }
         if !self.pending_cmd.contains(&a.command_seq) {
             return;
         }

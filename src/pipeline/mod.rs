@@ -7,6 +7,7 @@
 //! deadline or on shutdown it stops the board and drains the link before returning.
 
 pub mod bridge;
+pub mod control;
 pub mod event;
 pub mod processor;
 pub mod record;
@@ -216,6 +217,7 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::Nack(c, st) => format!("board refused command {c}: {}", st.name()),
         Notice::NoAnswer(what) => format!("board did not answer {what} after every retry"),
         Notice::Board => "board info received".into(),
+        Notice::Control { request, answer } => format!("request {request}: {answer}"),
         Notice::Suppressed { kind, count } => {
             format!("{count} more {kind} notices in the last second (counted, not logged)")
         }

@@ -97,6 +97,8 @@ pub struct Live {
     /// Result frames not queued because the link's write queue was full.
     pub results_dropped: u64,
     limiter: NoticeLimiter,
+    /// Board time of the last sample the estimator took, s.
+    last_board_s: f64,
 }
 
 fn result_msg(seq: u32, e: &Estimate) -> ResultMsg {
@@ -194,6 +196,42 @@ impl Processor {
         }
     }
 
+    /// A zero-rate update over the next `seconds` of board time (the array held still):
+    /// returns the board time it lasts until, s, or why the estimator cannot.
+    pub fn zero_rate(&mut self, seconds: f64) -> Result<f64, String> {
+        if !(seconds.is_finite() && seconds > 0.0) {
+            return Err(format!("seconds must be a positive number, not {seconds}"));
+        }
+        let live = &mut self.live;
+        let est = live
+            .estimator
+            .as_mut()
+            .ok_or("no estimator runs (none chosen, or no board info yet)")?;
+        let until_s = live.last_board_s + seconds;
+        est.zero_rate_until(until_s)?;
+        Ok(until_s)
+    }
+
+    /// The live estimator built afresh for the board (its drifts and isolations forgotten):
+    /// the next sample is its first.
+    pub fn reset_estimator(&mut self) -> Result<(), String> {
+        let board = self
+            .bridge
+            .board()
+            .ok_or("no board info yet: nothing to reset")?;
+        let live = &mut self.live;
+        let cfg = live
+            .estimator_cfg
+            .as_ref()
+            .ok_or("no estimator runs (--estimator none)")?;
+        live.estimator = Some(
+            cfg.build(board)
+                .map_err(|e| format!("estimator {}: {e}", cfg.kind))?,
+        );
+        live.isolated_mask = 0;
+        Ok(())
+    }
+
     /// The run's statistics now: the bridge's counters and the processor's own.
     pub fn stats(&self, elapsed_s: f64, rate_hz: f64) -> RunStats {
         let b = &self.bridge;
@@ -239,6 +277,7 @@ impl Live {
             isolated_mask: 0,
             results_dropped: 0,
             limiter: NoticeLimiter::default(),
+            last_board_s: 0.0,
         }
     }
 
@@ -333,7 +372,8 @@ impl Live {
             return self.emit(out, &Event::Sample(s));
         };
         let mut owned = s.clone();
-        let e = est.update(s.board_time_ns as f64 * 1e-9, &s.rates_dps);
+        self.last_board_s = s.board_time_ns as f64 * 1e-9;
+        let e = est.update(self.last_board_s, &s.rates_dps);
         let due = self
             .result_period_ns
             .is_some_and(|p| self.last_result_ns.is_none_or(|l| s.board_time_ns >= l + p));

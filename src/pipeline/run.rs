@@ -1,6 +1,7 @@
 //! The run loop: a [`Processor`] driven over a live link (reads, writes, timers, shutdown,
 //! reconnection) or over a recording, emitting events to an [`Output`].
 
+use super::control::{ANSWER_WAIT_S, Call, Calls, Reply, Request};
 use super::event::{Event, Output};
 use super::{Phase, Processor, RunOptions, RunStats, bridge, host_now_ns};
 use std::time::Duration;
@@ -36,6 +37,14 @@ where
     L: AsyncRead + AsyncWrite + Unpin,
 {
     Run::new(&opts, out).live(link, None, shutdown).await
+}
+
+/// The next request, when requests are taken (else never).
+async fn next_call(calls: &mut Option<Calls>) -> Option<Call> {
+    match calls {
+        Some(c) => c.recv().await,
+        None => std::future::pending().await,
+    }
 }
 
 /// The link of a live run.
@@ -78,6 +87,20 @@ pub struct Run<'o> {
     stdout_closed: bool,
     /// Bytes for the link not yet written.
     tx: Vec<u8>,
+    /// Requests from outside the loop ([`Run::with_control`]).
+    control: Option<Calls>,
+    /// Requests waiting for the board's answer.
+    waiting: Vec<Waiting>,
+}
+
+/// A request waiting for the board's answer.
+struct Waiting {
+    /// The command's sequence number (`None`: a stop, answered at the end of the run).
+    seq: Option<u32>,
+    request: Request,
+    reply: tokio::sync::oneshot::Sender<Reply>,
+    /// When it is answered as unanswered.
+    until: Instant,
 }
 
 /// When the loop must next wake, and why.
@@ -155,7 +178,16 @@ impl<'o> Run<'o> {
             deaf: false,
             stdout_closed: false,
             tx: Vec::new(),
+            control: None,
+            waiting: Vec::new(),
         }
+    }
+
+    /// Takes requests from `calls` while it runs live (start, stop, set rate, zero-rate,
+    /// reset: [`super::control`]), each answered on its call.
+    pub fn with_control(mut self, calls: Calls) -> Self {
+        self.control = Some(calls);
+        self
     }
 
     fn now_s(&self) -> f64 {
@@ -186,6 +218,7 @@ impl<'o> Run<'o> {
         let mut buf = vec![0u8; 64 * 1024];
         self.processor.bridge.begin(0.0);
         let can_reopen = reopen.is_some();
+        let mut control = self.control.take();
         loop {
             if let Flow::End = self.after_step() {
                 break;
@@ -199,6 +232,7 @@ impl<'o> Run<'o> {
                 res = w.write(&self.tx), if !self.tx.is_empty() => self.on_write(res, can_reopen),
                 _ = tokio::time::sleep_until(wake.at) => self.on_timer(&wake),
                 _ = shutdown.changed(), if !self.shutdown_seen => self.on_shutdown(),
+                Some(call) = next_call(&mut control) => self.on_call(call),
             };
             let why = match flow {
                 Flow::Go => continue,
@@ -220,6 +254,7 @@ impl<'o> Run<'o> {
         if let LinkState::Up(_, w) = &mut link {
             self.close(w).await;
         }
+        self.answer_at_end();
         self.end()
     }
 
@@ -271,9 +306,124 @@ impl<'o> Run<'o> {
         }
     }
 
+    /// A request from outside: a board command sent (answered with its acknowledgement),
+    /// a stop begun (answered at the end), the estimator's zero-rate or reset done at once.
+    fn on_call(&mut self, call: Call) -> Flow {
+        let Call { request, reply } = call;
+        let command = match request {
+            Request::Start => crate::protocol::Command::Start,
+            Request::SetRate { hz } => crate::protocol::Command::SetRate { hz },
+            Request::Stop => {
+                // Answered when the run ends (the board's ack, or none).
+                self.waiting.push(Waiting {
+                    seq: None,
+                    request,
+                    reply,
+                    until: Instant::now() + Duration::from_secs(24 * 3600),
+                });
+                return self.on_shutdown();
+            }
+            Request::ZeroRate { seconds } => {
+                let r = match self.processor.zero_rate(seconds) {
+                    Ok(until_s) => Reply::done(format!(
+                        "zero-rate update over the next {seconds} s (until board time {until_s:.3} s)"
+                    )),
+                    Err(e) => Reply::failed(e),
+                };
+                self.answer(request, reply, r);
+                return Flow::Go;
+            }
+            Request::ResetEstimator => {
+                let r = match self.processor.reset_estimator() {
+                    Ok(()) => Reply::done("estimator reset: the next sample is its first"),
+                    Err(e) => Reply::failed(e),
+                };
+                self.answer(request, reply, r);
+                return Flow::Go;
+            }
+        };
+        match self.processor.bridge.user_command(command) {
+            Ok(seq) => self.waiting.push(Waiting {
+                seq: Some(seq),
+                request,
+                reply,
+                until: Instant::now() + Duration::from_secs_f64(ANSWER_WAIT_S),
+            }),
+            Err(why) => self.answer(request, reply, Reply::failed(why)),
+        }
+        Flow::Go
+    }
+
+    /// Tells the log and the caller how a request went.
+    fn answer(&mut self, request: Request, to: tokio::sync::oneshot::Sender<Reply>, r: Reply) {
+        let answer = match r.ack {
+            Some(ack) => format!("board answered {ack}: {}", r.message),
+            None => r.message.clone(),
+        };
+        self.emit(&Event::Notice {
+            t_ns: host_now_ns(),
+            notice: &bridge::Notice::Control {
+                request: request.name(),
+                answer,
+            },
+        });
+        // A caller that went away is no error.
+        let _ = to.send(r);
+    }
+
+    /// The board's answers to the requests sent to it.
+    fn answer_acks(&mut self) {
+        for a in self.processor.bridge.take_user_acks() {
+            let Some(i) = self
+                .waiting
+                .iter()
+                .position(|w| w.seq == Some(a.command_seq))
+            else {
+                continue;
+            };
+            let w = self.waiting.swap_remove(i);
+            let ok = a.status == crate::protocol::AckStatus::Ok;
+            let message = match (w.request, ok) {
+                (Request::SetRate { hz }, true) => format!("sample rate {hz} Hz"),
+                (Request::Start, true) => "streaming".to_string(),
+                _ => format!("{} refused", w.request.name()),
+            };
+            let r = Reply {
+                ok,
+                ack: Some(a.status.name()),
+                message,
+            };
+            self.answer(w.request, w.reply, r);
+        }
+    }
+
+    /// The run is over: the stop asked for is answered with how it went; anything else
+    /// still waiting, as unanswered.
+    fn answer_at_end(&mut self) {
+        for w in std::mem::take(&mut self.waiting) {
+            let r = match (w.seq, self.processor.bridge.failure(), &self.error) {
+                (None, None, None) if self.processor.bridge.phase() == Phase::Done => Reply {
+                    ok: true,
+                    ack: (!self.deaf).then_some("ok"),
+                    message: "run ended: the board acknowledged the stop".into(),
+                },
+                (None, _, e) => Reply::failed(format!(
+                    "run ended: {}",
+                    e.as_deref()
+                        .or(self.processor.bridge.failure())
+                        .unwrap_or("without the board's acknowledgement")
+                )),
+                (Some(_), ..) => Reply::failed("the run ended before the board answered"),
+            };
+            self.answer(w.request, w.reply, r);
+        }
+        let _ = self.out.flush();
+    }
+
     /// Between steps: what the bridge queued goes to the write queue, its CAN frames to the
     /// outputs; the run ends when the bridge is done or a fault ends it.
     fn after_step(&mut self) -> Flow {
+        self.answer_acks();
         let out = self.processor.bridge.output();
         self.tx.extend_from_slice(out);
         out.clear();
@@ -349,11 +499,18 @@ impl<'o> Run<'o> {
         });
         let stall = (can_reopen && bridge.phase() == Phase::Stream)
             .then(|| (self.last_rx + Duration::from_secs_f64(stall_s), stall_s));
-        let at = [Some(self.next_stats), deadline, timer, stall.map(|s| s.0)]
-            .into_iter()
-            .flatten()
-            .min()
-            .unwrap_or(self.next_stats);
+        let answer = self.waiting.iter().map(|w| w.until).min();
+        let at = [
+            Some(self.next_stats),
+            deadline,
+            timer,
+            stall.map(|s| s.0),
+            answer,
+        ]
+        .into_iter()
+        .flatten()
+        .min()
+        .unwrap_or(self.next_stats);
         Wake {
             at,
             deadline,
@@ -410,6 +567,17 @@ impl<'o> Run<'o> {
         }
         if wake.deadline.is_some_and(|d| now_i >= d) {
             self.processor.bridge.finish(now_s);
+        }
+        for w in std::mem::take(&mut self.waiting) {
+            if now_i < w.until {
+                self.waiting.push(w);
+                continue;
+            }
+            if let Some(seq) = w.seq {
+                self.processor.bridge.forget_user_command(seq);
+            }
+            let why = format!("the board did not answer within {ANSWER_WAIT_S} s");
+            self.answer(w.request, w.reply, Reply::failed(why));
         }
         if now_i >= self.next_stats {
             self.stats_tick(now_i);

@@ -3,6 +3,7 @@
 
 pub mod candump;
 pub mod detached;
+pub mod foxglove;
 pub mod tui;
 pub mod udp;
 
