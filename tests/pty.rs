@@ -428,3 +428,87 @@ async fn a_run_without_board_info_says_which_way_it_failed() {
         "{e}"
     );
 }
+
+/// Requests from outside the run loop (what the Foxglove services send): board commands
+/// answered with the board's acknowledgement, estimator requests by the bridge, and a stop
+/// that ends the run and is answered once the board acknowledged it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn requests_from_outside_are_answered_with_the_boards_ack() {
+    use gyrobridge::pipeline::control::{self, Request};
+    let opts = RunOptions {
+        seconds: Some(30.0),
+        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
+            kind: gyrobridge::estimate::EstimatorKind::Optimal,
+            model: None,
+            default_gyro: gyrobridge::noise::GyroNoise {
+                arw_dpsh: 0.30,
+                bias_instability_dph: 4.6,
+                rrw_dphsh: 10.0,
+                ..Default::default()
+            },
+            tuning: gyrobridge::estimate::Tuning::default(),
+            isolate: true,
+        }),
+        ..RunOptions::default()
+    };
+    let board = SimBoard::new(config(Preset::Mpu6000, Profile::Static(5.0))).unwrap();
+    let pty = Pty::open().unwrap();
+    let path = pty.path().to_path_buf();
+    let (stop, rx) = tokio::sync::watch::channel(false);
+    let sim =
+        tokio::spawn(async move { serve_pty(board, &pty, ServeOptions::default(), rx).await });
+    let link = uart::open(&uart::UartSpec {
+        path,
+        baud: 921_600,
+        line: Default::default(),
+    })
+    .unwrap()
+    .0;
+    let (controller, calls) = control::channel();
+    let asks = tokio::spawn(async move {
+        tokio::time::sleep(std::time::Duration::from_millis(700)).await;
+        let mut replies = Vec::new();
+        for r in [
+            Request::SetRate { hz: 500 },
+            Request::ZeroRate { seconds: 0.2 },
+            Request::ResetEstimator,
+            Request::SetRate { hz: 1_000_000 },
+            Request::Start,
+        ] {
+            replies.push((r, controller.call(r).await));
+            tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+        }
+        replies.push((Request::Stop, controller.call(Request::Stop).await));
+        replies
+    });
+    let mut sink = Collect::default();
+    let (_keep, shutdown) = tokio::sync::watch::channel(false);
+    let t0 = std::time::Instant::now();
+    let stats = gyrobridge::pipeline::Run::new(&opts, &mut sink)
+        .with_control(calls)
+        .live(link, None, shutdown)
+        .await;
+    stop.send(true).unwrap();
+    sim.await.unwrap().unwrap();
+    let replies = asks.await.unwrap();
+    assert!(stats.error.is_none(), "{:?}", stats.error);
+    assert!(t0.elapsed().as_secs_f64() < 10.0, "stop ended the run");
+    let by = |i: usize| &replies[i].1;
+    assert!(by(0).ok && by(0).ack == Some("ok"), "{:?}", by(0));
+    assert!(by(1).ok && by(1).ack.is_none(), "{:?}", by(1));
+    assert!(by(2).ok, "{:?}", by(2));
+    assert!(
+        !by(3).ok && by(3).ack == Some("bad argument"),
+        "{:?}",
+        by(3)
+    );
+    assert!(by(4).ok && by(4).ack == Some("ok"), "{:?}", by(4));
+    assert!(by(5).ok && by(5).ack == Some("ok"), "{:?}", by(5));
+    assert_eq!(stats.board_rate_hz, Some(500));
+    // After the new rate: samples 2 ms apart on the board's clock, every one estimated.
+    let tail = &sink.0[sink.0.len() - 200..];
+    for w in tail.windows(2) {
+        assert_eq!(w[1].board_time_ns - w[0].board_time_ns, 2_000_000);
+    }
+    assert_eq!(stats.link.frames_lost, 0);
+}

@@ -242,12 +242,42 @@ async def live(d):
         same_sample(s, lines[s["seq"]], names)
     for _t, e in c.of("/estimate"):
         same_estimate(e, lines[e["seq"]], names)
+    check_layout(c)
     logs = [m["message"] for _, m in c.of("/log")]
     assert any("request set_rate" in m and "board answered ok" in m for m in logs), logs
     assert any("request stop" in m for m in logs), logs
     print(f"foxglove: live: {len(samples)} samples and {len(c.of('/estimate'))} estimates equal to --jsonl "
           f"field for field; {n} messages valid against their schemas; set_rate, zero_rate, reset_estimator, stop answered")
     return rec
+
+
+def check_layout(c):
+    """Every plot path of tools/foxglove/gyrobridge-layout.json names a field of a message the
+    server sent (the gyros past this board's three aside), and its script reads fields that exist."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    layout = json.load(open(os.path.join(here, "foxglove", "gyrobridge-layout.json")))
+    last = {}
+    for topic, _t, payload in c.messages:
+        last[topic] = json.loads(payload)
+    names = set(last["/gyro/samples"]["rate_dps"].keys())
+    checked = 0
+    for pid, cfg in layout["configById"].items():
+        for p in cfg.get("paths", []):
+            topic, *fields = p["value"].split(".")
+            if topic.startswith("/studio_script/"):
+                continue
+            v = last[topic]
+            for f in fields:
+                if f.startswith("g") and f not in names and f[1:].isdigit():
+                    v = None
+                    break
+                v = v[f]
+            checked += 1
+    src = layout["userNodes"]["fused-band"]["sourceCode"]
+    for f in ("fused_dps", "fused_sigma_dps", "seq"):
+        assert f"e.{f}" in src and f in last["/estimate"], f
+    assert layout["configById"]["RosOut!log"] is not None and "/log" in last
+    print(f"foxglove: layout: {checked} plot paths name fields the server sends")
 
 
 async def replay(d, rec):
