@@ -22,6 +22,8 @@ from websockets.asyncio.client import connect
 BIN = sys.argv[1]
 SECONDS = float(sys.argv[2]) if len(sys.argv) > 2 else 20.0
 GYROS, RATE = 32, 1000
+# 32 gyros' sample frames at 1 kHz need about 1.1 Mbaud: the line of soak.py.
+BAUD = 3_000_000
 
 
 def cpu_s(pid):
@@ -66,9 +68,9 @@ async def client(addr, stop_at, lat):
 def one(d, foxglove):
     link = os.path.join(d, f"link{int(foxglove)}")
     sim = subprocess.Popen([BIN, "sim", "uart", "--gyros", str(GYROS), "--rate", str(RATE), "--seed", "3",
-                            "--once", "--link", link], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            "--baud", str(BAUD), "--once", "--link", link], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wait_for(link)
-    args = [BIN, "run", "--uart", link, "--seconds", str(SECONDS + 2), "--quiet", "--output", "/dev/null"]
+    args = [BIN, "run", "--uart", f"{link}@{BAUD}", "--seconds", str(SECONDS + 2), "--quiet", "--output", "/dev/null"]
     if foxglove:
         args += ["--foxglove", "127.0.0.1:0"]
     run = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
