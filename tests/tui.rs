@@ -137,6 +137,18 @@ fn the_dashboard_shows_every_gyro_the_link_and_an_isolation_and_q_finishes_the_r
     assert!(screen.contains("fused"), "{screen}");
     assert!(screen.contains("healthy"), "{screen}");
     assert!(screen.contains("crc 0"), "{screen}");
+    // The handshake's round trip (start sent to its ack) on the link line.
+    assert!(
+        screen
+            .split("rtt ")
+            .nth(1)
+            .and_then(|r| r.split(" ms").next())
+            .is_some_and(|ms| ms
+                .trim()
+                .parse::<f64>()
+                .is_ok_and(|v| v > 0.0 && v < 1000.0)),
+        "{screen}"
+    );
     assert!(screen.lines().count() <= 24, "{screen}");
     assert!(screen.lines().all(|l| l.chars().count() <= 80), "{screen}");
     // The stuck gyro shows as isolated within 1 s of its fault (4 s after the board's

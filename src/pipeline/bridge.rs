@@ -214,6 +214,10 @@ pub struct Bridge {
     user_cmds: Vec<u32>,
     /// Their acknowledgements, for [`Bridge::take_user_acks`].
     user_acks: Vec<crate::protocol::Ack>,
+    /// The last commands sent: sequence number and monotonic send time, s.
+    sent_at: Vec<(u32, f64)>,
+    /// Round trip of the last command acknowledged (sent to its ack), s.
+    last_rtt_s: Option<f64>,
 }
 
 impl Bridge {
@@ -261,6 +265,8 @@ impl Bridge {
             board_from_record: false,
             user_cmds: Vec::new(),
             user_acks: Vec::new(),
+            sent_at: Vec::new(),
+            last_rtt_s: None,
         }
     }
 
@@ -373,7 +379,7 @@ impl Bridge {
     /// streams, and returns its sequence number: its acknowledgement comes back through
     /// [`Bridge::take_user_acks`] (an `ok` to set-rate asks for the new board info). Not
     /// retried; `Err` says why it cannot be sent now.
-    pub fn user_command(&mut self, c: Command) -> Result<u32, &'static str> {
+    pub fn user_command(&mut self, c: Command, now_s: f64) -> Result<u32, &'static str> {
         match self.phase {
             Phase::Start | Phase::Stream => {}
             Phase::Info => return Err("the board has not sent its board info yet"),
@@ -381,6 +387,7 @@ impl Bridge {
         }
         let seq = self.codec.encode(&Message::Command(c), &mut self.out);
         self.user_cmds.push(seq);
+        self.sent(seq, now_s);
         Ok(seq)
     }
 
@@ -394,8 +401,23 @@ impl Bridge {
         std::mem::take(&mut self.user_acks)
     }
 
+    /// Round trip of the last command the board acknowledged (from sending it to its
+    /// ack, host time), s: the handshake's, a stop's, or a request's from outside.
+    pub fn command_rtt_s(&self) -> Option<f64> {
+        self.last_rtt_s
+    }
+
+    /// Keeps the send time of command `seq` for its round trip (the last few only).
+    fn sent(&mut self, seq: u32, now_s: f64) {
+        if self.sent_at.len() >= 16 {
+            self.sent_at.remove(0);
+        }
+        self.sent_at.push((seq, now_s));
+    }
+
     fn command(&mut self, c: Command, now_s: f64) {
         let seq = self.codec.encode(&Message::Command(c), &mut self.out);
+        self.sent(seq, now_s);
         self.pending_cmd.push(seq);
         let period = if matches!(c, Command::Stop) {
             STOP_RETRY_S
@@ -622,6 +644,9 @@ impl Bridge {
 
     /// An acknowledgement: the handshake moves on when it answers what the phase waits for.
     fn on_ack(&mut self, a: &crate::protocol::Ack, now_s: f64, emit: &mut dyn FnMut(Delivery<'_>)) {
+        if let Some(&(_, t)) = self.sent_at.iter().find(|(s, _)| *s == a.command_seq) {
+            self.last_rtt_s = Some(now_s - t);
+        }
         if let Some(i) = self.user_cmds.iter().position(|&s| s == a.command_seq) {
             self.user_cmds.swap_remove(i);
             if a.status == AckStatus::Ok && a.answers() == Some(CommandKind::SetRate) {

@@ -157,6 +157,9 @@ pub struct RunStats {
     pub board_rate_hz: Option<u32>,
     /// Times the link was lost and opened again.
     pub reconnects: u64,
+    /// Round trip of the last command the board acknowledged, ms (from writing it to
+    /// reading its ack: the handshake's, or a later request's).
+    pub command_rtt_ms: Option<f64>,
     /// Times a gyro was isolated as failing.
     pub gyro_isolations: u64,
     /// Times an isolated gyro was taken back.

@@ -249,6 +249,7 @@ impl Processor {
             clock_drift_ppm: b.clock().drift_ppm(),
             board_serial: b.board().map(|x| x.serial.clone()),
             board_rate_hz: b.board().map(|x| x.sample_rate_hz),
+            command_rtt_ms: b.command_rtt_s().map(|s| s * 1e3),
             ..RunStats::default()
         };
         self.live.fill_stats(&mut st);

@@ -342,7 +342,8 @@ impl<'o> Run<'o> {
                 return Flow::Go;
             }
         };
-        match self.processor.bridge.user_command(command) {
+        let now_s = self.now_s();
+        match self.processor.bridge.user_command(command, now_s) {
             Ok(seq) => self.waiting.push(Waiting {
                 seq: Some(seq),
                 request,

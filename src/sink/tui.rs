@@ -1,7 +1,8 @@
 //! The terminal dashboard of a live run (`run --tui`, ratatui): one row per gyro (rate, drift
 //! estimate, its sigma, health: healthy, or isolated and by which test), the fused rate with
 //! its sigma, a sparkline of the last 10 s of each, the link line (sample rate, CRC errors,
-//! gaps and frames lost, resyncs, duplicates, reconnects) and the last notices.
+//! gaps and frames lost, resyncs, duplicates, reconnects, the round trip of the last command
+//! the board acknowledged) and the last notices.
 //!
 //! An [`Output`] like any other, and it never draws in the run loop: `event` only updates the
 //! view under a lock; a thread of its own draws it ten times a second and reads the keys. `q`
@@ -113,13 +114,16 @@ pub struct LinkLine {
     pub duplicates: u64,
     /// Times the link was opened again.
     pub reconnects: u64,
+    /// Round trip of the last command the board acknowledged, ms.
+    #[serde(default)]
+    pub rtt_ms: Option<f64>,
 }
 
 impl LinkLine {
     /// The line as the dashboard shows it (after `link `).
     fn text(&self) -> String {
         format!(
-            "{:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {}",
+            "{:.1} Hz | samples {} | crc {} | gaps {} (lost {}) | resyncs {} | dup {} | reconnects {} | rtt {}",
             self.rate_hz,
             self.samples,
             self.crc_errors,
@@ -127,7 +131,9 @@ impl LinkLine {
             self.frames_lost,
             self.resyncs,
             self.duplicates,
-            self.reconnects
+            self.reconnects,
+            self.rtt_ms
+                .map_or_else(|| "-".to_string(), |ms| format!("{ms:.1} ms"))
         )
     }
 }
@@ -248,6 +254,7 @@ pub fn dash_msgs(ev: &Event<'_>) -> Vec<DashMsg> {
             resyncs: stats.link.resyncs,
             duplicates: stats.link.duplicates,
             reconnects: stats.reconnects,
+            rtt_ms: stats.command_rtt_ms,
         })],
         _ => Vec::new(),
     }
