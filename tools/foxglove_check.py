@@ -71,6 +71,7 @@ class Client:
         self.states = []  # playback states
         self.next_call = 1
         self.count = {}  # topic -> messages received
+        self.params = None
 
     async def pump(self, until, timeout=10.0):
         t0 = time.time()
@@ -96,6 +97,8 @@ class Client:
             elif op == "advertiseServices":
                 for s in m["services"]:
                     self.services[s["name"]] = s
+            elif op == "parameterValues":
+                self.params = {p["name"]: p.get("value") for p in m["parameters"]}
             elif op == "serviceCallFailure":
                 self.responses[m["callId"]] = (False, m["message"])
             return
@@ -199,6 +202,14 @@ async def live(d):
                          and c.count.get("/link/stats"))
             board = c.of("/board")[0][1]
             assert board["sample_rate_hz"] == 1000, board
+            await ws.send(json.dumps({"op": "getParameters", "parameterNames": [], "id": "p1"}))
+            await c.pump(lambda: c.params is not None)
+            assert c.params.get("estimator") == "optimal" and "noise_model" in c.params, c.params
+            await ws.send(json.dumps({"op": "setParameters", "id": "p2",
+                                      "parameters": [{"name": "estimator", "value": "mean"}]}))
+            c.params = None
+            await c.pump(lambda: c.params is not None)
+            assert c.params.get("estimator") == "optimal", ("read-only", c.params)
             ok, r = await c.call("set_rate", {"hz": 500})
             assert ok and r["ok"] and r["ack"] == "ok", r
             await c.pump(lambda: c.count["/board"] >= 2)
@@ -302,7 +313,8 @@ async def replay(d, rec):
             c.count.clear()
             await c.playback(True, 4.0, seek_ns=mid, request_id="seek")
             await c.pump(lambda: c.count.get("/gyro/samples", 0) >= 300)
-            assert any(s["did_seek"] for s in c.states), c.states
+            seek_states = [s for s in c.states if s["did_seek"]]
+            assert seek_states and seek_states[0]["speed"] == 4.0 and seek_states[0]["status"] == 0, c.states
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 0
     finally:
