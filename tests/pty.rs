@@ -2,6 +2,7 @@
 //! tokio-serial code path.
 
 use gyrobridge::board::BoardFile;
+use gyrobridge::estimate::EstimatorKind;
 use gyrobridge::noise::NoiseModel;
 use gyrobridge::pipeline::{CalibratedSample, Event, Output, RunOptions, RunStats, run};
 use gyrobridge::sim::serve::{ServeOptions, serve_pty};
@@ -29,7 +30,17 @@ fn config(preset: Preset, profile: Profile) -> SimConfig {
     c
 }
 
-async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSample>, SimBoard) {
+/// The simulated board of `cfg` served on a pty, and the bridge's end of it: the link, the
+/// board's stop and its task (which gives the board back).
+type SimTask = tokio::task::JoinHandle<std::io::Result<SimBoard>>;
+
+fn sim_link(
+    cfg: SimConfig,
+) -> (
+    tokio_serial::SerialStream,
+    tokio::sync::watch::Sender<bool>,
+    SimTask,
+) {
     let board = SimBoard::new(cfg).unwrap();
     let pty = Pty::open().unwrap();
     let path = pty.path().to_path_buf();
@@ -43,6 +54,11 @@ async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSa
     })
     .unwrap()
     .0;
+    (link, stop, sim)
+}
+
+async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSample>, SimBoard) {
+    let (link, stop, sim) = sim_link(cfg);
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
     let stats = run(link, opts, &mut sink, shutdown).await;
@@ -52,6 +68,26 @@ async fn bridge(cfg: SimConfig, opts: RunOptions) -> (RunStats, Vec<CalibratedSa
     stop.send(true).unwrap();
     let board = sim.await.unwrap().unwrap();
     (stats, sink.0, board)
+}
+
+/// A run of `seconds` with the live estimator `kind` (MPU-6000-like noise per gyro).
+fn estimated(kind: EstimatorKind, isolate: bool, seconds: f64) -> RunOptions {
+    RunOptions {
+        seconds: Some(seconds),
+        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
+            kind,
+            model: None,
+            default_gyro: gyrobridge::noise::GyroNoise {
+                arw_dpsh: 0.3,
+                bias_instability_dph: 4.6,
+                rrw_dphsh: 10.0,
+                ..Default::default()
+            },
+            tuning: gyrobridge::estimate::Tuning::default(),
+            isolate,
+        }),
+        ..RunOptions::default()
+    }
 }
 
 fn secs(s: f64) -> RunOptions {
@@ -206,22 +242,7 @@ async fn a_silent_port_is_an_error_not_an_empty_success() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn results_go_back_to_the_board_for_every_sample() {
-    let opts = RunOptions {
-        seconds: Some(1.0),
-        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
-            kind: gyrobridge::estimate::EstimatorKind::Optimal,
-            model: None,
-            default_gyro: gyrobridge::noise::GyroNoise {
-                arw_dpsh: 0.30,
-                bias_instability_dph: 4.6,
-                rrw_dphsh: 10.0,
-                ..Default::default()
-            },
-            tuning: gyrobridge::estimate::Tuning::default(),
-            isolate: true,
-        }),
-        ..RunOptions::default()
-    };
+    let opts = estimated(EstimatorKind::Optimal, true, 1.0);
     let (stats, samples, board) = bridge(config(Preset::Mpu6000, Profile::Static(5.0)), opts).await;
     assert_eq!(stats.error, None);
     let sim = board.stats();
@@ -310,22 +331,7 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
     })
     .unwrap()
     .0;
-    let opts = RunOptions {
-        seconds: Some(4.0),
-        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
-            kind: gyrobridge::estimate::EstimatorKind::Mean,
-            model: None,
-            default_gyro: gyrobridge::noise::GyroNoise {
-                arw_dpsh: 0.3,
-                bias_instability_dph: 4.6,
-                rrw_dphsh: 10.0,
-                ..Default::default()
-            },
-            tuning: gyrobridge::estimate::Tuning::default(),
-            isolate: false,
-        }),
-        ..RunOptions::default()
-    };
+    let opts = estimated(EstimatorKind::Mean, false, 4.0);
     let mut sink = Collect::default();
     let (_keep, shutdown) = tokio::sync::watch::channel(false);
     let t0 = std::time::Instant::now();
@@ -435,35 +441,8 @@ async fn a_run_without_board_info_says_which_way_it_failed() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn requests_from_outside_are_answered_with_the_boards_ack() {
     use gyrobridge::pipeline::control::{self, Request};
-    let opts = RunOptions {
-        seconds: Some(30.0),
-        estimator: Some(gyrobridge::pipeline::EstimatorConfig {
-            kind: gyrobridge::estimate::EstimatorKind::Optimal,
-            model: None,
-            default_gyro: gyrobridge::noise::GyroNoise {
-                arw_dpsh: 0.30,
-                bias_instability_dph: 4.6,
-                rrw_dphsh: 10.0,
-                ..Default::default()
-            },
-            tuning: gyrobridge::estimate::Tuning::default(),
-            isolate: true,
-        }),
-        ..RunOptions::default()
-    };
-    let board = SimBoard::new(config(Preset::Mpu6000, Profile::Static(5.0))).unwrap();
-    let pty = Pty::open().unwrap();
-    let path = pty.path().to_path_buf();
-    let (stop, rx) = tokio::sync::watch::channel(false);
-    let sim =
-        tokio::spawn(async move { serve_pty(board, &pty, ServeOptions::default(), rx).await });
-    let link = uart::open(&uart::UartSpec {
-        path,
-        baud: 921_600,
-        line: Default::default(),
-    })
-    .unwrap()
-    .0;
+    let opts = estimated(EstimatorKind::Optimal, true, 30.0);
+    let (link, stop, sim) = sim_link(config(Preset::Mpu6000, Profile::Static(5.0)));
     let (controller, calls) = control::channel();
     let asks = tokio::spawn(async move {
         tokio::time::sleep(std::time::Duration::from_millis(700)).await;
