@@ -2,6 +2,7 @@
 
 pub mod allan;
 pub mod calibrate;
+pub mod collect;
 pub mod config;
 pub mod demo;
 pub mod eval;
@@ -154,6 +155,9 @@ pub enum Cmd {
     Info(replay::InfoArgs),
     /// A session as CSV (a row per sample) or, for CAN sessions, a candump log.
     Export(replay::ExportArgs),
+    /// Record every bench on an MQTT broker (`run --mqtt --mqtt-raw`): one session per
+    /// bench and run, and a live table of benches.
+    Collect(collect::CollectArgs),
     /// List serial ports.
     Ports,
     /// The terminal dashboard of a bridge running elsewhere with `run --monitor`: attach,
@@ -258,6 +262,7 @@ pub async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Cmd::Info(a) => replay::info(a),
         Cmd::Export(a) => replay::export(a),
         Cmd::Ports => ports::main(),
+        Cmd::Collect(a) => collect::main(a).await,
         Cmd::Monitor { addr } => {
             crate::sink::tui::monitor(&addr).map_err(|e| anyhow::anyhow!("monitor {addr}: {e}"))
         }

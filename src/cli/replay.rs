@@ -227,7 +227,10 @@ fn fresh_estimator(kind: crate::estimate::EstimatorKind) -> crate::pipeline::Est
     }
 }
 
-fn options(meta: &session::SessionMeta, a: Option<&ReplayArgs>) -> anyhow::Result<RunOptions> {
+pub(super) fn options(
+    meta: &session::SessionMeta,
+    a: Option<&ReplayArgs>,
+) -> anyhow::Result<RunOptions> {
     let board_file = match &meta.board_toml {
         Some(t) => Some(
             crate::board::BoardFile::parse(Path::new("board.toml (recorded)"), t)

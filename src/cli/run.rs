@@ -123,6 +123,32 @@ pub struct RunArgs {
     /// read-only parameters. Port 0: any free port; the address is told on stderr.
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sink::foxglove::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
+    /// Publish the run to an MQTT 5 broker, `mqtt://HOST[:PORT]` (see the README's "A lab of
+    /// benches"): topics under gyrobridge/v1/<bench>/; the run goes on while the broker is
+    /// away (an outbox holds --mqtt-buffer-s of messages).
+    #[arg(long, value_name = "URL")]
+    pub mqtt: Option<String>,
+    /// This bench's name on the broker (one topic level); default: the host name.
+    #[arg(long, value_name = "NAME", requires = "mqtt")]
+    pub bench: Option<String>,
+    /// One message per batched topic (samples, estimate, results, raw) this often, ms.
+    #[arg(long, value_name = "MS", default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    pub mqtt_batch_ms: u64,
+    /// What the outbox holds while the broker is unreachable, s of messages; older ones are
+    /// dropped and counted (mqtt_dropped).
+    #[arg(long, value_name = "S", default_value_t = 60.0, value_parser = super::values::non_negative)]
+    pub mqtt_buffer_s: f64,
+    /// Also publish the raw link reads (`raw`): what `collect` records, so its sessions
+    /// replay exactly.
+    #[arg(long, requires = "mqtt")]
+    pub mqtt_raw: bool,
+    /// User name for the broker; the password from GYROBRIDGE_MQTT_PASSWORD or
+    /// --mqtt-password-file (never a flag value, which `ps` shows).
+    #[arg(long, value_name = "USER", requires = "mqtt")]
+    pub mqtt_user: Option<String>,
+    /// A file whose first line is the broker password.
+    #[arg(long, value_name = "FILE", requires = "mqtt_user")]
+    pub mqtt_password_file: Option<PathBuf>,
     /// Read run options from this TOML file's `[run]` table (keys: the long option names);
     /// default ./gyrobridge.toml when it exists. The command line and GYROBRIDGE_*
     /// environment variables override it.
@@ -273,12 +299,9 @@ fn refuse_overwrites(a: &RunArgs) -> anyhow::Result<()> {
 }
 
 /// The session recorder of `--record PATH` (with its rotation).
-fn recorder(
-    a: &RunArgs,
-    p: &std::path::Path,
-    opts: &RunOptions,
-) -> anyhow::Result<crate::session::RotatingRecorder> {
-    let meta = crate::session::SessionMeta {
+/// The run's metadata, as a session file and the MQTT `session` topic hold it.
+fn session_meta(a: &RunArgs, opts: &RunOptions) -> anyhow::Result<crate::session::SessionMeta> {
+    Ok(crate::session::SessionMeta {
         version: env!("CARGO_PKG_VERSION").into(),
         framing: opts.framing,
         estimator: opts.estimator.clone(),
@@ -294,7 +317,15 @@ fn recorder(
             let spec = a.uart.as_ref().or(a.slcan.as_ref())?;
             Some(spec.path.display().to_string())
         }),
-    };
+    })
+}
+
+fn recorder(
+    a: &RunArgs,
+    p: &std::path::Path,
+    opts: &RunOptions,
+) -> anyhow::Result<crate::session::RotatingRecorder> {
+    let meta = session_meta(a, opts)?;
     for (name, v) in [("--rotate-mb", a.rotate_mb), ("--rotate-s", a.rotate_s)] {
         anyhow::ensure!(
             v.is_none_or(|v| v > 0.0 && v.is_finite()),
@@ -472,6 +503,10 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         Some(addr) => Some(foxglove_server(&a, addr, controller).await?),
         None => None,
     };
+    let mut mqtt = match &a.mqtt {
+        Some(url) => Some(mqtt_output(&a, url, &opts)?),
+        None => None,
+    };
     // The outputs: one line each.
     let (stop, shutdown) = super::shutdown_channel();
     let mut out = crate::pipeline::Fanout::new();
@@ -502,6 +537,9 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     if let Some(f) = foxglove.as_mut() {
         out.add(f);
     }
+    if let Some(m) = mqtt.as_mut() {
+        out.add(m);
+    }
     let stats = crate::pipeline::Run::new(&opts, &mut out)
         .with_control(calls)
         .live(link, reopen, shutdown)
@@ -509,6 +547,15 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     drop(out);
     if let Some(f) = foxglove.as_mut() {
         f.shutdown().await;
+    }
+    if let Some(m) = mqtt {
+        let dropped = m.mqtt_dropped();
+        let left = m.close(std::time::Duration::from_secs(5)).await;
+        if left > 0 || dropped > 0 {
+            eprintln!(
+                "gyrobridge run: mqtt: {dropped} messages dropped while the broker was away, {left} not delivered at the end"
+            );
+        }
     }
     if let Some(r) = recorder.as_ref()
         && r.files.len() > 1
@@ -605,6 +652,64 @@ fn tui_wanted(a: &RunArgs) -> bool {
         eprintln!("gyrobridge run: --tui: stdout is not a terminal; the plain status line");
     }
     tty
+}
+
+/// `--mqtt`'s output: the bench's name, the password from the environment or a file.
+fn mqtt_output(
+    a: &RunArgs,
+    url: &str,
+    opts: &RunOptions,
+) -> anyhow::Result<crate::sink::mqtt::MqttOutput> {
+    let bench = match &a.bench {
+        Some(b) => b.clone(),
+        None => std::fs::read_to_string("/etc/hostname")
+            .ok()
+            .map(|h| h.trim().to_string())
+            .filter(|h| !h.is_empty())
+            .or_else(|| std::env::var("COMPUTERNAME").ok())
+            .unwrap_or_else(|| "bench".into()),
+    };
+    let credentials = match &a.mqtt_user {
+        None => None,
+        Some(u) => {
+            let password = match &a.mqtt_password_file {
+                Some(f) => crate::input::config_text(f)
+                    .with_context(|| format!("--mqtt-password-file {}", f.display()))?
+                    .lines()
+                    .next()
+                    .unwrap_or("")
+                    .to_string(),
+                None => std::env::var("GYROBRIDGE_MQTT_PASSWORD").map_err(|_| {
+                    anyhow::anyhow!(
+                        "--mqtt-user {u}: give the password in GYROBRIDGE_MQTT_PASSWORD or --mqtt-password-file"
+                    )
+                })?,
+            };
+            Some((u.clone(), password))
+        }
+    };
+    let run_id = u64::try_from(crate::pipeline::host_now_ns()).unwrap_or(0);
+    let mut session = serde_json::to_value(session_meta(a, opts)?)?;
+    if let Some(o) = session.as_object_mut() {
+        o.insert("run".into(), run_id.into());
+        o.insert("bench".into(), bench.clone().into());
+    }
+    let m = crate::sink::mqtt::MqttOutput::start(crate::sink::mqtt::MqttSetup {
+        url: url.to_string(),
+        bench: bench.clone(),
+        batch_ms: a.mqtt_batch_ms,
+        buffer_s: a.mqtt_buffer_s,
+        raw: a.mqtt_raw,
+        credentials,
+        session_json: session.to_string(),
+        run_id,
+    })
+    .map_err(|e| anyhow::anyhow!("--mqtt: {e}"))?;
+    eprintln!(
+        "gyrobridge run: publishing to {url} as bench {bench} (topics {}/{bench}/...)",
+        crate::sink::mqtt::ROOT
+    );
+    Ok(m)
 }
 
 /// `--foxglove`'s server: the run's services, and the estimator's settings as parameters.

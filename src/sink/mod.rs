@@ -4,6 +4,7 @@
 pub mod candump;
 pub mod detached;
 pub mod foxglove;
+pub mod mqtt;
 pub mod tui;
 pub mod udp;
 
