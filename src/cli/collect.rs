@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 /// `collect` arguments.
 #[derive(Args, Debug)]
 pub struct CollectArgs {
-    /// The broker: mqtt://HOST[:PORT].
+    /// The broker: `mqtt://HOST[:PORT]`.
     #[arg(long, value_name = "URL")]
     pub mqtt: String,
     /// Record only the benches whose name matches (`*` matches any run of characters:

@@ -124,7 +124,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sink::foxglove::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
     /// Publish the run to an MQTT 5 broker, `mqtt://HOST[:PORT]` (see the README's "A lab of
-    /// benches"): topics under gyrobridge/v1/<bench>/; the run goes on while the broker is
+    /// benches"): topics under `gyrobridge/v1/<bench>/`; the run goes on while the broker is
     /// away (an outbox holds --mqtt-buffer-s of messages).
     #[arg(long, value_name = "URL")]
     pub mqtt: Option<String>,
