@@ -15,7 +15,9 @@
 //! - `gyrobridge/v1/schema/<topic>` (retained): the JSON schema of a record of each topic.
 //!
 //! Nothing here blocks the run: messages go to a bounded outbox that a task of its own
-//! publishes (QoS 1) while the broker is there. While it is not, the outbox holds
+//! publishes (QoS 1) while the broker is there; a message leaves it for good only when the
+//! broker acknowledged it (a connection that drops sends the unacknowledged again, in
+//! order: a duplicate is possible, a loss is not). While it is not, the outbox holds
 //! `buffer_s` of messages and the client reconnects with backoff; the oldest batches past
 //! that are dropped and counted (`mqtt_dropped`, and a notice on `log`), never silently. The
 //! retained messages are published again on every (re)connection (a broker restarted
@@ -104,6 +106,9 @@ struct Msg {
 /// What the run, the publishing task and the connection task share.
 struct Shared {
     outbox: Mutex<VecDeque<Msg>>,
+    /// Handed to the client, not yet acknowledged by the broker (PUBACKs come in order):
+    /// back to the outbox's front if the connection drops.
+    inflight: Mutex<VecDeque<Msg>>,
     /// Retained messages, published again on every connection: topic and payload.
     retained: Mutex<Vec<(String, Vec<u8>)>>,
     wake: tokio::sync::Notify,
@@ -170,6 +175,7 @@ impl MqttOutput {
         let (client, eventloop) = AsyncClient::new(opts, 256);
         let shared = Arc::new(Shared {
             outbox: Mutex::new(VecDeque::new()),
+            inflight: Mutex::new(VecDeque::new()),
             retained: Mutex::new(Vec::new()),
             wake: tokio::sync::Notify::new(),
             connected: AtomicBool::new(false),
@@ -438,20 +444,20 @@ impl MqttOutput {
     pub async fn close(mut self, wait: Duration) -> usize {
         let until = Instant::now() + wait;
         loop {
-            let left = self.shared.outbox.lock().expect("not poisoned").len();
+            let left = self.shared.outbox.lock().expect("not poisoned").len()
+                + self.shared.inflight.lock().expect("not poisoned").len();
             if left == 0 || Instant::now() >= until {
                 break;
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
-        // The last publishes handed to the client reach the broker before the disconnect.
-        tokio::time::sleep(Duration::from_millis(200)).await;
         let _ = self.client.disconnect().await;
         tokio::time::sleep(Duration::from_millis(100)).await;
         for t in self.tasks.drain(..) {
             t.abort();
         }
         self.shared.outbox.lock().expect("not poisoned").len()
+            + self.shared.inflight.lock().expect("not poisoned").len()
     }
 }
 
@@ -468,8 +474,10 @@ async fn publisher(client: AsyncClient, shared: Arc<Shared>) {
             let _ = tokio::time::timeout(Duration::from_millis(50), shared.wake.notified()).await;
             continue;
         };
+        let (topic, payload, retain) = (m.topic.clone(), m.payload.clone(), m.retain);
+        shared.inflight.lock().expect("not poisoned").push_back(m);
         if client
-            .publish(m.topic, QoS::AtLeastOnce, m.retain, m.payload)
+            .publish(topic, QoS::AtLeastOnce, retain, payload)
             .await
             .is_err()
         {
@@ -506,9 +514,21 @@ async fn connection(mut eventloop: rumqttc::v5::EventLoop, shared: Arc<Shared>, 
                 shared.connected.store(true, Ordering::Relaxed);
                 shared.wake.notify_one();
             }
+            Ok(MqttEvent::Incoming(Packet::PubAck(..))) => {
+                shared.inflight.lock().expect("not poisoned").pop_front();
+            }
             Ok(_) => {}
             Err(e) => {
                 shared.connected.store(false, Ordering::Relaxed);
+                // What the broker did not acknowledge is published again, in order (the
+                // client's own copies go with its session, which is never resumed).
+                {
+                    let mut q = shared.outbox.lock().expect("not poisoned");
+                    let mut inflight = shared.inflight.lock().expect("not poisoned");
+                    while let Some(m) = inflight.pop_back() {
+                        q.push_front(m);
+                    }
+                }
                 if let ConnectionError::ConnectionRefused(code) = &e {
                     let why = match code {
                         ConnectReturnCode::BadUserNamePassword => {
