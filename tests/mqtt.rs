@@ -10,7 +10,8 @@ mod common;
 use common::bin;
 
 /// A Mosquitto of our own: persistent (a restart keeps the collector's session and what is
-/// queued for it), loopback only.
+/// queued for it), loopback only. `user root`: started as root it would switch to its own
+/// user, which cannot write our directory (as any other user the line is ignored).
 struct Broker {
     child: Option<Child>,
     port: u16,
@@ -28,7 +29,7 @@ impl Broker {
         std::fs::write(
             &conf,
             format!(
-                "listener {port} 127.0.0.1\nallow_anonymous true\npersistence true\npersistence_location {}/\nmax_queued_messages 0\nautosave_interval 1\n",
+                "listener {port} 127.0.0.1\nuser root\nallow_anonymous true\npersistence true\npersistence_location {}/\nmax_queued_messages 0\nautosave_interval 1\n",
                 dir.display()
             ),
         )

@@ -548,7 +548,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     if let Some(f) = foxglove.as_mut() {
         f.shutdown().await;
     }
-    if let Some(m) = mqtt {
+    if let Some(m) = mqtt.filter(|m| m.refused().is_none()) {
         let dropped = m.mqtt_dropped();
         let left = m.close(std::time::Duration::from_secs(5)).await;
         if left > 0 || dropped > 0 {

@@ -215,6 +215,11 @@ impl MqttOutput {
         })
     }
 
+    /// The broker's refusal that ended the run, if it did.
+    pub fn refused(&self) -> Option<String> {
+        self.shared.fatal.lock().expect("not poisoned").clone()
+    }
+
     /// Messages dropped from the outbox so far (the broker away longer than it holds).
     pub fn mqtt_dropped(&self) -> u64 {
         self.shared.dropped.load(Ordering::Relaxed)
@@ -534,7 +539,10 @@ async fn connection(mut eventloop: rumqttc::v5::EventLoop, shared: Arc<Shared>, 
                         ConnectReturnCode::BadUserNamePassword => {
                             "bad user name or password".to_string()
                         }
-                        ConnectReturnCode::NotAuthorized => "not authorized".to_string(),
+                        ConnectReturnCode::NotAuthorized => {
+                            "not authorized (a wrong user name or password, or no access)"
+                                .to_string()
+                        }
                         c => format!("{c:?}"),
                     };
                     if matches!(

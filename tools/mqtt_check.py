@@ -1,0 +1,176 @@
+#!/usr/bin/env python3
+"""Peer check of `run --mqtt` with paho-mqtt (PyPI) and jsonschema against a real Mosquitto
+started here (a free loopback port, its own directory):
+
+1. paho subscribes to a bench's `board` and `samples` and decodes every sample record with the
+   schema the bridge publishes (retained) under gyrobridge/v1/schema/samples; the board is the
+   one the bridge uses; sequence numbers run without a gap across the batches.
+2. The bridge killed with SIGKILL: its retained status turns `offline` (the last will) within
+   1.5 keep-alives (5 s) and a little.
+3. A broker that wants a password: a wrong one is refused with one clear line on stderr and
+   exit 1.
+
+Usage: tools/.venv/bin/python tools/mqtt_check.py target/release/gyrobridge
+"""
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import jsonschema
+import paho.mqtt.client as mqtt
+
+BIN = sys.argv[1]
+KEEP_ALIVE_S = 5
+
+
+def free_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def broker(d, extra=""):
+    port = free_port()
+    conf = os.path.join(d, f"m{port}.conf")
+    with open(conf, "w") as f:
+        # Started as root, mosquitto would switch to its own user, which cannot read our
+        # files (as any other user, `user` is ignored).
+        f.write(f"listener {port} 127.0.0.1\nuser root\n{extra}")
+    if "password_file" not in extra:
+        with open(conf, "a") as f:
+            f.write("allow_anonymous true\n")
+    p = subprocess.Popen(["mosquitto", "-c", conf], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(200):
+        try:
+            socket.create_connection(("127.0.0.1", port), 0.1).close()
+            return p, port
+        except OSError:
+            time.sleep(0.02)
+    sys.exit("mosquitto did not start")
+
+
+def wait_for(path):
+    for _ in range(300):
+        if os.path.exists(path):
+            return
+        time.sleep(0.02)
+    sys.exit(f"{path} never appeared")
+
+
+def sim(d, name):
+    link = os.path.join(d, name)
+    p = subprocess.Popen([BIN, "sim", "uart", "--rate", "1000", "--seed", "8", "--once", "--link", link],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_for(link)
+    return p, link
+
+
+class Sub:
+    def __init__(self, port, topics):
+        self.got = {}
+        self.c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, protocol=mqtt.MQTTv5)
+        self.c.on_message = lambda c, u, m: self.got.setdefault(m.topic, []).append(m.payload)
+        self.c.connect("127.0.0.1", port)
+        for t in topics:
+            self.c.subscribe(t, qos=1)
+        self.c.loop_start()
+
+    def wait(self, cond, timeout):
+        t0 = time.time()
+        while not cond():
+            if time.time() - t0 > timeout:
+                return False
+            time.sleep(0.05)
+        return True
+
+    def stop(self):
+        self.c.loop_stop()
+        self.c.disconnect()
+
+
+def decode(d):
+    mq, port = broker(d)
+    s_proc, link = sim(d, "a")
+    sub = Sub(port, ["gyrobridge/v1/rack-1/board", "gyrobridge/v1/rack-1/samples", "gyrobridge/v1/schema/samples"])
+    run = subprocess.Popen([BIN, "run", "--uart", link, "--seconds", "3", "--quiet", "--output", "/dev/null",
+                            "--mqtt", f"mqtt://127.0.0.1:{port}", "--bench", "rack-1"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert run.wait(timeout=30) == 0, run.stderr.read().decode()
+    s_proc.wait(timeout=10)
+    sub.wait(lambda: len(sub.got.get("gyrobridge/v1/rack-1/samples", [])) >= 55, 5)
+    sub.stop()
+    mq.kill()
+    schema = json.loads(sub.got["gyrobridge/v1/schema/samples"][-1])
+    board = json.loads(sub.got["gyrobridge/v1/rack-1/board"][-1])
+    assert board["serial"] == "SIM-0001" and board["sample_rate_hz"] == 1000, board
+    names = [c["name"] for c in board["channels"]]
+    seqs = []
+    for payload in sub.got["gyrobridge/v1/rack-1/samples"]:
+        batch = json.loads(payload)
+        assert batch["bench"] == "rack-1" and isinstance(batch["run"], int), batch.keys()
+        for r in batch["records"]:
+            jsonschema.validate(r, schema)
+            assert list(r["rate_dps"].keys()) == names, r["rate_dps"]
+            seqs.append(r["seq"])
+    batches = [json.loads(p)["batch"] for p in sub.got["gyrobridge/v1/rack-1/samples"]]
+    assert batches == list(range(len(batches))), batches[:10]
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "every sample, in order"
+    assert len(seqs) >= 2900, len(seqs)
+    print(f"paho: {len(seqs)} samples in {len(batches)} batches decoded with the published schema, "
+          f"in order without a gap; board {board['serial']} with gyros {names}")
+
+
+def last_will(d):
+    mq, port = broker(d)
+    s_proc, link = sim(d, "b")
+    sub = Sub(port, ["gyrobridge/v1/rack-2/status"])
+    run = subprocess.Popen([BIN, "run", "--uart", link, "--seconds", "60", "--quiet", "--output", "/dev/null",
+                            "--mqtt", f"mqtt://127.0.0.1:{port}", "--bench", "rack-2"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    status = lambda: sub.got.get("gyrobridge/v1/rack-2/status", [b""])[-1]  # noqa: E731
+    assert sub.wait(lambda: status() == b"online", 10), sub.got
+    run.send_signal(signal.SIGKILL)
+    run.wait()
+    t0 = time.time()
+    ok = sub.wait(lambda: status() == b"offline", 1.5 * KEEP_ALIVE_S + 2)
+    took = time.time() - t0
+    sub.stop()
+    s_proc.kill()
+    mq.kill()
+    assert ok, f"no offline within {1.5 * KEEP_ALIVE_S + 2} s: {sub.got}"
+    print(f"paho: bridge killed with SIGKILL: status offline (the last will) after {took:.1f} s "
+          f"(keep-alive {KEEP_ALIVE_S} s)")
+
+
+def wrong_password(d):
+    pw = os.path.join(d, "passwd")
+    open(pw, "w").close()
+    subprocess.run(["mosquitto_passwd", "-b", pw, "bench", "right"], check=True)
+    os.chmod(pw, 0o600)
+    mq, port = broker(d, f"allow_anonymous false\npassword_file {pw}\n")
+    s_proc, link = sim(d, "c")
+    env = dict(os.environ, GYROBRIDGE_MQTT_PASSWORD="wrong")
+    out = subprocess.run([BIN, "run", "--uart", link, "--seconds", "20", "--quiet", "--output", "/dev/null",
+                          "--mqtt", f"mqtt://127.0.0.1:{port}", "--bench", "rack-3", "--mqtt-user", "bench"],
+                         capture_output=True, env=env, timeout=30)
+    s_proc.kill()
+    mq.kill()
+    err = out.stderr.decode().strip().splitlines()
+    assert out.returncode == 1, (out.returncode, err)
+    refusal = [line for line in err if "refused the connection" in line]
+    assert len(refusal) == 1 and "password" in refusal[0], err
+    assert not any("not delivered" in line for line in err), err
+    print(f"wrong password: exit 1, {refusal[0]!r}")
+
+
+with tempfile.TemporaryDirectory() as d:
+    decode(d)
+    last_will(d)
+    wrong_password(d)
