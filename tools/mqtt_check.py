@@ -7,7 +7,10 @@ started here (a free loopback port, its own directory):
    one the bridge uses; sequence numbers run without a gap across the batches.
 2. The bridge killed with SIGKILL: its retained status turns `offline` (the last will) within
    1.5 keep-alives (5 s) and a little.
-3. A broker that wants a password: a wrong one is refused with one clear line on stderr and
+3. `--mqtt-commands`: `cmd/rate` with an MQTT 5 response topic and correlation data is
+   answered there with the board's ack (and the new board follows); `cmd/stop` without one is
+   answered on `cmd/stop/ack` and ends the run with exit 0.
+4. A broker that wants a password: a wrong one is refused with one clear line on stderr and
    exit 1.
 
 Usage: tools/.venv/bin/python tools/mqtt_check.py target/release/gyrobridge
@@ -170,7 +173,45 @@ def wrong_password(d):
     print(f"wrong password: exit 1, {refusal[0]!r}")
 
 
+def commands(d):
+    from paho.mqtt.packettypes import PacketTypes
+    from paho.mqtt.properties import Properties
+    mq, port = broker(d)
+    s_proc, link = sim(d, "e")
+    base = "gyrobridge/v1/rack-4"
+    sub = Sub(port, [f"{base}/status", f"{base}/board", "lab/replies", f"{base}/cmd/stop/ack"])
+    props = {}
+    sub.c.on_message = lambda c, u, m: (sub.got.setdefault(m.topic, []).append(m.payload),
+                                        props.setdefault(m.topic, []).append(m.properties))
+    run = subprocess.Popen([BIN, "run", "--uart", link, "--seconds", "60", "--quiet", "--output", "/dev/null",
+                            "--mqtt", f"mqtt://127.0.0.1:{port}", "--bench", "rack-4", "--mqtt-commands"],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    assert sub.wait(lambda: sub.got.get(f"{base}/status", [b""])[-1] == b"online", 10), sub.got
+    time.sleep(1.0)
+    p = Properties(PacketTypes.PUBLISH)
+    p.ResponseTopic = "lab/replies"
+    p.CorrelationData = b"req-17"
+    sub.c.publish(f"{base}/cmd/rate", json.dumps({"hz": 500}), qos=1, properties=p)
+    assert sub.wait(lambda: sub.got.get("lab/replies"), 10), sub.got.keys()
+    reply = json.loads(sub.got["lab/replies"][0])
+    assert reply["ok"] and reply["ack"] == "ok", reply
+    assert props["lab/replies"][0].CorrelationData == b"req-17", props["lab/replies"][0]
+    assert sub.wait(lambda: any(json.loads(b)["sample_rate_hz"] == 500 for b in sub.got.get(f"{base}/board", [])), 5)
+    sub.c.publish(f"{base}/cmd/stop", b"", qos=1)
+    assert sub.wait(lambda: sub.got.get(f"{base}/cmd/stop/ack"), 10), sub.got.keys()
+    stop = json.loads(sub.got[f"{base}/cmd/stop/ack"][0])
+    assert stop["ok"] and stop["ack"] == "ok", stop
+    code = run.wait(timeout=20)
+    sub.stop()
+    s_proc.kill()
+    mq.kill()
+    assert code == 0, run.stderr.read().decode()
+    print(f"commands: rate answered on the response topic with its correlation data {reply}; "
+          f"stop answered on cmd/stop/ack {stop}, the run exited 0")
+
+
 with tempfile.TemporaryDirectory() as d:
     decode(d)
     last_will(d)
+    commands(d)
     wrong_password(d)

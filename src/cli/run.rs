@@ -149,6 +149,11 @@ pub struct RunArgs {
     /// A file whose first line is the broker password.
     #[arg(long, value_name = "FILE", requires = "mqtt_user")]
     pub mqtt_password_file: Option<PathBuf>,
+    /// Take commands from the broker: `gyrobridge/v1/<bench>/cmd/start`, `stop`, `rate`
+    /// (`{"hz": 500}`), `zero-rate` (`{"seconds": 10}`) and `reset`, each answered on its MQTT 5
+    /// response topic (else `.../cmd/<name>/ack`) with the board's ack.
+    #[arg(long, requires = "mqtt")]
+    pub mqtt_commands: bool,
     /// Read run options from this TOML file's `[run]` table (keys: the long option names);
     /// default ./gyrobridge.toml when it exists. The command line and GYROBRIDGE_*
     /// environment variables override it.
@@ -500,11 +505,16 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     };
     let (controller, calls) = crate::pipeline::control::channel();
     let mut foxglove = match &a.foxglove {
-        Some(addr) => Some(foxglove_server(&a, addr, controller).await?),
+        Some(addr) => Some(foxglove_server(&a, addr, controller.clone()).await?),
         None => None,
     };
     let mut mqtt = match &a.mqtt {
-        Some(url) => Some(mqtt_output(&a, url, &opts)?),
+        Some(url) => Some(mqtt_output(
+            &a,
+            url,
+            &opts,
+            a.mqtt_commands.then(|| controller.clone()),
+        )?),
         None => None,
     };
     // The outputs: one line each.
@@ -659,6 +669,7 @@ fn mqtt_output(
     a: &RunArgs,
     url: &str,
     opts: &RunOptions,
+    commands: Option<crate::pipeline::control::Controller>,
 ) -> anyhow::Result<crate::sink::mqtt::MqttOutput> {
     let bench = match &a.bench {
         Some(b) => b.clone(),
@@ -703,6 +714,7 @@ fn mqtt_output(
         credentials,
         session_json: session.to_string(),
         run_id,
+        commands,
     })
     .map_err(|e| anyhow::anyhow!("--mqtt: {e}"))?;
     eprintln!(

@@ -33,6 +33,41 @@ pub enum Request {
 }
 
 impl Request {
+    /// The request of a service call or an MQTT command named `name` (`start`, `stop`,
+    /// `set_rate` {"hz"}, `zero_rate` {"seconds"}, `reset_estimator`), from its JSON payload
+    /// (an empty payload: `{}`).
+    pub fn from_json(name: &str, payload: &[u8]) -> Result<Request, String> {
+        let v: serde_json::Value = if payload.iter().all(u8::is_ascii_whitespace) {
+            serde_json::json!({})
+        } else {
+            serde_json::from_slice(payload)
+                .map_err(|e| format!("{name}: request is not JSON: {e}"))?
+        };
+        let field = |k: &str| {
+            v.get(k)
+                .and_then(serde_json::Value::as_f64)
+                .ok_or_else(|| format!("{name}: request needs a number `{k}`"))
+        };
+        Ok(match name {
+            "start" => Request::Start,
+            "stop" => Request::Stop,
+            "set_rate" => {
+                let hz = field("hz")?;
+                if !(hz >= 1.0 && hz <= f64::from(u32::MAX) && hz.fract() == 0.0) {
+                    return Err(format!(
+                        "set_rate: hz must be a whole number of Hz, at least 1 (got {hz})"
+                    ));
+                }
+                Request::SetRate { hz: hz as u32 }
+            }
+            "zero_rate" => Request::ZeroRate {
+                seconds: field("seconds")?,
+            },
+            "reset_estimator" => Request::ResetEstimator,
+            _ => return Err(format!("no request {name}")),
+        })
+    }
+
     /// Its name, as the services and the log call it.
     pub fn name(&self) -> &'static str {
         match self {
@@ -117,5 +152,29 @@ impl Controller {
                 .unwrap_or_else(|_| Reply::failed("the run ended before answering")),
             None => Reply::failed("the run is not taking requests (over, or too many waiting)"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_parse_from_json_and_bad_ones_say_why() {
+        assert_eq!(Request::from_json("stop", b""), Ok(Request::Stop));
+        assert_eq!(
+            Request::from_json("set_rate", br#"{"hz": 500}"#),
+            Ok(Request::SetRate { hz: 500 })
+        );
+        assert_eq!(
+            Request::from_json("zero_rate", br#"{"seconds": 2.5}"#),
+            Ok(Request::ZeroRate { seconds: 2.5 })
+        );
+        let e = Request::from_json("set_rate", br#"{"hz": 0.5}"#).unwrap_err();
+        assert!(e.contains("whole number"), "{e}");
+        let e = Request::from_json("zero_rate", b"{}").unwrap_err();
+        assert!(e.contains("`seconds`"), "{e}");
+        let e = Request::from_json("start", b"{nope").unwrap_err();
+        assert!(e.contains("not JSON"), "{e}");
     }
 }

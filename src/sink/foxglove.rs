@@ -488,41 +488,9 @@ struct Handler {
     controller: Controller,
 }
 
-/// The request a service call makes, from its JSON payload (an empty payload: `{}`).
-pub fn parse_request(name: &str, payload: &[u8]) -> Result<Request, String> {
-    let v: serde_json::Value = if payload.iter().all(u8::is_ascii_whitespace) {
-        serde_json::json!({})
-    } else {
-        serde_json::from_slice(payload).map_err(|e| format!("{name}: request is not JSON: {e}"))?
-    };
-    let field = |k: &str| {
-        v.get(k)
-            .and_then(serde_json::Value::as_f64)
-            .ok_or_else(|| format!("{name}: request needs a number `{k}`"))
-    };
-    Ok(match name {
-        "start" => Request::Start,
-        "stop" => Request::Stop,
-        "set_rate" => {
-            let hz = field("hz")?;
-            if !(hz >= 1.0 && hz <= f64::from(u32::MAX) && hz.fract() == 0.0) {
-                return Err(format!(
-                    "set_rate: hz must be a whole number of Hz, at least 1 (got {hz})"
-                ));
-            }
-            Request::SetRate { hz: hz as u32 }
-        }
-        "zero_rate" => Request::ZeroRate {
-            seconds: field("seconds")?,
-        },
-        "reset_estimator" => Request::ResetEstimator,
-        _ => return Err(format!("no service {name}")),
-    })
-}
-
 impl foxglove::websocket::service::Handler for Handler {
     fn call(&self, request: foxglove::websocket::service::Request, responder: Responder) {
-        let req = match parse_request(self.name, request.payload()) {
+        let req = match Request::from_json(self.name, request.payload()) {
             Ok(r) => r,
             Err(e) => return responder.respond_err(e),
         };
@@ -548,25 +516,6 @@ impl foxglove::websocket::service::Handler for Handler {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn requests_parse_from_json_and_bad_ones_say_why() {
-        assert_eq!(parse_request("stop", b""), Ok(Request::Stop));
-        assert_eq!(
-            parse_request("set_rate", br#"{"hz": 500}"#),
-            Ok(Request::SetRate { hz: 500 })
-        );
-        assert_eq!(
-            parse_request("zero_rate", br#"{"seconds": 2.5}"#),
-            Ok(Request::ZeroRate { seconds: 2.5 })
-        );
-        let e = parse_request("set_rate", br#"{"hz": 0.5}"#).unwrap_err();
-        assert!(e.contains("whole number"), "{e}");
-        let e = parse_request("zero_rate", b"{}").unwrap_err();
-        assert!(e.contains("`seconds`"), "{e}");
-        let e = parse_request("start", b"{nope").unwrap_err();
-        assert!(e.contains("not JSON"), "{e}");
-    }
 
     #[test]
     fn addresses_take_a_host_or_default_to_loopback() {

@@ -23,13 +23,14 @@
 //! retained messages are published again on every (re)connection (a broker restarted
 //! without persistence has lost them).
 
+use crate::pipeline::control::Request;
 use crate::pipeline::record::{
     EstimateFields, EstimateRecord, LinkReadRecord, LogRecord, Named, ResultRecord, SampleRecord,
 };
 use crate::pipeline::{Event, Output};
 use base64::Engine as _;
 use rumqttc::v5::mqttbytes::QoS;
-use rumqttc::v5::mqttbytes::v5::{ConnectReturnCode, LastWill, Packet};
+use rumqttc::v5::mqttbytes::v5::{ConnectReturnCode, LastWill, Packet, Publish, PublishProperties};
 use rumqttc::v5::{AsyncClient, ConnectionError, Event as MqttEvent, MqttOptions};
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -61,6 +62,8 @@ pub struct MqttSetup {
     pub session_json: String,
     /// The run's id (its start, UNIX ns): a new id is a new session for `collect`.
     pub run_id: u64,
+    /// Take commands from `<bench>/cmd/{start,stop,rate,zero-rate,reset}` into this run.
+    pub commands: Option<crate::pipeline::control::Controller>,
 }
 
 /// A broker address: host and port of `mqtt://HOST[:PORT]`.
@@ -196,7 +199,15 @@ impl MqttOutput {
         }
         *shared.retained.lock().expect("not poisoned") = retained;
         let tasks = vec![
-            tokio::spawn(connection(eventloop, shared.clone(), setup.url.clone())),
+            tokio::spawn(connection(
+                eventloop,
+                shared.clone(),
+                setup.url.clone(),
+                setup
+                    .commands
+                    .clone()
+                    .map(|c| (c, client.clone(), prefix.clone())),
+            )),
             tokio::spawn(publisher(client.clone(), shared.clone())),
         ];
         Ok(MqttOutput {
@@ -456,6 +467,9 @@ impl MqttOutput {
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
+        // A command's answer (the stop that ended the run) is published from a task of its
+        // own: a moment for it before the disconnect.
+        tokio::time::sleep(Duration::from_millis(150)).await;
         let _ = self.client.disconnect().await;
         tokio::time::sleep(Duration::from_millis(100)).await;
         for t in self.tasks.drain(..) {
@@ -494,13 +508,27 @@ async fn publisher(client: AsyncClient, shared: Arc<Shared>) {
 /// Drives the connection: reconnects with backoff (50 ms doubling to 2 s), republishes the
 /// retained messages on every connection, and ends the run on a refusal that retrying
 /// cannot mend.
-async fn connection(mut eventloop: rumqttc::v5::EventLoop, shared: Arc<Shared>, url: String) {
+async fn connection(
+    mut eventloop: rumqttc::v5::EventLoop,
+    shared: Arc<Shared>,
+    url: String,
+    commands: Option<(crate::pipeline::control::Controller, AsyncClient, String)>,
+) {
     let mut wait = Duration::from_millis(50);
     let mut ever = false;
     loop {
         match eventloop.poll().await {
+            Ok(MqttEvent::Incoming(Packet::Publish(p))) => {
+                if let Some((c, client, prefix)) = &commands {
+                    command(c, client, prefix, &p);
+                }
+            }
             Ok(MqttEvent::Incoming(Packet::ConnAck(_))) => {
                 wait = Duration::from_millis(50);
+                if let Some((_, client, prefix)) = &commands {
+                    // Asked afresh on every connection (the session is never resumed).
+                    let _ = client.try_subscribe(format!("{prefix}/cmd/+"), QoS::AtLeastOnce);
+                }
                 if ever {
                     tracing::info!("{url}: connected again");
                 }
@@ -568,6 +596,58 @@ async fn connection(mut eventloop: rumqttc::v5::EventLoop, shared: Arc<Shared>, 
             }
         }
     }
+}
+
+/// The request of a command topic's last level (`rate` is set_rate, `zero-rate` zero_rate,
+/// `reset` reset_estimator), from its JSON payload.
+pub fn command_request(name: &str, payload: &[u8]) -> Result<Request, String> {
+    let as_request = match name {
+        "start" | "stop" => name,
+        "rate" => "set_rate",
+        "zero-rate" => "zero_rate",
+        "reset" => "reset_estimator",
+        _ => {
+            return Err(format!(
+                "no command {name:?} (start, stop, rate, zero-rate, reset)"
+            ));
+        }
+    };
+    Request::from_json(as_request, payload)
+}
+
+/// A command from the broker: sent to the run, answered on its response topic (MQTT 5), or
+/// else on `<topic>/ack`, with its correlation data, once the run (the board) answers.
+fn command(
+    c: &crate::pipeline::control::Controller,
+    client: &AsyncClient,
+    prefix: &str,
+    p: &Publish,
+) {
+    let topic = String::from_utf8_lossy(&p.topic).to_string();
+    let Some(name) = topic.strip_prefix(&format!("{prefix}/cmd/")) else {
+        return;
+    };
+    let props = p.properties.clone().unwrap_or_default();
+    let reply_to = props
+        .response_topic
+        .unwrap_or_else(|| format!("{topic}/ack"));
+    let out = PublishProperties {
+        correlation_data: props.correlation_data,
+        content_type: Some("application/json".into()),
+        ..Default::default()
+    };
+    let request = command_request(name, &p.payload);
+    let (c, client) = (c.clone(), client.clone());
+    tokio::spawn(async move {
+        let reply = match request {
+            Ok(r) => c.call(r).await,
+            Err(e) => crate::pipeline::control::Reply::failed(e),
+        };
+        let body = serde_json::to_vec(&reply).unwrap_or_default();
+        let _ = client
+            .publish_with_properties(reply_to, QoS::AtLeastOnce, false, body, out)
+            .await;
+    });
 }
 
 #[cfg(test)]
