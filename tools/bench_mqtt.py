@@ -11,6 +11,7 @@ Usage: tools/.venv/bin/python tools/bench_mqtt.py target/release/gyrobridge
 import argparse
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -62,8 +63,9 @@ def one(a, benches):
         mon.subscribe("$SYS/broker/messages/sent")
         mon.loop_start()
         url = f"mqtt://127.0.0.1:{port}"
-        col = subprocess.Popen([a.bin, "collect", "--mqtt", url, "--record", os.path.join(d, "lab"), "--json",
-                                "--seconds", str(a.seconds + 12)], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+        # Ended with SIGINT once every bridge has finished (they start one after another).
+        col = subprocess.Popen([a.bin, "collect", "--mqtt", url, "--record", os.path.join(d, "lab"), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         time.sleep(1.0)
         sims, runs = [], []
         for i in range(benches):
@@ -90,7 +92,9 @@ def one(a, benches):
             own[f"bench-{i:02}"] = json.loads(err[-1])["samples"]
         for s in sims:
             s.wait(timeout=30)
-        out = col.communicate(timeout=a.seconds + 60)[0].decode()
+        time.sleep(3.0)
+        col.send_signal(signal.SIGINT)
+        out = col.communicate(timeout=60)[0].decode()
         mon.loop_stop()
         broker.kill()
         got = json.loads(out.strip().splitlines()[-1])

@@ -10,7 +10,9 @@ started here (a free loopback port, its own directory):
 3. `--mqtt-commands`: `cmd/rate` with an MQTT 5 response topic and correlation data is
    answered there with the board's ack (and the new board follows); `cmd/stop` without one is
    answered on `cmd/stop/ack` and ends the run with exit 0.
-4. A broker that wants a password: a wrong one is refused with one clear line on stderr and
+4. TLS (mqtts://): with --mqtt-ca the CA that signed the broker's certificate, samples reach a
+   paho client on the same TLS listener; with another CA, one clear line and exit 1.
+5. A broker that wants a password: a wrong one is refused with one clear line on stderr and
    exit 1.
 
 Usage: tools/.venv/bin/python tools/mqtt_check.py target/release/gyrobridge
@@ -210,8 +212,57 @@ def commands(d):
           f"stop answered on cmd/stop/ack {stop}, the run exited 0")
 
 
+def make_ca(d, name):
+    key, crt = os.path.join(d, f"{name}.key"), os.path.join(d, f"{name}.pem")
+    subprocess.run(["openssl", "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "2", "-subj",
+                    f"/CN={name}", "-keyout", key, "-out", crt], check=True, capture_output=True)
+    return key, crt
+
+
+def tls(d):
+    ca_key, ca = make_ca(d, "lab-ca")
+    _, other_ca = make_ca(d, "other-ca")
+    key, csr, crt = (os.path.join(d, f"broker.{e}") for e in ("key", "csr", "pem"))
+    ext = os.path.join(d, "san.ext")
+    with open(ext, "w") as f:
+        f.write("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    subprocess.run(["openssl", "req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=localhost",
+                    "-keyout", key, "-out", csr], check=True, capture_output=True)
+    subprocess.run(["openssl", "x509", "-req", "-in", csr, "-CA", ca, "-CAkey", ca_key, "-CAcreateserial",
+                    "-days", "2", "-extfile", ext, "-out", crt], check=True, capture_output=True)
+    mq, port = broker(d, f"cafile {ca}\ncertfile {crt}\nkeyfile {key}\n")
+    got = []
+    c = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, protocol=mqtt.MQTTv5)
+    c.tls_set(ca_certs=ca)
+    c.on_message = lambda cl, u, m: got.append(m.topic)
+    c.connect("localhost", port)
+    c.subscribe("gyrobridge/v1/rack-5/#", qos=1)
+    c.loop_start()
+    s_proc, link = sim(d, "t")
+    run = subprocess.run([BIN, "run", "--uart", link, "--seconds", "2", "--quiet", "--output", "/dev/null",
+                          "--mqtt", f"mqtts://localhost:{port}", "--mqtt-ca", ca, "--bench", "rack-5"],
+                         capture_output=True, timeout=30)
+    s_proc.wait(timeout=10)
+    time.sleep(0.5)
+    c.loop_stop()
+    assert run.returncode == 0, run.stderr.decode()
+    n = got.count("gyrobridge/v1/rack-5/samples")
+    assert n >= 30 and "gyrobridge/v1/rack-5/board" in got, (n, set(got))
+    s_proc, link = sim(d, "u")
+    bad = subprocess.run([BIN, "run", "--uart", link, "--seconds", "20", "--quiet", "--output", "/dev/null",
+                          "--mqtt", f"mqtts://localhost:{port}", "--mqtt-ca", other_ca, "--bench", "rack-6"],
+                         capture_output=True, timeout=30)
+    s_proc.kill()
+    mq.kill()
+    err = bad.stderr.decode().strip().splitlines()
+    refusal = [line for line in err if "not trusted" in line]
+    assert bad.returncode == 1 and len(refusal) == 1, (bad.returncode, err)
+    print(f"mqtts: {n} sample batches over TLS to paho; another CA: exit 1, {refusal[0]!r}")
+
+
 with tempfile.TemporaryDirectory() as d:
     decode(d)
+    tls(d)
     last_will(d)
     commands(d)
     wrong_password(d)

@@ -16,7 +16,7 @@ use base64::Engine as _;
 use clap::Args;
 use rumqttc::v5::mqttbytes::QoS;
 use rumqttc::v5::mqttbytes::v5::Packet;
-use rumqttc::v5::{AsyncClient, Event as MqttEvent, MqttOptions};
+use rumqttc::v5::{AsyncClient, Event as MqttEvent};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 /// `collect` arguments.
 #[derive(Args, Debug)]
 pub struct CollectArgs {
-    /// The broker: `mqtt://HOST[:PORT]`.
+    /// The broker: `mqtt://HOST[:PORT]` or `mqtts://HOST[:PORT]` (with --mqtt-ca).
     #[arg(long, value_name = "URL")]
     pub mqtt: String,
     /// Record only the benches whose name matches (`*` matches any run of characters:
@@ -45,6 +45,15 @@ pub struct CollectArgs {
     /// User name for the broker; the password from GYROBRIDGE_MQTT_PASSWORD.
     #[arg(long, value_name = "USER")]
     pub mqtt_user: Option<String>,
+    /// With an mqtts:// broker: the CA that signed its certificate (PEM).
+    #[arg(long, value_name = "FILE")]
+    pub mqtt_ca: Option<PathBuf>,
+    /// With an mqtts:// broker that asks for one: this client's certificate (PEM).
+    #[arg(long, value_name = "FILE", requires = "mqtt_key")]
+    pub mqtt_cert: Option<PathBuf>,
+    /// The key of --mqtt-cert (PEM).
+    #[arg(long, value_name = "FILE", requires = "mqtt_cert")]
+    pub mqtt_key: Option<PathBuf>,
     /// Print the final per-bench counts as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -234,15 +243,18 @@ fn table(benches: &BTreeMap<String, Bench>) -> String {
 
 /// Runs `collect`.
 pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
-    let (host, port) = crate::sink::mqtt::parse_url(&a.mqtt).map_err(anyhow::Error::msg)?;
+    let tls = crate::sink::mqtt::Tls {
+        ca: a.mqtt_ca.clone(),
+        cert: a.mqtt_cert.clone(),
+        key: a.mqtt_key.clone(),
+    };
+    let mut opts = crate::sink::mqtt::options(&a.mqtt, a.client_id.clone(), &tls)
+        .map_err(anyhow::Error::msg)?;
     std::fs::create_dir_all(&a.record)
         .with_context(|| format!("--record {}", a.record.display()))?;
-    let mut opts = MqttOptions::new(a.client_id.clone(), host, port);
-    opts.set_keep_alive(Duration::from_secs(crate::sink::mqtt::KEEP_ALIVE_S));
     opts.set_clean_start(false);
     // The broker keeps the subscription and queues messages for a day while we are away.
     opts.set_session_expiry_interval(Some(24 * 3600));
-    opts.set_max_packet_size(Some(16 << 20));
     if let Some(u) = &a.mqtt_user {
         let p = std::env::var("GYROBRIDGE_MQTT_PASSWORD").map_err(|_| {
             anyhow::anyhow!("--mqtt-user {u}: give the password in GYROBRIDGE_MQTT_PASSWORD")
@@ -345,8 +357,8 @@ pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
             }
             Ok(_) => {}
             Err(e) => {
-                if let rumqttc::v5::ConnectionError::ConnectionRefused(code) = &e {
-                    anyhow::bail!("{}: the broker refused the connection: {code:?}", a.mqtt);
+                if let Some(why) = crate::sink::mqtt::fatal(&a.mqtt, &e) {
+                    anyhow::bail!("{why}");
                 }
                 eprintln!(
                     "gyrobridge collect: {}: {e}; connecting again in {wait:?}",

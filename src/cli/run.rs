@@ -123,7 +123,8 @@ pub struct RunArgs {
     /// read-only parameters. Port 0: any free port; the address is told on stderr.
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, default_missing_value = crate::sink::foxglove::DEFAULT_ADDR)]
     pub foxglove: Option<String>,
-    /// Publish the run to an MQTT 5 broker, `mqtt://HOST[:PORT]` (see the README's "A lab of
+    /// Publish the run to an MQTT 5 broker, `mqtt://HOST[:PORT]` or `mqtts://HOST[:PORT]`
+    /// (TLS, with --mqtt-ca) (see the README's "A lab of
     /// benches"): topics under `gyrobridge/v1/<bench>/`; the run goes on while the broker is
     /// away (an outbox holds --mqtt-buffer-s of messages).
     #[arg(long, value_name = "URL")]
@@ -149,6 +150,15 @@ pub struct RunArgs {
     /// A file whose first line is the broker password.
     #[arg(long, value_name = "FILE", requires = "mqtt_user")]
     pub mqtt_password_file: Option<PathBuf>,
+    /// With an mqtts:// broker: the CA that signed its certificate (PEM).
+    #[arg(long, value_name = "FILE", requires = "mqtt")]
+    pub mqtt_ca: Option<PathBuf>,
+    /// With an mqtts:// broker that asks for one: this client's certificate (PEM).
+    #[arg(long, value_name = "FILE", requires = "mqtt_key")]
+    pub mqtt_cert: Option<PathBuf>,
+    /// The key of --mqtt-cert (PEM).
+    #[arg(long, value_name = "FILE", requires = "mqtt_cert")]
+    pub mqtt_key: Option<PathBuf>,
     /// Take commands from the broker: `gyrobridge/v1/<bench>/cmd/start`, `stop`, `rate`
     /// (`{"hz": 500}`), `zero-rate` (`{"seconds": 10}`) and `reset`, each answered on its MQTT 5
     /// response topic (else `.../cmd/<name>/ack`) with the board's ack.
@@ -714,6 +724,11 @@ fn mqtt_output(
         credentials,
         session_json: session.to_string(),
         run_id,
+        tls: crate::sink::mqtt::Tls {
+            ca: a.mqtt_ca.clone(),
+            cert: a.mqtt_cert.clone(),
+            key: a.mqtt_key.clone(),
+        },
         commands,
     })
     .map_err(|e| anyhow::anyhow!("--mqtt: {e}"))?;

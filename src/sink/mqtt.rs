@@ -62,15 +62,105 @@ pub struct MqttSetup {
     pub session_json: String,
     /// The run's id (its start, UNIX ns): a new id is a new session for `collect`.
     pub run_id: u64,
+    /// TLS files for an `mqtts://` broker.
+    pub tls: Tls,
     /// Take commands from `<bench>/cmd/{start,stop,rate,zero-rate,reset}` into this run.
     pub commands: Option<crate::pipeline::control::Controller>,
 }
 
-/// A broker address: host and port of `mqtt://HOST[:PORT]`.
-pub fn parse_url(url: &str) -> Result<(String, u16), String> {
-    let rest = url.strip_prefix("mqtt://").ok_or_else(|| {
-        format!("{url}: an MQTT broker is mqtt://HOST[:PORT] (mqtts:// is not built yet)")
-    })?;
+/// TLS for `mqtts://`: the CA that signed the broker's certificate, and the client's own
+/// certificate and key (PEM files) where the broker asks for one.
+#[derive(Debug, Clone, Default)]
+pub struct Tls {
+    /// The CA certificate(s), PEM.
+    pub ca: Option<std::path::PathBuf>,
+    /// The client certificate, PEM (with `key`).
+    pub cert: Option<std::path::PathBuf>,
+    /// The client key, PEM (with `cert`).
+    pub key: Option<std::path::PathBuf>,
+}
+
+/// The client options of a broker URL (`mqtt://HOST[:PORT]`, 1883; `mqtts://HOST[:PORT]`,
+/// 8883, with `tls`), keep-alive [`KEEP_ALIVE_S`], packets up to 16 MiB.
+pub fn options(url: &str, client_id: String, tls: &Tls) -> Result<MqttOptions, String> {
+    let (host, port, secure) = parse_url(url)?;
+    let mut opts = MqttOptions::new(client_id, host, port);
+    opts.set_keep_alive(Duration::from_secs(KEEP_ALIVE_S));
+    // Large batches (32 gyros, 50 ms) fit.
+    opts.set_max_packet_size(Some(16 << 20));
+    if secure {
+        let read = |what: &str, p: &std::path::Path| {
+            crate::input::config_text(p)
+                .map(String::into_bytes)
+                .map_err(|e| format!("{what} {}: {e}", p.display()))
+        };
+        let ca = match &tls.ca {
+            Some(p) => read("--mqtt-ca", p)?,
+            None => {
+                return Err(format!(
+                    "{url}: mqtts:// needs --mqtt-ca FILE (the CA that signed the broker's certificate, PEM)"
+                ));
+            }
+        };
+        let client_auth = match (&tls.cert, &tls.key) {
+            (Some(c), Some(k)) => Some((read("--mqtt-cert", c)?, read("--mqtt-key", k)?)),
+            (None, None) => None,
+            _ => return Err("--mqtt-cert and --mqtt-key go together".into()),
+        };
+        // ring as rustls's crypto, once per process (a second install is refused: harmless).
+        // rustls marks ring deprecated for lacking post-quantum key exchange; aws-lc-rs, its
+        // default, needs cmake and doubles the build, and a lab broker's TLS does without.
+        #[allow(deprecated)]
+        let provider = rustls::crypto::ring::default_provider();
+        let _ = provider.install_default();
+        opts.set_transport(rumqttc::Transport::tls(ca, client_auth, None));
+    } else if tls.ca.is_some() || tls.cert.is_some() {
+        return Err(format!(
+            "{url}: --mqtt-ca and --mqtt-cert are for mqtts:// brokers"
+        ));
+    }
+    Ok(opts)
+}
+
+/// Why a connection error cannot be mended by retrying (a refused password, an untrusted
+/// certificate), as one line; `None` when it may pass (the broker away).
+pub fn fatal(url: &str, e: &ConnectionError) -> Option<String> {
+    match e {
+        ConnectionError::ConnectionRefused(code) => {
+            let why = match code {
+                ConnectReturnCode::BadUserNamePassword => "bad user name or password",
+                ConnectReturnCode::NotAuthorized => {
+                    "not authorized (a wrong user name or password, or no access)"
+                }
+                ConnectReturnCode::Banned => "banned",
+                ConnectReturnCode::BadAuthenticationMethod => "bad authentication method",
+                _ => return None,
+            };
+            Some(format!("{url}: the broker refused the connection: {why}"))
+        }
+        ConnectionError::Tls(t) => {
+            let text = t.to_string();
+            let lower = text.to_lowercase();
+            (lower.contains("certificate")
+                || lower.contains("issuer")
+                || lower.contains("dns name"))
+            .then(|| format!("{url}: TLS: the broker's certificate is not trusted: {text}"))
+        }
+        _ => None,
+    }
+}
+
+/// A broker address: host, port and whether it is `mqtts://`.
+pub fn parse_url(url: &str) -> Result<(String, u16, bool), String> {
+    let (rest, secure) = match (url.strip_prefix("mqtt://"), url.strip_prefix("mqtts://")) {
+        (Some(r), _) => (r, false),
+        (_, Some(r)) => (r, true),
+        _ => {
+            return Err(format!(
+                "{url}: an MQTT broker is mqtt://HOST[:PORT] or mqtts://HOST[:PORT]"
+            ));
+        }
+    };
     let rest = rest.trim_end_matches('/');
     let (host, port) = match rest.rsplit_once(':') {
         Some((h, p)) if !h.ends_with(']') || h.starts_with('[') => (
@@ -78,13 +168,13 @@ pub fn parse_url(url: &str) -> Result<(String, u16), String> {
             p.parse::<u16>()
                 .map_err(|_| format!("{url}: port {p:?} is not a number 0 to 65535"))?,
         ),
-        _ => (rest, 1883),
+        _ => (rest, if secure { 8883 } else { 1883 }),
     };
     let host = host.trim_start_matches('[').trim_end_matches(']');
     if host.is_empty() {
         return Err(format!("{url}: no host"));
     }
-    Ok((host.to_string(), port))
+    Ok((host.to_string(), port, secure))
 }
 
 /// Whether `name` can be one topic level (a bench name).
@@ -154,15 +244,13 @@ impl MqttOutput {
     /// Connects (in the background: the run starts at once) and publishes the retained
     /// status, session and schemas. Call within a tokio runtime.
     pub fn start(setup: MqttSetup) -> Result<MqttOutput, String> {
-        let (host, port) = parse_url(&setup.url)?;
         check_bench(&setup.bench)?;
         let prefix = format!("{ROOT}/{}", setup.bench);
-        let mut opts = MqttOptions::new(
+        let mut opts = options(
+            &setup.url,
             format!("gyrobridge-{}-{}", setup.bench, std::process::id()),
-            host,
-            port,
-        );
-        opts.set_keep_alive(Duration::from_secs(KEEP_ALIVE_S));
+            &setup.tls,
+        )?;
         opts.set_last_will(LastWill::new(
             format!("{prefix}/status"),
             "offline",
@@ -173,8 +261,6 @@ impl MqttOutput {
         if let Some((u, p)) = &setup.credentials {
             opts.set_credentials(u.clone(), p.clone());
         }
-        // Large batches (32 gyros, 50 ms) fit.
-        opts.set_max_packet_size(Some(16 << 20));
         let (client, eventloop) = AsyncClient::new(opts, 256);
         let shared = Arc::new(Shared {
             outbox: Mutex::new(VecDeque::new()),
@@ -562,28 +648,9 @@ async fn connection(
                         q.push_front(m);
                     }
                 }
-                if let ConnectionError::ConnectionRefused(code) = &e {
-                    let why = match code {
-                        ConnectReturnCode::BadUserNamePassword => {
-                            "bad user name or password".to_string()
-                        }
-                        ConnectReturnCode::NotAuthorized => {
-                            "not authorized (a wrong user name or password, or no access)"
-                                .to_string()
-                        }
-                        c => format!("{c:?}"),
-                    };
-                    if matches!(
-                        code,
-                        ConnectReturnCode::BadUserNamePassword
-                            | ConnectReturnCode::NotAuthorized
-                            | ConnectReturnCode::Banned
-                            | ConnectReturnCode::BadAuthenticationMethod
-                    ) {
-                        *shared.fatal.lock().expect("not poisoned") =
-                            Some(format!("{url}: the broker refused the connection: {why}"));
-                        return;
-                    }
+                if let Some(why) = fatal(&url, &e) {
+                    *shared.fatal.lock().expect("not poisoned") = Some(why);
+                    return;
                 }
                 if shared.closing.load(Ordering::Relaxed)
                     && matches!(e, ConnectionError::RequestsDone)
@@ -658,14 +725,23 @@ mod tests {
     fn broker_urls_and_bench_names_are_checked() {
         assert_eq!(
             parse_url("mqtt://localhost").unwrap(),
-            ("localhost".into(), 1883)
+            ("localhost".into(), 1883, false)
         );
         assert_eq!(
             parse_url("mqtt://10.0.0.2:1884/").unwrap(),
-            ("10.0.0.2".into(), 1884)
+            ("10.0.0.2".into(), 1884, false)
         );
-        assert_eq!(parse_url("mqtt://[::1]:9").unwrap(), ("::1".into(), 9));
-        assert!(parse_url("mqtts://x").unwrap_err().contains("not built"));
+        assert_eq!(
+            parse_url("mqtt://[::1]:9").unwrap(),
+            ("::1".into(), 9, false)
+        );
+        assert_eq!(
+            parse_url("mqtts://lab").unwrap(),
+            ("lab".into(), 8883, true)
+        );
+        assert!(parse_url("http://x").unwrap_err().contains("mqtts://"));
+        let e = options("mqtts://lab", "c".into(), &Tls::default()).unwrap_err();
+        assert!(e.contains("--mqtt-ca"), "{e}");
         assert!(parse_url("mqtt://x:port").unwrap_err().contains("port"));
         assert!(check_bench("rack-3").is_ok());
         assert!(
