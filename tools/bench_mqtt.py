@@ -11,7 +11,6 @@ Usage: tools/.venv/bin/python tools/bench_mqtt.py target/release/gyrobridge
 import argparse
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -63,8 +62,9 @@ def one(a, benches):
         mon.subscribe("$SYS/broker/messages/sent")
         mon.loop_start()
         url = f"mqtt://127.0.0.1:{port}"
-        # Ended with SIGINT once every bridge has finished (they start one after another).
-        col = subprocess.Popen([a.bin, "collect", "--mqtt", url, "--record", os.path.join(d, "lab"), "--json"],
+        # Ends when every bench has said offline (after its last batch).
+        col = subprocess.Popen([a.bin, "collect", "--mqtt", url, "--record", os.path.join(d, "lab"), "--json",
+                                "--until-offline"],
                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
         time.sleep(1.0)
         sims, runs = [], []
@@ -92,9 +92,9 @@ def one(a, benches):
             own[f"bench-{i:02}"] = json.loads(err[-1])["samples"]
         for s in sims:
             s.wait(timeout=30)
-        time.sleep(3.0)
-        col.send_signal(signal.SIGINT)
-        out = col.communicate(timeout=60)[0].decode()
+        t_end = time.time()
+        out = col.communicate(timeout=120)[0].decode()
+        behind = time.time() - t_end
         mon.loop_stop()
         broker.kill()
         got = json.loads(out.strip().splitlines()[-1])
@@ -104,6 +104,9 @@ def one(a, benches):
             return (s1[topic][1] - s0[topic][1]) / (s1[topic][0] - s0[topic][0])
         return float("nan")
     lost = sum(max(0, own[b] - got.get(b, {}).get("samples", 0)) for b in own)
+    short = {b: own[b] - got.get(b, {}).get("samples", 0) for b in own if own[b] != got.get(b, {}).get("samples", 0)}
+    if short:
+        print(f"  short: {short}", flush=True)
     gaps = sum(v.get("gaps", 0) for v in got.values())
     return {
         "benches": benches,
@@ -114,6 +117,7 @@ def one(a, benches):
         "bridges_cpu": (r1 - r0) / (t1 - t0),
         "broker_in_per_s": rate("$SYS/broker/messages/received"),
         "broker_out_per_s": rate("$SYS/broker/messages/sent"),
+        "collector_behind_s": behind,
     }
 
 
@@ -121,7 +125,8 @@ def show(r, a):
     print(f"{r['benches']:3} benches x {a.gyros} gyros at {a.rate} Hz, {a.seconds:.0f} s: "
           f"{r['samples_sent']} samples, lost {r['samples_lost']}, gaps {r['gaps']}; "
           f"collector CPU {100 * r['collector_cpu']:.0f} % of a core, bridges {100 * r['bridges_cpu']:.0f} % in all; "
-          f"broker {r['broker_in_per_s']:.0f} msg/s in, {r['broker_out_per_s']:.0f} out", flush=True)
+          f"broker {r['broker_in_per_s']:.0f} msg/s in, {r['broker_out_per_s']:.0f} out; "
+          f"the collector done {r['collector_behind_s']:.1f} s after the last bridge", flush=True)
 
 
 def main():

@@ -57,6 +57,10 @@ pub struct CollectArgs {
     /// Print the final per-bench counts as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
+    /// End once every bench seen has said `offline` (for a CI job or a test batch: each
+    /// bench's `offline` comes after its last batch, so everything it sent is recorded).
+    #[arg(long)]
+    pub until_offline: bool,
 }
 
 /// One bench as the collector sees it.
@@ -306,7 +310,14 @@ pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
                 let b = benches.entry(name.to_string()).or_default();
                 b.last_seen = Some(Instant::now());
                 match kind {
-                    "status" => b.status = String::from_utf8_lossy(&p.payload).to_string(),
+                    "status" => {
+                        b.status = String::from_utf8_lossy(&p.payload).to_string();
+                        if a.until_offline
+                            && benches.values().all(|b| b.status == "offline" && b.meta.is_some())
+                        {
+                            break;
+                        }
+                    }
                     "session" => {
                         let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
                             Ok(v) => v,
