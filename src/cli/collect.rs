@@ -313,7 +313,9 @@ pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
                     "status" => {
                         b.status = String::from_utf8_lossy(&p.payload).to_string();
                         if a.until_offline
-                            && benches.values().all(|b| b.status == "offline" && b.meta.is_some())
+                            && benches
+                                .values()
+                                .all(|b| b.status == "offline" && b.meta.is_some())
                         {
                             break;
                         }
