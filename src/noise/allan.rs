@@ -717,32 +717,78 @@ fn sum_dxdy(x: [&[f64]; 3], y: [&[f64]; 3], lanes: &mut [f64; 8]) -> f64 {
         .sum()
 }
 
+/// Independent clusters (record length over cluster size) a point needs to be read off:
+/// with fewer, its Allan deviation is uncertain by more than about a third (ADEV's relative
+/// error is near `1 / sqrt(2 (clusters - 1))`), and the one- or two-cluster end of a curve
+/// wanders far from the truth.
+pub const READOFF_MIN_CLUSTERS: f64 = 10.0;
+
+/// How far the curve's minimum must stand above the white-noise line (`60 N / sqrt(tau)`)
+/// to show the bias-instability floor (a ratio of deviations: then most of its variance is
+/// the floor's). The minimum of pure white noise sits on the line, within its noise.
+pub const READOFF_FLOOR_CLEAR: f64 = 1.5;
+
+/// How far a point past the minimum must stand above it to count as the rate random walk's
+/// rising end (then at least three quarters of its variance is the random walk's).
+pub const READOFF_RISE_CLEAR: f64 = 2.0;
+
 /// The classic IEEE 952 read-offs from an ADEV curve of data in deg/h, returned as
-/// (N deg/sqrt(h), B deg/h, K deg/h/sqrt(h)): N = ADEV(1 s) / 60, B = min ADEV / 0.664,
-/// K = 60 ADEV(3 s). Interpolated log-log between curve points; `None` where the curve does
-/// not reach. (Read-offs assume one term dominates at that tau; the weighted fit of all terms
-/// is the better estimate.)
+/// (N deg/sqrt(h), B deg/h, K deg/h/sqrt(h)), each from the part of the curve its term
+/// shapes, and only from points of at least [`READOFF_MIN_CLUSTERS`] clusters:
+/// - N: the curve at 1 s over 60 (the -1/2 line there; interpolated log-log);
+/// - B: the curve's minimum over 0.664, when it stands [`READOFF_FLOOR_CLEAR`] above the
+///   white-noise line there (else `None`: no floor seen, as for pure white noise);
+/// - K: the +1/2-slope line fitted (in log-log, slope fixed) through the points past the
+///   minimum that stand [`READOFF_RISE_CLEAR`] above it, read at 3 s, times 60 (else `None`: no
+///   rate random walk seen within the record's reliable taus).
+///
+/// Read-offs assume one term dominates where each is read; the weighted fit of all terms is
+/// the better estimate.
 pub fn readoffs_dph(curve: &[AdevPoint]) -> (Option<f64>, Option<f64>, Option<f64>) {
+    let clusters = |p: &AdevPoint| (p.terms + 2 * p.m).saturating_sub(1) as f64 / p.m as f64;
+    let pts: Vec<AdevPoint> = curve
+        .iter()
+        .copied()
+        .filter(|p| clusters(p) >= READOFF_MIN_CLUSTERS && p.adev > 0.0 && p.adev.is_finite())
+        .collect();
     let at = |tau: f64| -> Option<f64> {
-        let i = curve.iter().position(|p| p.tau_s >= tau)?;
+        let i = pts.iter().position(|p| p.tau_s >= tau)?;
         if i == 0 {
-            return (curve[0].tau_s == tau).then_some(curve[0].adev);
+            return (pts[0].tau_s == tau).then_some(pts[0].adev);
         }
-        let (a, b) = (curve[i - 1], curve[i]);
+        let (a, b) = (pts[i - 1], pts[i]);
         let f = (tau.ln() - a.tau_s.ln()) / (b.tau_s.ln() - a.tau_s.ln());
         Some((a.adev.ln() + f * (b.adev.ln() - a.adev.ln())).exp())
     };
     // ARW: sigma(tau) = N / sqrt(tau); N[deg/sqrt(h)] = sigma_dph(1 s) * sqrt(1 s in h) =
     // sigma_dph(1 s) / 60.
     let arw = at(1.0).map(|s| s / 60.0);
-    let bi = curve
+    let Some(lo) = (0..pts.len()).min_by(|&a, &b| pts[a].adev.total_cmp(&pts[b].adev)) else {
+        return (arw, None, None);
+    };
+    let floor = pts[lo];
+    // The white-noise line at the minimum; without N (a record shorter than 1 s of
+    // reliable points), the curve's first point extrapolated at -1/2.
+    let white = match arw {
+        Some(n) => 60.0 * n / floor.tau_s.sqrt(),
+        None => pts[0].adev * (pts[0].tau_s / floor.tau_s).sqrt(),
+    };
+    let bi = (floor.adev >= READOFF_FLOOR_CLEAR * white).then_some(floor.adev / 0.664);
+    // RRW: sigma(tau) = K sqrt(tau / 3) [K in deg/h/sqrt(s)]; the line of slope +1/2 through
+    // the rising points in log-log is ln K' = mean(ln sigma - ln sqrt(tau / 3)), and
+    // K[deg/h/sqrt(h)] = 60 K'.
+    let rising: Vec<&AdevPoint> = pts[lo..]
         .iter()
-        .map(|p| p.adev)
-        .fold(None, |m: Option<f64>, v| Some(m.map_or(v, |m| m.min(v))))
-        .map(|m| m / 0.664);
-    // RRW: sigma(tau) = K sqrt(tau / 3); at tau = 3 s sigma = K [deg/h/sqrt(s)] ->
-    // K[deg/h/sqrt(h)] = sigma_dph(3 s) * 60.
-    let rrw = at(3.0).map(|s| s * 60.0);
+        .filter(|p| p.adev >= READOFF_RISE_CLEAR * floor.adev)
+        .collect();
+    let rrw = (!rising.is_empty()).then(|| {
+        let mean = rising
+            .iter()
+            .map(|p| p.adev.ln() - (p.tau_s / 3.0).sqrt().ln())
+            .sum::<f64>()
+            / rising.len() as f64;
+        60.0 * mean.exp()
+    });
     (arw, bi, rrw)
 }
 
@@ -975,5 +1021,50 @@ mod tests {
             assert_eq!(p.terms, q.terms);
             assert!((p.adev / q.adev - 1.0).abs() < 1e-13, "m = {}", p.m);
         }
+    }
+
+    /// An exact curve of white noise N, bias instability B (its flat floor) and rate random
+    /// walk K, octave sizes of a long record (1e7 samples at 100 Hz).
+    fn model_curve(n_dpsh: f64, b_dph: f64, k_dphsh: f64) -> Vec<AdevPoint> {
+        let (dt, n) = (0.01, 10_000_000usize);
+        (0..24)
+            .map(|j| 1usize << j)
+            .filter(|m| 2 * m < n)
+            .map(|m| {
+                let tau = m as f64 * dt;
+                let var = (60.0 * n_dpsh).powi(2) / tau
+                    + (0.664 * b_dph).powi(2)
+                    + (k_dphsh / 60.0).powi(2) * tau / 3.0;
+                AdevPoint {
+                    tau_s: tau,
+                    m,
+                    adev: var.sqrt(),
+                    terms: n - 2 * m + 1,
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn read_offs_take_each_term_where_it_shapes_the_curve() {
+        let (n, b, k) = readoffs_dph(&model_curve(0.3, 4.6, 15.0));
+        let (n, b, k) = (n.unwrap(), b.unwrap(), k.unwrap());
+        assert!((n / 0.3 - 1.0).abs() < 0.02, "N {n}");
+        // The floor carries the other terms' share where they cross: B reads a little high.
+        assert!(b > 4.6 && b < 4.6 * 1.3, "B {b}");
+        // The +1/2 line through the rising end: K within a sixth (the floor's share in it),
+        // not the curve at 3 s (which white noise dominates: 60 sigma(3 s) = 636 here).
+        assert!(k > 15.0 && k < 15.0 * 1.17, "K {k}");
+        // Pure white noise: no floor, no rise.
+        let (n, b, k) = readoffs_dph(&model_curve(0.3, 0.0, 0.0));
+        assert!((n.unwrap() / 0.3 - 1.0).abs() < 1e-9);
+        assert_eq!((b, k), (None, None));
+        // The one- and two-cluster end never counts: a last point far below the floor
+        // (a wandering estimate) changes nothing.
+        let mut c = model_curve(0.3, 4.6, 0.0);
+        let before = readoffs_dph(&c);
+        let last = c.len() - 1;
+        c[last].adev *= 0.3;
+        assert_eq!(readoffs_dph(&c), before);
     }
 }
