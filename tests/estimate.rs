@@ -239,7 +239,7 @@ fn dc_gain_is_one_for_every_live_estimator() {
         let gain = sum / count / rate;
         if name == "paper-static" {
             // As written, the paper's static filter barely moves (q_w = 1e-4 var): its dc
-            // gain after 30 s is far from 1. This is the honest finding of MODEL.md s4.
+            // gain after 30 s is far from 1. This is the honest finding of docs/estimation.md section 4.
             assert!(gain < 0.99, "{name}: dc gain {gain}");
         } else {
             assert!((gain - 1.0).abs() < 0.01, "{name}: dc gain {gain}");

@@ -89,7 +89,7 @@ pub struct BoardArgs {
     /// Seed of the noise and fault injection (same seed, same data).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Gyro grade (noise parameters; see MODEL.md).
+    /// Gyro grade (noise parameters; see docs/estimation.md).
     #[arg(long, value_enum, default_value_t = Preset::Mpu6000)]
     pub preset: Preset,
     /// True-rate profile (rates in deg/s).

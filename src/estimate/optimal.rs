@@ -1,4 +1,4 @@
-//! The statistically optimal joint filter under the model (MODEL.md section 4).
+//! The statistically optimal joint filter under the model (docs/estimation.md section 4).
 //!
 //! State `x = [phi, omega, alpha, b_1 .. b_N]` (angle deg, rate deg/s, angular acceleration
 //! deg/s^2, drifts deg/s). Motion: white jerk with PSD `q_j`, the standard discretisation

@@ -1,4 +1,4 @@
-//! The paper's filters, as it writes them (X. Ji 2015; MODEL.md section 3).
+//! The paper's filters, as it writes them (X. Ji 2015; docs/estimation.md section 3).
 //!
 //! `var(x_i)` in eq 20 is the per-sample variance of gyro i; here it comes from the noise
 //! model (the paper computed it from its static record): `v_i = R[i][i]`. `var(x)` of the
@@ -130,7 +130,7 @@ impl Estimator for PaperStatic {
 /// the innovation covariance singular, so it is left out; for any N the N - 1 consecutive
 /// differences are a basis of all pairwise ones. `V = D W` as the paper writes, so
 /// `R = D Q_b D'`. The common mode of `d` is not observable from differences and stays at its
-/// prior (MODEL.md section 4).
+/// prior (docs/estimation.md section 4).
 ///
 /// Then `omega_i = x_i - d_i` (eq 16); their mean feeds the smoother: state
 /// `[phi, omega, alpha]`, `Phi` of eq 19, `Gamma = [0, 0, T]'`, `H = [0 1 0]`, jerk variance

@@ -1,5 +1,5 @@
 //! Seeded Monte-Carlo experiments: the simulator's noise model in-process, every
-//! estimator, the metrics of MODEL.md section 5 under its names, and the bounds.
+//! estimator, the metrics of docs/estimation.md section 5 under its names, and the bounds.
 //!
 //! Each scenario is simulated from the noise model of `noise::process` (quantised like a 24-bit,
 //! 5 V ADC at 4.3759 mV/(deg/s)), the estimators assume that same model, and every metric
@@ -200,7 +200,7 @@ pub fn matched(rate_hz: f64, seconds: f64, noise: &NoiseModel) -> Scenario {
 }
 
 /// One realisation of white-jerk motion with PSD `q` ((deg/s^3)^2/Hz), sampled exactly (the
-/// discrete model of MODEL.md section 3) at `rate_hz` for `seconds`, as a rate table, deg/s.
+/// discrete model of docs/estimation.md section 3) at `rate_hz` for `seconds`, as a rate table, deg/s.
 pub fn white_jerk_profile(q: f64, rate_hz: f64, seconds: f64, seed: u64) -> Profile {
     use nalgebra::{Matrix3, Vector3};
     use rand_distr::{Distribution, StandardNormal};
@@ -329,7 +329,7 @@ pub fn run(
     }
 }
 
-/// The metrics of MODEL.md section 5 (all against the truth; deg/h unless named otherwise).
+/// The metrics of docs/estimation.md section 5 (all against the truth; deg/h unless named otherwise).
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Metrics {
     /// RMS of (estimate - truth) after the warm-up, deg/h.

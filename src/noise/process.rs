@@ -1,4 +1,4 @@
-//! The gyro noise of MODEL.md section 2 generated in time: what the simulator adds to its
+//! The gyro noise of docs/estimation.md section 2 generated in time: what the simulator adds to its
 //! gyros and the bootstrap of [`super::analyse`] simulates, from one [`NoiseModel`].
 //!
 //! Per gyro i and sample period T (seconds):

@@ -1,6 +1,6 @@
 //! The simulated gyro-array board: a library that tests embed, and its servers.
 //!
-//! - the noise of MODEL.md section 2, drawn by [`crate::noise::process`] (the model and its
+//! - the noise of docs/estimation.md section 2, drawn by [`crate::noise::process`] (the model and its
 //!   generator live in `noise`, shared with the bootstrap and the estimators);
 //! - [`profile`]: true-rate profiles;
 //! - [`preset`]: gyro grades;

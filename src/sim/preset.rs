@@ -1,4 +1,4 @@
-//! Gyro grades from MODEL.md section 2, as simulator presets.
+//! Gyro grades from docs/estimation.md section 2, as simulator presets.
 
 use crate::noise::GyroNoise;
 
