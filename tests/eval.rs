@@ -68,6 +68,30 @@ fn eval_json_has_every_metric_and_the_bounds() {
         assert!((g - 1.0).abs() < 0.01, "{est}: dc gain {g}");
     }
     assert!(metric("paper-static", "dc_gain") < 0.5);
+    // The tuned jerk PSD is in the JSON and the table; on a ramp (no jerk) the tuning reaches
+    // zero, the exact model, rather than stopping at the grid's lowest non-zero value.
+    let jerk =
+        |est: &str| rows.iter().find(|r| r["estimator"] == est).unwrap()["jerk_psd"].as_f64();
+    for est in ["paper-dynamic", "optimal", "rts"] {
+        assert_eq!(jerk(est), Some(0.0), "{est}");
+    }
+    assert_eq!(jerk("mean"), None);
+    let table = common::bin()
+        .args([
+            "eval",
+            "--scenario",
+            "ramp",
+            "--seconds",
+            "6",
+            "--trials",
+            "1",
+        ])
+        .output()
+        .unwrap();
+    common::assert_ok(&table);
+    let text = String::from_utf8_lossy(&table.stdout);
+    let optimal = text.lines().find(|l| l.starts_with("optimal ")).unwrap();
+    assert_eq!(optimal.split_whitespace().nth(1), Some("0"), "{optimal}");
 }
 
 /// Where the truth is the optimal filter's own model, its sigma tells the truth (mean NEES of

@@ -65,8 +65,9 @@ fn table(r: &ScenarioResult) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<14} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+        "{:<14} {:>9} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
         "estimator",
+        "jerk_psd",
         "rms_error_dph",
         "paper_drift_dph",
         "bias_stab_1s",
@@ -83,8 +84,13 @@ fn table(r: &ScenarioResult) -> String {
         let m = &row.metrics;
         let _ = writeln!(
             s,
-            "{:<14} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+            "{:<14} {:>9} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
             row.estimator,
+            row.jerk_psd.map_or("-".into(), |q| if q == 0.0 {
+                "0".into()
+            } else {
+                format!("{q:.0e}")
+            }),
             num(m.rms_error_dph, 3),
             num(m.paper_drift_dph, 3),
             opt(m.bias_stability_1s_dph, 3),
@@ -96,6 +102,12 @@ fn table(r: &ScenarioResult) -> String {
             opt(m.step_lag_s, 3),
             opt(m.dc_gain, 4),
             opt(m.mean_nees, 2)
+        );
+    }
+    if r.rows.iter().any(|row| row.jerk_psd == Some(0.0)) {
+        let _ = writeln!(
+            s,
+            "jerk_psd (deg/s^3)^2/Hz, tuned on a seed of its own from 0 and 1e-8..1e16; 0: a rate with no jerk (at rest, a ramp) is best followed with no motion noise at all"
         );
     }
     let _ = writeln!(
@@ -144,7 +156,7 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
     {
         let _ = writeln!(
             s,
-            "Figure 1 sweep: smallest output spread {} deg/h at rho = {:.2} (rms error there {} deg/h).",
+            "Figure 1 sweep: smallest output spread {} deg/h at rho = {:.2} (paper: 0.5; rms error there {} deg/h).",
             num(best.paper_drift_dph, 4),
             best.rho,
             num(best.rms_error_dph, 3)
@@ -153,7 +165,7 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
     if let Some(r) = row("sine", "paper-dynamic") {
         let _ = writeln!(
             s,
-            "paper-dynamic on the 120 Hz sinusoid: paper_drift_dph {:.3} deg/h (paper: 8.89), \
+            "paper-dynamic on the 120 Hz sinusoid: paper_drift_dph {:.3} deg/h (paper: 8.89 in its body, 8.98 in its abstract), \
              rms_error_dph {:.3}, bandwidth {} Hz.",
             r.metrics.paper_drift_dph,
             r.metrics.rms_error_dph,
@@ -193,8 +205,9 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
         let _ = writeln!(
             s,
             "optimal's mean NEES (of the rate, dimension 1) where the truth is its own model \
-             (matched): {}; where the motion is not white jerk: {} (below 1: its sigma is \
-             then conservative, never optimistic).",
+             (matched): {}; where the motion is not white jerk: {} (1 is honest; where the \
+             error wanders slowly, as at rest with jerk_psd 0, a few trials hold few \
+             independent errors and this figure scatters: --trials 30 for a firm one).",
             opt(o.metrics.mean_nees, 2),
             others.join(", ")
         );

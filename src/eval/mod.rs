@@ -539,7 +539,14 @@ fn sine_gain(out: &[f64], f: f64, dt: f64) -> f64 {
     (a * a + b * b).sqrt()
 }
 
-/// Picks the jerk PSD (10^0 .. 10^16) that minimises the rms error of `name` on a tuning
+/// The jerk PSDs [`tune_jerk`] tries, (deg/s^3)^2/Hz: zero (no motion noise at all: the
+/// exact model of a rate at rest or on a ramp, which have no jerk, so nothing lower exists),
+/// then every second decade from 10^-8 to 10^16.
+pub fn jerk_grid() -> impl Iterator<Item = f64> {
+    std::iter::once(0.0).chain((-8..=16).step_by(2).map(|e| 10f64.powi(e)))
+}
+
+/// Picks the jerk PSD of [`jerk_grid`] that minimises the rms error of `name` on a tuning
 /// seed of `sc` (never an evaluation seed).
 pub fn tune_jerk(name: &str, sc: &Scenario, base: &Tuning) -> f64 {
     let noise = sc.assumed_noise();
@@ -548,8 +555,7 @@ pub fn tune_jerk(name: &str, sc: &Scenario, base: &Tuning) -> f64 {
     s.warmup_s = sc.warmup_s.min(2.0);
     let rec = simulate(&s, 999_999, true, None);
     let mut best = (f64::INFINITY, base.jerk_psd);
-    for e in (0..=16).step_by(2) {
-        let q = 10f64.powi(e);
+    for q in jerk_grid() {
         let t = Tuning {
             jerk_psd: q,
             ..base.clone()
