@@ -17,7 +17,7 @@ fn link_bytes() -> Vec<u8> {
     let mut out = Vec::new();
     enc.encode(
         &Message::BoardInfo(BoardInfo {
-            serial: "bench".into(),
+            serial: gyrobridge::protocol::bounded("bench"),
             firmware: [1, 0, 0],
             sample_rate_hz: 1000,
             tick_rate_hz: 1_000_000,
@@ -25,13 +25,12 @@ fn link_bytes() -> Vec<u8> {
             polarity: Polarity::Unipolar,
             has_temperature: false,
             vref_v: 5.0,
-            channels: vec![
-                ChannelInfo {
-                    scale_factor_mv_per_dps: 4.3759,
-                    null_v: 2.5,
-                };
-                3
-            ],
+            channels: [ChannelInfo {
+                scale_factor_mv_per_dps: 4.3759,
+                null_v: 2.5,
+            }; 3]
+                .into_iter()
+                .collect(),
         }),
         &mut out,
     );

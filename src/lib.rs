@@ -12,7 +12,7 @@
 //! ```
 //!
 //! Dependency rules: ARCHITECTURE.md's table, checked by `tools/check_imports.py`;
-//! `protocol` imports nothing of the crate. Time is an input:
+//! `protocol` is a crate of its own (Cargo keeps it from importing the bridge). Time is an input:
 //! the sans-IO cores ([`protocol::Decoder`], [`sim::SimBoard`], [`pipeline::Bridge`]) never
 //! read a clock.
 //!
@@ -68,7 +68,9 @@ pub mod eval;
 pub mod input;
 pub mod noise;
 pub mod pipeline;
-pub mod protocol;
+/// The link protocol v1: the crate `gyrobridge-protocol` (protocol/ in this workspace), which
+/// the board's firmware uses too; re-exported here under its old path.
+pub use gyrobridge_protocol as protocol;
 pub mod session;
 pub mod sim;
 pub mod sink;

@@ -132,12 +132,12 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
         &Message::Status(Status {
             level: Level::Error,
             code: 4242,
-            text: String::new(),
+            text: heapless::String::new(),
         }),
         &mut frames,
     );
     let info = gyrobridge::protocol::BoardInfo {
-        serial: "DBC".into(),
+        serial: gyrobridge::protocol::bounded("DBC"),
         firmware: [1, 0, 0],
         sample_rate_hz: 1000,
         tick_rate_hz: 1_000_000,
@@ -145,13 +145,12 @@ fn the_dbc_matches_the_code_ids_lengths_and_scalings() {
         polarity: gyrobridge::protocol::Polarity::Unipolar,
         has_temperature: true,
         vref_v: 5.0,
-        channels: vec![
-            gyrobridge::protocol::ChannelInfo {
-                scale_factor_mv_per_dps: 4.3759,
-                null_v: 2.5,
-            };
-            3
-        ],
+        channels: [gyrobridge::protocol::ChannelInfo {
+            scale_factor_mv_per_dps: 4.3759,
+            null_v: 2.5,
+        }; 3]
+            .into_iter()
+            .collect(),
     };
     enc.encode(&Message::BoardInfo(info), &mut frames);
     let mut seen = std::collections::HashSet::new();

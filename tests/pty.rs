@@ -277,7 +277,7 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
         let mut out = Vec::new();
         enc.encode(
             &Message::BoardInfo(BoardInfo {
-                serial: "DEAF".into(),
+                serial: gyrobridge::protocol::bounded("DEAF"),
                 firmware: [1, 0, 0],
                 sample_rate_hz: 1000,
                 tick_rate_hz: 1_000_000,
@@ -285,13 +285,14 @@ async fn a_board_that_stops_reading_neither_hangs_the_bridge_nor_costs_a_sample(
                 polarity: Polarity::Bipolar,
                 has_temperature: false,
                 vref_v: 2.5,
-                channels: vec![
+                channels: std::iter::repeat_n(
                     ChannelInfo {
                         scale_factor_mv_per_dps: 5.0,
                         null_v: 0.0,
-                    };
-                    n
-                ],
+                    },
+                    n,
+                )
+                .collect(),
             }),
             &mut out,
         );
@@ -387,7 +388,7 @@ async fn a_run_without_board_info_says_which_way_it_failed() {
     let mut bad_info = Vec::new();
     enc.encode(
         &Message::BoardInfo(BoardInfo {
-            serial: "BAD".into(),
+            serial: gyrobridge::protocol::bounded("BAD"),
             firmware: [1, 0, 0],
             sample_rate_hz: 0,
             tick_rate_hz: 1_000_000,
@@ -395,13 +396,12 @@ async fn a_run_without_board_info_says_which_way_it_failed() {
             polarity: Polarity::Bipolar,
             has_temperature: false,
             vref_v: 2.5,
-            channels: vec![
-                ChannelInfo {
-                    scale_factor_mv_per_dps: 5.0,
-                    null_v: 0.0,
-                };
-                3
-            ],
+            channels: [ChannelInfo {
+                scale_factor_mv_per_dps: 5.0,
+                null_v: 0.0,
+            }; 3]
+                .into_iter()
+                .collect(),
         }),
         &mut bad_info,
     );

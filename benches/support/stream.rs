@@ -21,7 +21,7 @@ pub fn stream(n: usize, frames: usize) -> (Vec<u8>, Board) {
         );
     }
     let info = BoardInfo {
-        serial: "bench".into(),
+        serial: gyrobridge::protocol::bounded("bench"),
         firmware: [1, 0, 0],
         sample_rate_hz: 1000,
         tick_rate_hz: 1_000_000,
@@ -29,13 +29,14 @@ pub fn stream(n: usize, frames: usize) -> (Vec<u8>, Board) {
         polarity: Polarity::Unipolar,
         has_temperature: true,
         vref_v: 5.0,
-        channels: vec![
+        channels: std::iter::repeat_n(
             ChannelInfo {
                 scale_factor_mv_per_dps: 4.3759,
-                null_v: 2.5
-            };
-            n
-        ],
+                null_v: 2.5,
+            },
+            n,
+        )
+        .collect(),
     };
     (out, Board::from_info(&info))
 }

@@ -78,7 +78,7 @@ impl Board {
     /// The board as it describes itself; channels are named `g0`, `g1`, ...
     pub fn from_info(info: &BoardInfo) -> Board {
         Board {
-            serial: info.serial.clone(),
+            serial: info.serial.to_string(),
             firmware: info.firmware,
             sample_rate_hz: info.sample_rate_hz,
             tick_rate_hz: info.tick_rate_hz,

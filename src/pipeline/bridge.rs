@@ -823,7 +823,7 @@ mod tests {
         }
         fn info() -> Message {
             Message::BoardInfo(BoardInfo {
-                serial: "T-1".into(),
+                serial: crate::protocol::bounded("T-1"),
                 firmware: [1, 0, 0],
                 sample_rate_hz: 1000,
                 tick_rate_hz: 1_000_000,
@@ -831,13 +831,12 @@ mod tests {
                 polarity: Polarity::Bipolar,
                 has_temperature: false,
                 vref_v: 2.5,
-                channels: vec![
-                    ChannelInfo {
-                        scale_factor_mv_per_dps: 5.0,
-                        null_v: 0.0,
-                    };
-                    3
-                ],
+                channels: [ChannelInfo {
+                    scale_factor_mv_per_dps: 5.0,
+                    null_v: 0.0,
+                }; 3]
+                    .into_iter()
+                    .collect(),
             })
         }
         /// The commands the bridge sent since the last call: (sequence, command).
@@ -1083,7 +1082,7 @@ mod tests {
         let status = board.say(&Message::Status(Status {
             level: Level::Info,
             code: crate::protocol::STATUS_POWER_UP,
-            text: "power up".into(),
+            text: crate::protocol::bounded("power up"),
         }));
         let got = feed(&mut b, &status, 0.04);
         assert!(

@@ -169,6 +169,9 @@ pub struct RunStats {
     /// Result frames not sent because the board was not taking what was written (the
     /// write queue to the link was full).
     pub results_dropped: u64,
+    /// Result frames written to the link for the board (a board that counts what it
+    /// receives should count as many).
+    pub results_sent: u64,
     /// Samples an output dropped rather than block the run (stdout whose reader stopped).
     pub output_dropped: u64,
     /// Why the run ended early, if it did.

@@ -96,6 +96,8 @@ pub struct Live {
     pub isolated_mask: u32,
     /// Result frames not queued because the link's write queue was full.
     pub results_dropped: u64,
+    /// Result frames queued for the board.
+    pub results_sent: u64,
     limiter: NoticeLimiter,
     /// Board time of the last sample the estimator took, s.
     last_board_s: f64,
@@ -177,6 +179,7 @@ impl Processor {
                 },
             );
             bridge.send_result(r);
+            live.results_sent += 1;
         }
         self.can_frames(rx_ns, out);
     }
@@ -277,6 +280,7 @@ impl Live {
             readmissions: 0,
             isolated_mask: 0,
             results_dropped: 0,
+            results_sent: 0,
             limiter: NoticeLimiter::default(),
             last_board_s: 0.0,
         }
@@ -410,6 +414,7 @@ impl Live {
         st.gyro_readmissions = self.readmissions;
         st.gyros_isolated = super::record::Mask(self.isolated_mask).indices().collect();
         st.results_dropped = self.results_dropped;
+        st.results_sent = self.results_sent;
     }
 }
 

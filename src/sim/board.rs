@@ -127,7 +127,7 @@ impl SimConfig {
 
     fn board_info(&self) -> BoardInfo {
         BoardInfo {
-            serial: self.serial.clone(),
+            serial: crate::protocol::bounded(&self.serial),
             firmware: [1, 0, 0],
             sample_rate_hz: self.rate_hz,
             tick_rate_hz: self.tick_rate_hz,
@@ -613,7 +613,7 @@ impl SimBoard {
         self.send(&Message::Status(crate::protocol::Status {
             level: crate::protocol::Level::Warning,
             code: STATUS_POWER_UP,
-            text: "power-up after a reset".into(),
+            text: crate::protocol::bounded("power-up after a reset"),
         }));
         if self.cfg.autostart {
             self.start(now_s);

@@ -103,11 +103,21 @@ fn seal(id: u16, mut d: [u8; 8]) -> CanFrame {
 
 /// Scales deg/s to a saturating integer of 1e-6 deg/s.
 fn micro(v_dps: f32, min: i64, max: i64) -> i64 {
-    let x = (f64::from(v_dps) * 1e6).round();
+    let x = f64::from(v_dps) * 1e6;
     if x.is_nan() {
         return 0;
     }
-    (x as i64).clamp(min, max)
+    // Rounded half away from zero (f64::round, which core lacks); `as` saturates.
+    let t = x as i64;
+    let frac = x - t as f64;
+    let r = if frac >= 0.5 {
+        t.saturating_add(1)
+    } else if frac <= -0.5 {
+        t.saturating_sub(1)
+    } else {
+        t
+    };
+    r.clamp(min, max)
 }
 
 /// Encoder for either end: samples get consecutive sequence numbers (from 0), commands
@@ -116,7 +126,7 @@ pub struct CanEncoder {
     base: u16,
     next_sample_seq: u32,
     next_command: u8,
-    scratch: Vec<u8>,
+    scratch: heapless::Vec<u8, { BOARD_INFO_FIXED + 8 * MAX_GYROS }>,
 }
 
 impl CanEncoder {
@@ -126,7 +136,7 @@ impl CanEncoder {
             base,
             next_sample_seq: 0,
             next_command: 0,
-            scratch: Vec::with_capacity(BOARD_INFO_FIXED + 8 * MAX_GYROS),
+            scratch: heapless::Vec::new(),
         }
     }
 
@@ -155,7 +165,7 @@ impl CanEncoder {
 
     /// Appends the frames of `msg` to `out`; returns the sequence number the message
     /// carries: the sample's sequence number, the command's counter, or 0.
-    pub fn encode(&mut self, msg: &Message, out: &mut Vec<CanFrame>) -> u32 {
+    pub fn encode(&mut self, msg: &Message, out: &mut impl Extend<CanFrame>) -> u32 {
         let b = self.base;
         match msg {
             Message::Sample(s) => {
@@ -171,7 +181,7 @@ impl CanEncoder {
                 d[6] = (n.saturating_sub(1) as u8 & 0x3F)
                     | if signed { 0x40 } else { 0 }
                     | if temp { 0x80 } else { 0 };
-                out.push(seal(b + offset::SYNC, d));
+                out.extend([seal(b + offset::SYNC, d)]);
                 for g in 0..n.div_ceil(2) {
                     let mut d = [0u8; 8];
                     d[0] = seq as u8;
@@ -179,13 +189,13 @@ impl CanEncoder {
                     if 2 * g + 1 < n {
                         d[4..7].copy_from_slice(&c[2 * g + 1].to_le_bytes()[..3]);
                     }
-                    out.push(seal(b + offset::DATA + g as u16, d));
+                    out.extend([seal(b + offset::DATA + g as u16, d)]);
                 }
                 if let Some(t) = s.temperature_centi_c {
                     let mut d = [0u8; 8];
                     d[0] = seq as u8;
                     d[1..3].copy_from_slice(&t.to_le_bytes());
-                    out.push(seal(b + offset::TEMPERATURE, d));
+                    out.extend([seal(b + offset::TEMPERATURE, d)]);
                 }
                 seq
             }
@@ -196,7 +206,7 @@ impl CanEncoder {
                     let mut d = [0u8; 8];
                     d[0] = k as u8;
                     d[1..1 + chunk.len()].copy_from_slice(chunk);
-                    out.push(seal(b + offset::BOARD_INFO, d));
+                    out.extend([seal(b + offset::BOARD_INFO, d)]);
                 }
                 0
             }
@@ -209,7 +219,7 @@ impl CanEncoder {
                 d[0] = c.code();
                 d[1] = counter;
                 d[2..6].copy_from_slice(&self.scratch[4..8]);
-                out.push(seal(b + offset::COMMAND, d));
+                out.extend([seal(b + offset::COMMAND, d)]);
                 u32::from(counter)
             }
             Message::Ack(a) => {
@@ -219,7 +229,7 @@ impl CanEncoder {
                 d[0] = a.command_seq as u8;
                 d[1] = a.command;
                 d[2] = self.scratch[5];
-                out.push(seal(b + offset::ACK, d));
+                out.extend([seal(b + offset::ACK, d)]);
                 0
             }
             Message::Status(_) => {
@@ -228,7 +238,7 @@ impl CanEncoder {
                 let mut d = [0u8; 8];
                 d[0] = self.scratch[0];
                 d[1..3].copy_from_slice(&self.scratch[2..4]);
-                out.push(seal(b + offset::STATUS, d));
+                out.extend([seal(b + offset::STATUS, d)]);
                 0
             }
             Message::Result(r) => {
@@ -239,7 +249,7 @@ impl CanEncoder {
     }
 }
 
-fn encode_result(b: u16, r: &ResultMsg, out: &mut Vec<CanFrame>) {
+fn encode_result(b: u16, r: &ResultMsg, out: &mut impl Extend<CanFrame>) {
     let seq = r.sample_seq;
     for (off, v) in [
         (
@@ -255,7 +265,7 @@ fn encode_result(b: u16, r: &ResultMsg, out: &mut Vec<CanFrame>) {
         d[0] = seq as u8;
         d[1..3].copy_from_slice(&(seq as u16).to_le_bytes());
         d[3..7].copy_from_slice(&v.to_le_bytes());
-        out.push(seal(b + off, d));
+        out.extend([seal(b + off, d)]);
     }
     for (i, g) in r.gyros.iter().enumerate().take(MAX_GYROS) {
         let drift = micro(g.drift_dps, -(1 << 23), (1 << 23) - 1) as i32;
@@ -264,7 +274,7 @@ fn encode_result(b: u16, r: &ResultMsg, out: &mut Vec<CanFrame>) {
         d[0] = seq as u8;
         d[1..4].copy_from_slice(&drift.to_le_bytes()[..3]);
         d[4..7].copy_from_slice(&sigma.to_le_bytes()[..3]);
-        out.push(seal(b + offset::DRIFT + i as u16, d));
+        out.extend([seal(b + offset::DRIFT + i as u16, d)]);
     }
 }
 
@@ -310,11 +320,14 @@ impl Assembly {
     }
 }
 
+/// Bytes of a board_info payload in its CAN chunks (6 per frame), at most.
+const INFO_MAX: usize = (BOARD_INFO_FIXED + 8 * MAX_GYROS).div_ceil(6) * 6;
+
 /// The host side (and, for commands and results, the board side) of the CAN mapping.
 pub struct CanDecoder {
     base: u16,
     cur: Option<Assembly>,
-    info: Vec<u8>,
+    info: [u8; INFO_MAX],
     info_have: u64,
     /// The samples' (unwrapped) sequence numbers.
     seq: super::seq::SeqTracker,
@@ -328,7 +341,7 @@ impl CanDecoder {
         CanDecoder {
             base,
             cur: None,
-            info: Vec::new(),
+            info: [0; INFO_MAX],
             info_have: 0,
             seq: super::seq::SeqTracker::default(),
             frames_in: 0,
@@ -515,11 +528,8 @@ impl CanDecoder {
             return None;
         }
         if k == 0 {
-            self.info.clear();
+            self.info = [0; INFO_MAX];
             self.info_have = 0;
-        }
-        if self.info.len() < 6 * (k + 1) {
-            self.info.resize(6 * (k + 1), 0);
         }
         self.info[6 * k..6 * k + 6].copy_from_slice(&d[1..7]);
         self.info_have |= 1 << k;
@@ -533,8 +543,8 @@ impl CanDecoder {
             return None;
         }
         self.info_have = 0;
-        let payload = self.info[..len].to_vec();
-        self.message(MsgType::BoardInfo, &payload, 0, index)
+        let payload = self.info;
+        self.message(MsgType::BoardInfo, &payload[..len], 0, index)
     }
 
     fn drop_incomplete(&mut self) {
@@ -595,10 +605,11 @@ impl CanDecoder {
 /// interframe space. An 8-byte frame with an 11-bit identifier: 111 bits unstuffed, at most
 /// 135 ([`MAX_FRAME_BITS_8`]).
 pub fn frame_bits(f: &CanFrame) -> u32 {
-    let mut bits: Vec<bool> = Vec::with_capacity(128);
-    let put = |v: u32, n: u32, bits: &mut Vec<bool>| {
+    // At most 118 bits before stuffing (an extended 8-byte frame).
+    let mut bits: heapless::Vec<bool, 128> = heapless::Vec::new();
+    let put = |v: u32, n: u32, bits: &mut heapless::Vec<bool, 128>| {
         for k in (0..n).rev() {
-            bits.push(v >> k & 1 == 1);
+            let _ = bits.push(v >> k & 1 == 1);
         }
     };
     put(0, 1, &mut bits); // SOF
@@ -709,7 +720,7 @@ mod tests {
         assert_eq!((lo, hi), (999_000.0, 1_215_000.0));
     }
     use super::*;
-    use crate::protocol::{
+    use crate::{
         Ack, AckStatus, BoardInfo, ChannelInfo, Command, GyroEstimate, Level, Polarity, Status,
     };
 
@@ -772,7 +783,7 @@ mod tests {
     #[test]
     fn board_info_command_ack_status_round_trip() {
         let info = BoardInfo {
-            serial: "CAN-SIM-1".into(),
+            serial: crate::bounded("CAN-SIM-1"),
             firmware: [1, 2, 3],
             sample_rate_hz: 1000,
             tick_rate_hz: 1_000_000,
@@ -780,13 +791,12 @@ mod tests {
             polarity: Polarity::Unipolar,
             has_temperature: false,
             vref_v: 5.0,
-            channels: vec![
-                ChannelInfo {
-                    scale_factor_mv_per_dps: 4.3759,
-                    null_v: 2.5,
-                };
-                5
-            ],
+            channels: [ChannelInfo {
+                scale_factor_mv_per_dps: 4.3759,
+                null_v: 2.5,
+            }; 5]
+                .into_iter()
+                .collect(),
         };
         let mut enc = CanEncoder::new(DEFAULT_BASE_ID);
         let mut dec = CanDecoder::new(DEFAULT_BASE_ID);
@@ -804,7 +814,7 @@ mod tests {
         let st = Status {
             level: Level::Warning,
             code: 513,
-            text: String::new(),
+            text: crate::heapless::String::new(),
         };
         enc.encode(&Message::Status(st.clone()), &mut frames);
         let ev = decode_all(&mut dec, &frames);
@@ -837,13 +847,12 @@ mod tests {
             sample_seq: 0x1_2345,
             fused_rate_dps: -12.5,
             fused_sigma_dps: 0.001,
-            gyros: vec![
-                GyroEstimate {
-                    drift_dps: 0.0125,
-                    drift_sigma_dps: 0.0001,
-                };
-                3
-            ],
+            gyros: [GyroEstimate {
+                drift_dps: 0.0125,
+                drift_sigma_dps: 0.0001,
+            }; 3]
+                .into_iter()
+                .collect(),
         };
         let mut enc = CanEncoder::new(DEFAULT_BASE_ID);
         let dec = CanDecoder::new(DEFAULT_BASE_ID);

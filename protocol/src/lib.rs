@@ -1,6 +1,15 @@
-//! The UART link protocol, version 1, without I/O (sans-IO).
+//! The gyrobridge link protocol, version 1, without I/O (sans-IO), for both ends of the link:
+//! the host (the bridge) and the board's firmware.
 //!
-//! `protocol/SPEC.md` at the repository root is the source of truth; this module implements it.
+//! `SPEC.md` beside this crate's Cargo.toml is the source of truth; this crate implements it.
+//!
+//! `#![no_std]` with no allocation, no clock and no I/O: messages are fixed-capacity
+//! ([`heapless`] strings and vectors bounded by [`MAX_GYROS`] and the text limits), encoding
+//! writes into any [`ByteBuf`] (a caller-owned `heapless::Vec`, or a `Vec` on the host), and
+//! [`FrameDecoder`] takes bytes one at a time into a buffer of its own fixed size. The feature
+//! `std` adds the host's conveniences: the chunked [`Decoder`], the link codecs (`codec`),
+//! SocketCAN records (`kframe`) and the SLCAN stream parser; `serde` adds serde and
+//! schemars derives.
 //! Frames are COBS-encoded and end with a `0x00` delimiter; inside, every frame carries a
 //! version byte, a message type, a `u32` sequence counter, the payload and a CRC-16/IBM-3740.
 //!
@@ -9,21 +18,35 @@
 //!   ([`Decoder::poll`]): decoded frames, or errors that name the stream offset. It counts
 //!   everything it sees in [`LinkCounters`].
 //!
-//! This module imports nothing else of the crate.
+//! This crate depends on nothing of the bridge.
 
+#![cfg_attr(not(any(feature = "std", test)), no_std)]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub use heapless;
+
+mod buf;
 pub mod can;
 mod checksum;
 pub mod cobs;
+#[cfg(feature = "std")]
 pub mod codec;
 mod decoder;
 mod encoder;
+#[cfg(feature = "std")]
 pub mod kframe;
 mod message;
 pub mod seq;
 pub mod slcan;
 
-pub use decoder::{DecodeError, DecodeErrorKind, Decoder, Event, EventRef, Frame, LinkCounters};
-pub use encoder::{Encoder, encode_frame};
+pub use buf::ByteBuf;
+#[cfg(feature = "std")]
+pub use decoder::Decoder;
+pub use decoder::{
+    DecodeError, DecodeErrorKind, Event, EventRef, Frame, FrameDecoder, LinkCounters,
+};
+pub use encoder::{Encoder, encode_frame, encode_frame_into};
 pub use message::*;
 
 /// Protocol version carried in byte 0 of every frame.

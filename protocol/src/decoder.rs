@@ -84,8 +84,8 @@ pub struct DecodeError {
     pub kind: DecodeErrorKind,
 }
 
-impl std::fmt::Display for DecodeError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl core::fmt::Display for DecodeError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         write!(
             f,
             "frame at byte offset {} ({} bytes): ",
@@ -140,9 +140,9 @@ impl std::fmt::Display for DecodeError {
     }
 }
 
-impl std::error::Error for DecodeError {}
+impl core::error::Error for DecodeError {}
 
-/// What [`Decoder::poll`] hands back.
+/// What a decoder hands back: a frame, or what was wrong with a discarded run.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Event {
     /// A valid frame.
@@ -151,7 +151,7 @@ pub enum Event {
     Error(DecodeError),
 }
 
-/// What [`Decoder::poll_ref`] hands back: the frame borrowed from the decoder's slot (valid
+/// What `Decoder::poll_ref` hands back: the frame borrowed from the decoder's slot (valid
 /// until the next poll), so the hot path moves no message.
 #[derive(Debug, PartialEq)]
 pub enum EventRef<'a> {
@@ -172,7 +172,8 @@ impl EventRef<'_> {
 }
 
 /// Everything the decoder counted. All counts since creation.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, schemars::JsonSchema)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, schemars::JsonSchema))]
 pub struct LinkCounters {
     /// Bytes pushed.
     pub bytes: u64,
@@ -224,8 +225,9 @@ pub struct LinkCounters {
     pub bus_restarts: u64,
 }
 
-/// The sans-IO decoder. Feed it with [`push`](Decoder::push), drain it with
-/// [`poll`](Decoder::poll) until it returns `None`.
+/// The host's sans-IO decoder (feature `std`). Feed it with [`push`](Decoder::push) in any
+/// chunking, drain it with [`poll`](Decoder::poll) until it returns `None`.
+#[cfg(feature = "std")]
 pub struct Decoder {
     buf: Vec<u8>,
     start: usize,
@@ -240,12 +242,14 @@ pub struct Decoder {
     seq: super::seq::SeqTracker,
 }
 
+#[cfg(feature = "std")]
 impl Default for Decoder {
     fn default() -> Self {
         Self::new()
     }
 }
 
+#[cfg(feature = "std")]
 impl Decoder {
     /// A decoder at stream offset 0.
     pub fn new() -> Decoder {
@@ -360,30 +364,7 @@ impl Decoder {
     }
 
     fn count_error(&mut self, kind: &DecodeErrorKind, len: usize) {
-        let c = &mut self.counters;
-        match kind {
-            DecodeErrorKind::Cobs
-            | DecodeErrorKind::TooShort { .. }
-            | DecodeErrorKind::Line { .. }
-            | DecodeErrorKind::Record { .. } => c.framing_errors += 1,
-            DecodeErrorKind::Bus { .. } => c.bus_errors += 1,
-            DecodeErrorKind::Oversize => c.oversize += 1,
-            DecodeErrorKind::Crc { .. } => c.crc_errors += 1,
-            DecodeErrorKind::Version { .. } => c.version_errors += 1,
-            DecodeErrorKind::UnknownType { .. } => c.unknown_types += 1,
-            DecodeErrorKind::Payload { .. } => c.payload_errors += 1,
-        }
-        // A frame of another version, unknown type or refused payload passed its CRC: its
-        // sequence number is real and counts for gap detection (no phantom loss).
-        if let DecodeErrorKind::UnknownType { seq, .. }
-        | DecodeErrorKind::Payload { seq, .. }
-        | DecodeErrorKind::Version { seq, .. } = kind
-        {
-            self.track_seq(*seq);
-        } else {
-            c.resyncs += 1;
-            c.bytes_discarded += len as u64;
-        }
+        count_error(&mut self.counters, &mut self.seq, kind, len);
     }
 
     /// Sequence bookkeeping; returns false for a duplicate.
@@ -395,6 +376,146 @@ impl Decoder {
     /// What the last frame's sequence number said (in order, after a gap, late, restart).
     pub fn seq_status(&self) -> super::seq::SeqStatus {
         self.seq.status()
+    }
+}
+
+/// Counts a discarded run of `len` bytes (see SPEC.md section 3).
+fn count_error(
+    c: &mut LinkCounters,
+    seq: &mut super::seq::SeqTracker,
+    kind: &DecodeErrorKind,
+    len: usize,
+) {
+    match kind {
+        DecodeErrorKind::Cobs
+        | DecodeErrorKind::TooShort { .. }
+        | DecodeErrorKind::Line { .. }
+        | DecodeErrorKind::Record { .. } => c.framing_errors += 1,
+        DecodeErrorKind::Bus { .. } => c.bus_errors += 1,
+        DecodeErrorKind::Oversize => c.oversize += 1,
+        DecodeErrorKind::Crc { .. } => c.crc_errors += 1,
+        DecodeErrorKind::Version { .. } => c.version_errors += 1,
+        DecodeErrorKind::UnknownType { .. } => c.unknown_types += 1,
+        DecodeErrorKind::Payload { .. } => c.payload_errors += 1,
+    }
+    // A frame of another version, unknown type or refused payload passed its CRC: its
+    // sequence number is real and counts for gap detection (no phantom loss).
+    if let DecodeErrorKind::UnknownType { seq: s, .. }
+    | DecodeErrorKind::Payload { seq: s, .. }
+    | DecodeErrorKind::Version { seq: s, .. } = kind
+    {
+        seq.track(*s, c);
+    } else {
+        c.resyncs += 1;
+        c.bytes_discarded += len as u64;
+    }
+}
+
+/// The board's decoder: bytes one at a time (from a UART interrupt or a polled FIFO) into a
+/// buffer of its own fixed size ([`MAX_ENCODED`] bytes), no allocation. It counts and
+/// resynchronises exactly as [`Decoder`](crate::Decoder) does (SPEC.md section 3).
+pub struct FrameDecoder {
+    buf: [u8; MAX_ENCODED],
+    len: usize,
+    /// Stream offset of the first byte of the run being collected.
+    start: u64,
+    /// Bytes fed so far.
+    fed: u64,
+    /// Inside an oversize run: drop bytes up to the next delimiter.
+    skipping: bool,
+    scratch: [u8; MAX_DECODED],
+    frame: Frame,
+    counters: LinkCounters,
+    seq: super::seq::SeqTracker,
+}
+
+impl Default for FrameDecoder {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl FrameDecoder {
+    /// A decoder at stream offset 0.
+    pub fn new() -> FrameDecoder {
+        FrameDecoder {
+            buf: [0; MAX_ENCODED],
+            len: 0,
+            start: 0,
+            fed: 0,
+            skipping: false,
+            scratch: [0; MAX_DECODED],
+            frame: Frame {
+                seq: 0,
+                message: Message::Sample(Sample::EMPTY),
+            },
+            counters: LinkCounters::default(),
+            seq: super::seq::SeqTracker::default(),
+        }
+    }
+
+    /// Counters so far.
+    pub fn counters(&self) -> &LinkCounters {
+        &self.counters
+    }
+
+    /// Takes one received byte: a frame when it was the delimiter of a good one, the error
+    /// when it ended a bad run, else `None`.
+    pub fn feed(&mut self, byte: u8) -> Option<Result<&Frame, DecodeError>> {
+        self.counters.bytes += 1;
+        self.fed += 1;
+        if byte != 0 {
+            if self.skipping {
+                self.counters.bytes_discarded += 1;
+                return None;
+            }
+            if self.len == MAX_ENCODED {
+                // No delimiter within a frame's length: drop it all up to the next one.
+                let len = self.len + 1;
+                self.skipping = true;
+                self.len = 0;
+                self.counters.oversize += 1;
+                self.counters.resyncs += 1;
+                self.counters.bytes_discarded += len as u64;
+                return Some(Err(DecodeError {
+                    offset: self.start,
+                    len,
+                    kind: DecodeErrorKind::Oversize,
+                }));
+            }
+            self.buf[self.len] = byte;
+            self.len += 1;
+            return None;
+        }
+        let offset = self.start;
+        let end = self.len;
+        self.start = self.fed;
+        self.len = 0;
+        if self.skipping {
+            self.skipping = false;
+            return None;
+        }
+        if end == 0 {
+            return None; // idle delimiter
+        }
+        match decode_into(&self.buf[..end], &mut self.scratch, &mut self.frame) {
+            Ok(()) => {
+                if self.seq.track(self.frame.seq, &mut self.counters) {
+                    self.counters.frames += 1;
+                    Some(Ok(&self.frame))
+                } else {
+                    None
+                }
+            }
+            Err(kind) => {
+                count_error(&mut self.counters, &mut self.seq, &kind, end);
+                Some(Err(DecodeError {
+                    offset,
+                    len: end,
+                    kind,
+                }))
+            }
+        }
     }
 }
 

@@ -50,8 +50,9 @@ impl MsgType {
 }
 
 /// How the ADC maps counts to volts.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "lowercase"))]
 pub enum Polarity {
     /// counts in 0 .. 2^bits; V = counts * V_ref / 2^bits.
     Unipolar,
@@ -96,8 +97,8 @@ impl Counts {
     }
 }
 
-impl std::fmt::Debug for Counts {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl core::fmt::Debug for Counts {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         self.as_slice().fmt(f)
     }
 }
@@ -115,7 +116,7 @@ pub struct ChannelInfo {
 #[derive(Debug, Clone, PartialEq)]
 pub struct BoardInfo {
     /// Serial number / id, ASCII, at most 16 bytes.
-    pub serial: String,
+    pub serial: heapless::String<SERIAL_LEN>,
     /// Firmware version (major, minor, patch).
     pub firmware: [u8; 3],
     /// Sample rate in Hz.
@@ -131,7 +132,7 @@ pub struct BoardInfo {
     /// ADC reference voltage in volts.
     pub vref_v: f32,
     /// Factory calibration per channel (the number of gyros is its length).
-    pub channels: Vec<ChannelInfo>,
+    pub channels: heapless::Vec<ChannelInfo, MAX_GYROS>,
 }
 
 /// One instant of all channels (type 0x02).
@@ -176,7 +177,7 @@ pub struct ResultMsg {
     /// One-sigma uncertainty of the fused rate, in deg/s.
     pub fused_sigma_dps: f32,
     /// Per-gyro drift estimates.
-    pub gyros: Vec<GyroEstimate>,
+    pub gyros: heapless::Vec<GyroEstimate, MAX_GYROS>,
 }
 
 /// Commands from the host (type 0x04).
@@ -326,7 +327,7 @@ pub struct Status {
     /// Board-defined code.
     pub code: u16,
     /// Human-readable text, UTF-8, at most 64 bytes.
-    pub text: String,
+    pub text: heapless::String<MAX_STATUS_TEXT>,
 }
 
 /// Any message of protocol v1.
@@ -388,14 +389,14 @@ pub enum PayloadError {
         /// Length received, bytes.
         len: usize,
         /// What the type requires.
-        expected: String,
+        expected: ErrText,
     },
     /// A field holds a value outside its range.
     Field {
         /// Field name as in SPEC.md.
         field: &'static str,
         /// What is wrong.
-        reason: String,
+        reason: ErrText,
     },
     /// A command whose code this receiver does not know (a board answers it with an ack
     /// of status 1, unknown command).
@@ -411,22 +412,52 @@ fn le_u32(b: &[u8], at: usize) -> u32 {
 fn le_f32(b: &[u8], at: usize) -> f32 {
     f32::from_bits(le_u32(b, at))
 }
-fn field(field: &'static str, reason: impl Into<String>) -> PayloadError {
-    PayloadError::Field {
-        field,
-        reason: reason.into(),
+/// `s` cut to at most `N` bytes at a character boundary: for the bounded text fields
+/// ([`BoardInfo::serial`], [`Status::text`]).
+pub fn bounded<const N: usize>(s: &str) -> heapless::String<N> {
+    let mut end = s.len().min(N);
+    while !s.is_char_boundary(end) {
+        end -= 1;
     }
+    let mut out = heapless::String::new();
+    let _ = out.push_str(&s[..end]); // fits: end <= N
+    out
 }
-fn length(len: usize, expected: impl Into<String>) -> PayloadError {
-    PayloadError::Length {
-        len,
-        expected: expected.into(),
-    }
+
+/// The text of a [`PayloadError`]: at most 64 bytes (longer is cut).
+pub type ErrText = heapless::String<64>;
+
+/// Formats into an [`ErrText`] (no allocation).
+macro_rules! txt {
+    ($($a:tt)*) => {{
+        let mut s = ErrText::new();
+        let _ = core::fmt::Write::write_fmt(&mut s, format_args!($($a)*));
+        s
+    }};
+}
+
+fn field(field: &'static str, reason: ErrText) -> PayloadError {
+    PayloadError::Field { field, reason }
+}
+fn length(len: usize, expected: ErrText) -> PayloadError {
+    PayloadError::Length { len, expected }
+}
+
+/// `text` as a bounded string, or the field error when it is not UTF-8.
+fn utf8<const N: usize>(
+    name: &'static str,
+    bytes: &[u8],
+) -> Result<heapless::String<N>, PayloadError> {
+    let text = core::str::from_utf8(bytes).map_err(|_| field(name, txt!("not UTF-8")))?;
+    let mut out = heapless::String::new();
+    out.push_str(text)
+        .map_err(|_| field(name, txt!("longer than {N} bytes")))?;
+    Ok(out)
 }
 
 /// Appends the payload of `msg` to `out`. Panics on values a decoder would refuse (more than
 /// [`MAX_GYROS`] channels, a serial over 16 bytes, a status text over 64 bytes).
-pub fn write_payload(msg: &Message, out: &mut Vec<u8>) {
+pub fn write_payload(msg: &Message, out: &mut impl crate::ByteBuf) {
     match msg {
         Message::BoardInfo(b) => {
             assert!(b.serial.len() <= SERIAL_LEN, "serial longer than 16 bytes");
@@ -516,20 +547,20 @@ pub fn write_payload(msg: &Message, out: &mut Vec<u8>) {
 /// On error `out` may hold a partial sample.
 pub fn read_sample_into(p: &[u8], out: &mut Sample) -> Result<(), PayloadError> {
     if p.len() < SAMPLE_FIXED {
-        return Err(length(p.len(), format!(">= {SAMPLE_FIXED}")));
+        return Err(length(p.len(), txt!(">= {SAMPLE_FIXED}")));
     }
     let n = p[4] as usize;
     if n == 0 || n > MAX_GYROS {
-        return Err(field("n", format!("{n} not in 1..={MAX_GYROS}")));
+        return Err(field("n", txt!("{n} not in 1..={MAX_GYROS}")));
     }
     let flags = p[5];
     if flags & !(SAMPLE_FLAG_TEMPERATURE | SAMPLE_FLAG_SIGNED) != 0 {
-        return Err(field("flags", format!("reserved bits set: {flags:#04x}")));
+        return Err(field("flags", txt!("reserved bits set: {flags:#04x}")));
     }
     let temp = flags & SAMPLE_FLAG_TEMPERATURE != 0;
     let want = SAMPLE_FIXED + 3 * n + if temp { 2 } else { 0 };
     if p.len() != want {
-        return Err(length(p.len(), format!("{want} for n = {n}")));
+        return Err(length(p.len(), txt!("{want} for n = {n}")));
     }
     let signed = flags & SAMPLE_FLAG_SIGNED != 0;
     let counts = &mut out.counts;
@@ -583,65 +614,57 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
     match t {
         MsgType::BoardInfo => {
             if p.len() < BOARD_INFO_FIXED {
-                return Err(length(p.len(), format!(">= {BOARD_INFO_FIXED}")));
+                return Err(length(p.len(), txt!(">= {BOARD_INFO_FIXED}")));
             }
             let n = p[19] as usize;
             if n == 0 || n > MAX_GYROS {
-                return Err(field("n_gyros", format!("{n} not in 1..={MAX_GYROS}")));
+                return Err(field("n_gyros", txt!("{n} not in 1..={MAX_GYROS}")));
             }
             let want = BOARD_INFO_FIXED + 8 * n;
             if p.len() != want {
-                return Err(length(p.len(), format!("{want} for n_gyros = {n}")));
+                return Err(length(p.len(), txt!("{want} for n_gyros = {n}")));
             }
             let serial_end = p[..SERIAL_LEN]
                 .iter()
                 .position(|&b| b == 0)
                 .unwrap_or(SERIAL_LEN);
-            let serial = std::str::from_utf8(&p[..serial_end])
-                .map_err(|_| field("serial", "not UTF-8"))?
-                .to_string();
+            let serial = utf8("serial", &p[..serial_end])?;
             let adc_bits = p[28];
             if !(8..=24).contains(&adc_bits) {
-                return Err(field("adc_bits", format!("{adc_bits} not in 8..=24")));
+                return Err(field("adc_bits", txt!("{adc_bits} not in 8..=24")));
             }
             let polarity = match p[29] {
                 0 => Polarity::Unipolar,
                 1 => Polarity::Bipolar,
-                x => return Err(field("polarity", format!("{x} is neither 0 nor 1"))),
+                x => return Err(field("polarity", txt!("{x} is neither 0 nor 1"))),
             };
             let sample_rate_hz = le_u32(p, 20);
             if sample_rate_hz == 0 {
-                return Err(field("sample_rate_hz", "zero"));
+                return Err(field("sample_rate_hz", txt!("zero")));
             }
             let tick_rate_hz = le_u32(p, 24);
             if tick_rate_hz == 0 {
-                return Err(field("tick_rate_hz", "zero"));
+                return Err(field("tick_rate_hz", txt!("zero")));
             }
             let vref_v = le_f32(p, 32);
             if !(vref_v.is_finite() && vref_v > 0.0) {
-                return Err(field(
-                    "vref_v",
-                    format!("{vref_v} is not a positive voltage"),
-                ));
+                return Err(field("vref_v", txt!("{vref_v} is not a positive voltage")));
             }
-            let mut channels = Vec::with_capacity(n);
+            let mut channels = heapless::Vec::new();
             for i in 0..n {
                 let at = BOARD_INFO_FIXED + 8 * i;
                 let sf = le_f32(p, at);
                 let null_v = le_f32(p, at + 4);
                 if !(sf.is_finite() && sf != 0.0) {
-                    return Err(field(
-                        "scale_factor_mv_per_dps",
-                        format!("channel {i}: {sf}"),
-                    ));
+                    return Err(field("scale_factor_mv_per_dps", txt!("channel {i}: {sf}")));
                 }
                 if !null_v.is_finite() {
-                    return Err(field("null_v", format!("channel {i}: {null_v}")));
+                    return Err(field("null_v", txt!("channel {i}: {null_v}")));
                 }
-                channels.push(ChannelInfo {
+                let _ = channels.push(ChannelInfo {
                     scale_factor_mv_per_dps: sf,
                     null_v,
-                });
+                }); // n <= MAX_GYROS: always room
             }
             Ok(Message::BoardInfo(BoardInfo {
                 serial,
@@ -662,15 +685,15 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
         }
         MsgType::Result => {
             if p.len() < RESULT_FIXED {
-                return Err(length(p.len(), format!(">= {RESULT_FIXED}")));
+                return Err(length(p.len(), txt!(">= {RESULT_FIXED}")));
             }
             let n = p[12] as usize;
             if n > MAX_GYROS {
-                return Err(field("n", format!("{n} > {MAX_GYROS}")));
+                return Err(field("n", txt!("{n} > {MAX_GYROS}")));
             }
             let want = RESULT_FIXED + 8 * n;
             if p.len() != want {
-                return Err(length(p.len(), format!("{want} for n = {n}")));
+                return Err(length(p.len(), txt!("{want} for n = {n}")));
             }
             let gyros = (0..n)
                 .map(|i| {
@@ -690,7 +713,7 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
         }
         MsgType::Command => {
             if p.len() != COMMAND_LEN {
-                return Err(length(p.len(), COMMAND_LEN.to_string()));
+                return Err(length(p.len(), txt!("{COMMAND_LEN}")));
             }
             let arg = le_u32(p, 4);
             let c = match p[0] {
@@ -704,10 +727,10 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
         }
         MsgType::Ack => {
             if p.len() != ACK_LEN {
-                return Err(length(p.len(), ACK_LEN.to_string()));
+                return Err(length(p.len(), txt!("{ACK_LEN}")));
             }
             let status = AckStatus::from_code(p[5])
-                .ok_or_else(|| field("status", format!("unknown code {}", p[5])))?;
+                .ok_or_else(|| field("status", txt!("unknown code {}", p[5])))?;
             Ok(Message::Ack(Ack {
                 command_seq: le_u32(p, 0),
                 command: p[4],
@@ -716,17 +739,15 @@ pub fn read_payload(t: MsgType, p: &[u8]) -> Result<Message, PayloadError> {
         }
         MsgType::Status => {
             if p.len() < 4 || p.len() > 4 + MAX_STATUS_TEXT {
-                return Err(length(p.len(), format!("4..={}", 4 + MAX_STATUS_TEXT)));
+                return Err(length(p.len(), txt!("4..={}", 4 + MAX_STATUS_TEXT)));
             }
             let level = match p[0] {
                 0 => Level::Info,
                 1 => Level::Warning,
                 2 => Level::Error,
-                x => return Err(field("level", format!("unknown level {x}"))),
+                x => return Err(field("level", txt!("unknown level {x}"))),
             };
-            let text = std::str::from_utf8(&p[4..])
-                .map_err(|_| field("text", "not UTF-8"))?
-                .to_string();
+            let text = utf8("text", &p[4..])?;
             Ok(Message::Status(Status {
                 level,
                 code: u16::from_le_bytes([p[2], p[3]]),

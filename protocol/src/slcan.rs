@@ -1,6 +1,7 @@
 //! SLCAN (Lawicel ASCII) over a serial line, without I/O (SPEC.md section 8): both the host
 //! side (frames and acknowledgements from an adapter) and the adapter side (commands and frames
-//! to transmit from a host) parse with [`SlcanParser`].
+//! to transmit from a host) parse with [`parse_line`] (no_std), or from a byte stream with
+//! `SlcanParser` (feature `std`).
 
 use super::can::CanFrame;
 
@@ -70,6 +71,7 @@ pub fn bitrate_index(bit_s: u32) -> Option<u8> {
 }
 
 /// A line that is not SLCAN: where it started in the stream and what it was.
+#[cfg(feature = "std")]
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SlcanError {
     /// Stream offset of the line's first byte.
@@ -80,6 +82,7 @@ pub struct SlcanError {
     pub reason: &'static str,
 }
 
+#[cfg(feature = "std")]
 impl std::fmt::Display for SlcanError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
@@ -90,7 +93,9 @@ impl std::fmt::Display for SlcanError {
     }
 }
 
-/// Sans-IO line parser: [`push`](SlcanParser::push) bytes, [`poll`](SlcanParser::poll) lines.
+/// Sans-IO line parser (feature `std`): [`push`](SlcanParser::push) bytes,
+/// [`poll`](SlcanParser::poll) lines.
+#[cfg(feature = "std")]
 #[derive(Default)]
 pub struct SlcanParser {
     buf: Vec<u8>,
@@ -211,6 +216,7 @@ pub fn parse_line(l: &[u8]) -> Result<Line, &'static str> {
     }
 }
 
+#[cfg(feature = "std")]
 impl SlcanParser {
     /// A parser at stream offset 0.
     pub fn new() -> SlcanParser {
@@ -304,7 +310,7 @@ impl SlcanParser {
 const HEX: &[u8; 16] = b"0123456789ABCDEF";
 
 /// Appends a SocketCAN error frame as an `E` line (see [`Line::ErrorFrame`]).
-pub fn write_error_frame(class: u32, data: &[u8; 8], out: &mut Vec<u8>) {
+pub fn write_error_frame(class: u32, data: &[u8; 8], out: &mut impl crate::ByteBuf) {
     out.push(b'E');
     for i in (0..8).rev() {
         out.push(HEX[((class >> (4 * i)) & 0xF) as usize]);
@@ -318,7 +324,7 @@ pub fn write_error_frame(class: u32, data: &[u8; 8], out: &mut Vec<u8>) {
 
 /// Appends `f` as an SLCAN line (`t`/`T`/`r`/`R`, uppercase hex, `\r`), with a timestamp
 /// when given.
-pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut Vec<u8>) {
+pub fn write_frame(f: &CanFrame, timestamp_ms: Option<u16>, out: &mut impl crate::ByteBuf) {
     write_frame_at(f, timestamp_ms, None, out);
 }
 
@@ -328,7 +334,7 @@ pub fn write_frame_at(
     f: &CanFrame,
     timestamp_ms: Option<u16>,
     time_ns: Option<i64>,
-    out: &mut Vec<u8>,
+    out: &mut impl crate::ByteBuf,
 ) {
     let kind = match (f.extended, f.remote) {
         (false, false) => b't',

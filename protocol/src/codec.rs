@@ -426,7 +426,7 @@ fn result_of(rx: &CanRx, f: &CanFrame) -> Option<ResultMsg> {
             sample_seq: u32::from(part.seq16),
             fused_rate_dps: r as f32,
             fused_sigma_dps: 0.0,
-            gyros: Vec::new(),
+            gyros: heapless::Vec::new(),
         }),
         _ => None,
     }
@@ -743,7 +743,7 @@ impl CanCodec for SlcanAdapter {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::protocol::{Command, Counts, Sample};
+    use crate::{Command, Counts, Sample};
 
     #[test]
     fn host_and_adapter_talk_through_slcan_text() {

@@ -1,21 +1,30 @@
 //! Frame encoder.
 
 use super::message::{Message, write_payload};
-use super::{HEADER_LEN, VERSION, cobs, crc16};
+use super::{ByteBuf, HEADER_LEN, MAX_DECODED, VERSION, cobs, crc16};
 
 /// Appends one complete wire frame (COBS-encoded, `0x00`-terminated) for `msg` with sequence
-/// number `seq` to `out`. `scratch` is reused between calls to avoid allocation.
-pub fn encode_frame(seq: u32, msg: &Message, scratch: &mut Vec<u8>, out: &mut Vec<u8>) {
+/// number `seq` to `out`. `scratch` holds the decoded frame on the way (reused between calls:
+/// no allocation once it has grown).
+pub fn encode_frame(seq: u32, msg: &Message, scratch: &mut impl ByteBuf, out: &mut impl ByteBuf) {
     scratch.clear();
     scratch.push(VERSION);
     scratch.push(msg.msg_type() as u8);
     scratch.extend_from_slice(&seq.to_le_bytes());
     debug_assert_eq!(scratch.len(), HEADER_LEN);
     write_payload(msg, scratch);
-    let crc = crc16(scratch);
+    let crc = crc16(scratch.as_bytes());
     scratch.extend_from_slice(&crc.to_le_bytes());
-    cobs::encode(scratch, out);
+    cobs::encode(scratch.as_bytes(), out);
     out.push(0);
+}
+
+/// [`encode_frame`] with its scratch on the stack ([`MAX_DECODED`] bytes): for a firmware,
+/// whose `out` is a `heapless::Vec<u8, N>` of at least [`MAX_ENCODED`](crate::MAX_ENCODED) + 1
+/// bytes (or the frames' own bound).
+pub fn encode_frame_into(seq: u32, msg: &Message, out: &mut impl ByteBuf) {
+    let mut scratch = heapless::Vec::<u8, MAX_DECODED>::new();
+    encode_frame(seq, msg, &mut scratch, out);
 }
 
 /// Encoder that numbers its frames: the first frame gets sequence 0, each next one +1
@@ -23,7 +32,7 @@ pub fn encode_frame(seq: u32, msg: &Message, scratch: &mut Vec<u8>, out: &mut Ve
 #[derive(Default)]
 pub struct Encoder {
     next_seq: u32,
-    scratch: Vec<u8>,
+    scratch: heapless::Vec<u8, MAX_DECODED>,
 }
 
 impl Encoder {
@@ -45,7 +54,7 @@ impl Encoder {
     }
 
     /// Appends the frame for `msg` to `out`; returns its sequence number.
-    pub fn encode(&mut self, msg: &Message, out: &mut Vec<u8>) -> u32 {
+    pub fn encode(&mut self, msg: &Message, out: &mut impl ByteBuf) -> u32 {
         let seq = self.skip();
         encode_frame(seq, msg, &mut self.scratch, out);
         seq

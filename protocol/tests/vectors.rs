@@ -1,7 +1,7 @@
 //! T0: the protocol against protocol/vectors (written by an independent Python
 //! implementation) and property tests: round trip, chunking invariance, resync, no panic.
 
-use gyrobridge::protocol::*;
+use gyrobridge_protocol::*;
 use proptest::prelude::*;
 use serde_json::{Value, json};
 
@@ -93,7 +93,7 @@ fn hex(s: &str) -> Vec<u8> {
 
 #[test]
 fn vectors_decode_as_the_spec_says() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/protocol/vectors/uart-v1.json");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/vectors/uart-v1.json");
     let file: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let vectors = file["vectors"].as_array().unwrap();
     assert!(vectors.len() >= 20);
@@ -114,7 +114,7 @@ fn vectors_decode_as_the_spec_says() {
 
 #[test]
 fn valid_vectors_reencode_to_the_same_bytes() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/protocol/vectors/uart-v1.json");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/vectors/uart-v1.json");
     let file: Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     for v in file["vectors"].as_array().unwrap() {
         let bytes = hex(v["hex"].as_str().unwrap());
@@ -224,7 +224,7 @@ fn arb_message() -> impl Strategy<Value = Message> {
         )
             .prop_map(
                 |(serial, rate, tick, bits, ch)| Message::BoardInfo(BoardInfo {
-                    serial,
+                    serial: bounded(&serial),
                     firmware: [1, 2, 3],
                     sample_rate_hz: rate,
                     tick_rate_hz: tick,
@@ -268,7 +268,7 @@ fn arb_message() -> impl Strategy<Value = Message> {
         ("[ -~]{0,64}", any::<u16>()).prop_map(|(t, code)| Message::Status(Status {
             level: Level::Error,
             code,
-            text: t
+            text: bounded(&t)
         })),
     ]
 }

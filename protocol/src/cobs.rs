@@ -4,17 +4,17 @@
 //! Kept by hand rather than the `cobs` crate (0.5.1), whose decoder runs a state machine byte
 //! by byte: `cargo bench --bench decode_calibrate` (2026-12-15, same run) gave 17.4 M
 //! samples/s at N = 3 with the crate's `decode` against 28.4 M with this one (39 % slower; the
-//! bar was 10 %), 4.7 M against 10.1 M at N = 32. `tests/protocol.rs` checks the round trip
+//! bar was 10 %), 4.7 M against 10.1 M at N = 32. `protocol/tests/vectors.rs` checks the round trip
 //! and the vectors of SPEC.md.
 
 /// Appends the COBS encoding of `input` to `out` (no delimiter).
-pub fn encode(input: &[u8], out: &mut Vec<u8>) {
+pub fn encode(input: &[u8], out: &mut impl crate::ByteBuf) {
     let mut code_at = out.len();
     out.push(0);
     let mut code: u8 = 1;
     for &b in input {
         if b == 0 {
-            out[code_at] = code;
+            out.set(code_at, code);
             code_at = out.len();
             out.push(0);
             code = 1;
@@ -22,14 +22,14 @@ pub fn encode(input: &[u8], out: &mut Vec<u8>) {
             out.push(b);
             code += 1;
             if code == 0xFF {
-                out[code_at] = code;
+                out.set(code_at, code);
                 code_at = out.len();
                 out.push(0);
                 code = 1;
             }
         }
     }
-    out[code_at] = code;
+    out.set(code_at, code);
 }
 
 /// Why a COBS block could not be decoded.

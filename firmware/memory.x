@@ -1,0 +1,6 @@
+/* LM3S6965: 256 KiB flash, 64 KiB SRAM (as QEMU's lm3s6965evb models it). */
+MEMORY
+{
+  FLASH : ORIGIN = 0x00000000, LENGTH = 256K
+  RAM : ORIGIN = 0x20000000, LENGTH = 64K
+}
