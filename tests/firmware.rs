@@ -187,3 +187,27 @@ fn the_bridge_runs_the_reference_firmware_in_an_emulated_mcu() {
         );
     }
 }
+
+#[test]
+fn demo_board_firmware_bridges_the_emulated_board() {
+    // Built and booted as above (skipping the same way), then the demo's own QEMU.
+    let (qemu, _) = match boot() {
+        Ok(b) => b,
+        Err(why) => {
+            eprintln!("SKIPPED: demo --board-firmware needs {why}");
+            return;
+        }
+    };
+    drop(qemu);
+    let out = common::bin()
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["demo", "--board-firmware", "--seconds", "2", "--json"])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["board_serial"], "QEMU-LM3S6965", "{v}");
+    assert!(v["samples"].as_u64().unwrap() > 1500, "{v}");
+    assert_eq!(v["crc_errors"], 0, "{v}");
+    assert!(v["results_sent"].as_u64().unwrap() > 100, "{v}");
+}
