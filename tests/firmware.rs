@@ -5,22 +5,13 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 
-/// QEMU running the firmware, killed on drop.
-struct Qemu(Child);
+use gyrobridge::cli::demo::{Qemu, boot_firmware};
 
-impl Drop for Qemu {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// Builds the firmware and boots it; the pty its UART0 is on. None (and why) where the tools
-/// are missing.
+/// Builds the firmware and boots it; the pty its UART0 is on. Err (why) where the tools are
+/// missing.
 fn boot() -> Result<(Qemu, String), String> {
     if Command::new("qemu-system-arm")
         .arg("--version")
@@ -43,50 +34,14 @@ fn boot() -> Result<(Qemu, String), String> {
         && err.contains("thumbv7m-none-eabi")
         && err.contains("target may not be installed")
     {
-        return Err("the Rust target thumbv7m-none-eabi is not installed (rustup target add thumbv7m-none-eabi)".into());
+        return Err("the Rust target thumbv7m-none-eabi is not installed \
+             (rustup target add thumbv7m-none-eabi)"
+            .into());
     }
     assert!(build.status.success(), "firmware build failed:\n{err}");
-    let elf = fw.join("target/thumbv7m-none-eabi/release/gyrobridge-firmware");
-    let mut child = Command::new("qemu-system-arm")
-        .args([
-            "-M",
-            "lm3s6965evb",
-            "-nographic",
-            "-monitor",
-            "none",
-            "-serial",
-            "pty",
-            "-kernel",
-        ])
-        .arg(&elf)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // "char device redirected to /dev/pts/N (label serial0)", on stdout or stderr by version.
-    let (tx, rx) = std::sync::mpsc::channel();
-    for r in [
-        Box::new(child.stdout.take().unwrap()) as Box<dyn std::io::Read + Send>,
-        Box::new(child.stderr.take().unwrap()),
-    ] {
-        let tx = tx.clone();
-        std::thread::spawn(move || {
-            for line in BufReader::new(r).lines().map_while(Result::ok) {
-                if let Some(at) = line.find("/dev/pts/") {
-                    let pty: String = line[at..]
-                        .chars()
-                        .take_while(|c| !c.is_whitespace())
-                        .collect();
-                    let _ = tx.send(pty);
-                }
-            }
-        });
-    }
-    let pty = rx
-        .recv_timeout(std::time::Duration::from_secs(20))
-        .expect("QEMU reported no pty");
-    Ok((Qemu(child), pty))
+    let elf = Path::new(env!("CARGO_MANIFEST_DIR")).join(gyrobridge::cli::demo::FIRMWARE_ELF);
+    let (qemu, pty) = boot_firmware(&elf).unwrap();
+    Ok((qemu, pty.display().to_string()))
 }
 
 /// One `gyrobridge run` against the firmware: its final statistics and its stderr.

@@ -41,7 +41,7 @@ pub const FIRMWARE_RESULTS_HZ: f64 = 100.0;
 
 /// QEMU running the firmware: killed when dropped.
 #[cfg(target_os = "linux")]
-struct Qemu(std::process::Child);
+pub struct Qemu(std::process::Child);
 
 #[cfg(target_os = "linux")]
 impl Drop for Qemu {
@@ -53,7 +53,7 @@ impl Drop for Qemu {
 
 /// Boots `elf` in `qemu-system-arm -M lm3s6965evb` with its UART0 on a pty; that pty.
 #[cfg(target_os = "linux")]
-fn boot_firmware(elf: &std::path::Path) -> anyhow::Result<(Qemu, std::path::PathBuf)> {
+pub fn boot_firmware(elf: &std::path::Path) -> anyhow::Result<(Qemu, std::path::PathBuf)> {
     use std::io::BufRead;
     if !elf.is_file() {
         anyhow::bail!(
