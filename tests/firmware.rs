@@ -10,6 +10,9 @@ use std::process::Command;
 
 use gyrobridge::cli::demo::{Qemu, boot_firmware};
 
+/// One emulated board at a time: each QEMU keeps a host core busy, and this machine has two.
+static ONE_QEMU: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 /// Builds the firmware and boots it; the pty its UART0 is on. Err (why) where the tools are
 /// missing.
 fn boot() -> Result<(Qemu, String), String> {
@@ -86,6 +89,7 @@ fn u(v: &serde_json::Value, k: &str) -> u64 {
 
 #[test]
 fn the_bridge_runs_the_reference_firmware_in_an_emulated_mcu() {
+    let _one = ONE_QEMU.lock().unwrap_or_else(|e| e.into_inner());
     let (_qemu, pty) = match boot() {
         Ok(b) => b,
         Err(why) => {
@@ -145,6 +149,7 @@ fn the_bridge_runs_the_reference_firmware_in_an_emulated_mcu() {
 
 #[test]
 fn demo_board_firmware_bridges_the_emulated_board() {
+    let _one = ONE_QEMU.lock().unwrap_or_else(|e| e.into_inner());
     // Built and booted as above (skipping the same way), then the demo's own QEMU.
     let (qemu, _) = match boot() {
         Ok(b) => b,
