@@ -1,6 +1,8 @@
 //! Times each pass `allan` makes over one channel of 1e7 samples on the dense grid (20 sizes
 //! per decade): the Allan deviation, the modified deviation, the total deviation from the
-//! Allan points, one pair's cross variance, and a bootstrap copy's simulation of three gyros.
+//! Allan points, one pair's cross variance, three gyros' curves and cross variances both pass
+//! by pass and in the one pass of `noise::curves`, and a bootstrap copy's simulation of three
+//! gyros.
 //! Prints one line per pass, seconds (best of 3).
 //! Usage: allan_passes [SAMPLES]
 
@@ -44,6 +46,22 @@ fn main() {
     });
     best("cross (dense)", &|| {
         allan::cross_from_cumsum(&sx, &sy, 1e-3, &sizes).len()
+    });
+    let sz = allan::cumsum(&y.iter().rev().copied().collect::<Vec<f64>>());
+    best("3 gyros as 3 adev + 3 cross", &|| {
+        [&sx, &sy, &sz]
+            .iter()
+            .map(|s| allan::oadev_from_cumsum(s, 1e-3, &sizes).len())
+            .sum::<usize>()
+            + [(&sx, &sy), (&sx, &sz), (&sy, &sz)]
+                .iter()
+                .map(|(a, b)| allan::cross_from_cumsum(a, b, 1e-3, &sizes).len())
+                .sum::<usize>()
+    });
+    best("3 gyros, curves (one pass)", &|| {
+        gyrobridge::noise::curves::curves(&[&sx, &sy, &sz], 1e-3, &sizes)
+            .1
+            .len()
     });
     // One bootstrap copy's simulation: three gyros with every noise term.
     let model = gyrobridge::noise::NoiseModel::uniform(

@@ -23,6 +23,7 @@
 
 use super::allan::{self, AdevPoint};
 use super::csv::RateRecord;
+use super::curves;
 use super::fit::{self, FACTORS, Fit, POWERS, Param};
 use super::model::{GyroNoise, NoiseModel};
 use super::process::NoiseState;
@@ -153,40 +154,45 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
 
 /// Analyses `rec`; `progress` is called once per finished bootstrap copy (from any thread).
 pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
-    let mut a = estimate(rec, true, opts.taus);
+    let mut a = estimate(rec, Some(opts.taus));
     if opts.bootstrap >= 2 {
         bootstrap(&mut a, rec.dt_s, opts, progress);
     }
     a
 }
 
-/// The point estimates (dense curve: 20 cluster sizes per decade) with the fit's own
-/// intervals; `modified` adds the modified and time deviations to the curve.
-fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
-    let n = rec.channels[0].len();
-    let sizes = allan::dense_sizes(n, 20);
-    let curve_sizes = taus.sizes(n);
-    let modified = modified && taus != Taus::All;
-    let c = rec.channels.len();
-    // Every channel's cumulative sums, then the gyros' curves and the pairs' cross variances
-    // (both from those sums) as tasks on every core.
+/// The point estimates with the fit's own intervals. The fit takes the dense curves (20
+/// cluster sizes per decade) of every gyro and every pair, in one pass ([`curves`]); `report` adds the curve a user
+/// sees at its sizes (fully overlapping, with the modified, time and total deviations except
+/// for [`Taus::All`]) and the read-offs; without it (a bootstrap copy) they are left out.
+fn estimate(rec: &RateRecord, report: Option<Taus>) -> Analysis {
     let sums: Vec<allan::Cumsum> = rec.channels.par_iter().map(|y| allan::cumsum(y)).collect();
+    let refs: Vec<&[f64]> = sums.iter().map(|s| &s[..]).collect();
+    estimate_from_sums(&refs, &rec.names, rec.dt_s, report)
+}
+
+/// [`estimate`] from the channels' cumulative sums (each `n + 1` long, starting at 0).
+fn estimate_from_sums(
+    sums: &[&[f64]],
+    names: &[String],
+    dt_s: f64,
+    report: Option<Taus>,
+) -> Analysis {
+    let n = sums[0].len() - 1;
+    let sizes = allan::dense_sizes(n, 20);
+    let c = sums.len();
+    // The fit's curves of every gyro and pair in one pass, then each gyro's reported curve,
+    // as tasks on every core.
+    let (fit_curves, crosses) = curves::curves(sums, dt_s, &sizes);
+    let gyros: Vec<GyroAnalysis> = sums
+        .par_iter()
+        .zip(names)
+        .zip(fit_curves)
+        .map(|((cs, name), pts)| gyro(cs, name, dt_s, pts, report))
+        .collect();
     let ij: Vec<(usize, usize)> = (0..c)
         .flat_map(|i| (i + 1..c).map(move |j| (i, j)))
         .collect();
-    let (gyros, crosses): (Vec<GyroAnalysis>, Vec<Vec<(f64, f64)>>) = rayon::join(
-        || {
-            sums.par_iter()
-                .zip(&rec.names)
-                .map(|(cs, name)| gyro(cs, name, rec.dt_s, &sizes, &curve_sizes, modified))
-                .collect()
-        },
-        || {
-            ij.par_iter()
-                .map(|&(i, j)| allan::cross_from_cumsum(&sums[i], &sums[j], rec.dt_s, &sizes))
-                .collect()
-        },
-    );
     let pairs: Vec<PairCorrelation> = ij
         .iter()
         .zip(&crosses)
@@ -207,7 +213,7 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
         m
     };
     Analysis {
-        rate_hz: 1.0 / rec.dt_s,
+        rate_hz: 1.0 / dt_s,
         samples: n,
         white_correlation: matrix(&|p| p.white.value),
         drift_correlation: matrix(&|p| p.drift.value),
@@ -217,32 +223,65 @@ fn estimate(rec: &RateRecord, modified: bool, taus: Taus) -> Analysis {
     }
 }
 
-/// One gyro from its cumulative sums `cs`: the dense curve (`sizes`) and its fit, the
-/// read-offs, and the reported curve at `curve_sizes` (with the modified, time and total
-/// deviations when `modified`; the Allan and modified deviations' passes run side by side).
+/// One gyro from its cumulative sums `cs` and its dense curve `pts`: the fit, the classic
+/// read-offs, and with `report` the reported curve at its sizes.
 fn gyro(
     cs: &[f64],
     name: &str,
     dt_s: f64,
-    sizes: &[usize],
-    curve_sizes: &[usize],
-    modified: bool,
+    pts: Vec<AdevPoint>,
+    report: Option<Taus>,
 ) -> GyroAnalysis {
     let n = cs.len() - 1;
-    let ((pts, shown), mdev) = rayon::join(
+    let curve = match report {
+        Some(taus) => reported_curve(cs, dt_s, &pts, &taus.sizes(n), taus != Taus::All),
+        None => Vec::new(),
+    };
+    let dph: Vec<AdevPoint> = pts
+        .iter()
+        .map(|p| AdevPoint {
+            adev: p.adev * 3600.0,
+            ..*p
+        })
+        .collect();
+    let (a, b, k) = allan::readoffs_dph(&dph);
+    GyroAnalysis {
+        name: name.to_string(),
+        fit: fit::fit(&pts, n),
+        fit_curve: pts,
+        readoff_arw_dpsh: a,
+        readoff_bias_instability_dph: b,
+        readoff_rrw_dphsh: k,
+        curve,
+    }
+}
+
+/// The reported curve at `sizes` with 95 % bounds, and with `modified` the modified, time and
+/// total deviations at each; `dense` is the dense curve, reused when `sizes` are its sizes.
+fn reported_curve(
+    cs: &[f64],
+    dt_s: f64,
+    dense: &[AdevPoint],
+    sizes: &[usize],
+    modified: bool,
+) -> Vec<CurvePoint> {
+    let n = cs.len() - 1;
+    let (shown, mdev) = rayon::join(
         || {
-            let pts = allan::oadev_from_cumsum(cs, dt_s, sizes);
-            let shown = if curve_sizes == sizes {
-                pts.clone()
+            if dense
+                .iter()
+                .map(|p| p.m)
+                .eq(sizes.iter().copied().filter(|&m| m > 0 && 2 * m <= n))
+            {
+                dense.to_vec()
             } else {
-                allan::oadev_from_cumsum(cs, dt_s, curve_sizes)
-            };
-            (pts, shown)
+                allan::oadev_from_cumsum(cs, dt_s, sizes)
+            }
         },
         || {
             if modified {
                 // The sizes the reported curve has: those with 2 m <= n.
-                let valid: Vec<usize> = curve_sizes
+                let valid: Vec<usize> = sizes
                     .iter()
                     .copied()
                     .filter(|&m| m > 0 && 2 * m <= n)
@@ -253,15 +292,7 @@ fn gyro(
             }
         },
     );
-    let dph: Vec<AdevPoint> = pts
-        .iter()
-        .map(|p| AdevPoint {
-            adev: p.adev * 3600.0,
-            ..*p
-        })
-        .collect();
-    let (a, b, k) = allan::readoffs_dph(&dph);
-    let curve = shown
+    shown
         .iter()
         .enumerate()
         .map(|(idx, p)| {
@@ -280,16 +311,7 @@ fn gyro(
                     .map(|q| q.adev),
             }
         })
-        .collect();
-    GyroAnalysis {
-        name: name.to_string(),
-        fit: fit::fit(&pts, n),
-        fit_curve: pts,
-        readoff_arw_dpsh: a,
-        readoff_bias_instability_dph: b,
-        readoff_rrw_dphsh: k,
-        curve,
-    }
+        .collect()
 }
 
 /// Fits `(rho_w, rho_d)` to the cross Allan variance `cross` (tau s, (deg/s)^2) at `sizes`.
@@ -457,7 +479,7 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
         .into_par_iter()
         .map(|r| {
             let rec = simulate_model(&model, samples, dt_s, opts.seed + r as u64);
-            let v = flat(&estimate(&rec, false, Taus::Dense));
+            let v = flat(&estimate(&rec, None));
             progress();
             (r, v)
         })

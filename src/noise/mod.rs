@@ -12,6 +12,7 @@ message_error!(
 pub mod allan;
 pub mod analyse;
 pub mod csv;
+pub mod curves;
 mod fastcsv;
 pub mod fit;
 pub mod model;
