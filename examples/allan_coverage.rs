@@ -1,8 +1,11 @@
 //! Coverage of the Allan analysis' reported intervals: simulate a known noise model (with
 //! correlation) over seeded trials, analyse each, count how often each true parameter lies
 //! inside its reported 95 % interval. Usage: allan_coverage [TRIALS] [SECONDS] [RATE_HZ] [RRW]
+//! [FRESH]: with FRESH 1 each trial's bootstrap copies have seeds of their own (`allan`'s
+//! default seed 1 draws the same 20 copy streams in every trial, so the trials' intervals are
+//! not independent, and copy `s - 1` of trial `s` can draw the record's own stream).
 
-use gyrobridge::noise::analyse::analyse;
+use gyrobridge::noise::analyse::{Options, analyse_with};
 use gyrobridge::noise::csv::RateRecord;
 use gyrobridge::noise::{GyroNoise, NoiseModel};
 use gyrobridge::sim::Profile;
@@ -13,6 +16,7 @@ fn main() {
     let seconds = arg(2, 3600.0);
     let rate_hz = arg(3, 100.0);
     let truth = [0.3, 4.6, arg(4, 30.0), 0.3, 0.5];
+    let fresh = arg(5, 0.0) != 0.0;
     let g = GyroNoise {
         arw_dpsh: truth[0],
         bias_instability_dph: truth[1],
@@ -44,7 +48,11 @@ fn main() {
             dt_s: rec.dt_s,
             channels: rec.channels,
         };
-        let a = analyse(&rr);
+        let opts = Options {
+            seed: if fresh { 1_000_003 * seed } else { 1 },
+            ..Options::default()
+        };
+        let a = analyse_with(&rr, &opts, &|| {});
         let f = &a.gyros[0].fit;
         let (pw, pd) = (a.pairs[0].white, a.pairs[0].drift);
         let c = [
