@@ -61,8 +61,8 @@ fn a_chamber_ramp_recovers_the_bias_coefficients_within_their_intervals() {
         let f = fit(&blocks(&ramp_record(&truth, seed), 10.0), 25.0).unwrap();
         let c1 = f.bias_dph_per_c;
         let c2 = f.bias_dph_per_c2.unwrap();
-        covered[0] += usize::from(c1.lo <= truth.bias_dph_per_c && truth.bias_dph_per_c <= c1.hi);
-        covered[1] += usize::from(c2.lo <= 0.5 && 0.5 <= c2.hi);
+        covered[0] += usize::from(c1.covers(truth.bias_dph_per_c));
+        covered[1] += usize::from(c2.covers(0.5));
         // Useful as well as honest: within 5 deg/h per degC (the MPU-6000's envelope is
         // 576), and the quadratic within 0.5.
         assert!(c1.hi - c1.lo < 10.0 && c2.hi - c2.lo < 1.0, "{c1:?} {c2:?}");
@@ -96,9 +96,8 @@ fn a_rate_table_in_a_ramping_chamber_recovers_the_scale_and_bias_coefficients() 
             ..Thermal::default()
         };
         let f = fit(&blocks(&table_record(&truth, seed), 10.0), 25.0).unwrap();
-        let inside = |c: gyrobridge::calibrate::thermal_fit::Coefficient, t: f64| {
-            usize::from(c.lo <= t && t <= c.hi)
-        };
+        let inside =
+            |c: gyrobridge::calibrate::thermal_fit::Coefficient, t: f64| usize::from(c.covers(t));
         let s1 = f.scale_ppm_per_c.expect("segments turn: scale fitted");
         covered[0] += inside(f.bias_dph_per_c, truth.bias_dph_per_c);
         covered[1] += inside(f.bias_dph_per_c2.unwrap(), truth.bias_dph_per_c2);

@@ -29,6 +29,13 @@ pub struct Coefficient {
     pub hi: f64,
 }
 
+impl Coefficient {
+    /// True when `truth` lies inside the 95 % interval (ends included).
+    pub fn covers(&self, truth: f64) -> bool {
+        self.lo <= truth && truth <= self.hi
+    }
+}
+
 /// The fit of one gyro.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct ThermalFit {

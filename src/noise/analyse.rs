@@ -179,7 +179,7 @@ fn estimate_from_sums(
     report: Option<Taus>,
 ) -> Analysis {
     let n = sums[0].len() - 1;
-    let sizes = allan::dense_sizes(n, 20);
+    let sizes = Taus::Dense.sizes(n);
     let c = sums.len();
     // The fit's curves of every gyro and pair in one pass, then each gyro's reported curve,
     // as tasks on every core.
@@ -234,7 +234,10 @@ fn gyro(
 ) -> GyroAnalysis {
     let n = cs.len() - 1;
     let curve = match report {
-        Some(taus) => reported_curve(cs, dt_s, &pts, &taus.sizes(n), taus != Taus::All),
+        Some(taus) => {
+            let dense = (taus == Taus::Dense).then_some(&pts[..]);
+            reported_curve(cs, dt_s, dense, &taus.sizes(n), taus != Taus::All)
+        }
         None => Vec::new(),
     };
     let dph: Vec<AdevPoint> = pts
@@ -257,26 +260,19 @@ fn gyro(
 }
 
 /// The reported curve at `sizes` with 95 % bounds, and with `modified` the modified, time and
-/// total deviations at each; `dense` is the dense curve, reused when `sizes` are its sizes.
+/// total deviations at each; `dense`, the dense curve already taken, when `sizes` are its.
 fn reported_curve(
     cs: &[f64],
     dt_s: f64,
-    dense: &[AdevPoint],
+    dense: Option<&[AdevPoint]>,
     sizes: &[usize],
     modified: bool,
 ) -> Vec<CurvePoint> {
     let n = cs.len() - 1;
     let (shown, mdev) = rayon::join(
-        || {
-            if dense
-                .iter()
-                .map(|p| p.m)
-                .eq(sizes.iter().copied().filter(|&m| m > 0 && 2 * m <= n))
-            {
-                dense.to_vec()
-            } else {
-                allan::oadev_from_cumsum(cs, dt_s, sizes)
-            }
+        || match dense {
+            Some(pts) => pts.to_vec(),
+            None => allan::oadev_from_cumsum(cs, dt_s, sizes),
         },
         || {
             if modified {
