@@ -34,8 +34,10 @@ fn eval_json_has_every_metric_and_the_bounds() {
             "paper-static",
             "paper-dynamic",
             "optimal",
+            "adaptive",
             "rts",
-            "wavelet"
+            "wavelet",
+            "optimal-default"
         ]
     );
     for key in [
@@ -63,7 +65,15 @@ fn eval_json_has_every_metric_and_the_bounds() {
     // On the ramp the optimal filter beats the plain mean (it can average over time).
     assert!(metric("optimal", "rms_error_dph") < 0.5 * metric("mean", "rms_error_dph"));
     // Every estimator but the paper's static filter has a dc gain of 1 within 1 %.
-    for est in ["mean", "blue", "paper-dynamic", "optimal", "rts", "wavelet"] {
+    for est in [
+        "mean",
+        "blue",
+        "paper-dynamic",
+        "optimal",
+        "adaptive",
+        "rts",
+        "wavelet",
+    ] {
         let g = metric(est, "dc_gain");
         assert!((g - 1.0).abs() < 0.01, "{est}: dc gain {g}");
     }
@@ -125,4 +135,81 @@ fn optimal_is_consistent_where_the_truth_is_its_model() {
     }
     assert!(metric("optimal", "rms_error_dph") < 0.5 * metric("mean", "rms_error_dph"));
     assert!(metric("rts", "rms_error_dph") < metric("optimal", "rms_error_dph"));
+    // The adaptive filter, untuned, within 10 % of the joint filter given the true PSD; its
+    // sigma honest too.
+    assert!(metric("adaptive", "rms_error_dph") < 1.1 * metric("optimal", "rms_error_dph"));
+    let nees = metric("adaptive", "mean_nees");
+    assert!((0.8..=1.2).contains(&nees), "adaptive: mean NEES {nees}");
+}
+
+/// `eval --json` for one scenario: estimator -> its metrics.
+fn scenario_rows(
+    scenario: &str,
+    seconds: &str,
+    trials: &str,
+) -> std::collections::HashMap<String, serde_json::Value> {
+    let out = common::bin()
+        .args([
+            "eval",
+            "--scenario",
+            scenario,
+            "--seconds",
+            seconds,
+            "--trials",
+            trials,
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    v["scenarios"][0]["rows"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| {
+            (
+                r["estimator"].as_str().unwrap().to_string(),
+                r["metrics"].clone(),
+            )
+        })
+        .collect()
+}
+
+/// Issue 19's bar for `adaptive`, under its one default tuning: within 10 % of the best live
+/// filter tuned for each scenario alone (`optimal`, `paper-dynamic`), and at least 2x better
+/// than `optimal` under its default tuning where the motion changes (rest-step, ramp, cycle).
+#[test]
+fn adaptive_follows_rest_and_motion_with_one_tuning() {
+    for (scenario, beats_default) in [
+        ("rest-step", true),
+        ("ramp", true),
+        ("cycle", true),
+        ("sine", false),
+    ] {
+        let rows = scenario_rows(scenario, "20", "2");
+        let rms = |est: &str| rows[est]["rms_error_dph"].as_f64().unwrap();
+        let best = rms("optimal").min(rms("paper-dynamic"));
+        let a = rms("adaptive");
+        assert!(a <= 1.1 * best, "{scenario}: adaptive {a} vs tuned {best}");
+        if beats_default {
+            let d = rms("optimal-default");
+            assert!(
+                d >= 2.0 * a,
+                "{scenario}: adaptive {a} vs optimal-default {d}"
+            );
+        }
+    }
+}
+
+/// The adaptive filter's sigma is honest at rest and across a step: mean NEES of the rate
+/// within 20 % of 1 over 30 short trials (with few trials the slowly wandering error at rest
+/// scatters this figure).
+#[test]
+fn adaptive_sigma_is_honest_over_many_trials() {
+    for scenario in ["rest-step", "cycle"] {
+        let rows = scenario_rows(scenario, "10", "30");
+        let nees = rows["adaptive"]["mean_nees"].as_f64().unwrap();
+        assert!((0.8..=1.2).contains(&nees), "{scenario}: mean NEES {nees}");
+    }
 }

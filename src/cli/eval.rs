@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// `eval` arguments.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Scenario: paper-static, sine, step, ramp, matched, or all.
+    /// Scenario: paper-static, sine, rest-step, ramp, cycle, matched, drift, or all.
     #[arg(long, default_value = "all")]
     pub scenario: String,
     /// Sample rate of the simulated gyros, Hz.
@@ -65,7 +65,7 @@ fn table(r: &ScenarioResult) -> String {
     );
     let _ = writeln!(
         s,
-        "{:<14} {:>9} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+        "{:<15} {:>9} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
         "estimator",
         "jerk_psd",
         "rms_error_dph",
@@ -84,7 +84,7 @@ fn table(r: &ScenarioResult) -> String {
         let m = &row.metrics;
         let _ = writeln!(
             s,
-            "{:<14} {:>9} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
+            "{:<15} {:>9} {:>13} {:>15} {:>12} {:>12} {:>9} {:>9} {:>10} {:>12} {:>10} {:>8} {:>9}",
             row.estimator,
             row.jerk_psd.map_or("-".into(), |q| if q == 0.0 {
                 "0".into()
@@ -115,6 +115,14 @@ fn table(r: &ScenarioResult) -> String {
         "bounds: one-sample BLUE sigma {:.3} deg/h; optimal filter's own sigma at the end {:.3} deg/h",
         r.bounds.blue_sigma_dph, r.bounds.optimal_sigma_dph
     );
+    if let Some(b) = r.bounds.drift_bound_dph {
+        let _ = writeln!(
+            s,
+            "drift bound (Vaccaro and Zaki): the best fixed linear combination's own rate random \
+             walk, rms over the run {b:.3} deg/h (a filter that also uses the rate being constant \
+             at rest can go below it)"
+        );
+    }
     s
 }
 
@@ -139,7 +147,7 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             m.bandwidth_hz.map_or("<0.01".into(), |b| format!("{b:.4}")),
             opt(m.dc_gain, 4)
         );
-        for sc in ["sine", "step", "ramp"] {
+        for sc in ["sine", "rest-step", "ramp", "cycle"] {
             if let Some(r) = row(sc, "paper-static") {
                 let _ = writeln!(
                     s,
@@ -181,7 +189,15 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             );
         }
     }
-    for sc in ["paper-static", "sine", "step", "ramp", "matched"] {
+    for sc in [
+        "paper-static",
+        "sine",
+        "rest-step",
+        "ramp",
+        "cycle",
+        "matched",
+        "drift",
+    ] {
         if let (Some(o), Some(m)) = (row(sc, "optimal"), row(sc, "mean")) {
             let _ = writeln!(
                 s,
@@ -196,12 +212,53 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             );
         }
     }
-    if let Some(o) = row("matched", "optimal") {
-        let others: Vec<String> = ["paper-static", "sine", "step", "ramp"]
+    for sc in [
+        "paper-static",
+        "sine",
+        "rest-step",
+        "ramp",
+        "cycle",
+        "matched",
+        "drift",
+    ] {
+        let Some(a) = row(sc, "adaptive") else {
+            continue;
+        };
+        // The live filters with a tuning, each tuned for this scenario alone.
+        let best = ["optimal", "paper-dynamic"]
             .iter()
-            .filter_map(|sc| row(sc, "optimal").map(|r| (sc, r)))
-            .map(|(sc, r)| format!("{sc} {}", opt(r.metrics.mean_nees, 2)))
-            .collect();
+            .filter_map(|e| row(sc, e))
+            .min_by(|x, y| x.metrics.rms_error_dph.total_cmp(&y.metrics.rms_error_dph));
+        let (Some(b), Some(d)) = (best, row(sc, eval::DEFAULT_TUNED)) else {
+            continue;
+        };
+        let _ = writeln!(
+            s,
+            "adaptive in {sc} (one tuning everywhere): rms_error_dph {:.3}, {:.2}x the best \
+             tuned live filter's ({} tuned here alone: {:.3}); {:.2}x better than optimal under \
+             its default tuning ({:.3}); mean NEES {}.",
+            a.metrics.rms_error_dph,
+            a.metrics.rms_error_dph / b.metrics.rms_error_dph,
+            b.estimator,
+            b.metrics.rms_error_dph,
+            d.metrics.rms_error_dph / a.metrics.rms_error_dph,
+            d.metrics.rms_error_dph,
+            opt(a.metrics.mean_nees, 2)
+        );
+    }
+    if let Some(o) = row("matched", "optimal") {
+        let others: Vec<String> = [
+            "paper-static",
+            "sine",
+            "rest-step",
+            "ramp",
+            "cycle",
+            "drift",
+        ]
+        .iter()
+        .filter_map(|sc| row(sc, "optimal").map(|r| (sc, r)))
+        .map(|(sc, r)| format!("{sc} {}", opt(r.metrics.mean_nees, 2)))
+        .collect();
         let _ = writeln!(
             s,
             "optimal's mean NEES (of the rate, dimension 1) where the truth is its own model \
@@ -503,7 +560,7 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         .collect();
     anyhow::ensure!(
         !chosen.is_empty(),
-        "unknown scenario {:?} (paper-static, sine, step, ramp, matched, all)",
+        "unknown scenario {:?} (paper-static, sine, rest-step, ramp, cycle, matched, drift, all)",
         a.scenario
     );
     anyhow::ensure!(a.trials >= 1, "--trials must be at least 1");
@@ -519,18 +576,18 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         indicatif::ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} {msg} {elapsed}")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
-    let mut progress = |what: &str| {
+    let progress = |what: &str| {
         bar.inc(1);
         bar.set_message(what.to_string());
     };
-    // Pure computation on the (single-threaded) runtime's only thread: nothing else runs.
+    // Pure computation, the scenarios in parallel on every core (each is seeded on its own,
+    // so the results do not depend on the order).
     let (results, sweep) = (|| -> anyhow::Result<_> {
-        let mut results = Vec::new();
-        for sc in &chosen {
-            results.push(
-                eval::evaluate(sc, a.trials, &base, &mut progress).map_err(anyhow::Error::msg)?,
-            );
-        }
+        use rayon::prelude::*;
+        let results = chosen
+            .par_iter()
+            .map(|sc| eval::evaluate(sc, a.trials, &base, &progress).map_err(anyhow::Error::msg))
+            .collect::<anyhow::Result<Vec<_>>>()?;
         let sweep = match chosen.iter().find(|s| s.name == "paper-static") {
             Some(sc) => {
                 progress("paper-static: rho sweep");

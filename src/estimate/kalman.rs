@@ -87,6 +87,10 @@ pub struct Kf {
     /// Joseph-form covariance update (true) or the standard `P - ph ph' / s` (false, the
     /// textbook form the paper uses; the same for the optimal gain, fewer operations).
     pub joseph: bool,
+    /// `ln det` of the whitened innovation covariance of the last update (the sum of the
+    /// logs of the sequential innovation variances): with the NIS it gives the update's
+    /// log-likelihood up to a term that depends on R alone.
+    pub last_log_det: f64,
     f_identity: bool,
     /// Nonzero entries of F: (row, column, value).
     f_nz: Vec<(usize, usize, f64)>,
@@ -120,6 +124,7 @@ impl Kf {
             x: x0,
             p: p0,
             joseph: true,
+            last_log_det: 0.0,
             f_identity,
             tmp: DMatrix::zeros(n, n),
             tmpx: DVector::zeros(n),
@@ -200,6 +205,7 @@ impl Kf {
         let k = self.k.as_mut_slice();
         let mh = self.mh.as_mut_slice();
         let mut nis = 0.0;
+        let mut log_det = 0.0;
         for row in 0..m {
             let h = &meas.hw_rows[row * n..(row + 1) * n];
             // ph = P h' (P symmetric: sum of its columns weighted by h).
@@ -210,6 +216,7 @@ impl Kf {
             }
             let innov = self.yw[row] - dot(h, x);
             nis += innov * innov / s;
+            log_det += s.ln();
             for i in 0..n {
                 k[i] = ph[i] / s;
                 x[i] += innov * k[i];
@@ -234,6 +241,7 @@ impl Kf {
             }
         }
         symmetrize(&mut self.p);
+        self.last_log_det = log_det;
         Ok(nis)
     }
 

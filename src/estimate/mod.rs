@@ -12,7 +12,9 @@
 //! | `paper-static` | the paper's eq 8-11, 20: state `[b_1..b_N, omega]`, `H = [I | 1]` | as written |
 //! | `paper-dynamic` | eq 12-16 difference drift identifier, then eq 17-19 smoother | as written |
 //! | `optimal` | joint filter `[phi, omega, alpha, b_1..b_N]`, correlated R and Q | a uniform array: split exactly (`split.rs`); else steady-state gain once converged |
+//! | `adaptive` | IMM over `optimal`'s state: a ladder of jerk PSDs from rest to manoeuvre | time-varying, M filters per sample (`adaptive.rs`) |
 
+mod adaptive;
 pub mod isolate;
 mod kalman;
 mod optimal;
@@ -21,6 +23,7 @@ mod split;
 mod steady;
 pub mod wavelet;
 
+pub use adaptive::{Adaptive, AdaptiveConfig, DEFAULT_JERK_PSDS, DEFAULT_SWITCH_RATE_HZ};
 pub use isolate::{FaultDetector, Isolating, IsolationEvent};
 pub use optimal::{Optimal, OptimalConfig, rts_smooth};
 pub use paper::{PaperDynamic, PaperStatic};
@@ -211,16 +214,19 @@ pub enum EstimatorKind {
     PaperDynamic,
     /// The statistically optimal joint filter (rate, jerk model, every gyro's drift).
     Optimal,
+    /// The motion-adaptive IMM filter over the joint filter's state.
+    Adaptive,
 }
 
 impl EstimatorKind {
     /// Every live estimator, in the order the tables list them.
-    pub const ALL: [EstimatorKind; 5] = [
+    pub const ALL: [EstimatorKind; 6] = [
         EstimatorKind::Mean,
         EstimatorKind::Blue,
         EstimatorKind::PaperStatic,
         EstimatorKind::PaperDynamic,
         EstimatorKind::Optimal,
+        EstimatorKind::Adaptive,
     ];
 
     /// Its name as on the command line.
@@ -231,6 +237,7 @@ impl EstimatorKind {
             EstimatorKind::PaperStatic => "paper-static",
             EstimatorKind::PaperDynamic => "paper-dynamic",
             EstimatorKind::Optimal => "optimal",
+            EstimatorKind::Adaptive => "adaptive",
         }
     }
 }
@@ -255,7 +262,9 @@ impl std::str::FromStr for EstimatorKind {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EstimateError {
     /// No live estimator has this name.
-    #[error("unknown estimator {0:?} (live: mean, blue, paper-static, paper-dynamic, optimal)")]
+    #[error(
+        "unknown estimator {0:?} (live: mean, blue, paper-static, paper-dynamic, optimal, adaptive)"
+    )]
     UnknownEstimator(String),
     /// The noise model or the tuning cannot make this filter (the text says why: a
     /// covariance not positive definite, too few gyros, dimensions that disagree).
@@ -316,6 +325,9 @@ pub fn build(
         }
         EstimatorKind::Optimal => {
             Box::new(Optimal::new(noise, &OptimalConfig::from_tuning(tuning))?)
+        }
+        EstimatorKind::Adaptive => {
+            Box::new(Adaptive::new(noise, &AdaptiveConfig::from_tuning(tuning))?)
         }
     })
 }

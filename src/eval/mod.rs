@@ -23,15 +23,20 @@ use rand::SeedableRng;
 use serde::Serialize;
 
 /// Every estimator the evaluation runs (live ones first, then the offline ones).
-pub const ESTIMATORS: [&str; 7] = [
+pub const ESTIMATORS: [&str; 8] = [
     "mean",
     "blue",
     "paper-static",
     "paper-dynamic",
     "optimal",
+    "adaptive",
     "rts",
     "wavelet",
 ];
+
+/// The row of `optimal` under the default tuning (`Tuning::default().jerk_psd`), not tuned to
+/// the scenario (error metrics only).
+pub const DEFAULT_TUNED: &str = "optimal-default";
 
 /// LSB of the simulated ADC in deg/s: 5 V / 2^24 at 4.3759 mV/(deg/s).
 pub const LSB_DPS: f64 = 5.0 / 16_777_216.0 / 0.004_375_9;
@@ -94,8 +99,9 @@ pub fn paper_noise(rate_hz: f64, true_rho: f64) -> NoiseModel {
     m
 }
 
-/// The four scenarios: the paper's static run, its 120 Hz sinusoid (0.5 V at the scale
-/// factor = 114.3 deg/s), a 10 deg/s step and a 1 deg/s^2 ramp.
+/// The scenarios: the paper's static run, its 120 Hz sinusoid (0.5 V at the scale
+/// factor = 114.3 deg/s), rest then a 10 deg/s step, a 1 deg/s^2 ramp, rest - motion - rest
+/// cycles, [`matched`] and the hour-long [`drift`] run.
 /// With `model`, every scenario uses that noise model (and its gyro count) instead of the
 /// paper's gyros.
 pub fn scenarios(
@@ -148,8 +154,8 @@ pub fn scenarios(
             false,
         ),
         sc(
-            "step",
-            "a 10 deg/s step every half of the run".into(),
+            "rest-step",
+            "at rest for half the run, then a 10 deg/s step".into(),
             Profile::Steps {
                 period_s: seconds / 2.0,
                 rates_dps: vec![0.0, 10.0],
@@ -157,8 +163,105 @@ pub fn scenarios(
             false,
         ),
         sc("ramp", "a 1 deg/s^2 ramp".into(), Profile::Ramp(1.0), false),
+        sc(
+            "cycle",
+            format!(
+                "rest - motion - rest cycles of {CYCLE_S} s: {CYCLE_REST_S} s at rest, then one and \
+                 a half periods of a {CYCLE_AMP_DPS} deg/s, {CYCLE_FREQ_HZ} Hz sinusoid, then rest"
+            ),
+            cycle_profile(seconds),
+            false,
+        ),
         matched(rate_hz, seconds, &noise),
+        drift(&noise, true_rho),
     ]
+}
+
+/// Length of one `cycle` period, s.
+pub const CYCLE_S: f64 = 10.0;
+/// Rest at the start of each cycle, s.
+pub const CYCLE_REST_S: f64 = 5.0;
+/// Amplitude of the cycle's motion, deg/s.
+pub const CYCLE_AMP_DPS: f64 = 30.0;
+/// Frequency of the cycle's motion, Hz (1.5 periods: 3 s of motion at 0.5 Hz).
+pub const CYCLE_FREQ_HZ: f64 = 0.5;
+
+/// The `cycle` scenario's true rate over `seconds`, as a table at 1 ms: each
+/// [`CYCLE_S`] s, [`CYCLE_REST_S`] s at rest, then `CYCLE_AMP_DPS sin(2 pi CYCLE_FREQ_HZ t)`
+/// for 1.5 periods (it ends at rest), then rest again.
+pub fn cycle_profile(seconds: f64) -> Profile {
+    let motion_s = 1.5 / CYCLE_FREQ_HZ;
+    let steps = (seconds * 1000.0).round() as usize + 1;
+    Profile::Table(
+        (0..steps)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let u = t % CYCLE_S - CYCLE_REST_S;
+                let r = if (0.0..motion_s).contains(&u) {
+                    CYCLE_AMP_DPS * (2.0 * std::f64::consts::PI * CYCLE_FREQ_HZ * u).sin()
+                } else {
+                    0.0
+                };
+                (t, r)
+            })
+            .collect(),
+    )
+}
+
+/// Sample rate of the `drift` scenario, Hz.
+pub const DRIFT_RATE_HZ: f64 = 100.0;
+/// Length of the `drift` scenario, s.
+pub const DRIFT_SECONDS: f64 = 3600.0;
+/// RRW of each gyro in the `drift` scenario, deg/h/sqrt(h) (the MPU-6000 preset's).
+pub const DRIFT_RRW_DPHSH: f64 = 10.0;
+
+/// The long drift-dominated run: one hour at [`DRIFT_RATE_HZ`] at rest, each gyro the white
+/// noise of `noise` rescaled to that rate (the same ARW) and an RRW of at least
+/// [`DRIFT_RRW_DPHSH`], the drift correlation of `noise`; no bias instability and no turn-on
+/// bias (the filters model white noise and RRW; the drift starts at zero). The
+/// figure beside it is [`drift_bound_dph`].
+pub fn drift(noise: &NoiseModel, true_rho: f64) -> Scenario {
+    let mut noise = noise.clone();
+    for g in &mut noise.gyros {
+        g.bias_instability_dph = 0.0;
+        g.turn_on_bias_dps = 0.0;
+        g.rrw_dphsh = g.rrw_dphsh.max(DRIFT_RRW_DPHSH);
+    }
+    noise.gm_tau_s.clear();
+    let gyros = noise.gyros.len();
+    Scenario {
+        name: "drift".into(),
+        description: format!(
+            "one hour at rest at {DRIFT_RATE_HZ} Hz, N = {gyros}, the white noise above (same ARW) \
+             plus RRW {DRIFT_RRW_DPHSH} deg/h/sqrt(h), no bias instability, drift from zero"
+        ),
+        gyros,
+        rate_hz: DRIFT_RATE_HZ,
+        seconds: DRIFT_SECONDS,
+        warmup_s: 5.0,
+        true_rho,
+        is_static: true,
+        profile: Profile::Static(0.0),
+        noise,
+        jerk_psd_true: None,
+    }
+}
+
+/// The drift bound of the best fixed linear combination of the gyros (Vaccaro and Zaki's
+/// virtual gyro): the weights `Q^-1 1 / (1' Q^-1 1)` give the combined rate the smallest
+/// rate random walk, of intensity `1 / (1' Q^-1 1)` ((deg/s)^2/s, Q the drift's
+/// [`ArrayNoise::drift_rw_dps2_per_s`]); this is the rms over the evaluated part of the run
+/// (after `warmup_s`) of that random walk started from zero, deg/h. A filter that also knows
+/// that the rate is constant (at rest) can do better than any fixed combination.
+pub fn drift_bound_dph(sc: &Scenario) -> Option<f64> {
+    let noise = sc.assumed_noise();
+    let n = noise.n();
+    let qinv = noise.drift_rw_dps2_per_s.clone().try_inverse()?;
+    let ones = nalgebra::DVector::from_element(n, 1.0);
+    let k2 = 1.0 / (ones.transpose() * qinv * ones)[(0, 0)];
+    // Mean of t over [warmup, seconds] is the mean variance of the walk.
+    let mean_t = 0.5 * (sc.warmup_s + sc.seconds);
+    (k2.is_finite() && k2 > 0.0).then(|| (k2 * mean_t).sqrt() * 3600.0)
 }
 
 /// Jerk PSD of the `matched` scenario's motion, (deg/s^3)^2/Hz: the rate wanders by about
@@ -611,6 +714,9 @@ pub struct Bounds {
     pub blue_sigma_dph: f64,
     /// The optimal filter's own predicted sigma at the end of the first trial, deg/h.
     pub optimal_sigma_dph: f64,
+    /// In the `drift` run: [`drift_bound_dph`], the rms drift of the best fixed linear
+    /// combination, deg/h.
+    pub drift_bound_dph: Option<f64>,
 }
 
 /// Everything about one scenario.
@@ -635,15 +741,14 @@ pub fn evaluate(
     sc: &Scenario,
     trials: u64,
     base: &Tuning,
-    progress: &mut dyn FnMut(&str),
+    progress: &(dyn Fn(&str) + Sync),
 ) -> Result<ScenarioResult, EvalError> {
     let noise = sc.assumed_noise();
     let base = &scenario_tuning(sc, base);
     let records: Vec<Record> = (1..=trials).map(|s| simulate(sc, s, true, None)).collect();
-    let mut rows = Vec::new();
-    let mut traces = Vec::new();
-    let mut optimal_sigma_dph = f64::NAN;
-    for name in ESTIMATORS {
+    // Every estimator on its own core (each runs the same seeded records).
+    type One = (Row, (String, Vec<f64>, Vec<f64>), Option<f64>);
+    let one = |name: &str| -> Result<One, EvalError> {
         progress(&format!("{}: {name}", sc.name));
         let jerk = matches!(name, "optimal" | "rts" | "paper-dynamic").then(|| {
             let who = if name == "rts" { "optimal" } else { name };
@@ -657,12 +762,12 @@ pub fn evaluate(
             ..base.clone()
         };
         let mut all = Vec::new();
+        let mut trace = None;
+        let mut sigma_end_dph = None;
         for rec in &records {
             let out = run(name, &noise, &tuning, rec)?;
-            if all.is_empty() {
-                if name == "optimal" {
-                    optimal_sigma_dph = out.sigma_dps.last().copied().unwrap_or(f64::NAN) * 3600.0;
-                }
+            if trace.is_none() {
+                sigma_end_dph = out.sigma_dps.last().map(|s| s * 3600.0);
                 let start = (sc.warmup_s / rec.dt_s) as usize;
                 let end = (start + (2.0 / rec.dt_s) as usize).min(rec.truth_dps.len());
                 let (t, e): (Vec<f64>, Vec<f64>) = (start..end)
@@ -673,7 +778,7 @@ pub fn evaluate(
                         )
                     })
                     .unzip();
-                traces.push((name.to_string(), t, e));
+                trace = Some((name.to_string(), t, e));
             }
             all.push(error_metrics(&out, rec, sc.warmup_s, sc.is_static));
         }
@@ -682,12 +787,45 @@ pub fn evaluate(
         m.dc_gain = dc;
         m.step_lag_s = lag;
         m.bandwidth_hz = bw;
-        rows.push(Row {
+        let row = Row {
             estimator: name.into(),
             jerk_psd: jerk,
             metrics: m,
-        });
+        };
+        Ok((row, trace.unwrap_or_default(), sigma_end_dph))
+    };
+    use rayon::prelude::*;
+    let done: Vec<One> = ESTIMATORS
+        .par_iter()
+        .map(|name| one(name))
+        .collect::<Result<_, _>>()?;
+    let mut rows = Vec::new();
+    let mut traces = Vec::new();
+    let mut optimal_sigma_dph = f64::NAN;
+    for (row, trace, sigma) in done {
+        if row.estimator == "optimal" {
+            optimal_sigma_dph = sigma.unwrap_or(f64::NAN);
+        }
+        rows.push(row);
+        traces.push(trace);
     }
+    // The joint filter under its one default tuning (what `run` uses unless told), the
+    // figure `adaptive` is measured against where no single tuning fits.
+    progress(&format!("{}: {DEFAULT_TUNED}", sc.name));
+    let all: Vec<Metrics> = records
+        .iter()
+        .map(|rec| {
+            run("optimal", &noise, base, rec)
+                .map(|out| error_metrics(&out, rec, sc.warmup_s, sc.is_static))
+        })
+        .collect::<Result<_, _>>()?;
+    let mut m = average(&all);
+    (m.dc_gain, m.step_lag_s, m.bandwidth_hz) = response_metrics("optimal", &noise, base, sc)?;
+    rows.push(Row {
+        estimator: DEFAULT_TUNED.into(),
+        jerk_psd: Some(base.jerk_psd),
+        metrics: m,
+    });
     Ok(ScenarioResult {
         scenario: sc.clone(),
         trials,
@@ -695,6 +833,7 @@ pub fn evaluate(
         bounds: Bounds {
             blue_sigma_dph: noise.blue_variance_dps2().sqrt() * 3600.0,
             optimal_sigma_dph,
+            drift_bound_dph: (sc.name == "drift").then(|| drift_bound_dph(sc)).flatten(),
         },
         traces,
     })
