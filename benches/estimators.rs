@@ -56,7 +56,14 @@ fn bench(c: &mut Criterion) {
         let noise = ArrayNoise::from_ieee952(&vec![0.3; n], &vec![10.0; n], &eye, &eye, 1000.0);
         let ys = inputs(n);
         let mut g = c.benchmark_group(format!("estimator_n{n}"));
-        let names = ["mean", "blue", "paper-static", "paper-dynamic", "optimal"];
+        let names = [
+            "mean",
+            "blue",
+            "paper-static",
+            "paper-dynamic",
+            "optimal",
+            "adaptive",
+        ];
         for name in names {
             run(
                 &mut g,

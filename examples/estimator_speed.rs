@@ -2,9 +2,14 @@
 //! detector) under each preset's noise model, independent gyros at 1 kHz, from the first
 //! sample (a fresh estimator over 200 000 samples of seeded noisy input), at N = 3, 8, 16,
 //! 32; one JSON object per line (for tools/bench_cli.py, which times filterpy beside it).
-//! Usage: cargo run --release --example estimator_speed
+//! Usage: cargo run --release --example estimator_speed [adaptive]
+//!
+//! With `adaptive`: the IMM filter instead (its 12 default models; mpu6000 noise, N = 3 and
+//! 8, 50 000 samples), for the same script's filterpy IMMEstimator beside it.
 
-use gyrobridge::estimate::{ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning};
+use gyrobridge::estimate::{
+    Adaptive, AdaptiveConfig, ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning,
+};
 use gyrobridge::sim::Preset;
 use nalgebra::DMatrix;
 use rand::SeedableRng;
@@ -21,9 +26,14 @@ fn main() {
         ("array", Preset::Array),
         ("paper", Preset::Paper),
     ];
-    let steps = 200_000;
-    for (name, preset) in presets {
-        for n in [3usize, 8, 16, 32] {
+    let adaptive = std::env::args().nth(1).as_deref() == Some("adaptive");
+    let (steps, presets, sizes): (usize, &[_], &[usize]) = if adaptive {
+        (50_000, &presets[..1], &[3, 8])
+    } else {
+        (200_000, &presets[..], &[3, 8, 16, 32])
+    };
+    for &(name, preset) in presets {
+        for &n in sizes {
             let g = preset.noise(1000.0);
             let eye = DMatrix::identity(n, n);
             let noise = ArrayNoise::from_ieee952(
@@ -45,7 +55,16 @@ fn main() {
                         .collect()
                 })
                 .collect();
-            let mut e = Isolating::new(EstimatorKind::Optimal, &noise, &Tuning::default()).unwrap();
+            let mut e: Box<dyn Estimator> = if adaptive {
+                Box::new(
+                    Adaptive::new(&noise, &AdaptiveConfig::from_tuning(&Tuning::default()))
+                        .unwrap(),
+                )
+            } else {
+                Box::new(
+                    Isolating::new(EstimatorKind::Optimal, &noise, &Tuning::default()).unwrap(),
+                )
+            };
             let t0 = std::time::Instant::now();
             let mut sink = 0.0;
             for k in 0..steps {
