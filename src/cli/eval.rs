@@ -128,6 +128,8 @@ fn table(r: &ScenarioResult) -> String {
 
 fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
     let mut s = String::from("\n== what the paper's numbers mean here\n");
+    // Every scenario that ran, in eval's order.
+    let names: Vec<&str> = results.iter().map(|r| r.scenario.name.as_str()).collect();
     let row = |sc: &str, est: &str| {
         results
             .iter()
@@ -189,15 +191,7 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             );
         }
     }
-    for sc in [
-        "paper-static",
-        "sine",
-        "rest-step",
-        "ramp",
-        "cycle",
-        "matched",
-        "drift",
-    ] {
+    for sc in names.iter().copied() {
         if let (Some(o), Some(m)) = (row(sc, "optimal"), row(sc, "mean")) {
             let _ = writeln!(
                 s,
@@ -212,15 +206,7 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             );
         }
     }
-    for sc in [
-        "paper-static",
-        "sine",
-        "rest-step",
-        "ramp",
-        "cycle",
-        "matched",
-        "drift",
-    ] {
+    for sc in names.iter().copied() {
         let Some(a) = row(sc, "adaptive") else {
             continue;
         };
