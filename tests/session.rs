@@ -938,3 +938,90 @@ fn a_long_session_replays_in_bounded_memory() {
 fn stream_reads(raw: usize, len: usize) -> u64 {
     (raw.div_ceil(len) * len).div_ceil(4096) as u64
 }
+
+/// `run --estimator adaptive` live over a pty at 1 kHz, through rate steps of 10 deg/s:
+/// a result for every sample, the recorded session replays to the same lines, and the fused
+/// rate both averages at rest (under a tenth of the array mean's sample-to-sample scatter;
+/// `optimal` under its default tuning: 0.17) and
+/// follows each step within 30 samples.
+#[test]
+fn adaptive_runs_live_follows_steps_and_replays_line_for_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("adaptive.mcap");
+    let (mut s, link) = sim_with(
+        dir.path(),
+        "g-adaptive",
+        &["--seed", "6", "--profile", "steps:1:0,10"],
+        Stdio::null(),
+    );
+    let live = dir.path().join("live.jsonl");
+    let out = common::run_uart(
+        &link,
+        &[
+            &"--seconds",
+            &"4",
+            &"--quiet",
+            &"--json-stats",
+            &"--estimator",
+            &"adaptive",
+            &"--record",
+            &rec,
+            &"--output",
+            &live,
+        ],
+    );
+    s.wait().unwrap();
+    let stats = common::last_json(&out.stderr);
+    assert_eq!(stats["results_sent"], stats["samples"], "{stats}");
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&live)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(lines.len() > 3500, "{} lines", lines.len());
+    let mean: Vec<f64> = lines
+        .iter()
+        .map(|l| {
+            let r = l["rate_dps"].as_array().unwrap();
+            r.iter().map(|v| v.as_f64().unwrap()).sum::<f64>() / r.len() as f64
+        })
+        .collect();
+    let fused: Vec<f64> = lines
+        .iter()
+        .map(|l| l["fused_dps"].as_f64().unwrap())
+        .collect();
+    // The true level of each sample (0 or 10 deg/s; the array mean's noise is ~0.1 deg/s).
+    let level: Vec<f64> = mean.iter().map(|m| (m / 10.0).round() * 10.0).collect();
+    let changes: Vec<usize> = (1..level.len())
+        .filter(|&k| level[k] != level[k - 1])
+        .collect();
+    assert!(changes.len() >= 3, "steps seen at {changes:?}");
+    let near_change = |k: usize| changes.iter().any(|&c| k + 5 >= c && k < c + 30);
+    let scatter = |x: &[f64]| {
+        let d: Vec<f64> = (1..x.len())
+            .filter(|&k| !near_change(k))
+            .map(|k| x[k] - x[k - 1])
+            .collect();
+        (d.iter().map(|v| v * v).sum::<f64>() / d.len() as f64).sqrt()
+    };
+    let (sf, sm) = (scatter(&fused), scatter(&mean));
+    assert!(sf < 0.1 * sm, "fused scatter {sf} deg/s, array mean's {sm}");
+    for &c in &changes {
+        let k = c + 30;
+        if k + 100 < mean.len() {
+            let local = mean[k..k + 100].iter().sum::<f64>() / 100.0;
+            assert!(
+                (fused[k] - local).abs() < 0.5,
+                "30 samples after the step at {c}: fused {} against {local}",
+                fused[k]
+            );
+        }
+    }
+    let out = bin().arg("replay").arg(&rec).output().unwrap();
+    common::assert_ok(&out);
+    assert_eq!(
+        String::from_utf8_lossy(&out.stdout),
+        std::fs::read_to_string(&live).unwrap(),
+        "replay differs from the live run"
+    );
+}

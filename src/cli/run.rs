@@ -204,6 +204,8 @@ pub enum EstimatorArg {
     PaperDynamic,
     /// The statistically optimal joint filter.
     Optimal,
+    /// The motion-adaptive joint filter (interacting multiple models from rest to manoeuvre).
+    Adaptive,
     /// No estimator: calibrated samples only, no results back.
     None,
 }
@@ -217,6 +219,7 @@ impl EstimatorArg {
             EstimatorArg::PaperStatic => EstimatorKind::PaperStatic,
             EstimatorArg::PaperDynamic => EstimatorKind::PaperDynamic,
             EstimatorArg::Optimal => EstimatorKind::Optimal,
+            EstimatorArg::Adaptive => EstimatorKind::Adaptive,
             EstimatorArg::None => return None,
         })
     }
