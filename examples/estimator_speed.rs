@@ -4,8 +4,8 @@
 //! 32; one JSON object per line (for tools/bench_cli.py, which times filterpy beside it).
 //! Usage: cargo run --release --example estimator_speed [adaptive]
 //!
-//! With `adaptive`: the IMM filter instead (its 12 default models; mpu6000 noise, N = 3 and
-//! 8, 50 000 samples), for the same script's filterpy IMMEstimator beside it.
+//! With `adaptive`: the IMM filter instead (its 12 default models; mpu6000 noise, N = 3, 8,
+//! 16 and 32, 50 000 samples), for the same script's filterpy IMMEstimator beside it.
 
 use gyrobridge::estimate::{
     Adaptive, AdaptiveConfig, ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning,
@@ -28,7 +28,7 @@ fn main() {
     ];
     let adaptive = std::env::args().nth(1).as_deref() == Some("adaptive");
     let (steps, presets, sizes): (usize, &[_], &[usize]) = if adaptive {
-        (50_000, &presets[..1], &[3, 8])
+        (50_000, &presets[..1], &[3, 8, 16, 32])
     } else {
         (200_000, &presets[..], &[3, 8, 16, 32])
     };

@@ -10,7 +10,7 @@
   allantools' oadev(taus="octave") of every column;
 - the wavelet baseline beside PyWavelets (tools/wavelet_check.py);
 - `adaptive` (the IMM filter, its 12 default models; examples/estimator_speed.rs adaptive) at
-  N = 3 and 8 beside filterpy's IMMEstimator over the same 12 joint models.
+  N = 3, 8, 16 and 32 beside filterpy's IMMEstimator over the same 12 joint models.
 
 Usage: python3 tools/bench_cli.py [--samples 10000000] [--only run|allan|wavelet|adaptive]   (from the
 repository root; a few minutes; needs tools/.venv with filterpy, numpy, allantools,
@@ -135,7 +135,7 @@ def main():
             ["target/release/examples/estimator_speed", "adaptive"], check=True,
             capture_output=True, text=True).stdout.splitlines()]
         for r in rows:
-            peer = filterpy_imm_ns(r["n"])
+            peer = filterpy_imm_ns(r["n"], 1000 if r["n"] <= 8 else 200)
             print(f"N={r['n']:<3} {r['ns_per_sample'] / 1000:8.1f} us   filterpy {peer / 1000:8.1f} us"
                   f"   ({peer / r['ns_per_sample']:.0f}x)")
 

@@ -18,14 +18,20 @@
 //!    cancels), so a 1000-sigma step neither underflows nor overflows anything;
 //! 4. output: the mixture's mean and covariance `sum_j mu_j (P_j + (x_j - x)(x_j - x)')`.
 //!
-//! There is no steady-state shortcut: the mixing makes every model's covariance depend on the
-//! data through the mode probabilities, so no gain converges. Cost per sample: M time-varying
-//! joint filters plus the mixing, `O(M^2 (N + 3)^2 + M N (N + 3)^2)`: with the default 12
-//! models about 10 us at N = 3 (README, Speed), which is why `run` keeps `optimal` as its
-//! default.
+//! There is no steady-state gain: the mixing makes every model's covariance depend on the
+//! data through the mode probabilities, so no gain converges. The shortcut that exists is
+//! the structure: for a uniform array (every preset; `split.rs`) the joint filter splits
+//! exactly into a four-state motion filter and the differential drift modes, and those modes
+//! do not see the motion, so they are the same in every model and mixing leaves them alone:
+//! the bank is M four-state filters and one copy of the modes, `O(M^2 + M N)` per sample
+//! (tested equal to the joint bank to 1e-9). Otherwise M time-varying joint filters plus the
+//! mixing, `O(M^2 (N + 3)^2 + M N (N + 3)^2)`. Measured (README, Speed): with the default 12
+//! models about 3 us per sample at every N split, 20 us at N = 3 and 0.9 ms at N = 32
+//! joint.
 
-use super::kalman::{Kf, Meas};
-use super::optimal::joint_model;
+use super::kalman::Kf;
+use super::optimal::{DRIFT_Q_FLOOR_DPS2, joint_filter};
+use super::split::{Modes, Motion4, Priors, Uniform, array_mean};
 use super::{ArrayNoise, Estimate, EstimateError, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
 
@@ -45,6 +51,9 @@ pub struct AdaptiveConfig {
     pub drift_prior_dps: f64,
     /// Prior standard deviation of the rate, deg/s.
     pub rate_prior_dps: f64,
+    /// Run a uniform array's models as their exact split (`split.rs`: four states per
+    /// model, O(N)); `false`: the joint filters (the reference the split is tested against).
+    pub split_uniform: bool,
 }
 
 /// The default models' jerk PSDs, (deg/s^3)^2/Hz: rest (0: a constant rate or a constant
@@ -72,6 +81,7 @@ impl AdaptiveConfig {
             zupt_sigma_dps: 1e-4,
             drift_prior_dps: t.drift_prior_dps,
             rate_prior_dps: 100.0,
+            split_uniform: true,
         }
     }
 }
@@ -84,21 +94,37 @@ impl AdaptiveConfig {
 /// within 1 % without).
 pub const MIX_FLOOR: f64 = 1e-3;
 
+/// The models' filters: the joint filters, or for a uniform array their exact split (each
+/// model's four-state motion filter, and the differential drift modes, which do not see the
+/// motion and so are the same in every model: one copy serves all).
+enum Bank {
+    Joint {
+        filters: Vec<Kf>,
+        /// The models' states before mixing (workspace).
+        xs: Vec<DVector<f64>>,
+        ps: Vec<DMatrix<f64>>,
+        y_zupt: Vec<f64>,
+    },
+    Split {
+        motions: Vec<Motion4>,
+        /// The models' states before mixing (workspace).
+        before: Vec<Motion4>,
+        modes: Modes,
+    },
+}
+
 /// The IMM filter.
 pub struct Adaptive {
-    filters: Vec<Kf>,
+    bank: Bank,
     /// ln of each model's probability after the last update.
     log_mu: Vec<f64>,
-    /// `trans[i][j]`: probability that the motion goes from model i to model j in one step.
-    trans: Vec<Vec<f64>>,
+    /// Probability of staying in a model for one step, and of going to one other model.
+    stay: f64,
+    switch: f64,
+    /// Workspace: the mixing weights, row j for model j.
+    weights: Vec<f64>,
     n: usize,
     cfg: AdaptiveConfig,
-    y_zupt: Vec<f64>,
-    // Workspace: the models' states before mixing.
-    xs: Vec<DVector<f64>>,
-    ps: Vec<DMatrix<f64>>,
-    mixed_x: DVector<f64>,
-    d: DVector<f64>,
     out: Estimate,
 }
 
@@ -117,54 +143,53 @@ impl Adaptive {
             )
             .into());
         }
-        if noise.white_cov_dps2.clone().cholesky().is_none() {
-            return Err("white-noise covariance is not positive definite".into());
-        }
-        let dim = n + 3;
-        let mut p0 = DMatrix::zeros(dim, dim);
-        p0[(0, 0)] = 1.0;
-        p0[(1, 1)] = cfg.rate_prior_dps.powi(2);
-        p0[(2, 2)] = (cfg.rate_prior_dps * 10.0).powi(2);
-        for i in 0..n {
-            p0[(3 + i, 3 + i)] = cfg.drift_prior_dps.powi(2);
-        }
-        let mut filters = Vec::with_capacity(m);
-        for &q in &cfg.jerk_psds {
-            let model = joint_model(noise, q);
-            let mut h_zupt = DMatrix::zeros(n + 1, dim);
-            h_zupt.view_mut((0, 0), (n, dim)).copy_from(&model.h);
-            h_zupt[(n, 1)] = 1.0;
-            let mut r_zupt = DMatrix::zeros(n + 1, n + 1);
-            r_zupt.view_mut((0, 0), (n, n)).copy_from(&model.r);
-            r_zupt[(n, n)] = cfg.zupt_sigma_dps.powi(2);
-            let mut kf = Kf::new(model, DVector::zeros(dim), p0.clone())?;
-            kf.alt = Some(Meas::new(h_zupt, r_zupt)?);
-            filters.push(kf);
-        }
+        let pr = Priors {
+            rate_prior_dps: cfg.rate_prior_dps,
+            drift_prior_dps: cfg.drift_prior_dps,
+            zupt_sigma_dps: cfg.zupt_sigma_dps,
+        };
+        let filters = cfg
+            .jerk_psds
+            .iter()
+            .map(|&q| joint_filter(noise, q, &pr))
+            .collect::<Result<Vec<Kf>, _>>()?;
+        let bank = match Uniform::of(noise, DRIFT_Q_FLOOR_DPS2) {
+            Some(u) if cfg.split_uniform => {
+                let motions = filters
+                    .iter()
+                    .map(|f| Motion4::new(n, &u, &f.f, &f.q, &pr))
+                    .collect::<Result<Vec<_>, _>>()?;
+                Bank::Split {
+                    before: motions.clone(),
+                    motions,
+                    modes: Modes::new(n, u, &pr),
+                }
+            }
+            _ => {
+                let dim = n + 3;
+                Bank::Joint {
+                    filters,
+                    xs: vec![DVector::zeros(dim); m],
+                    ps: vec![DMatrix::zeros(dim, dim); m],
+                    y_zupt: vec![0.0; n + 1],
+                }
+            }
+        };
         // Leave to every other model alike.
         let leave = cfg.switch_rate_hz * noise.dt_s;
-        let trans = (0..m)
-            .map(|i| {
-                (0..m)
-                    .map(|j| match (m, j == i) {
-                        (1, _) => 1.0,
-                        (_, true) => 1.0 - leave,
-                        (_, false) => leave / (m - 1) as f64,
-                    })
-                    .collect()
-            })
-            .collect();
+        let (stay, switch) = if m == 1 {
+            (1.0, 0.0)
+        } else {
+            (1.0 - leave, leave / (m - 1) as f64)
+        };
         Ok(Adaptive {
-            filters,
+            bank,
             log_mu: vec![-(m as f64).ln(); m],
-            trans,
+            stay,
+            switch,
+            weights: vec![0.0; m * m],
             n,
             cfg: cfg.clone(),
-            y_zupt: vec![0.0; n + 1],
-            xs: vec![DVector::zeros(dim); m],
-            ps: vec![DMatrix::zeros(dim, dim); m],
-            mixed_x: DVector::zeros(dim),
-            d: DVector::zeros(dim),
             out: Estimate {
                 drift_dps: vec![0.0; n],
                 drift_sigma_dps: vec![0.0; n],
@@ -183,56 +208,181 @@ impl Adaptive {
         &self.cfg.jerk_psds
     }
 
-    /// Mixing: every model's starting point for this step.
-    fn mix(&mut self) {
-        let m = self.filters.len();
-        for (i, f) in self.filters.iter().enumerate() {
-            self.xs[i].copy_from(&f.x);
-            self.ps[i].copy_from(&f.p);
+    /// True when the models run as the exact split of a uniform array (`split.rs`).
+    pub fn is_split(&self) -> bool {
+        matches!(self.bank, Bank::Split { .. })
+    }
+
+    /// The predicted mode probabilities `c_j = sum_i pi_ij mu_i` (`pi_ij`: the probability
+    /// that the motion goes from model i to model j in one step: `stay` for i = j, `switch`
+    /// otherwise), written to `c`.
+    fn predicted(&self, mu: &[f64], c: &mut [f64]) {
+        let total: f64 = mu.iter().sum();
+        for (cj, &mj) in c.iter_mut().zip(mu) {
+            *cj = self.switch * (total - mj) + self.stay * mj;
         }
-        let mu: Vec<f64> = self.log_mu.iter().map(|l| l.exp()).collect();
-        for j in 0..m {
-            let c: f64 = (0..m).map(|i| self.trans[i][j] * mu[i]).sum();
-            if c <= 0.0 {
+    }
+
+    /// The mixing weights `mu_i|j = pi_ij mu_i / c_j` of every model j (row j of `w`),
+    /// those below [`MIX_FLOOR`] dropped and the rest renormalised (a row with `c_j = 0`,
+    /// a model no other model can reach, is left alone).
+    fn mixing_weights(&self, mu: &[f64], c: &[f64], w: &mut [f64]) {
+        let m = mu.len();
+        for (j, row) in w.chunks_exact_mut(m).enumerate() {
+            if c[j] <= 0.0 {
                 continue;
             }
-            let mut w: Vec<f64> = (0..m).map(|i| self.trans[i][j] * mu[i] / c).collect();
-            w.iter_mut().for_each(|v| {
+            let mut total = 0.0;
+            for (i, v) in row.iter_mut().enumerate() {
+                let pi = if i == j { self.stay } else { self.switch };
+                *v = pi * mu[i] / c[j];
                 if *v < MIX_FLOOR {
-                    *v = 0.0
+                    *v = 0.0;
                 }
-            });
-            let total: f64 = w.iter().sum();
-            w.iter_mut().for_each(|v| *v /= total);
-            self.mixed_x.fill(0.0);
-            for (i, &wi) in w.iter().enumerate() {
-                if wi > 0.0 {
-                    self.mixed_x.axpy(wi, &self.xs[i], 1.0);
+                total += *v;
+            }
+            row.iter_mut().for_each(|v| *v /= total);
+        }
+    }
+
+    /// Mixing: every model's starting point for this step.
+    fn mix(&mut self, mu: &[f64], c: &[f64]) {
+        let m = mu.len();
+        let mut weights = std::mem::take(&mut self.weights);
+        self.mixing_weights(mu, c, &mut weights);
+        let rows = weights
+            .chunks_exact(m)
+            .zip(c)
+            .map(|(w, &cj)| (cj > 0.0).then_some(w));
+        match &mut self.bank {
+            Bank::Joint {
+                filters, xs, ps, ..
+            } => {
+                for (i, f) in filters.iter().enumerate() {
+                    xs[i].copy_from(&f.x);
+                    ps[i].copy_from(&f.p);
+                }
+                for (f, w) in filters.iter_mut().zip(rows) {
+                    let Some(w) = w else { continue };
+                    f.x.fill(0.0);
+                    for (x, &wi) in xs.iter().zip(w) {
+                        if wi > 0.0 {
+                            f.x.axpy(wi, x, 1.0);
+                        }
+                    }
+                    f.p.fill(0.0);
+                    for ((x, p), &wi) in xs.iter().zip(ps.iter()).zip(w) {
+                        if wi > 0.0 {
+                            for (a, b) in f.p.as_mut_slice().iter_mut().zip(p.as_slice()) {
+                                *a += wi * b;
+                            }
+                            let d = x - &f.x;
+                            f.p.ger(wi, &d, &d, 1.0);
+                        }
+                    }
                 }
             }
-            let f = &mut self.filters[j];
-            f.x.copy_from(&self.mixed_x);
-            f.p.fill(0.0);
-            for (i, &wi) in w.iter().enumerate() {
-                if wi > 0.0 {
-                    for (a, b) in f.p.as_mut_slice().iter_mut().zip(self.ps[i].as_slice()) {
-                        *a += wi * b;
+            Bank::Split {
+                motions, before, ..
+            } => {
+                before.clone_from_slice(motions);
+                for (f, w) in motions.iter_mut().zip(rows) {
+                    let Some(w) = w else { continue };
+                    let mut x = [0.0; 4];
+                    for (b, &wi) in before.iter().zip(w) {
+                        for (xa, ba) in x.iter_mut().zip(&b.x) {
+                            *xa += wi * ba;
+                        }
                     }
-                    self.d.copy_from(&self.xs[i]);
-                    self.d -= &self.mixed_x;
-                    f.p.ger(wi, &self.d, &self.d, 1.0);
+                    let mut p = [[0.0; 4]; 4];
+                    for (b, &wi) in before.iter().zip(w) {
+                        if wi > 0.0 {
+                            let d: [f64; 4] = std::array::from_fn(|k| b.x[k] - x[k]);
+                            for r in 0..4 {
+                                for c in 0..4 {
+                                    p[r][c] += wi * (b.p[r][c] + d[r] * d[c]);
+                                }
+                            }
+                        }
+                    }
+                    f.x = x;
+                    f.p = p;
                 }
+            }
+        }
+        self.weights = weights;
+    }
+
+    /// Each model's predict and update: `(nis, ln det S)` of the models that updated
+    /// (`None` for a model no other reaches, or one whose covariance went indefinite), and
+    /// the part of every model's NIS that the models share (the differential drift
+    /// modes' of a split bank).
+    fn update_models(
+        &mut self,
+        rates_dps: &[f64],
+        zupt: bool,
+        live: &[bool],
+    ) -> (Vec<Option<(f64, f64)>>, f64) {
+        let n = self.n;
+        match &mut self.bank {
+            Bank::Joint {
+                filters, y_zupt, ..
+            } => {
+                if zupt {
+                    y_zupt[..n].copy_from_slice(rates_dps);
+                    y_zupt[n] = 0.0;
+                }
+                let res = filters
+                    .iter_mut()
+                    .zip(live)
+                    .map(|(f, &live)| {
+                        if !live {
+                            return None;
+                        }
+                        f.predict();
+                        let r = if zupt {
+                            f.update_alt(y_zupt)
+                        } else {
+                            f.update(rates_dps)
+                        };
+                        r.ok()
+                            .filter(|nis| nis.is_finite())
+                            .map(|nis| (nis, f.last_log_det))
+                    })
+                    .collect();
+                (res, 0.0)
+            }
+            Bank::Split { motions, modes, .. } => {
+                let z = array_mean(rates_dps);
+                let res = motions
+                    .iter_mut()
+                    .zip(live)
+                    .map(|(f, &live)| {
+                        if !live {
+                            return None;
+                        }
+                        f.predict();
+                        let (nis, log_det) = f.update_mean(z, zupt);
+                        (nis.is_finite() && log_det.is_finite()).then_some((nis, log_det))
+                    })
+                    .collect();
+                (res, modes.update(rates_dps, z))
             }
         }
     }
 
-    /// The predicted mode probabilities `c_j` (before this step's likelihoods), as logs.
-    fn log_prior(&self) -> Vec<f64> {
-        let m = self.filters.len();
-        let mu: Vec<f64> = self.log_mu.iter().map(|l| l.exp()).collect();
-        (0..m)
-            .map(|j| (0..m).map(|i| self.trans[i][j] * mu[i]).sum::<f64>().ln())
-            .collect()
+    /// Model j's `(x_k, P_kk)` for output state `k` (1: the rate, `3 + i`: drift i).
+    fn moment(&self, j: usize, k: usize) -> (f64, f64) {
+        match &self.bank {
+            Bank::Joint { filters, .. } => (filters[j].x[k], filters[j].p[(k, k)]),
+            Bank::Split { motions, modes, .. } => {
+                let f = &motions[j];
+                match k {
+                    1 => (f.x[1], f.p[1][1]),
+                    _ => (f.x[3] + modes.d[k - 3], f.p[3][3] + modes.var_dps2()),
+                }
+            }
+        }
     }
 }
 
@@ -243,32 +393,23 @@ impl Estimator for Adaptive {
 
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
         let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
-        let n = self.n;
-        let log_c = self.log_prior();
-        self.mix();
-        if zupt {
-            self.y_zupt[..n].copy_from_slice(rates_dps);
-            self.y_zupt[n] = 0.0;
-        }
-        let mut log_post = vec![f64::NEG_INFINITY; self.filters.len()];
-        let mut nis_all = vec![f64::NAN; self.filters.len()];
-        for (j, f) in self.filters.iter_mut().enumerate() {
-            if !log_c[j].is_finite() {
-                continue;
-            }
-            f.predict();
-            let res = if zupt {
-                f.update_alt(&self.y_zupt)
-            } else {
-                f.update(rates_dps)
-            };
-            if let Ok(nis) = res
-                && nis.is_finite()
-            {
-                log_post[j] = log_c[j] - 0.5 * (nis + f.last_log_det);
-                nis_all[j] = nis;
-            }
-        }
+        let m = self.log_mu.len();
+        let mu: Vec<f64> = self.log_mu.iter().map(|l| l.exp()).collect();
+        // The predicted mode probabilities `c_j` (before this step's likelihoods).
+        let mut c = vec![0.0; m];
+        self.predicted(&mu, &mut c);
+        let log_c: Vec<f64> = c.iter().map(|v| v.ln()).collect();
+        self.mix(&mu, &c);
+        let live: Vec<bool> = log_c.iter().map(|l| l.is_finite()).collect();
+        let (res, nis_shared) = self.update_models(rates_dps, zupt, &live);
+        let log_post: Vec<f64> = res
+            .iter()
+            .zip(&log_c)
+            .map(|(r, lc)| match r {
+                Some((nis, log_det)) => lc - 0.5 * (nis + log_det),
+                None => f64::NEG_INFINITY,
+            })
+            .collect();
         let top = log_post.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         if !top.is_finite() {
             self.out.rate_dps = f64::NAN;
@@ -281,42 +422,42 @@ impl Estimator for Adaptive {
         }
         // The mixture's mean and the diagonal of its covariance (over the models that gave a
         // likelihood).
-        let mu: Vec<f64> = self
+        let w: Vec<f64> = self
             .log_mu
             .iter()
-            .zip(&nis_all)
-            .map(|(l, v)| if v.is_finite() { l.exp() } else { 0.0 })
+            .zip(&res)
+            .map(|(l, r)| if r.is_some() { l.exp() } else { 0.0 })
             .collect();
-        let total: f64 = mu.iter().sum();
-        let mu: Vec<f64> = mu.iter().map(|m| m / total).collect();
-        let mean = |k: usize| -> f64 {
-            self.filters
-                .iter()
-                .zip(&mu)
-                .map(|(f, w)| w * f.x[k])
-                .sum::<f64>()
+        let total: f64 = w.iter().sum();
+        let w: Vec<f64> = w.iter().map(|v| v / total).collect();
+        let mixture = |k: usize| -> (f64, f64) {
+            let mean: f64 = (0..m).map(|j| w[j] * self.moment(j, k).0).sum();
+            let var: f64 = (0..m)
+                .map(|j| {
+                    let (x, p) = self.moment(j, k);
+                    w[j] * (p + (x - mean).powi(2))
+                })
+                .sum();
+            (mean, var.max(0.0).sqrt())
         };
-        let var = |k: usize, xk: f64| -> f64 {
-            self.filters
-                .iter()
-                .zip(&mu)
-                .map(|(f, w)| w * (f.p[(k, k)] + (f.x[k] - xk).powi(2)))
-                .sum::<f64>()
+        let rate = mixture(1);
+        let drifts: Vec<(f64, f64)> = match &self.bank {
+            // b_i = c + d_i with d shared by every model: the mixture of c, shifted.
+            Bank::Split { modes, .. } => {
+                let (c, sigma_c) = mixture(3);
+                let d0 = modes.d[0];
+                modes.d.iter().map(|d| (c - d0 + d, sigma_c)).collect()
+            }
+            Bank::Joint { .. } => (0..self.n).map(|i| mixture(3 + i)).collect(),
         };
-        let rate = mean(1);
-        self.out.rate_dps = rate;
-        self.out.rate_sigma_dps = var(1, rate).max(0.0).sqrt();
-        for i in 0..n {
-            let b = mean(3 + i);
-            self.out.drift_dps[i] = b;
-            self.out.drift_sigma_dps[i] = var(3 + i, b).max(0.0).sqrt();
+        (self.out.rate_dps, self.out.rate_sigma_dps) = rate;
+        for (i, (b, sigma)) in drifts.into_iter().enumerate() {
+            (self.out.drift_dps[i], self.out.drift_sigma_dps[i]) = (b, sigma);
         }
         self.out.nis = Some(
-            nis_all
-                .iter()
-                .zip(&mu)
-                .filter(|(v, _)| v.is_finite())
-                .map(|(v, w)| v * w)
+            res.iter()
+                .zip(&w)
+                .filter_map(|(r, wj)| r.map(|(nis, _)| wj * (nis + nis_shared)))
                 .sum(),
         );
         &self.out
@@ -383,6 +524,63 @@ mod tests {
             assert!((ea.rate_dps - eo.rate_dps).abs() < 1e-12, "step {k}");
             assert!((ea.rate_sigma_dps / eo.rate_sigma_dps - 1.0).abs() < 1e-12);
             assert!((ea.nis.unwrap() - eo.nis.unwrap()).abs() < 1e-9);
+        }
+    }
+
+    /// On a uniform array the split bank is the joint bank: the same rate, drifts, sigmas,
+    /// NIS and mode probabilities, through a zero-rate start, rest, a step and a sinusoid.
+    #[test]
+    fn the_split_bank_is_the_joint_bank_on_a_uniform_array() {
+        let corr = DMatrix::from_fn(4, 4, |i, j| if i == j { 1.0 } else { 0.2 });
+        let drift = DMatrix::from_fn(4, 4, |i, j| if i == j { 1.0 } else { 0.5 });
+        let n = ArrayNoise::from_ieee952(&[0.3; 4], &[20.0; 4], &corr, &drift, 1000.0);
+        let t = Tuning {
+            static_until_s: Some(0.5),
+            ..Tuning::default()
+        };
+        let cfg = AdaptiveConfig::from_tuning(&t);
+        let mut split = Adaptive::new(&n, &cfg).unwrap();
+        let mut joint = Adaptive::new(
+            &n,
+            &AdaptiveConfig {
+                split_uniform: false,
+                ..cfg
+            },
+        )
+        .unwrap();
+        assert!(split.is_split() && !joint.is_split());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let sd = n.white_cov_dps2[(0, 0)].sqrt();
+        for k in 0..6000 {
+            let t_s = k as f64 * n.dt_s;
+            let truth = match k {
+                0..2000 => 0.0,
+                2000..4000 => 10.0,
+                _ => 30.0 * (t_s * 3.0).sin(),
+            };
+            let y: Vec<f64> = (0..4)
+                .map(|i| {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    truth + 0.01 * i as f64 + sd * z
+                })
+                .collect();
+            let a = split.update(t_s, &y).clone();
+            let b = joint.update(t_s, &y);
+            let close = |x: f64, y: f64, tol: f64| (x - y).abs() <= tol * (1.0 + y.abs());
+            assert!(close(a.rate_dps, b.rate_dps, 1e-9), "step {k}: rate");
+            assert!(close(a.rate_sigma_dps, b.rate_sigma_dps, 1e-6), "step {k}");
+            for i in 0..4 {
+                assert!(close(a.drift_dps[i], b.drift_dps[i], 1e-9), "step {k}");
+                assert!(close(a.drift_sigma_dps[i], b.drift_sigma_dps[i], 1e-6));
+            }
+            assert!(close(a.nis.unwrap(), b.nis.unwrap(), 1e-6), "step {k}: nis");
+            for (p, q) in split
+                .mode_probabilities()
+                .iter()
+                .zip(joint.mode_probabilities())
+            {
+                assert!((p - q).abs() < 1e-6, "step {k}: {p} against {q}");
+            }
         }
     }
 

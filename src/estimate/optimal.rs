@@ -16,7 +16,7 @@
 //! the common-mode drift observable).
 
 use super::kalman::{Kf, Meas, Model};
-use super::split::{Split, Uniform};
+use super::split::{Priors, Split, Uniform};
 use super::steady::{Frozen, Watch};
 use super::{ArrayNoise, Estimate, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
@@ -41,6 +41,14 @@ pub struct OptimalConfig {
 }
 
 impl OptimalConfig {
+    pub(crate) fn priors(&self) -> Priors {
+        Priors {
+            rate_prior_dps: self.rate_prior_dps,
+            drift_prior_dps: self.drift_prior_dps,
+            zupt_sigma_dps: self.zupt_sigma_dps,
+        }
+    }
+
     /// From the shared tuning.
     pub fn from_tuning(t: &Tuning) -> OptimalConfig {
         OptimalConfig {
@@ -69,7 +77,7 @@ pub struct Optimal {
 
 /// Floor on each drift's increment variance per step, (deg/s)^2: keeps the drift covariance
 /// positive when the model has no RRW.
-const DRIFT_Q_FLOOR_DPS2: f64 = 1e-18;
+pub(crate) const DRIFT_Q_FLOOR_DPS2: f64 = 1e-18;
 
 /// The model matrices of the joint filter.
 pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
@@ -110,35 +118,47 @@ pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
     }
 }
 
+/// The time-varying joint filter under jerk PSD `jerk_psd` ((deg/s^3)^2/Hz) at its prior,
+/// with the zero-rate pseudo-measurement as its alternative measurement.
+pub(crate) fn joint_filter(
+    noise: &ArrayNoise,
+    jerk_psd: f64,
+    pr: &Priors,
+) -> Result<Kf, super::EstimateError> {
+    let n = noise.n();
+    if noise.white_cov_dps2.clone().cholesky().is_none() {
+        return Err("white-noise covariance is not positive definite".into());
+    }
+    let dim = n + 3;
+    let model = joint_model(noise, jerk_psd);
+    let mut p0 = DMatrix::zeros(dim, dim);
+    p0[(0, 0)] = 1.0;
+    p0[(1, 1)] = pr.rate_prior_dps.powi(2);
+    p0[(2, 2)] = (pr.rate_prior_dps * 10.0).powi(2);
+    for i in 0..n {
+        p0[(3 + i, 3 + i)] = pr.drift_prior_dps.powi(2);
+    }
+    let mut h_zupt = DMatrix::zeros(n + 1, dim);
+    h_zupt.view_mut((0, 0), (n, dim)).copy_from(&model.h);
+    h_zupt[(n, 1)] = 1.0;
+    let mut r_zupt = DMatrix::zeros(n + 1, n + 1);
+    r_zupt.view_mut((0, 0), (n, n)).copy_from(&model.r);
+    r_zupt[(n, n)] = pr.zupt_sigma_dps.powi(2);
+    let mut kf = Kf::new(model, DVector::zeros(dim), p0)?;
+    kf.alt = Some(Meas::new(h_zupt, r_zupt)?);
+    Ok(kf)
+}
+
 impl Optimal {
     /// The joint filter for `noise`.
     pub fn new(noise: &ArrayNoise, cfg: &OptimalConfig) -> Result<Optimal, super::EstimateError> {
         let n = noise.n();
-        if noise.white_cov_dps2.clone().cholesky().is_none() {
-            return Err("white-noise covariance is not positive definite".into());
-        }
-        let dim = n + 3;
-        let model = joint_model(noise, cfg.jerk_psd);
-        let mut p0 = DMatrix::zeros(dim, dim);
-        p0[(0, 0)] = 1.0;
-        p0[(1, 1)] = cfg.rate_prior_dps.powi(2);
-        p0[(2, 2)] = (cfg.rate_prior_dps * 10.0).powi(2);
-        for i in 0..n {
-            p0[(3 + i, 3 + i)] = cfg.drift_prior_dps.powi(2);
-        }
-        let mut h_zupt = DMatrix::zeros(n + 1, dim);
-        h_zupt.view_mut((0, 0), (n, dim)).copy_from(&model.h);
-        let model_r = model.r.clone();
-        h_zupt[(n, 1)] = 1.0;
-        let mut r_zupt = DMatrix::zeros(n + 1, n + 1);
-        r_zupt.view_mut((0, 0), (n, n)).copy_from(&model_r);
-        r_zupt[(n, n)] = cfg.zupt_sigma_dps.powi(2);
+        let pr = cfg.priors();
+        let kf = joint_filter(noise, cfg.jerk_psd, &pr)?;
         let split = match Uniform::of(noise, DRIFT_Q_FLOOR_DPS2) {
-            Some(u) if cfg.steady_state => Some(Split::new(n, u, &model, cfg)?),
+            Some(u) if cfg.steady_state => Some(Split::new(n, u, &kf.f, &kf.q, &pr)?),
             _ => None,
         };
-        let mut kf = Kf::new(model, DVector::zeros(dim), p0)?;
-        kf.alt = Some(Meas::new(h_zupt, r_zupt)?);
         Ok(Optimal {
             split,
             kf,

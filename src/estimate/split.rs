@@ -18,8 +18,7 @@
 //! and O(N). `b_i = c + d_i`, `var b_i = P_cc + P_d (1 - 1/N)`, and the NIS is the sum of
 //! the parts' (the innovation covariance is block diagonal in the split coordinates).
 
-use super::kalman::Model;
-use super::{ArrayNoise, Estimate, OptimalConfig};
+use super::{ArrayNoise, Estimate};
 use nalgebra::DMatrix;
 
 /// The split of a uniform array's noise: the parts' variances per sample.
@@ -72,110 +71,54 @@ pub(crate) struct Split {
     /// `[phi, omega, alpha, c]`, measuring the array mean (and omega = 0 in a zero-rate
     /// update).
     motion: Motion4,
-    /// Differential drift estimate, deg/s (sums to zero).
-    d: Vec<f64>,
-    /// Posterior variance of one differential mode, (deg/s)^2.
-    p_mode_dps2: f64,
-    u: Uniform,
+    /// The differential drifts.
+    modes: Modes,
 }
 
 impl Split {
     /// The split filter of a uniform array of `n` gyros (motion model from the joint
-    /// model's first three states).
+    /// filter's first three states: its transition `f` and process noise `q`).
     pub(crate) fn new(
         n: usize,
         u: Uniform,
-        joint: &Model,
-        cfg: &OptimalConfig,
+        f: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        pr: &Priors,
     ) -> Result<Split, super::EstimateError> {
-        let mut f = [[0.0; 4]; 4];
-        let mut q = [[0.0; 4]; 4];
-        for i in 0..3 {
-            for j in 0..3 {
-                f[i][j] = joint.f[(i, j)];
-                q[i][j] = joint.q[(i, j)];
-            }
-        }
-        f[3][3] = 1.0;
-        q[3][3] = u.q_mean_dps2;
-        let prior = [
-            1.0,
-            cfg.rate_prior_dps.powi(2),
-            (cfg.rate_prior_dps * 10.0).powi(2),
-            cfg.drift_prior_dps.powi(2) / n as f64,
-        ];
-        let mut p = [[0.0; 4]; 4];
-        for (i, v) in prior.into_iter().enumerate() {
-            p[i][i] = v;
-        }
-        if !(u.r_mean_dps2 > 0.0 && cfg.zupt_sigma_dps > 0.0) {
-            return Err("measurement noise covariance is not positive definite".into());
-        }
-        let motion = Motion4 {
-            f,
-            q,
-            x: [0.0; 4],
-            p,
-            inv_sd_mean: 1.0 / u.r_mean_dps2.sqrt(),
-            inv_sd_zupt: 1.0 / cfg.zupt_sigma_dps,
-        };
         Ok(Split {
             n,
-            motion,
-            d: vec![0.0; n],
-            p_mode_dps2: cfg.drift_prior_dps.powi(2),
-            u,
+            motion: Motion4::new(n, &u, f, q, pr)?,
+            modes: Modes::new(n, u, pr),
         })
     }
 
     /// One sample; `zupt`: with the zero-rate pseudo-measurement. Writes `out`.
     pub(crate) fn update(&mut self, rates_dps: &[f64], zupt: bool, out: &mut Estimate) {
-        let n = self.n;
-        let nf = n as f64;
-        let z = rates_dps.iter().sum::<f64>() / nf;
+        let z = array_mean(rates_dps);
         self.motion.predict();
-        let m = &mut self.motion;
-        let mut nis_mean = m.update([0.0, 1.0, 0.0, 1.0], z, m.inv_sd_mean);
-        if zupt {
-            nis_mean += m.update([0.0, 1.0, 0.0, 0.0], 0.0, m.inv_sd_zupt);
-        }
-        m.symmetrize();
+        let (nis_mean, _) = self.motion.update_mean(z, zupt);
         if !nis_mean.is_finite() {
             out.rate_dps = f64::NAN;
             out.nis = None;
             return;
         }
-        // One scalar Riccati step for every differential mode.
-        let p_pred = self.p_mode_dps2 + self.u.q_mode_dps2;
-        let s = p_pred + self.u.r_mode_dps2;
-        let gain = p_pred / s;
-        self.p_mode_dps2 = p_pred * self.u.r_mode_dps2 / s;
-        let mut nis_modes = 0.0;
+        let nis_modes = self.modes.update(rates_dps, z);
         let x = &self.motion.x;
-        let c = x[3];
-        let var_b = self.motion.p[3][3].max(0.0) + self.p_mode_dps2 * (1.0 - 1.0 / nf);
-        let sigma_b = var_b.sqrt();
-        for (i, (di, &y)) in self.d.iter_mut().zip(rates_dps).enumerate() {
-            let innov = (y - z) - *di;
-            nis_modes += innov * innov;
-            *di += gain * innov;
-            out.drift_dps[i] = c + *di;
+        let sigma_b = (self.motion.p[3][3].max(0.0) + self.modes.var_dps2()).sqrt();
+        for (i, d) in self.modes.d.iter().enumerate() {
+            out.drift_dps[i] = x[3] + d;
             out.drift_sigma_dps[i] = sigma_b;
         }
         out.rate_dps = x[1];
         out.rate_sigma_dps = self.motion.p[1][1].max(0.0).sqrt();
-        out.nis = Some(if n > 1 {
-            nis_mean + nis_modes / s
-        } else {
-            nis_mean
-        });
+        out.nis = Some(nis_mean + nis_modes);
     }
 
     /// The joint state `[phi, omega, alpha, b_1 .. b_N]`.
     pub(crate) fn state(&self) -> Vec<f64> {
         let x = &self.motion.x;
         let mut s = vec![x[0], x[1], x[2]];
-        s.extend(self.d.iter().map(|d| x[3] + d));
+        s.extend(self.modes.d.iter().map(|d| x[3] + d));
         s
     }
 
@@ -189,21 +132,84 @@ impl Split {
             let mut v = p[part(a)][part(b)];
             if a >= 3 && b >= 3 {
                 let delta = if a == b { 1.0 } else { 0.0 };
-                v += self.p_mode_dps2 * (delta - 1.0 / n as f64);
+                v += self.modes.p_mode_dps2 * (delta - 1.0 / n as f64);
             }
             v
         })
     }
 }
 
+/// The mean of one sample's rates, deg/s.
+pub(crate) fn array_mean(rates_dps: &[f64]) -> f64 {
+    rates_dps.iter().sum::<f64>() / rates_dps.len() as f64
+}
+
+/// The prior and the zero-rate pseudo-measurement of the joint filters (`optimal`,
+/// `adaptive`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Priors {
+    /// Prior standard deviation of the rate, deg/s (the acceleration's: ten times it, per
+    /// second).
+    pub rate_prior_dps: f64,
+    /// Prior standard deviation of each drift, deg/s.
+    pub drift_prior_dps: f64,
+    /// Standard deviation of the zero-rate pseudo-measurement, deg/s.
+    pub zupt_sigma_dps: f64,
+}
+
+/// The differential drift modes of a uniform array: N - 1 independent random walks with
+/// the same variances, so one scalar Riccati recursion serves them all. They do not see the
+/// motion: every motion model of `adaptive` shares them.
+#[derive(Debug, Clone)]
+pub(crate) struct Modes {
+    /// Differential drift estimate, deg/s (sums to zero).
+    pub d: Vec<f64>,
+    /// Posterior variance of one differential mode, (deg/s)^2.
+    pub p_mode_dps2: f64,
+    u: Uniform,
+}
+
+impl Modes {
+    pub(crate) fn new(n: usize, u: Uniform, pr: &Priors) -> Modes {
+        Modes {
+            d: vec![0.0; n],
+            p_mode_dps2: pr.drift_prior_dps.powi(2),
+            u,
+        }
+    }
+
+    /// One sample with array mean `z`; returns the modes' part of the NIS (0 for one gyro).
+    pub(crate) fn update(&mut self, rates_dps: &[f64], z: f64) -> f64 {
+        let p_pred = self.p_mode_dps2 + self.u.q_mode_dps2;
+        let s = p_pred + self.u.r_mode_dps2;
+        let gain = p_pred / s;
+        self.p_mode_dps2 = p_pred * self.u.r_mode_dps2 / s;
+        let mut sum = 0.0;
+        for (di, &y) in self.d.iter_mut().zip(rates_dps) {
+            let innov = (y - z) - *di;
+            sum += innov * innov;
+            *di += gain * innov;
+        }
+        if self.d.len() > 1 { sum / s } else { 0.0 }
+    }
+
+    /// The modes' share of each drift's variance, `P_d (1 - 1/N)`, (deg/s)^2.
+    pub(crate) fn var_dps2(&self) -> f64 {
+        self.p_mode_dps2 * (1.0 - 1.0 / self.d.len() as f64)
+    }
+}
+
 /// The four-state filter `[phi, omega, alpha, c]` on fixed-size arrays: the same sequential
 /// Joseph-form updates as `kalman::Kf`, at a size where its loops cost more than the
 /// arithmetic.
-struct Motion4 {
+#[derive(Debug, Clone)]
+pub(crate) struct Motion4 {
     f: [[f64; 4]; 4],
     q: [[f64; 4]; 4],
-    x: [f64; 4],
-    p: [[f64; 4]; 4],
+    /// State `[phi deg, omega deg/s, alpha deg/s^2, c deg/s]`.
+    pub x: [f64; 4],
+    /// Its covariance.
+    pub p: [[f64; 4]; 4],
     /// 1 / sd of the array mean's noise, 1 / (deg/s).
     inv_sd_mean: f64,
     /// 1 / sd of the zero-rate pseudo-measurement, 1 / (deg/s).
@@ -211,8 +217,66 @@ struct Motion4 {
 }
 
 impl Motion4 {
+    /// The motion part of the joint filter with transition `f` and process noise `q` (their
+    /// first three states), for a uniform array of `n` gyros, at its prior.
+    pub(crate) fn new(
+        n: usize,
+        u: &Uniform,
+        f: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        pr: &Priors,
+    ) -> Result<Motion4, super::EstimateError> {
+        let mut f4 = [[0.0; 4]; 4];
+        let mut q4 = [[0.0; 4]; 4];
+        for i in 0..3 {
+            for j in 0..3 {
+                f4[i][j] = f[(i, j)];
+                q4[i][j] = q[(i, j)];
+            }
+        }
+        f4[3][3] = 1.0;
+        q4[3][3] = u.q_mean_dps2;
+        let prior = [
+            1.0,
+            pr.rate_prior_dps.powi(2),
+            (pr.rate_prior_dps * 10.0).powi(2),
+            pr.drift_prior_dps.powi(2) / n as f64,
+        ];
+        let mut p = [[0.0; 4]; 4];
+        for (i, v) in prior.into_iter().enumerate() {
+            p[i][i] = v;
+        }
+        if !(u.r_mean_dps2 > 0.0 && pr.zupt_sigma_dps > 0.0) {
+            return Err("measurement noise covariance is not positive definite".into());
+        }
+        Ok(Motion4 {
+            f: f4,
+            q: q4,
+            x: [0.0; 4],
+            p,
+            inv_sd_mean: 1.0 / u.r_mean_dps2.sqrt(),
+            inv_sd_zupt: 1.0 / pr.zupt_sigma_dps,
+        })
+    }
+
+    /// The update by the array mean `z` (and the zero-rate pseudo-measurement with
+    /// `zupt`): returns the NIS and `ln det` of the whitened innovation covariance (the sum
+    /// over the sequential updates; both not finite when the covariance is indefinite).
     #[inline]
-    fn predict(&mut self) {
+    pub(crate) fn update_mean(&mut self, z: f64, zupt: bool) -> (f64, f64) {
+        let (mut nis, s) = self.update([0.0, 1.0, 0.0, 1.0], z, self.inv_sd_mean);
+        let mut log_det = s.ln();
+        if zupt {
+            let (nis_z, s_z) = self.update([0.0, 1.0, 0.0, 0.0], 0.0, self.inv_sd_zupt);
+            nis += nis_z;
+            log_det += s_z.ln();
+        }
+        self.symmetrize();
+        (nis, log_det)
+    }
+
+    #[inline]
+    pub(crate) fn predict(&mut self) {
         let (f, p) = (&self.f, &self.p);
         let mut x = [0.0; 4];
         let mut fp = [[0.0; 4]; 4];
@@ -237,10 +301,10 @@ impl Motion4 {
     }
 
     /// One scalar measurement `y = h x + v`, `v` with standard deviation `1 / inv_sd`
-    /// (whitened, as `Kf` does); returns its NIS (not finite when the covariance is
-    /// indefinite).
+    /// (whitened, as `Kf` does); returns its NIS and whitened innovation variance (both
+    /// NaN when the covariance is indefinite).
     #[inline]
-    fn update(&mut self, h: [f64; 4], y: f64, inv_sd: f64) -> f64 {
+    fn update(&mut self, h: [f64; 4], y: f64, inv_sd: f64) -> (f64, f64) {
         let h = h.map(|v| v * inv_sd);
         let p = &mut self.p;
         let mat_vec = |p: &[[f64; 4]; 4]| {
@@ -256,7 +320,7 @@ impl Motion4 {
         let ph = mat_vec(p);
         let s = dot(&h, &ph) + 1.0;
         if !(s > 0.0 && s.is_finite()) {
-            return f64::NAN;
+            return (f64::NAN, f64::NAN);
         }
         let innov = y * inv_sd - dot(&h, &self.x);
         let k = ph.map(|v| v / s);
@@ -273,7 +337,7 @@ impl Motion4 {
                 p[i][j] += (k[i] - mh[i]) * k[j];
             }
         }
-        innov * innov / s
+        (innov * innov / s, s)
     }
 
     fn symmetrize(&mut self) {
