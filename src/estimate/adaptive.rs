@@ -51,6 +51,9 @@ pub struct AdaptiveConfig {
     pub drift_prior_dps: f64,
     /// Prior standard deviation of the rate, deg/s.
     pub rate_prior_dps: f64,
+    /// Mixing weights below this are dropped ([`MIX_FLOOR`]; 0: the textbook IMM, which
+    /// tools/imm_check.py compares with filterpy's IMMEstimator).
+    pub mix_floor: f64,
     /// Run a uniform array's models as their exact split (`split.rs`: four states per
     /// model, O(N)); `false`: the joint filters (the reference the split is tested against).
     pub split_uniform: bool,
@@ -81,6 +84,7 @@ impl AdaptiveConfig {
             zupt_sigma_dps: 1e-4,
             drift_prior_dps: t.drift_prior_dps,
             rate_prior_dps: 100.0,
+            mix_floor: MIX_FLOOR,
             split_uniform: true,
         }
     }
@@ -224,7 +228,7 @@ impl Adaptive {
     }
 
     /// The mixing weights `mu_i|j = pi_ij mu_i / c_j` of every model j (row j of `w`),
-    /// those below [`MIX_FLOOR`] dropped and the rest renormalised (a row with `c_j = 0`,
+    /// those below `mix_floor` dropped and the rest renormalised (a row with `c_j = 0`,
     /// a model no other model can reach, is left alone).
     fn mixing_weights(&self, mu: &[f64], c: &[f64], w: &mut [f64]) {
         let m = mu.len();
@@ -236,7 +240,7 @@ impl Adaptive {
             for (i, v) in row.iter_mut().enumerate() {
                 let pi = if i == j { self.stay } else { self.switch };
                 *v = pi * mu[i] / c[j];
-                if *v < MIX_FLOOR {
+                if *v < self.cfg.mix_floor {
                     *v = 0.0;
                 }
                 total += *v;

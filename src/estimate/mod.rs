@@ -23,7 +23,9 @@ mod split;
 mod steady;
 pub mod wavelet;
 
-pub use adaptive::{Adaptive, AdaptiveConfig, DEFAULT_JERK_PSDS, DEFAULT_SWITCH_RATE_HZ};
+pub use adaptive::{
+    Adaptive, AdaptiveConfig, DEFAULT_JERK_PSDS, DEFAULT_SWITCH_RATE_HZ, MIX_FLOOR,
+};
 pub use isolate::{FaultDetector, Isolating, IsolationEvent};
 pub use optimal::{Optimal, OptimalConfig, rts_smooth};
 pub use paper::{PaperDynamic, PaperStatic};
