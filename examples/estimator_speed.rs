@@ -1,11 +1,12 @@
-//! ns per sample of `run`'s default live estimator (optimal behind the failing-gyro
+//! ns per sample of `run --estimator optimal` (optimal behind the failing-gyro
 //! detector) under each preset's noise model, independent gyros at 1 kHz, from the first
 //! sample (a fresh estimator over 200 000 samples of seeded noisy input), at N = 3, 8, 16,
 //! 32; one JSON object per line (for tools/bench_cli.py, which times filterpy beside it).
 //! Usage: cargo run --release --example estimator_speed [adaptive]
 //!
-//! With `adaptive`: the IMM filter instead (its 12 default models; mpu6000 noise, N = 3, 8,
-//! 16 and 32, 50 000 samples), for the same script's filterpy IMMEstimator beside it.
+//! With `adaptive`: `run`'s default, the IMM filter, instead (its 12 default models;
+//! mpu6000 noise, N = 3, 8, 16 and 32, 50 000 samples), for the same script's filterpy
+//! IMMEstimator beside it.
 
 use gyrobridge::estimate::{
     Adaptive, AdaptiveConfig, ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning,

@@ -254,7 +254,7 @@ fn monitor_attaches_to_a_running_bridge_and_q_leaves_it_running() {
             .iter()
             .all(|g| s.lines().any(|l| l.starts_with(g) && l.contains("healthy")))
             && s.contains("reconnects 0")
-            && s.contains("estimator optimal")
+            && s.contains("estimator adaptive")
             && s.contains("SIM-")
             && s.contains(" +- ")
     });

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Speed as users run it, each figure beside its peer in the same run, printed as ratios:
 
-- `run`'s default live estimator (optimal behind the failing-gyro detector, each preset's
+- `run --estimator optimal` (optimal behind the failing-gyro detector, each preset's
   noise model, from the first sample; examples/estimator_speed.rs over the library entry
   point `run` builds) at N = 3, 8, 16, 32, beside filterpy's KalmanFilter predict + update
   of the same joint model (N + 3 states, N measurements);
@@ -9,7 +9,7 @@
   and with `--bootstrap 0`, on a 1e7-sample, 3-gyro CSV, beside numpy's loadtxt plus
   allantools' oadev(taus="octave") of every column;
 - the wavelet baseline beside PyWavelets (tools/wavelet_check.py);
-- `adaptive` (the IMM filter, its 12 default models; examples/estimator_speed.rs adaptive) at
+- `adaptive` (`run`'s default, the IMM filter, its 12 default models; examples/estimator_speed.rs adaptive) at
   N = 3, 8, 16 and 32 beside filterpy's IMMEstimator over the same 12 joint models.
 
 Usage: python3 tools/bench_cli.py [--samples 10000000] [--only run|allan|wavelet|adaptive]   (from the
@@ -115,7 +115,7 @@ def main():
     subprocess.run(["cargo", "build", "--quiet", "--release", "--examples", "--bins"], check=True)
 
     if a.only in (None, "run"):
-        print("== run's default estimator, ns per sample from the first sample (filterpy same N)")
+        print("== run --estimator optimal, ns per sample from the first sample (filterpy same N)")
         rows = [json.loads(l) for l in subprocess.run(
             ["target/release/examples/estimator_speed"], check=True, capture_output=True,
             text=True).stdout.splitlines()]
@@ -130,7 +130,7 @@ def main():
         print("filterpy  " + "".join(f"{fp[n] / 1000:19.1f} us" for n in (3, 8, 16, 32)))
 
     if a.only in (None, "adaptive"):
-        print("\n== adaptive (IMM, 12 models), ns per sample (filterpy IMMEstimator, same models)")
+        print("\n== adaptive (run's default; IMM, 12 models), ns per sample (filterpy IMMEstimator, same models)")
         rows = [json.loads(l) for l in subprocess.run(
             ["target/release/examples/estimator_speed", "adaptive"], check=True,
             capture_output=True, text=True).stdout.splitlines()]

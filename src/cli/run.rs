@@ -229,7 +229,7 @@ impl EstimatorArg {
 #[derive(clap::Args, Debug, Clone)]
 pub struct EstimatorArgs {
     /// Array estimator (`none`: calibrated samples only, no results back).
-    #[arg(long, value_enum, default_value_t = EstimatorArg::Optimal)]
+    #[arg(long, value_enum, default_value_t = EstimatorArg::Adaptive)]
     pub estimator: EstimatorArg,
     /// Gyro grade whose noise the estimator assumes (see `sim --preset`).
     #[arg(long, value_enum, default_value_t = crate::sim::Preset::Mpu6000)]
@@ -240,14 +240,15 @@ pub struct EstimatorArgs {
     /// The paper's filter correlation rho (eq 20) for paper-static and paper-dynamic.
     #[arg(long, default_value_t = 0.5, value_parser = super::values::correlation)]
     pub paper_rho: f64,
-    /// White-jerk PSD of the motion model, (deg/s^3)^2/Hz: how fast the true rate may change.
+    /// White-jerk PSD of the motion model, (deg/s^3)^2/Hz: how fast the true rate may change
+    /// (optimal, paper-dynamic; adaptive spans its own models, from rest to manoeuvre).
     #[arg(long, default_value_t = 1e4, value_parser = super::values::non_negative)]
     pub jerk_psd: f64,
     /// The board is at rest for this many seconds from the start: zero-rate updates
-    /// calibrate the common-mode drift (optimal).
+    /// calibrate the common-mode drift (optimal, adaptive).
     #[arg(long, value_name = "SECONDS", value_parser = super::values::time_s)]
     pub static_start: Option<f64>,
-    /// Prior one-sigma of each gyro's turn-on drift, deg/s (optimal).
+    /// Prior one-sigma of each gyro's turn-on drift, deg/s (optimal, adaptive).
     #[arg(long, default_value_t = 1.0, value_parser = super::values::non_negative)]
     pub drift_prior: f64,
     /// Result frames back to the board at most this often, Hz (0: never; default: every

@@ -13,9 +13,10 @@
 //!    `mu_i|j = pi_ij mu_i / c_j` and `c_j = sum_i pi_ij mu_i`; weights below
 //!    [`MIX_FLOOR`] are dropped (the one departure from the textbook IMM, and why: there);
 //! 2. each model predicts and updates (the sequential Joseph form of `kalman.rs`);
-//! 3. mode probabilities in log form: `ln mu_j = ln c_j + l_j - logsumexp`, where
+//! 3. mode probabilities from log-likelihoods: `mu_j ~ c_j exp(l_j - max_k l_k)`, where
 //!    `l_j = -(NIS_j + ln det S_j) / 2` (the term of R alone is common to all models and
-//!    cancels), so a 1000-sigma step neither underflows nor overflows anything;
+//!    cancels), so a 1000-sigma step overflows nothing: the likelihoods themselves, far
+//!    below the smallest double, are never formed;
 //! 4. output: the mixture's mean and covariance `sum_j mu_j (P_j + (x_j - x)(x_j - x)')`.
 //!
 //! There is no steady-state gain: the mixing makes every model's covariance depend on the
@@ -120,8 +121,8 @@ enum Bank {
 /// The IMM filter.
 pub struct Adaptive {
     bank: Bank,
-    /// ln of each model's probability after the last update.
-    log_mu: Vec<f64>,
+    /// Each model's probability after the last update.
+    mu: Vec<f64>,
     /// Probability of staying in a model for one step, and of going to one other model.
     stay: f64,
     switch: f64,
@@ -188,7 +189,7 @@ impl Adaptive {
         };
         Ok(Adaptive {
             bank,
-            log_mu: vec![-(m as f64).ln(); m],
+            mu: vec![1.0 / m as f64; m],
             stay,
             switch,
             weights: vec![0.0; m * m],
@@ -204,7 +205,7 @@ impl Adaptive {
 
     /// Each model's probability after the last sample, in the order of `jerk_psds`.
     pub fn mode_probabilities(&self) -> Vec<f64> {
-        self.log_mu.iter().map(|l| l.exp()).collect()
+        self.mu.clone()
     }
 
     /// The jerk PSDs of the models, (deg/s^3)^2/Hz.
@@ -397,43 +398,35 @@ impl Estimator for Adaptive {
 
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
         let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
-        let m = self.log_mu.len();
-        let mu: Vec<f64> = self.log_mu.iter().map(|l| l.exp()).collect();
+        let m = self.mu.len();
+        let mu = std::mem::take(&mut self.mu);
         // The predicted mode probabilities `c_j` (before this step's likelihoods).
         let mut c = vec![0.0; m];
         self.predicted(&mu, &mut c);
-        let log_c: Vec<f64> = c.iter().map(|v| v.ln()).collect();
         self.mix(&mu, &c);
-        let live: Vec<bool> = log_c.iter().map(|l| l.is_finite()).collect();
+        let live: Vec<bool> = c.iter().map(|&v| v > 0.0).collect();
         let (res, nis_shared) = self.update_models(rates_dps, zupt, &live);
-        let log_post: Vec<f64> = res
+        // Log-likelihoods `l_j = -(NIS_j + ln det S_j) / 2`; then `mu_j ~ c_j exp(l_j - max l)`:
+        // the largest factor is `c_j` itself, so nothing overflows, and a model thousands of
+        // sigma off gets a probability of 0 (harmless: `c_j` is at least the switch
+        // probability, so it can come back in the next step).
+        let l: Vec<f64> = res
             .iter()
-            .zip(&log_c)
-            .map(|(r, lc)| match r {
-                Some((nis, log_det)) => lc - 0.5 * (nis + log_det),
-                None => f64::NEG_INFINITY,
-            })
+            .map(|r| r.map_or(f64::NEG_INFINITY, |(nis, log_det)| -0.5 * (nis + log_det)))
             .collect();
-        let top = log_post.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        if !top.is_finite() {
+        let top = l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let post: Vec<f64> = l.iter().zip(&c).map(|(l, c)| c * (l - top).exp()).collect();
+        let total: f64 = post.iter().sum();
+        if !(top.is_finite() && total > 0.0 && total.is_finite()) {
+            self.mu = mu;
             self.out.rate_dps = f64::NAN;
             self.out.nis = None;
             return &self.out;
         }
-        let lse = top + log_post.iter().map(|l| (l - top).exp()).sum::<f64>().ln();
-        for (lm, lp) in self.log_mu.iter_mut().zip(&log_post) {
-            *lm = lp - lse;
-        }
-        // The mixture's mean and the diagonal of its covariance (over the models that gave a
-        // likelihood).
-        let w: Vec<f64> = self
-            .log_mu
-            .iter()
-            .zip(&res)
-            .map(|(l, r)| if r.is_some() { l.exp() } else { 0.0 })
-            .collect();
-        let total: f64 = w.iter().sum();
-        let w: Vec<f64> = w.iter().map(|v| v / total).collect();
+        self.mu = post.iter().map(|p| p / total).collect();
+        // The mixture's mean and the diagonal of its covariance (the models without a
+        // likelihood have probability 0).
+        let w = self.mu.clone();
         let mixture = |k: usize| -> (f64, f64) {
             let mean: f64 = (0..m).map(|j| w[j] * self.moment(j, k).0).sum();
             let var: f64 = (0..m)
