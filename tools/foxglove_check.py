@@ -204,12 +204,14 @@ async def live(d):
             assert board["sample_rate_hz"] == 1000, board
             await ws.send(json.dumps({"op": "getParameters", "parameterNames": [], "id": "p1"}))
             await c.pump(lambda: c.params is not None)
-            assert c.params.get("estimator") == "optimal" and "noise_model" in c.params, c.params
+            assert c.params.get("estimator") == "adaptive" and "noise_model" in c.params, c.params
+            # Only the settings the estimator uses: adaptive spans its own jerk PSDs.
+            assert "jerk_psd_deg2_per_s5" not in c.params and "drift_prior_dps" in c.params, c.params
             await ws.send(json.dumps({"op": "setParameters", "id": "p2",
                                       "parameters": [{"name": "estimator", "value": "mean"}]}))
             c.params = None
             await c.pump(lambda: c.params is not None)
-            assert c.params.get("estimator") == "optimal", ("read-only", c.params)
+            assert c.params.get("estimator") == "adaptive", ("read-only", c.params)
             ok, r = await c.call("set_rate", {"hz": 500})
             assert ok and r["ok"] and r["ack"] == "ok", r
             await c.pump(lambda: c.count["/board"] >= 2)

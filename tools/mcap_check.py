@@ -67,7 +67,7 @@ with tempfile.TemporaryDirectory() as d:
     clean = record(d, "clean", 3)
     c = validate(clean)
     assert c["/gyro/samples"] >= 2900, c
-    # The live estimator (optimal by default) has its own channel, a message per sample.
+    # The live estimator (adaptive by default) has its own channel, a message per sample.
     assert c["/estimate"] == c["/gyro/samples"], c
     print(f"mcap reader: {clean.split('/')[-1]}: every message valid against its schema: {c}")
     crashed = record(d, "crash", 30, kill_after=3)

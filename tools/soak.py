@@ -7,7 +7,7 @@ for a stated time, checking zero loss and flat memory, and measuring the bridge'
     tools/soak.py --seconds 20 --bench --gyros 32 --record [--estimator none]
                                          # (--run-arg=--send-results=0: any run option)
 
-The bridge runs as a user runs it: the live estimator (optimal, with failing-gyro isolation),
+The bridge runs as a user runs it: the live estimator (adaptive, the default, with failing-gyro isolation),
 JSON lines out (to /dev/null), results back to the board for every sample. Its resident set
 size (VmRSS) and CPU time (utime + stime) are read from /proc every second. RSS growth is
 measured from the end of the warm-up (the first 10 % of the run, at least 10 s, at most

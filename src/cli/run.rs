@@ -766,11 +766,19 @@ async fn foxglove_server(
                 None => format!("preset {}", name(e.noise_preset.to_possible_value())),
             },
         ),
-        ("jerk_psd_deg2_per_s5".to_string(), e.jerk_psd.to_string()),
-        ("drift_prior_dps".to_string(), e.drift_prior.to_string()),
-        ("paper_rho".to_string(), e.paper_rho.to_string()),
         ("isolate".to_string(), (!e.no_isolate).to_string()),
     ];
+    // Only the settings the estimator uses (adaptive spans its own jerk PSDs).
+    let uses = |kinds: &[EstimatorArg]| kinds.contains(&e.estimator);
+    if uses(&[EstimatorArg::Optimal, EstimatorArg::PaperDynamic]) {
+        parameters.push(("jerk_psd_deg2_per_s5".to_string(), e.jerk_psd.to_string()));
+    }
+    if uses(&[EstimatorArg::Optimal, EstimatorArg::Adaptive]) {
+        parameters.push(("drift_prior_dps".to_string(), e.drift_prior.to_string()));
+    }
+    if uses(&[EstimatorArg::PaperStatic, EstimatorArg::PaperDynamic]) {
+        parameters.push(("paper_rho".to_string(), e.paper_rho.to_string()));
+    }
     if let Some(s) = e.static_start {
         parameters.push(("static_start_s".to_string(), s.to_string()));
     }
