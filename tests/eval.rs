@@ -213,3 +213,35 @@ fn adaptive_sigma_is_honest_over_many_trials() {
         assert!((0.8..=1.2).contains(&nees), "{scenario}: mean NEES {nees}");
     }
 }
+
+/// Issue 19's bar for temperature: over a 40 degC chamber ramp at rest, the fused rate
+/// compensated with the coefficients `calibrate --temperature`'s fit finds on a ramp of its
+/// own has at most a fifth of the uncompensated rms error, for the mean and for `run`'s
+/// default estimator; the fitted slopes' intervals hold the truth.
+#[test]
+fn temperature_compensation_cuts_the_ramp_error_at_least_fivefold() {
+    let out = common::bin()
+        .args(["eval", "--scenario", "thermal", "--trials", "3", "--json"])
+        .output()
+        .unwrap();
+    common::assert_ok(&out);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["scenarios"].as_array().unwrap().len(), 0);
+    let t = &v["thermal"];
+    assert_eq!(t["temperature"], "ramp:5,45,40");
+    let rows = t["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        let f = |k: &str| r[k].as_f64().unwrap();
+        let (un, comp, best) = (
+            f("rms_uncompensated_dph"),
+            f("rms_compensated_dph"),
+            f("rms_true_coefficients_dph"),
+        );
+        assert!(comp <= un / 5.0, "{}: {comp} vs {un} deg/h", r["estimator"]);
+        assert!(best <= comp * 1.01, "{}: {best} vs {comp}", r["estimator"]);
+    }
+    let fitted = t["coefficients_fitted"].as_u64().unwrap();
+    assert_eq!(fitted, 9);
+    assert!(t["bias_slopes_covered"].as_u64().unwrap() >= 7, "{t}");
+}

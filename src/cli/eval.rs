@@ -1,6 +1,7 @@
 //! `gyrobridge eval`: the paper's experiments, every estimator, honest metrics.
 
 use crate::estimate::Tuning;
+use crate::eval::thermal::ThermalResult;
 use crate::eval::{self, RhoPoint, ScenarioResult};
 use anyhow::Context;
 use clap::Args;
@@ -10,7 +11,8 @@ use std::path::{Path, PathBuf};
 /// `eval` arguments.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Scenario: paper-static, sine, rest-step, ramp, cycle, matched, drift, or all.
+    /// Scenario: paper-static, sine, rest-step, ramp, cycle, matched, drift, thermal (the
+    /// temperature row: a chamber ramp without and with compensation), or all.
     #[arg(long, default_value = "all")]
     pub scenario: String,
     /// Sample rate of the simulated gyros, Hz.
@@ -126,7 +128,52 @@ fn table(r: &ScenarioResult) -> String {
     s
 }
 
-fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
+fn thermal_table(r: &ThermalResult) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "\n== {} ({} trials of {} s): {}",
+        r.scenario.name, r.trials, r.scenario.seconds, r.scenario.description
+    );
+    let _ = writeln!(
+        s,
+        "{:<15} {:>21} {:>19} {:>25} {:>7}",
+        "estimator",
+        "rms_uncompensated_dph",
+        "rms_compensated_dph",
+        "rms_true_coefficients_dph",
+        "ratio"
+    );
+    for row in &r.rows {
+        let _ = writeln!(
+            s,
+            "{:<15} {:>21} {:>19} {:>25} {:>7}",
+            row.estimator,
+            num(row.rms_uncompensated_dph, 1),
+            num(row.rms_compensated_dph, 3),
+            num(row.rms_true_coefficients_dph, 3),
+            num(row.ratio, 4)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "compensated: with the coefficients calibrate --temperature fits on a ramp of its own \
+         (--temperature {}, 10 s blocks), applied as the bridge applies them; the true \
+         temperature bias at the ramp's ends {} deg/h rms; the fitted bias slopes' 95 % \
+         intervals held the truth for {} of {} gyros",
+        r.temperature,
+        num(r.rms_true_bias_at_ends_dph, 0),
+        r.bias_slopes_covered,
+        r.coefficients_fitted
+    );
+    s
+}
+
+fn verdict(
+    results: &[ScenarioResult],
+    sweep: &[RhoPoint],
+    thermal: Option<&ThermalResult>,
+) -> String {
     let mut s = String::from("\n== what the paper's numbers mean here\n");
     // Every scenario that ran, in eval's order.
     let names: Vec<&str> = results.iter().map(|r| r.scenario.name.as_str()).collect();
@@ -254,6 +301,20 @@ fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
             opt(o.metrics.mean_nees, 2),
             others.join(", ")
         );
+    }
+    if let Some(t) = thermal {
+        for row in &t.rows {
+            let _ = writeln!(
+                s,
+                "{} over the temperature ramp: rms_error_dph {} compensated vs {} without: {}x \
+                 (the fitted coefficients; the true ones give {}).",
+                row.estimator,
+                num(row.rms_compensated_dph, 3),
+                num(row.rms_uncompensated_dph, 1),
+                num(row.ratio, 4),
+                num(row.rms_true_coefficients_dph, 3)
+            );
+        }
     }
     s
 }
@@ -544,9 +605,15 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         .into_iter()
         .filter(|s| a.scenario == "all" || s.name == a.scenario)
         .collect();
+    let thermal = (a.scenario == "all" || a.scenario == "thermal").then(|| {
+        let noise = model
+            .clone()
+            .unwrap_or_else(|| eval::paper_noise(a.rate, a.true_rho));
+        eval::thermal::thermal_scenario(&noise, a.true_rho)
+    });
     anyhow::ensure!(
-        !chosen.is_empty(),
-        "unknown scenario {:?} (paper-static, sine, rest-step, ramp, cycle, matched, drift, all)",
+        !chosen.is_empty() || thermal.is_some(),
+        "unknown scenario {:?} (paper-static, sine, rest-step, ramp, cycle, matched, drift, thermal, all)",
         a.scenario
     );
     anyhow::ensure!(a.trials >= 1, "--trials must be at least 1");
@@ -556,7 +623,13 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
     };
     // One step per estimator and scenario, plus the sweep; indicatif hides the bar when
     // stderr is not a terminal.
-    let steps = chosen.len() * eval::ESTIMATORS.len() + 1;
+    let steps = chosen.len() * eval::ESTIMATORS.len()
+        + 1
+        + if thermal.is_some() {
+            a.trials as usize
+        } else {
+            0
+        };
     let bar = indicatif::ProgressBar::new(steps as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("eval [{bar:30}] {pos}/{len} {msg} {elapsed}")
@@ -568,12 +641,19 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
     };
     // Pure computation, the scenarios in parallel on every core (each is seeded on its own,
     // so the results do not depend on the order).
-    let (results, sweep) = (|| -> anyhow::Result<_> {
+    let (results, sweep, thermal) = (|| -> anyhow::Result<_> {
         use rayon::prelude::*;
         let results = chosen
             .par_iter()
             .map(|sc| eval::evaluate(sc, a.trials, &base, &progress).map_err(anyhow::Error::msg))
             .collect::<anyhow::Result<Vec<_>>>()?;
+        // run's defaults (the paper's rho is not used by the row's estimators).
+        let thermal = thermal
+            .map(|sc| {
+                eval::thermal::evaluate_thermal(&sc, a.trials, &Tuning::default(), &progress)
+                    .map_err(anyhow::Error::msg)
+            })
+            .transpose()?;
         let sweep = match chosen.iter().find(|s| s.name == "paper-static") {
             Some(sc) => {
                 progress("paper-static: rho sweep");
@@ -581,7 +661,7 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
             }
             None => Vec::new(),
         };
-        Ok((results, sweep))
+        Ok((results, sweep, thermal))
     })()?;
     bar.finish_and_clear();
     if let Some(dir) = &a.out {
@@ -598,13 +678,17 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
                 "paper_rho": a.paper_rho,
                 "scenarios": results,
                 "rho_sweep": sweep,
+                "thermal": thermal,
             }))?
         );
     } else {
         for r in &results {
             super::out!("{}", table(r));
         }
-        super::out!("{}", verdict(&results, &sweep));
+        if let Some(t) = &thermal {
+            super::out!("{}", thermal_table(t));
+        }
+        super::out!("{}", verdict(&results, &sweep, thermal.as_ref()));
     }
     Ok(())
 }

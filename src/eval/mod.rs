@@ -7,11 +7,14 @@
 //! `optimal` and of the paper's smoother) are chosen on a separate tuning seed, never on the
 //! evaluation seeds.
 
+pub mod thermal;
+
 message_error!(
     /// An experiment that cannot run (an estimator that cannot be built for the scenario).
     EvalError
 );
 
+use crate::board::Thermal;
 use crate::estimate::{
     self, ArrayNoise, Estimator, OptimalConfig, Tuning, rts_smooth, wavelet::wavelet_mean,
 };
@@ -19,6 +22,7 @@ use crate::noise::allan;
 use crate::noise::{GyroNoise, NoiseModel, NoiseState, equicorrelation};
 use crate::sim::Profile;
 use crate::sim::preset::PAPER_DRIFT_DPH;
+use crate::sim::thermal::TemperatureProfile;
 use rand::SeedableRng;
 use serde::Serialize;
 
@@ -345,10 +349,26 @@ pub struct Record {
     pub truth_dps: Vec<f64>,
     /// `channels[i][k]`: gyro i at sample k, deg/s.
     pub channels: Vec<Vec<f64>>,
+    /// The board's temperature per sample as it reports it (steps of 0.01 deg C), deg C;
+    /// empty when the record has no temperature ([`simulate_thermal`]).
+    pub temperature_c: Vec<f64>,
 }
 
 /// Simulates `sc` with `seed`; `signal` false leaves the true rate at zero (noise only).
 pub fn simulate(sc: &Scenario, seed: u64, signal: bool, profile: Option<&Profile>) -> Record {
+    simulate_thermal(sc, seed, signal, profile, None)
+}
+
+/// [`simulate`], and with `thermal` = (the board's temperature over time, each gyro's
+/// temperature model) each gyro's output goes through its model
+/// ([`Thermal::apply`](crate::board::Thermal::apply)) before the ADC quantises it.
+pub fn simulate_thermal(
+    sc: &Scenario,
+    seed: u64,
+    signal: bool,
+    profile: Option<&Profile>,
+    thermal: Option<(&TemperatureProfile, &[Thermal])>,
+) -> Record {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut noise = NoiseState::new(sc.noise.clone(), &mut rng).expect("valid noise model");
     let dt = 1.0 / sc.rate_hz;
@@ -359,6 +379,7 @@ pub fn simulate(sc: &Scenario, seed: u64, signal: bool, profile: Option<&Profile
         dt_s: dt,
         truth_dps: Vec::with_capacity(steps),
         channels: vec![Vec::with_capacity(steps); n],
+        temperature_c: Vec::with_capacity(if thermal.is_some() { steps } else { 0 }),
     };
     let profile = profile.unwrap_or(&sc.profile);
     for k in 0..steps {
@@ -366,8 +387,15 @@ pub fn simulate(sc: &Scenario, seed: u64, signal: bool, profile: Option<&Profile
         let omega = if signal { profile.rate_dps(t) } else { 0.0 };
         noise.step(dt, &mut rng, &mut bias, &mut white);
         rec.truth_dps.push(omega);
+        let temp_c = thermal.map(|(p, _)| p.temperature_c(t));
+        if let Some(temp_c) = temp_c {
+            rec.temperature_c.push((temp_c * 100.0).round() / 100.0);
+        }
         for i in 0..n {
-            let y = omega + bias[i] + white[i];
+            let mut y = omega + bias[i] + white[i];
+            if let (Some(temp_c), Some((_, models))) = (temp_c, thermal) {
+                y = models[i].apply(y, temp_c);
+            }
             rec.channels[i].push((y / LSB_DPS).round() * LSB_DPS);
         }
     }

@@ -28,6 +28,24 @@ pub enum TemperatureProfile {
     },
 }
 
+impl std::fmt::Display for TemperatureProfile {
+    /// As `sim --temperature` takes it (`ramp:5,45,40`).
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            TemperatureProfile::Ramp {
+                from_c,
+                to_c,
+                minutes,
+            } => write!(f, "ramp:{from_c},{to_c},{minutes}"),
+            TemperatureProfile::Cycle {
+                low_c,
+                high_c,
+                minutes,
+            } => write!(f, "cycle:{low_c},{high_c},{minutes}"),
+        }
+    }
+}
+
 impl TemperatureProfile {
     /// Parses `ramp:FROM_C,TO_C,MINUTES` or `cycle:LOW_C,HIGH_C,MINUTES`.
     pub fn parse(s: &str) -> Result<TemperatureProfile, String> {
@@ -119,6 +137,7 @@ mod tests {
         assert_eq!(r.temperature_c(0.0), -10.0);
         assert_eq!(r.temperature_c(1200.0), 10.0);
         assert_eq!(r.temperature_c(9999.0), 30.0);
+        assert_eq!(TemperatureProfile::parse(&r.to_string()), Ok(r));
         let c = TemperatureProfile::parse("cycle:20,60,10").unwrap();
         assert_eq!(c.temperature_c(0.0), 20.0);
         assert_eq!(c.temperature_c(300.0), 60.0);
