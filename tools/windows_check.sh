@@ -2,8 +2,9 @@
 # The Windows build, checked under Wine: builds gyrobridge.exe for x86_64-pc-windows-gnu
 # (Debian's gcc-mingw-w64-x86-64), then runs its --help, `allan` on a CSV, and `replay`,
 # `export` and `info` of a session recorded by the Linux build, and compares every output
-# with the Linux build's (numbers within 1e-12 relative: the two C runtimes' libm may differ
-# in the last bit). SocketCAN and the pty simulator are Linux-only; macOS is untested.
+# with the Linux build's (numbers within 1e-12 relative, or 1e-15 absolute near zero: the
+# two C runtimes' libm may differ in the last bit, and the adaptive filter's exp() and ln()
+# carry that along). SocketCAN and the pty simulator are Linux-only; macOS is untested.
 # Needs: gcc-mingw-w64-x86-64, wine64, the x86_64-pc-windows-gnu target (.ci/run installs them).
 # Usage: tools/windows_check.sh   (from the repository root, after cargo build --release)
 set -euo pipefail
@@ -28,10 +29,12 @@ ta, tb = num.split(a), num.split(b)
 na, nb = num.findall(a), num.findall(b)
 if ta != tb or len(na) != len(nb):
     sys.exit(f"windows: {what}: the outputs differ beyond their numbers")
+# Relative 1e-12, or absolute 1e-15 for numbers near zero (a replayed drift of 1.6e-6 deg/s
+# differed by 2.6e-18 deg/s: 1.6e-12 of itself, 1e-17 deg/h).
 worst = 0.0
 for x, y in zip(na, nb):
     x, y = float(x), float(y)
-    if x != y:
+    if abs(x - y) > 1e-15:
         worst = max(worst, abs(x - y) / max(abs(x), abs(y)))
 if worst > 1e-12:
     sys.exit(f"windows: {what}: numbers differ by {worst:.1e} relative")
