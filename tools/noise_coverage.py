@@ -1,0 +1,135 @@
+#!/usr/bin/env python3
+"""Coverage of `gyrobridge allan`'s 95 % intervals on records that our simulator did not
+make: each record's noise comes from allantools' noise module (allantools.noise.white, unit
+white sequences), combined here with numpy: white noise of angle random walk N and a rate
+random walk K (the running sum of white increments), each mixed across the gyros by the
+Cholesky factor of its correlation matrix; a flicker floor B from allantools'
+Kasdin-Walter generator (allantools.noise_kasdin, b = -1) when --flicker is given.
+
+For every gyro: is the true N, B and K inside the interval `allan --json` gives (with its
+defaults: 20 bootstrap copies), and for every pair the true white and drift correlations?
+Prints the coverage of each parameter and the mean of each estimate over the truth; exits
+non-zero when a parameter's coverage is below --min (default 0.93).
+
+Usage: python3 tools/noise_coverage.py target/release/gyrobridge [--records 40]
+       [--seconds 3600] [--rate 100] [--flicker] [--min 0.93] [--seed 1]
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import allantools
+import allantools.noise
+import numpy as np
+
+ap = argparse.ArgumentParser()
+ap.add_argument("exe", nargs="?", default="target/release/gyrobridge")
+ap.add_argument("--records", type=int, default=40)
+ap.add_argument("--seconds", type=float, default=3600.0)
+ap.add_argument("--rate", type=float, default=100.0)
+ap.add_argument("--gyros", type=int, default=3)
+ap.add_argument("--arw", type=float, default=0.3, help="N, deg/sqrt(h)")
+ap.add_argument("--rrw", type=float, default=15.0, help="K, deg/h/sqrt(h)")
+ap.add_argument("--flicker", type=float, default=0.0, help="B, deg/h (0: none)")
+ap.add_argument("--white-rho", type=float, default=0.3)
+ap.add_argument("--drift-rho", type=float, default=0.5)
+ap.add_argument("--min", type=float, default=0.93)
+ap.add_argument("--seed", type=int, default=1)
+ap.add_argument("--extra", default="", help="more allan arguments, space separated")
+a = ap.parse_args()
+
+n = int(round(a.seconds * a.rate))
+dt = 1.0 / a.rate
+g = a.gyros
+N = a.arw / 60.0          # deg/sqrt(s)
+K = a.rrw / 216_000.0     # deg/s/sqrt(s)
+B = a.flicker / 3600.0    # deg/s
+
+
+def equi(rho):
+    return np.full((g, g), rho) + (1.0 - rho) * np.eye(g)
+
+
+def unit_white(count):
+    """`count` x g independent unit-variance white samples from allantools.noise.white
+    (one-sided PSD b0 at fs = 1 has variance b0 / 2)."""
+    return np.column_stack([allantools.noise.white(count, b0=2.0, fs=1.0) for _ in range(g)])
+
+
+def flicker(count):
+    """One unit flicker sequence (allantools' Kasdin-Walter generator, b = -1) per gyro,
+    scaled so that its Allan variance's floor is (0.664 B)^2 in deg/s."""
+    from allantools.noise_kasdin import Noise
+    out = []
+    for _ in range(g):
+        x = Noise(count, 1.0, -1)
+        x.generateNoise()
+        y = np.asarray(x.time_series, dtype=float)
+        out.append(y)
+    y = np.column_stack(out)
+    # The generator's own scale: its floor measured on a long unit sequence once (below).
+    return y * (0.664 * B) / FLICKER_UNIT_FLOOR
+
+
+FLICKER_UNIT_FLOOR = 1.0
+if B > 0:
+    from allantools.noise_kasdin import Noise
+    np.random.seed(12345)
+    x = Noise(2 ** 20, 1.0, -1)
+    x.generateNoise()
+    y = np.asarray(x.time_series, dtype=float)
+    taus, ad, _, _ = allantools.oadev(y, rate=1.0, data_type="freq", taus=[64, 128, 256, 512, 1024])
+    FLICKER_UNIT_FLOOR = float(np.mean(ad))
+
+lw = np.linalg.cholesky(equi(a.white_rho))
+ld = np.linalg.cholesky(equi(a.drift_rho))
+names = [f"g{i}" for i in range(g)]
+hits = {k: 0 for k in ["arw", "bias_instability", "rrw", "white_rho", "drift_rho"]}
+counts = {k: 0 for k in hits}
+ratio = {k: [] for k in ["arw", "bias_instability", "rrw"]}
+np.random.seed(a.seed)
+with tempfile.TemporaryDirectory() as d:
+    path = os.path.join(d, "rates.csv")
+    for r in range(a.records):
+        white = unit_white(n) @ lw.T * (N / np.sqrt(dt))
+        walk = np.cumsum(unit_white(n) @ ld.T * (K * np.sqrt(dt)), axis=0)
+        data = white + walk
+        if B > 0:
+            data = data + flicker(n) @ ld.T
+        t = np.arange(n) * dt
+        np.savetxt(path, np.column_stack([t, data]), delimiter=",", fmt="%.10g",
+                   header="time_s," + ",".join(names), comments="")
+        cmd = [a.exe, "allan", path, "--json"] + a.extra.split()
+        out = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        for gy in out["gyros"]:
+            for key, unit_key, truth in [("arw", "arw_dpsh", a.arw),
+                                         ("bias_instability", "bias_instability_dph", a.flicker),
+                                         ("rrw", "rrw_dphsh", a.rrw)]:
+                lo, hi = gy[unit_key + "_ci95"]
+                counts[key] += 1
+                hits[key] += lo <= truth <= hi
+                if truth > 0:
+                    ratio[key].append(gy[unit_key] / truth)
+        for p in out["correlations"]:
+            for key, k2, truth in [("white_rho", "white_ci95", a.white_rho),
+                                   ("drift_rho", "drift_ci95", a.drift_rho)]:
+                lo, hi = p[k2]
+                counts[key] += 1
+                hits[key] += lo <= truth <= hi
+        print(f"record {r + 1}/{a.records}: " + ", ".join(
+            f"{k} {hits[k]}/{counts[k]}" for k in hits), file=sys.stderr, flush=True)
+
+bad = []
+print(f"{a.records} records of {a.seconds:g} s at {a.rate:g} Hz, {g} gyros: N {a.arw} deg/sqrt(h), "
+      f"B {a.flicker} deg/h, K {a.rrw} deg/h/sqrt(h), white rho {a.white_rho}, drift rho {a.drift_rho}")
+for k in hits:
+    cov = hits[k] / counts[k]
+    mean = f", estimate / truth {np.mean(ratio[k]):.3f}" if ratio.get(k) else ""
+    print(f"  {k}: {hits[k]}/{counts[k]} covered ({100 * cov:.1f} %){mean}")
+    if cov < a.min:
+        bad.append(f"{k} {100 * cov:.1f} %")
+if bad:
+    sys.exit(f"coverage below {100 * a.min:g} %: " + ", ".join(bad))
