@@ -7,7 +7,8 @@ Cholesky factor of its correlation matrix; a flicker floor B from allantools'
 Kasdin-Walter generator (allantools.noise_kasdin, b = -1) when --flicker is given.
 
 For every gyro: is the true N, B and K inside the interval `allan --json` gives (with its
-defaults: 20 bootstrap copies), and for every pair the true white and drift correlations?
+defaults: 20 bootstrap copies; each record's copies seeded on their own), and for every pair
+the true white and drift correlations?
 Prints the coverage of each parameter and the mean of each estimate over the truth; exits
 non-zero when a parameter's coverage is below --min (default 0.93).
 
@@ -90,6 +91,8 @@ names = [f"g{i}" for i in range(g)]
 hits = {k: 0 for k in ["arw", "bias_instability", "rrw", "white_rho", "drift_rho"]}
 counts = {k: 0 for k in hits}
 ratio = {k: [] for k in ["arw", "bias_instability", "rrw"]}
+# Per parameter: (estimate, its interval's half-width / 1.96) for the spread against the width.
+spread = {k: [] for k in hits}
 np.random.seed(a.seed)
 with tempfile.TemporaryDirectory() as d:
     path = os.path.join(d, "rates.csv")
@@ -102,7 +105,10 @@ with tempfile.TemporaryDirectory() as d:
         t = np.arange(n) * dt
         np.savetxt(path, np.column_stack([t, data]), delimiter=",", fmt="%.10g",
                    header="time_s," + ",".join(names), comments="")
-        cmd = [a.exe, "allan", path, "--json"] + a.extra.split()
+        # Each record's bootstrap copies get seeds of their own: with allan's one default seed
+        # every record would draw the same copy streams, and their coverage would not be
+        # independent.
+        cmd = [a.exe, "allan", path, "--json", "--seed", str(1 + 1000 * r)] + a.extra.split()
         out = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
         for gy in out["gyros"]:
             for key, unit_key, truth in [("arw", "arw_dpsh", a.arw),
@@ -113,12 +119,14 @@ with tempfile.TemporaryDirectory() as d:
                 hits[key] += lo <= truth <= hi
                 if truth > 0:
                     ratio[key].append(gy[unit_key] / truth)
+                spread[key].append((gy[unit_key], (hi - lo) / (2 * 1.96)))
         for p in out["correlations"]:
             for key, k2, truth in [("white_rho", "white_ci95", a.white_rho),
                                    ("drift_rho", "drift_ci95", a.drift_rho)]:
                 lo, hi = p[k2]
                 counts[key] += 1
                 hits[key] += lo <= truth <= hi
+                spread[key].append((p[key.split("_")[0]], (hi - lo) / (2 * 1.96)))
         print(f"record {r + 1}/{a.records}: " + ", ".join(
             f"{k} {hits[k]}/{counts[k]}" for k in hits), file=sys.stderr, flush=True)
 
@@ -128,7 +136,10 @@ print(f"{a.records} records of {a.seconds:g} s at {a.rate:g} Hz, {g} gyros: N {a
 for k in hits:
     cov = hits[k] / counts[k]
     mean = f", estimate / truth {np.mean(ratio[k]):.3f}" if ratio.get(k) else ""
-    print(f"  {k}: {hits[k]}/{counts[k]} covered ({100 * cov:.1f} %){mean}")
+    est = np.array([e for e, _ in spread[k]])
+    width = np.mean([w for _, w in spread[k]])
+    print(f"  {k}: {hits[k]}/{counts[k]} covered ({100 * cov:.1f} %){mean}; estimates' spread "
+          f"{np.std(est, ddof=1):.4g}, the intervals' half-width / 1.96 {width:.4g}")
     if cov < a.min:
         bad.append(f"{k} {100 * cov:.1f} %")
 if bad:
