@@ -49,8 +49,9 @@ pub fn thermal_scenario(noise: &NoiseModel, true_rho: f64) -> Scenario {
         name: "thermal".into(),
         description: format!(
             "at rest in a chamber ramping {from_c} to {to_c} degC over {minutes} min at \
-             {THERMAL_RATE_HZ} Hz, N = {gyros}, the noise above; each gyro's bias and scale \
-             factor move with temperature within the MPU-6000 datasheet's envelope"
+             {THERMAL_RATE_HZ} Hz, N = {gyros}, the other scenarios' gyros (the same ARW); each \
+             gyro's bias and scale factor move with temperature within the MPU-6000 datasheet's \
+             envelope"
         ),
         gyros,
         rate_hz: THERMAL_RATE_HZ,
