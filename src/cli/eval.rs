@@ -158,10 +158,11 @@ fn thermal_table(r: &ThermalResult) -> String {
     let _ = writeln!(
         s,
         "compensated: with the coefficients calibrate --temperature fits on a ramp of its own \
-         (--temperature {}, 10 s blocks), applied as the bridge applies them; the true \
+         (--temperature {}, {} s blocks), applied as the bridge applies them; the true \
          temperature bias at the ramp's ends {} deg/h rms; the fitted bias slopes' 95 % \
          intervals held the truth for {} of {} gyros",
         r.temperature,
+        eval::thermal::THERMAL_BLOCK_S,
         num(r.rms_true_bias_at_ends_dph, 0),
         r.bias_slopes_covered,
         r.coefficients_fitted
@@ -169,11 +170,7 @@ fn thermal_table(r: &ThermalResult) -> String {
     s
 }
 
-fn verdict(
-    results: &[ScenarioResult],
-    sweep: &[RhoPoint],
-    thermal: Option<&ThermalResult>,
-) -> String {
+fn verdict(results: &[ScenarioResult], sweep: &[RhoPoint]) -> String {
     let mut s = String::from("\n== what the paper's numbers mean here\n");
     // Every scenario that ran, in eval's order.
     let names: Vec<&str> = results.iter().map(|r| r.scenario.name.as_str()).collect();
@@ -302,19 +299,23 @@ fn verdict(
             others.join(", ")
         );
     }
-    if let Some(t) = thermal {
-        for row in &t.rows {
-            let _ = writeln!(
-                s,
-                "{} over the temperature ramp: rms_error_dph {} compensated vs {} without: {}x \
-                 (the fitted coefficients; the true ones give {}).",
-                row.estimator,
-                num(row.rms_compensated_dph, 3),
-                num(row.rms_uncompensated_dph, 1),
-                num(row.ratio, 4),
-                num(row.rms_true_coefficients_dph, 3)
-            );
-        }
+    s
+}
+
+/// The temperature row's lines of the verdict (they follow [`verdict`]'s).
+fn thermal_verdict(t: &ThermalResult) -> String {
+    let mut s = String::new();
+    for row in &t.rows {
+        let _ = writeln!(
+            s,
+            "{} over the temperature ramp: rms_error_dph {} compensated vs {} without: {}x \
+             (the fitted coefficients; the true ones give {}).",
+            row.estimator,
+            num(row.rms_compensated_dph, 3),
+            num(row.rms_uncompensated_dph, 1),
+            num(row.ratio, 4),
+            num(row.rms_true_coefficients_dph, 3)
+        );
     }
     s
 }
@@ -688,7 +689,10 @@ pub async fn main(a: EvalArgs) -> anyhow::Result<()> {
         if let Some(t) = &thermal {
             super::out!("{}", thermal_table(t));
         }
-        super::out!("{}", verdict(&results, &sweep, thermal.as_ref()));
+        super::out!("{}", verdict(&results, &sweep));
+        if let Some(t) = &thermal {
+            super::out!("{}", thermal_verdict(t));
+        }
     }
     Ok(())
 }
