@@ -1,5 +1,15 @@
 //! Statistics both the estimators (fault thresholds) and the noise analysis (confidence
-//! intervals) use: the chi-square distribution. Pure math; imports nothing of the crate.
+//! intervals) use: the chi-square distribution; and the two figures of a first-order
+//! Gauss-Markov process's Allan deviation with which `allan --model` picks the bias
+//! instability's correlation time and the filters size its sigma. Pure math; imports
+//! nothing of the crate.
+
+/// Peak of the Allan deviation of a unit-variance first-order Gauss-Markov process, a
+/// fraction of its sigma (dimensionless; tested against `noise::process::gm_avar_unit`).
+pub const GM_ADEV_PEAK: f64 = 0.617_36;
+
+/// Where that peak lies: averaging time over correlation time, `tau / Tc` (dimensionless).
+pub const GM_ADEV_PEAK_TAU_RATIO: f64 = 1.8926;
 
 /// Chi-square quantile: the `x` with `P(chi2_nu <= x) = p`, for any `nu > 0` (also the
 /// fractional, small ones the long-tau end of a curve has), by bisection on the regularised

@@ -294,6 +294,10 @@ fn allan_reports_parameters_correlations_and_curves_and_names_bad_cells() {
     let p = &g["curve"][0];
     assert!(p["adev_lo_dps"].as_f64() < p["adev_dps"].as_f64());
     assert!(p["adev_hi_dps"].as_f64() > p["adev_dps"].as_f64());
+    // No bias instability fitted from two minutes of this preset: no Gauss-Markov term.
+    assert!(
+        g["bias_instability_tau_s"].is_null() || g["bias_instability_dph"].as_f64() > Some(0.0)
+    );
     // The model file is read by the simulator without edits.
     let out = bin()
         .args(["sim", "csv", "--seconds", "1", "--noise-model"])

@@ -512,3 +512,146 @@ fn a_uniform_array_runs_the_joint_filter_split_exactly_from_the_first_sample() {
         }
     }
 }
+
+/// Three gyros whose drift is a Gauss-Markov bias instability (B `b_dph` deg/h, correlation
+/// time `tau_s`) plus an RRW of `rrw_dphsh`, ARWs that differ (so no split), drift
+/// correlation 0.3.
+fn gm_noise(b_dph: f64, tau_s: f64, rrw_dphsh: f64, rate_hz: f64) -> ArrayNoise {
+    ArrayNoise::from_ieee952(
+        &[0.3, 0.35, 0.4],
+        &[rrw_dphsh; 3],
+        &equi(3, 0.1),
+        &equi(3, 0.3),
+        rate_hz,
+    )
+    .with_bias_instability(&[b_dph; 3], &[Some(tau_s); 3], &equi(3, 0.3))
+}
+
+/// At rest: white noise, RRW and a Gauss-Markov drift per gyro drawn here from their
+/// definitions (`g' = -g / tau + w`, stationary sigma `gm_sigma_dps(B)`, correlated by
+/// `C_b`), not from the filter's matrices. Returns the measurements and each step's true
+/// drifts (deg/s).
+fn simulate_gm(
+    noise: &ArrayNoise,
+    b_dph: f64,
+    tau_s: f64,
+    steps: usize,
+    seed: u64,
+) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+    let n = noise.n();
+    let t = noise.dt_s;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let lc = equi(n, 0.3).cholesky().unwrap().l();
+    let lr = noise.white_cov_dps2.clone().cholesky().unwrap().l();
+    let lk = (noise.drift_rw_dps2_per_s.clone() * t)
+        .cholesky()
+        .unwrap()
+        .l();
+    let sigma = gm_sigma_dps(b_dph);
+    let phi = (-t / tau_s).exp();
+    let mut g = &lc * normals(&mut rng, n) * sigma;
+    let mut rw = DVector::zeros(n);
+    let (mut ys, mut drifts) = (vec![], vec![]);
+    for _ in 0..steps {
+        g = g * phi + &lc * normals(&mut rng, n) * (sigma * (1.0 - phi * phi).sqrt());
+        rw += &lk * normals(&mut rng, n);
+        let v = &lr * normals(&mut rng, n);
+        ys.push((0..n).map(|i| g[i] + rw[i] + v[i]).collect());
+        drifts.push((0..n).map(|i| g[i] + rw[i]).collect());
+    }
+    (ys, drifts)
+}
+
+/// Issue 19, item 2: with the bias instability as Gauss-Markov states the joint filter's
+/// sigma tells the truth where the drift wanders and comes back; the same filter without
+/// them (white noise and RRW only) believes the calibrated drift stays put.
+#[test]
+fn gauss_markov_states_keep_the_sigma_honest_after_a_zero_rate_calibration() {
+    let (b_dph, tau_s, rate_hz) = (30.0, 20.0, 100.0);
+    let with = gm_noise(b_dph, tau_s, 0.5, rate_hz);
+    let without = ArrayNoise {
+        gauss_markov: None,
+        ..with.clone()
+    };
+    // A zero-rate update for 10 s, then 50 s at rest that the filter does not know of;
+    // the drift prior the stationary sigma.
+    let cfg = OptimalConfig {
+        static_until_s: Some(10.0),
+        drift_prior_dps: gm_sigma_dps(b_dph),
+        steady_state: false,
+        ..OptimalConfig::from_tuning(&Tuning {
+            jerk_psd: 1e-2,
+            ..Tuning::default()
+        })
+    };
+    let seeds = 24;
+    let mut stats = vec![];
+    for noise in [&with, &without] {
+        let (mut se, mut nees, mut drift_nees, mut count) = (0.0, 0.0, 0.0, 0.0);
+        for seed in 0..seeds {
+            let (ys, drifts) = simulate_gm(&with, b_dph, tau_s, 6_000, 300 + seed);
+            let mut f = Optimal::new(noise, &cfg).unwrap();
+            for (k, y) in ys.iter().enumerate() {
+                let e = f.update(k as f64 * with.dt_s, y);
+                if k >= 2_000 && k % 50 == 0 {
+                    se += e.rate_dps.powi(2);
+                    nees += (e.rate_dps / e.rate_sigma_dps).powi(2);
+                    for (i, d) in drifts[k].iter().enumerate() {
+                        drift_nees += ((e.drift_dps[i] - d) / e.drift_sigma_dps[i]).powi(2) / 3.0;
+                    }
+                    count += 1.0;
+                }
+            }
+        }
+        stats.push((
+            (se / count).sqrt() * 3600.0,
+            nees / count,
+            drift_nees / count,
+        ));
+    }
+    let ((rms_gm, nees_gm, dnees_gm), (rms_rw, nees_rw, dnees_rw)) = (stats[0], stats[1]);
+    eprintln!(
+        "with Gauss-Markov states: rms {rms_gm:.3} deg/h, rate NEES {nees_gm:.3}, drift NEES \
+         {dnees_gm:.3}; without: rms {rms_rw:.3} deg/h, rate NEES {nees_rw:.3}, drift NEES \
+         {dnees_rw:.3}"
+    );
+    assert!((0.7..1.4).contains(&nees_gm), "rate NEES {nees_gm}");
+    assert!((0.7..1.4).contains(&dnees_gm), "drift NEES {dnees_gm}");
+    assert!(dnees_rw > 5.0, "without: drift NEES {dnees_rw}");
+    assert!(rms_gm <= rms_rw * 1.02, "rms {rms_gm} vs {rms_rw}");
+}
+
+#[test]
+fn the_frozen_gain_with_gauss_markov_states_gives_what_the_time_varying_filter_gives() {
+    // An RRW large enough that the drift modes converge within the run.
+    let noise = gm_noise(30.0, 2.0, 2e3, 1000.0);
+    let (ys, _) = simulate_gm(&noise, 30.0, 2.0, 50_000, 5);
+    let cfg = OptimalConfig {
+        drift_prior_dps: gm_sigma_dps(30.0),
+        ..OptimalConfig::from_tuning(&Tuning::default())
+    };
+    let fast = Optimal::new(&noise, &cfg).unwrap();
+    assert!(!fast.is_split(), "Gauss-Markov states run joint");
+    assert_eq!(fast.state().len(), 3 + 2 * 3);
+    let exact = Optimal::new(
+        &noise,
+        &OptimalConfig {
+            steady_state: false,
+            ..cfg.clone()
+        },
+    )
+    .unwrap();
+    let (froze_at, worst, worst_sigma, worst_drift_sigma) =
+        compare_frozen(fast, exact, Optimal::is_steady, &ys, noise.dt_s);
+    eprintln!(
+        "froze at {froze_at}, worst {worst:e} deg/s, sigma {worst_sigma:e}, drift sigma \
+         {worst_drift_sigma:e}"
+    );
+    assert!(froze_at < 40_000, "froze at {froze_at}");
+    assert!(worst < 1e-9, "output differs by {worst} deg/s");
+    assert!(worst_sigma < 1e-6, "rate sigma differs by {worst_sigma}");
+    assert!(
+        worst_drift_sigma < 1e-6,
+        "drift sigma differs by {worst_drift_sigma}"
+    );
+}

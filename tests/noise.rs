@@ -28,6 +28,7 @@ fn allan_round_trip_intervals_cover_the_truth() {
     let mut counted = [0usize; 5];
     // Trials in which every B, K and correlation is inside its interval.
     let mut all_inside = 0;
+    let mut taus = vec![];
     for seed in 1..=trials {
         let before = (
             inside[1] + inside[2] + inside[3] + inside[4],
@@ -36,6 +37,29 @@ fn allan_round_trip_intervals_cover_the_truth() {
         let rec = gyrobridge::noise::analyse::simulate_model(&model, samples, dt_s, 1000 + seed);
         let a = analyse(&rec);
         assert_eq!(a.bootstrap, 20);
+        // The file's Gauss-Markov correlation time of B: where the fitted curve has its
+        // minimum (white noise and RRW cross), `sqrt(3) N / K`, over 1.8926; with no K
+        // fitted, a tenth of the record (the floor reaches its end).
+        for (g, f) in a.gyros.iter().zip(&a.model().gyros) {
+            assert_eq!(
+                f.bias_instability_tau_s.is_some(),
+                f.bias_instability_dph > 0.0,
+                "a correlation time exactly where B is fitted"
+            );
+            let Some(tau) = f.bias_instability_tau_s else {
+                continue;
+            };
+            let (n, k) = (g.fit.n_dpss.value, g.fit.k_dpss.value);
+            let want = if k > 0.0 {
+                (3f64.sqrt() * n / k).min(samples as f64 * dt_s / 10.0)
+            } else {
+                samples as f64 * dt_s / 10.0
+            } / 1.8926;
+            assert!((tau / want - 1.0).abs() < 1e-12, "{tau} vs {want}");
+            if k > 0.0 {
+                taus.push(tau);
+            }
+        }
         for g in &a.gyros {
             let n = g.fit.n_dpss.value * 60.0;
             assert!((n / arw - 1.0).abs() < 0.05, "seed {seed}: N {n}");
@@ -64,6 +88,19 @@ fn allan_round_trip_intervals_cover_the_truth() {
         all_inside += usize::from(after.0 - before.0 == after.1 - before.1);
     }
     eprintln!("trials with every B, K and correlation inside: {all_inside}/{trials}");
+    // The truth's: sqrt(3) N / K with N in deg/sqrt(s) and K in deg/s/sqrt(s), 62 s.
+    let true_tau_s = 3f64.sqrt() * (arw / 60.0) / (rrw / 216_000.0) / 1.8926;
+    taus.sort_by(f64::total_cmp);
+    let median = taus[taus.len() / 2];
+    eprintln!(
+        "Gauss-Markov correlation time where K is fitted ({} gyros): median {median:.1} s, \
+         the truth's {true_tau_s:.1} s (the fitted K's low bias moves it up)",
+        taus.len()
+    );
+    assert!(
+        (0.67..1.5).contains(&(median / true_tau_s)),
+        "median {median} s vs {true_tau_s} s: {taus:?}"
+    );
     for (k, name) in ["N", "B", "K", "white rho", "drift rho"].iter().enumerate() {
         eprintln!(
             "{name}: {}/{} inside their 95 % intervals",

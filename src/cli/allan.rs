@@ -245,6 +245,7 @@ fn json(a: &Analysis) -> serde_json::Value {
             v["readoff_arw_dpsh"] = serde_json::json!(g.readoff_arw_dpsh);
             v["readoff_bias_instability_dph"] = serde_json::json!(g.readoff_bias_instability_dph);
             v["readoff_rrw_dphsh"] = serde_json::json!(g.readoff_rrw_dphsh);
+            v["bias_instability_tau_s"] = serde_json::json!(a.gm_tau_s(g));
             v["curve"] = serde_json::json!(g.curve);
             v
         })
@@ -469,6 +470,18 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
             r(g.readoff_arw_dpsh),
             r(g.readoff_bias_instability_dph),
             r(g.readoff_rrw_dphsh)
+        );
+    }
+    let taus: Vec<String> = an
+        .gyros
+        .iter()
+        .filter_map(|g| an.gm_tau_s(g).map(|t| format!("{} {t:.3} s", g.name)))
+        .collect();
+    if !taus.is_empty() {
+        super::outln!(
+            "\nbias instability as the filters model it (one Gauss-Markov term per gyro, in \
+             --model's file): correlation time {}",
+            taus.join(", ")
         );
     }
     for (title, m) in [

@@ -31,7 +31,7 @@
 //! joint.
 
 use super::kalman::Kf;
-use super::optimal::{DRIFT_Q_FLOOR_DPS2, joint_filter};
+use super::optimal::{DRIFT_Q_FLOOR_DPS2, joint_dim, joint_drift, joint_filter};
 use super::split::{Modes, Motion4, Priors, Uniform, array_mean};
 use super::{ArrayNoise, Estimate, EstimateError, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
@@ -171,7 +171,7 @@ impl Adaptive {
                 }
             }
             _ => {
-                let dim = n + 3;
+                let dim = joint_dim(noise);
                 Bank::Joint {
                     filters,
                     xs: vec![DVector::zeros(dim); m],
@@ -376,9 +376,13 @@ impl Adaptive {
         }
     }
 
-    /// Model j's `(x_k, P_kk)` for output state `k` (1: the rate, `3 + i`: drift i).
+    /// Model j's `(x_k, P_kk)` for output `k` (1: the rate, `3 + i`: drift i, with its
+    /// Gauss-Markov term where the model has one).
     fn moment(&self, j: usize, k: usize) -> (f64, f64) {
         match &self.bank {
+            Bank::Joint { filters, .. } if k >= 3 => {
+                joint_drift(&filters[j].x, &filters[j].p, self.n, k - 3)
+            }
             Bank::Joint { filters, .. } => (filters[j].x[k], filters[j].p[(k, k)]),
             Bank::Split { motions, modes, .. } => {
                 let f = &motions[j];
@@ -493,34 +497,47 @@ mod tests {
             .collect()
     }
 
-    /// With one model the IMM is the joint filter itself (mixing is the identity).
+    /// With one model the IMM is the joint filter itself (mixing is the identity), also
+    /// with the bias instability as Gauss-Markov states (drifts and their sigmas the sums
+    /// of the two drift states').
     #[test]
     fn one_model_is_the_joint_filter() {
-        let n = noise();
-        let t = Tuning::default();
-        let cfg = AdaptiveConfig {
-            jerk_psds: vec![t.jerk_psd],
-            ..AdaptiveConfig::from_tuning(&t)
-        };
-        let mut a = Adaptive::new(&n, &cfg).unwrap();
-        let mut o = Optimal::new(
-            &n,
-            &OptimalConfig {
-                steady_state: false,
-                ..OptimalConfig::from_tuning(&t)
-            },
-        )
-        .unwrap();
-        for (k, y) in samples(3000, |k| (k as f64 * 0.01).sin())
-            .iter()
-            .enumerate()
-        {
-            let ta = k as f64 * n.dt_s;
-            let ea = a.update(ta, y).clone();
-            let eo = o.update(ta, y);
-            assert!((ea.rate_dps - eo.rate_dps).abs() < 1e-12, "step {k}");
-            assert!((ea.rate_sigma_dps / eo.rate_sigma_dps - 1.0).abs() < 1e-12);
-            assert!((ea.nis.unwrap() - eo.nis.unwrap()).abs() < 1e-9);
+        let eye = DMatrix::identity(3, 3);
+        let gm = noise().with_bias_instability(&[20.0, 30.0, 40.0], &[Some(5.0); 3], &eye);
+        for n in [noise(), gm] {
+            let t = Tuning::default();
+            let cfg = AdaptiveConfig {
+                jerk_psds: vec![t.jerk_psd],
+                ..AdaptiveConfig::from_tuning(&t)
+            };
+            let mut a = Adaptive::new(&n, &cfg).unwrap();
+            let mut o = Optimal::new(
+                &n,
+                &OptimalConfig {
+                    steady_state: false,
+                    ..OptimalConfig::from_tuning(&t)
+                },
+            )
+            .unwrap();
+            for (k, y) in samples(3000, |k| (k as f64 * 0.01).sin())
+                .iter()
+                .enumerate()
+            {
+                let ta = k as f64 * n.dt_s;
+                let ea = a.update(ta, y).clone();
+                let eo = o.update(ta, y);
+                assert!((ea.rate_dps - eo.rate_dps).abs() < 1e-12, "step {k}");
+                assert!((ea.rate_sigma_dps / eo.rate_sigma_dps - 1.0).abs() < 1e-12);
+                assert!((ea.nis.unwrap() - eo.nis.unwrap()).abs() < 1e-9);
+                for i in 0..3 {
+                    assert!((ea.drift_dps[i] - eo.drift_dps[i]).abs() < 1e-12);
+                    assert!((ea.drift_sigma_dps[i] / eo.drift_sigma_dps[i] - 1.0).abs() < 1e-9);
+                }
+            }
+            assert_eq!(
+                o.state().len(),
+                if n.gauss_markov.is_some() { 9 } else { 6 }
+            );
         }
     }
 

@@ -390,6 +390,14 @@ impl Isolating {
             dt_s: self.noise.dt_s,
             white_cov_dps2: pick(&self.noise.white_cov_dps2),
             drift_rw_dps2_per_s: pick(&self.noise.drift_rw_dps2_per_s),
+            gauss_markov: self
+                .noise
+                .gauss_markov
+                .as_ref()
+                .map(|gm| super::GaussMarkov {
+                    tau_s: members.iter().map(|&i| gm.tau_s[i]).collect(),
+                    cov_dps2: pick(&gm.cov_dps2),
+                }),
         };
         // The same estimator over fewer gyros cannot fail where the full one was built,
         // except for a singular subset: then the plain mean of the healthy gyros.

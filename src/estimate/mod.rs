@@ -82,6 +82,39 @@ pub struct ArrayNoise {
     /// Drift rate-random-walk intensity: covariance of the drift increment per second,
     /// (deg/s)^2 / s (N x N): `K^2 C_b` with K in deg/s/sqrt(s).
     pub drift_rw_dps2_per_s: DMatrix<f64>,
+    /// The bias instability as one first-order Gauss-Markov term per gyro, if modelled
+    /// (the joint filters then carry a second drift state per gyro).
+    pub gauss_markov: Option<GaussMarkov>,
+}
+
+/// The stationary sigma, deg/s, of the one Gauss-Markov term that stands for a bias
+/// instability of `bias_instability_dph` (deg/h): the term's Allan deviation peaks at the
+/// flicker floor, `GM_ADEV_PEAK sigma = 0.664 B` ([`crate::stats::GM_ADEV_PEAK`]).
+pub fn gm_sigma_dps(bias_instability_dph: f64) -> f64 {
+    0.664 * bias_instability_dph / 3600.0 / crate::stats::GM_ADEV_PEAK
+}
+
+/// The bias instability of each gyro as a first-order Gauss-Markov process
+/// `g' = -g / tau + w` (docs/estimation.md section 2).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GaussMarkov {
+    /// Correlation time of each gyro's term, s.
+    pub tau_s: Vec<f64>,
+    /// Stationary covariance of the terms, (deg/s)^2 (N x N): `sigma_i sigma_j C_b`, the
+    /// drift correlation `C_b`.
+    pub cov_dps2: DMatrix<f64>,
+}
+
+impl GaussMarkov {
+    /// Per step of `dt_s` seconds: each term's factor `exp(-dt / tau)` and the covariance
+    /// of the increments, `cov_ij (1 - phi_i phi_j)` (deg/s)^2 (what keeps the terms
+    /// stationary).
+    pub fn step(&self, dt_s: f64) -> (Vec<f64>, DMatrix<f64>) {
+        let phi: Vec<f64> = self.tau_s.iter().map(|t| (-dt_s / t).exp()).collect();
+        let n = phi.len();
+        let q = DMatrix::from_fn(n, n, |i, j| self.cov_dps2[(i, j)] * (1.0 - phi[i] * phi[j]));
+        (phi, q)
+    }
 }
 
 impl ArrayNoise {
@@ -107,7 +140,35 @@ impl ArrayNoise {
             dt_s,
             white_cov_dps2: DMatrix::from_fn(n, n, |i, j| white_corr[(i, j)] * sigma[i] * sigma[j]),
             drift_rw_dps2_per_s: DMatrix::from_fn(n, n, |i, j| drift_corr[(i, j)] * k[i] * k[j]),
+            gauss_markov: None,
         }
+    }
+
+    /// The same noise with each gyro's bias instability `bias_instability_dph` (B, deg/h)
+    /// as a Gauss-Markov term of correlation time `tau_s` (s) and stationary sigma
+    /// [`gm_sigma_dps`], correlated across gyros by `drift_corr`: the `bias_instability_tau_s`
+    /// of a noise-model file. Unchanged unless every gyro has a time and some gyro a B.
+    pub fn with_bias_instability(
+        mut self,
+        bias_instability_dph: &[f64],
+        tau_s: &[Option<f64>],
+        drift_corr: &DMatrix<f64>,
+    ) -> ArrayNoise {
+        let taus: Option<Vec<f64>> = tau_s.iter().copied().collect();
+        if let Some(tau_s) = taus
+            && bias_instability_dph.iter().any(|&b| b > 0.0)
+        {
+            let s: Vec<f64> = bias_instability_dph
+                .iter()
+                .map(|&b| gm_sigma_dps(b))
+                .collect();
+            let n = s.len();
+            self.gauss_markov = Some(GaussMarkov {
+                tau_s,
+                cov_dps2: DMatrix::from_fn(n, n, |i, j| drift_corr[(i, j)] * s[i] * s[j]),
+            });
+        }
+        self
     }
 
     /// Variance of the best linear unbiased combination of one sample, (deg/s)^2:

@@ -79,11 +79,33 @@ pub struct Optimal {
 /// positive when the model has no RRW.
 pub(crate) const DRIFT_Q_FLOOR_DPS2: f64 = 1e-18;
 
+/// The joint filter's state dimension: `[phi, omega, alpha, b_1 .. b_N]`, then with a
+/// Gauss-Markov bias instability `g_1 .. g_N` (each gyro's drift is then `b_i + g_i`).
+pub(crate) fn joint_dim(noise: &ArrayNoise) -> usize {
+    let n = noise.n();
+    if noise.gauss_markov.is_some() {
+        3 + 2 * n
+    } else {
+        3 + n
+    }
+}
+
+/// Drift `i` of the joint state `x` and its variance from the covariance `p`, deg/s and
+/// (deg/s)^2: `b_i`, plus `g_i` when the state carries the Gauss-Markov terms.
+pub(crate) fn joint_drift(x: &DVector<f64>, p: &DMatrix<f64>, n: usize, i: usize) -> (f64, f64) {
+    let b = 3 + i;
+    if x.len() == 3 + n {
+        return (x[b], p[(b, b)]);
+    }
+    let g = 3 + n + i;
+    (x[b] + x[g], p[(b, b)] + p[(g, g)] + 2.0 * p[(b, g)])
+}
+
 /// The model matrices of the joint filter.
 pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
     let n = noise.n();
     let t = noise.dt_s;
-    let dim = n + 3;
+    let dim = joint_dim(noise);
     let mut f = DMatrix::identity(dim, dim);
     f[(0, 1)] = t;
     f[(0, 2)] = t * t / 2.0;
@@ -105,10 +127,22 @@ pub(crate) fn joint_model(noise: &ArrayNoise, jerk_psd: f64) -> Model {
         }
         q[(3 + i, 3 + i)] += DRIFT_Q_FLOOR_DPS2;
     }
+    if let Some(gm) = &noise.gauss_markov {
+        let (phi, qg) = gm.step(t);
+        for i in 0..n {
+            f[(3 + n + i, 3 + n + i)] = phi[i];
+            for j in 0..n {
+                q[(3 + n + i, 3 + n + j)] = qg[(i, j)];
+            }
+        }
+    }
     let mut h = DMatrix::zeros(n, dim);
     for i in 0..n {
         h[(i, 1)] = 1.0;
         h[(i, 3 + i)] = 1.0;
+        if dim > 3 + n {
+            h[(i, 3 + n + i)] = 1.0;
+        }
     }
     Model {
         f,
@@ -129,7 +163,7 @@ pub(crate) fn joint_filter(
     if noise.white_cov_dps2.clone().cholesky().is_none() {
         return Err("white-noise covariance is not positive definite".into());
     }
-    let dim = n + 3;
+    let dim = joint_dim(noise);
     let model = joint_model(noise, jerk_psd);
     let mut p0 = DMatrix::zeros(dim, dim);
     p0[(0, 0)] = 1.0;
@@ -137,6 +171,10 @@ pub(crate) fn joint_filter(
     p0[(2, 2)] = (pr.rate_prior_dps * 10.0).powi(2);
     for i in 0..n {
         p0[(3 + i, 3 + i)] = pr.drift_prior_dps.powi(2);
+    }
+    // The Gauss-Markov terms start from their stationary distribution.
+    if let Some(gm) = &noise.gauss_markov {
+        p0.view_mut((3 + n, 3 + n), (n, n)).copy_from(&gm.cov_dps2);
     }
     let mut h_zupt = DMatrix::zeros(n + 1, dim);
     h_zupt.view_mut((0, 0), (n, dim)).copy_from(&model.h);
@@ -223,9 +261,17 @@ impl Optimal {
         let x = s.x();
         self.out.rate_dps = x[1];
         self.out.rate_sigma_dps = s.var(1).sqrt();
-        for i in 0..self.n {
-            self.out.drift_dps[i] = x[3 + i];
-            self.out.drift_sigma_dps[i] = s.var(3 + i).sqrt();
+        let n = self.n;
+        let gm = x.len() > 3 + n;
+        for i in 0..n {
+            let (b, var) = if gm {
+                let (b, g) = (3 + i, 3 + n + i);
+                (x[b] + x[g], s.var(b) + s.var(g) + 2.0 * s.cov(b, g))
+            } else {
+                (x[3 + i], s.var(3 + i))
+            };
+            self.out.drift_dps[i] = b;
+            self.out.drift_sigma_dps[i] = var.max(0.0).sqrt();
         }
         self.out.nis = Some(nis);
     }
@@ -266,8 +312,9 @@ impl Estimator for Optimal {
         self.out.rate_dps = self.kf.x[1];
         self.out.rate_sigma_dps = self.kf.p[(1, 1)].max(0.0).sqrt();
         for i in 0..n {
-            self.out.drift_dps[i] = self.kf.x[3 + i];
-            self.out.drift_sigma_dps[i] = self.kf.p[(3 + i, 3 + i)].max(0.0).sqrt();
+            let (b, var) = joint_drift(&self.kf.x, &self.kf.p, n, i);
+            self.out.drift_dps[i] = b;
+            self.out.drift_sigma_dps[i] = var.max(0.0).sqrt();
         }
         self.out.nis = Some(nis);
         if !zupt && self.cfg.steady_state {

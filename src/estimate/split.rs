@@ -35,9 +35,15 @@ pub(crate) struct Uniform {
 }
 
 impl Uniform {
-    /// The split of `noise`, if its covariances have the uniform form (to 1e-12 relative).
+    /// The split of `noise`, if its covariances have the uniform form (to 1e-12 relative)
+    /// and it has no Gauss-Markov bias instability.
     /// `q_floor_dps2` is the joint filter's floor on each drift's increment variance.
     pub(crate) fn of(noise: &ArrayNoise, q_floor_dps2: f64) -> Option<Uniform> {
+        // The split's parts carry one drift state each (the Gauss-Markov terms would need a
+        // second): such a model runs joint.
+        if noise.gauss_markov.is_some() {
+            return None;
+        }
         let n = noise.n();
         let (r_diag, r_off) = uniform_form(&noise.white_cov_dps2)?;
         let (k_diag, k_off) = uniform_form(&noise.drift_rw_dps2_per_s)?;

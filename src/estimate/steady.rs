@@ -208,6 +208,12 @@ impl Frozen {
         (self.p0[(i, i)] + self.steps as f64 * self.dp[(i, i)]).max(0.0)
     }
 
+    /// Current covariance of states `i` and `j` (unclamped: it may be negative).
+    #[inline]
+    pub fn cov(&self, i: usize, j: usize) -> f64 {
+        self.p0[(i, j)] + self.steps as f64 * self.dp[(i, j)]
+    }
+
     /// Current covariance (`p0 + k dp`).
     pub fn covariance(&self) -> DMatrix<f64> {
         &self.p0 + &self.dp * self.steps as f64

@@ -76,7 +76,8 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// The noise every estimator assumes: the true model.
+    /// The noise every estimator assumes: the true model (its bias instability as the
+    /// Gauss-Markov terms of its `bias_instability_tau_s`, where it has them).
     pub fn assumed_noise(&self) -> ArrayNoise {
         let g = &self.noise.gyros;
         ArrayNoise::from_ieee952(
@@ -85,6 +86,13 @@ impl Scenario {
             &self.noise.white_correlation,
             &self.noise.drift_correlation,
             self.rate_hz,
+        )
+        .with_bias_instability(
+            &g.iter().map(|g| g.bias_instability_dph).collect::<Vec<_>>(),
+            &g.iter()
+                .map(|g| g.bias_instability_tau_s)
+                .collect::<Vec<_>>(),
+            &self.noise.drift_correlation,
         )
     }
 }

@@ -552,6 +552,28 @@ fn mean_sd(v: &[f64]) -> (f64, f64) {
 }
 
 impl Analysis {
+    /// The correlation time, s, of the one Gauss-Markov term with which the filters model
+    /// gyro `g`'s bias instability: its Allan deviation peaks
+    /// ([`crate::stats::GM_ADEV_PEAK_TAU_RATIO`] `Tc`) where the fitted curve has its
+    /// minimum, `sqrt(3) N / K`, the middle of the flat region (white noise and RRW cross
+    /// there), held within the record's reliable taus (its first point up to a tenth of its
+    /// length: without RRW the floor reaches the record's end). `None` when the fit has no B.
+    pub fn gm_tau_s(&self, g: &GyroAnalysis) -> Option<f64> {
+        if g.fit.b_dps.value.is_nan() || g.fit.b_dps.value <= 0.0 {
+            return None;
+        }
+        let length_s = self.samples as f64 / self.rate_hz;
+        let first_s = g.curve.first().map_or(1.0 / self.rate_hz, |p| p.tau_s);
+        let last_s = (length_s / super::allan::READOFF_MIN_CLUSTERS).max(first_s);
+        let (n, k) = (g.fit.n_dpss.value, g.fit.k_dpss.value);
+        let min_s = if k > 0.0 {
+            3f64.sqrt() * n / k
+        } else {
+            f64::INFINITY
+        };
+        Some(min_s.clamp(first_s, last_s) / crate::stats::GM_ADEV_PEAK_TAU_RATIO)
+    }
+
     /// The noise model this analysis gives (fitted N, B, K; both correlations), as
     /// `allan --model` writes it.
     pub fn model(&self) -> NoiseModel {
@@ -571,6 +593,7 @@ impl Analysis {
                     bias_instability_dph: g.fit.b_dps.value * 3600.0,
                     rrw_dphsh: g.fit.k_dpss.value * 216_000.0,
                     turn_on_bias_dps: 0.0,
+                    bias_instability_tau_s: self.gm_tau_s(g),
                 })
                 .collect(),
             ..NoiseModel::uniform(0, GyroNoise::default())

@@ -9,6 +9,7 @@
 //! arw_dpsh = 0.30                # angle random walk N, deg/sqrt(h)
 //! bias_instability_dph = 4.6     # bias instability B, deg/h
 //! rrw_dphsh = 10.0               # rate random walk K, deg/h/sqrt(h)
+//! bias_instability_tau_s = 42.0  # optional: the filters' Gauss-Markov model of B, s
 //!
 //! # one [[gyro]] table per gyro, then the correlations (N x N, unit diagonal; optional,
 //! # identity when missing)
@@ -42,6 +43,13 @@ pub struct GyroNoise {
     /// Constant turn-on bias, deg/s.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub turn_on_bias_dps: f64,
+    /// Correlation time of the first-order Gauss-Markov term with which the joint filters
+    /// (`optimal`, `adaptive`) model the bias instability, s: a drift state per gyro with
+    /// `b' = -b / tau + w`, its stationary sigma `estimate::gm_sigma_dps` of B (docs/estimation.md
+    /// section 2). `None`: the filters leave B out (white noise and RRW only). `allan
+    /// --model` writes it; the simulator makes B as flicker whatever it says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bias_instability_tau_s: Option<f64>,
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -188,6 +196,15 @@ impl NoiseModel {
                     return Err(format!("{}: {v} is not a non-negative number", place(k)).into());
                 }
             }
+            if let Some(t) = g.bias_instability_tau_s
+                && !(t.is_finite() && t > 0.0)
+            {
+                return Err(format!(
+                    "{}: {t} is not a positive time",
+                    place("bias_instability_tau_s")
+                )
+                .into());
+            }
             if !g.turn_on_bias_dps.is_finite() {
                 return Err(format!("{}: not a number", place("turn_on_bias_dps")).into());
             }
@@ -259,6 +276,7 @@ mod tests {
                 bias_instability_dph: 4.6,
                 rrw_dphsh: 10.0,
                 turn_on_bias_dps: 0.0,
+                bias_instability_tau_s: Some(42.0),
             },
             GyroNoise {
                 name: None,
@@ -266,6 +284,7 @@ mod tests {
                 bias_instability_dph: 5.0,
                 rrw_dphsh: 12.0,
                 turn_on_bias_dps: 0.0,
+                bias_instability_tau_s: None,
             },
         ];
         m
@@ -319,6 +338,12 @@ mod tests {
             .replace("rrw_dphsh = 10.0", "rrw_dphs = 10.0");
         let e = NoiseModel::parse(Path::new("m.toml"), &text).unwrap_err();
         assert!(e.contains("m.toml:") && e.contains("key `rrw_dphs`"), "{e}");
+        let text = sample().to_toml().replace("= 42.0", "= -1.0");
+        let e = NoiseModel::parse(Path::new("m.toml"), &text).unwrap_err();
+        assert!(
+            e.contains("key `bias_instability_tau_s`") && e.contains("positive"),
+            "{e}"
+        );
         let bad = sample().to_toml().replace("0.3]", "0.4]");
         let e = NoiseModel::parse(Path::new("m.toml"), &bad).unwrap_err();
         assert!(

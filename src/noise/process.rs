@@ -203,6 +203,17 @@ mod tests {
             .map(|k| gm_avar_unit(k as f64 * 0.01))
             .fold(0.0, f64::max);
         assert!((peak.sqrt() - 0.618).abs() < 0.01, "{}", peak.sqrt());
+        // The two figures the filters' Gauss-Markov model is sized with: the peak and
+        // where it lies, to their last digit.
+        let x = crate::stats::GM_ADEV_PEAK_TAU_RATIO;
+        let at = gm_avar_unit(x).sqrt();
+        assert!((at - crate::stats::GM_ADEV_PEAK).abs() < 5e-6, "{at}");
+        for d in [-1e-3, 1e-3] {
+            assert!(gm_avar_unit(x + d) < gm_avar_unit(x), "not the peak");
+        }
+        assert!(
+            gm_avar_unit(x * 1.01) < gm_avar_unit(x) && gm_avar_unit(x / 1.01) < gm_avar_unit(x)
+        );
     }
 
     #[test]

@@ -59,12 +59,20 @@ impl EstimatorConfig {
             Some(m) => m.clone(),
             None => crate::noise::NoiseModel::uniform(n, self.default_gyro.clone()),
         };
+        let g = &model.gyros;
         let noise = crate::estimate::ArrayNoise::from_ieee952(
-            &model.gyros.iter().map(|g| g.arw_dpsh).collect::<Vec<_>>(),
-            &model.gyros.iter().map(|g| g.rrw_dphsh).collect::<Vec<_>>(),
+            &g.iter().map(|g| g.arw_dpsh).collect::<Vec<_>>(),
+            &g.iter().map(|g| g.rrw_dphsh).collect::<Vec<_>>(),
             &model.white_correlation,
             &model.drift_correlation,
             f64::from(board.sample_rate_hz),
+        )
+        .with_bias_instability(
+            &g.iter().map(|g| g.bias_instability_dph).collect::<Vec<_>>(),
+            &g.iter()
+                .map(|g| g.bias_instability_tau_s)
+                .collect::<Vec<_>>(),
+            &model.drift_correlation,
         );
         if self.isolate {
             Ok(Box::new(crate::estimate::Isolating::new(
