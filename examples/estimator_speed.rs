@@ -7,6 +7,10 @@
 //! With `adaptive`: `run`'s default, the IMM filter, instead (its 12 default models;
 //! mpu6000 noise, N = 3, 8, 16 and 32, 50 000 samples), for the same script's filterpy
 //! IMMEstimator beside it.
+//!
+//! With `gm` after either: each gyro's bias instability (the preset's B) also as a
+//! Gauss-Markov state of correlation time 100 s, as a model file from `allan --model` has it
+//! (the joint filters then run joint: 3 + 2N states).
 
 use gyrobridge::estimate::{
     Adaptive, AdaptiveConfig, ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning,
@@ -27,7 +31,9 @@ fn main() {
         ("array", Preset::Array),
         ("paper", Preset::Paper),
     ];
-    let adaptive = std::env::args().nth(1).as_deref() == Some("adaptive");
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let adaptive = args.iter().any(|a| a == "adaptive");
+    let gm = args.iter().any(|a| a == "gm");
     let (steps, presets, sizes): (usize, &[_], &[usize]) = if adaptive {
         (50_000, &presets[..1], &[3, 8, 16, 32])
     } else {
@@ -44,6 +50,21 @@ fn main() {
                 &eye,
                 1000.0,
             );
+            let noise = if gm {
+                noise.with_bias_instability(
+                    &vec![g.bias_instability_dph; n],
+                    &vec![Some(100.0); n],
+                    &eye,
+                )
+            } else {
+                noise
+            };
+            // The joint bank at large N is slow: fewer samples there.
+            let steps = if adaptive && gm && n > 8 {
+                steps / 25
+            } else {
+                steps
+            };
             let sigma = noise.white_cov_dps2[(0, 0)].sqrt();
             let mut rng = rand::rngs::StdRng::seed_from_u64(7);
             let ys: Vec<Vec<f64>> = (0..4096)

@@ -655,3 +655,76 @@ fn the_frozen_gain_with_gauss_markov_states_gives_what_the_time_varying_filter_g
         "drift sigma differs by {worst_drift_sigma}"
     );
 }
+
+/// The same on the simulator's bias instability (flicker: a sum of nine Gauss-Markov terms
+/// from 0.1 s to 1000 s, which no one term is), with the one term `allan --model` would
+/// write for these gyros from an hour's record (the middle of the flat region, 20 s, over
+/// 1.89: 10.6 s): the drift's NEES within a factor of 3 of honest (seen: 2.4), where without
+/// the term it is 141.
+#[test]
+fn one_gauss_markov_term_stands_for_the_simulators_flicker() {
+    use gyrobridge::noise::{GyroNoise, NoiseModel, NoiseState};
+    let (b_dph, k_dphsh, rate_hz) = (30.0, 1.0, 100.0);
+    let arws = [0.3, 0.35, 0.4];
+    let mut model = NoiseModel::uniform(3, GyroNoise::default());
+    for (g, a) in model.gyros.iter_mut().zip(arws) {
+        g.arw_dpsh = a;
+        g.bias_instability_dph = b_dph;
+        g.rrw_dphsh = k_dphsh;
+    }
+    // allan's rule from the truth: tau_1 = (N / 0.664 B)^2, tau_2 = 3 (0.664 B / K)^2 held to
+    // a tenth of an hour; their geometric mean over 1.8926.
+    let floor = 0.664 * b_dph / 3600.0;
+    let n_mean = arws.iter().sum::<f64>() / 3.0 / 60.0;
+    let tau_2 = (3.0 * (floor / (k_dphsh / 216_000.0)).powi(2)).min(360.0);
+    let tau = ((n_mean / floor).powi(2) * tau_2).sqrt() / 1.8926;
+    let base =
+        ArrayNoise::from_ieee952(&arws, &[k_dphsh; 3], &equi(3, 0.0), &equi(3, 0.0), rate_hz);
+    let mut stats = vec![];
+    for tau_s in [Some(tau), None] {
+        let noise = base
+            .clone()
+            .with_bias_instability(&[b_dph; 3], &[tau_s; 3], &equi(3, 0.0));
+        let cfg = OptimalConfig {
+            static_until_s: Some(10.0),
+            drift_prior_dps: gm_sigma_dps(b_dph),
+            steady_state: false,
+            ..OptimalConfig::from_tuning(&Tuning {
+                jerk_psd: 1e-2,
+                ..Tuning::default()
+            })
+        };
+        let (mut se, mut nees, mut dnees, mut count) = (0.0, 0.0, 0.0, 0.0);
+        for seed in 0..16 {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(500 + seed);
+            let mut st = NoiseState::new(model.clone(), &mut rng).unwrap();
+            let (mut b, mut w) = ([0.0; 3], [0.0; 3]);
+            let mut f = Optimal::new(&noise, &cfg).unwrap();
+            for k in 0..12_000 {
+                st.step(noise.dt_s, &mut rng, &mut b, &mut w);
+                let y: Vec<f64> = (0..3).map(|i| b[i] + w[i]).collect();
+                let e = f.update(k as f64 * noise.dt_s, &y);
+                if k >= 2_000 && k % 50 == 0 {
+                    se += e.rate_dps.powi(2);
+                    nees += (e.rate_dps / e.rate_sigma_dps).powi(2);
+                    for (i, bi) in b.iter().enumerate() {
+                        dnees += ((e.drift_dps[i] - bi) / e.drift_sigma_dps[i]).powi(2) / 3.0;
+                    }
+                    count += 1.0;
+                }
+            }
+        }
+        stats.push(((se / count).sqrt() * 3600.0, nees / count, dnees / count));
+    }
+    let ((rms_gm, nees_gm, dnees_gm), (rms_rw, nees_rw, dnees_rw)) = (stats[0], stats[1]);
+    eprintln!(
+        "one term of {tau:.1} s: rms {rms_gm:.3} deg/h, rate NEES {nees_gm:.3}, drift NEES \
+         {dnees_gm:.3}; without: rms {rms_rw:.3} deg/h, rate NEES {nees_rw:.3}, drift NEES \
+         {dnees_rw:.3}"
+    );
+    assert!((5.0..15.0).contains(&tau), "tau {tau}");
+    assert!((0.7..1.4).contains(&nees_gm), "rate NEES {nees_gm}");
+    assert!(dnees_gm < 3.0, "drift NEES {dnees_gm}");
+    assert!(dnees_rw > 30.0, "without: drift NEES {dnees_rw}");
+    assert!(rms_gm <= rms_rw, "rms {rms_gm} vs {rms_rw}");
+}

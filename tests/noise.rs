@@ -37,9 +37,9 @@ fn allan_round_trip_intervals_cover_the_truth() {
         let rec = gyrobridge::noise::analyse::simulate_model(&model, samples, dt_s, 1000 + seed);
         let a = analyse(&rec);
         assert_eq!(a.bootstrap, 20);
-        // The file's Gauss-Markov correlation time of B: where the fitted curve has its
-        // minimum (white noise and RRW cross), `sqrt(3) N / K`, over 1.8926; with no K
-        // fitted, a tenth of the record (the floor reaches its end).
+        // The file's Gauss-Markov correlation time of B: the middle (log scale) of the
+        // fitted curve's flat region, from white noise meeting the floor to the RRW rising
+        // above it (or a tenth of the record), over 1.8926.
         for (g, f) in a.gyros.iter().zip(&a.model().gyros) {
             assert_eq!(
                 f.bias_instability_tau_s.is_some(),
@@ -49,12 +49,20 @@ fn allan_round_trip_intervals_cover_the_truth() {
             let Some(tau) = f.bias_instability_tau_s else {
                 continue;
             };
-            let (n, k) = (g.fit.n_dpss.value, g.fit.k_dpss.value);
-            let want = if k > 0.0 {
-                (3f64.sqrt() * n / k).min(samples as f64 * dt_s / 10.0)
+            let (n, floor, k) = (
+                g.fit.n_dpss.value,
+                0.664 * g.fit.b_dps.value,
+                g.fit.k_dpss.value,
+            );
+            let end = samples as f64 * dt_s / 10.0;
+            let tau_2 = if k > 0.0 {
+                3.0 * (floor / k).powi(2)
             } else {
-                samples as f64 * dt_s / 10.0
-            } / 1.8926;
+                end
+            }
+            .min(end);
+            let tau_1 = (n / floor).powi(2).min(tau_2);
+            let want = (tau_1 * tau_2).sqrt() / 1.8926;
             assert!((tau / want - 1.0).abs() < 1e-12, "{tau} vs {want}");
             if k > 0.0 {
                 taus.push(tau);
@@ -88,7 +96,8 @@ fn allan_round_trip_intervals_cover_the_truth() {
         all_inside += usize::from(after.0 - before.0 == after.1 - before.1);
     }
     eprintln!("trials with every B, K and correlation inside: {all_inside}/{trials}");
-    // The truth's: sqrt(3) N / K with N in deg/sqrt(s) and K in deg/s/sqrt(s), 62 s.
+    // The truth's: sqrt(tau_1 tau_2) = sqrt(3) N / K (N in deg/sqrt(s), K in deg/s/sqrt(s)):
+    // 62 s, over 1.8926.
     let true_tau_s = 3f64.sqrt() * (arw / 60.0) / (rrw / 216_000.0) / 1.8926;
     taus.sort_by(f64::total_cmp);
     let median = taus[taus.len() / 2];
