@@ -11,7 +11,7 @@
 //! | `blue` | best linear unbiased combination, weights `R^-1 1 / (1' R^-1 1)` | white-noise bound |
 //! | `paper-static` | the paper's eq 8-11, 20: state `[b_1..b_N, omega]`, `H = [I | 1]` | as written |
 //! | `paper-dynamic` | eq 12-16 difference drift identifier, then eq 17-19 smoother | as written |
-//! | `optimal` | joint filter `[phi, omega, alpha, b_1..b_N]`, correlated R and Q | a uniform array: split exactly (`split.rs`); else steady-state gain once converged |
+//! | `optimal` | joint filter `[phi, omega, alpha, b_1..b_N]` (and `g_1..g_N`, Gauss-Markov bias instability, when modelled), correlated R and Q | a uniform array: split exactly (`split.rs`); else steady-state gain once converged |
 //! | `adaptive` | IMM over `optimal`'s state: a ladder of jerk PSDs from rest to manoeuvre | time-varying, M filters per sample (`adaptive.rs`) |
 
 mod adaptive;

@@ -11,6 +11,12 @@
 //! costs one small matrix-vector product. `phi` integrates the rate and is never observed, so its variance
 //! grows without bound; it is reported but does not take part in the convergence test.
 //!
+//! Bias instability: when the noise carries [`super::GaussMarkov`] terms (a model file's
+//! `bias_instability_tau_s`), the state gains `g_1 .. g_N` after the drifts, each decaying by
+//! `exp(-T / tau_i)` per step, started and driven at its stationary covariance; the
+//! measurement is `omega + b_i + g_i + n_i` and the drift reported is `b_i + g_i`. Such a
+//! model does not split (3 + 2N states, the gain frozen once converged).
+//!
 //! Zero-rate update: while `t < static_until_s` a pseudo-measurement `omega = 0` with
 //! standard deviation `zupt_sigma_dps` joins every update (bias calibration at rest; it makes
 //! the common-mode drift observable).
