@@ -1416,3 +1416,56 @@ fn calibrate_temperature_fits_a_chamber_ramp_and_the_bridge_compensates_with_it(
         "fused rms {after} deg/s compensated against {before} uncompensated"
     );
 }
+
+/// A live run whose estimator cannot keep up says so (once a minute), naming the
+/// estimator; a run that keeps up does not.
+#[test]
+fn a_run_that_falls_behind_the_board_warns() {
+    let dir = tempfile::tempdir().unwrap();
+    // 32 gyros that differ, with the bias instability as Gauss-Markov states: the default
+    // estimator then runs 12 joint filters of 67 states (1.5 ms per sample in a release
+    // build: far from 1 kHz).
+    let mut model = String::new();
+    for i in 0..32 {
+        model.push_str(&format!(
+            "[[gyro]]\narw_dpsh = {}\nbias_instability_dph = 4.6\nrrw_dphsh = 10.0\nbias_instability_tau_s = 50.0\n\n",
+            0.3 + 0.01 * i as f64
+        ));
+    }
+    let path = dir.path().join("model.toml");
+    std::fs::write(&path, model).unwrap();
+    let (sim, link, _sim_dir) = start_sim(&["--gyros", "32", "--rate", "1000", "--seed", "5"]);
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args([
+            "--seconds",
+            "3",
+            "--quiet",
+            "--output",
+            "/dev/null",
+            "--noise-model",
+        ])
+        .arg(&path)
+        .output()
+        .unwrap();
+    drop(sim);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("falling behind") && err.contains("the adaptive estimator"),
+        "{err}"
+    );
+    assert_eq!(err.matches("falling behind").count(), 1, "{err}");
+    // The defaults at three gyros keep up.
+    let (sim, link, _sim_dir) = start_sim(&["--rate", "1000", "--seed", "6"]);
+    let out = bin()
+        .args(["run", "--uart"])
+        .arg(&link)
+        .args(["--seconds", "3", "--quiet"])
+        .output()
+        .unwrap();
+    drop(sim);
+    common::assert_ok(&out);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("falling behind"), "{err}");
+}

@@ -126,6 +126,17 @@ pub enum Notice {
         /// Notices of that kind left out over the second.
         count: u64,
     },
+    /// The bridge spent more than [`crate::pipeline::run::OVERLOAD_BUSY`] of the last
+    /// second handling what the board sent (decode, estimator, outputs): it cannot keep up,
+    /// and the link's buffers will overflow.
+    Overload {
+        /// Share of the second spent handling reads (dimensionless, 0..1 and above).
+        busy: f64,
+        /// Samples per second received over it, 1/s.
+        samples_per_s: f64,
+        /// The live estimator's name, if one runs.
+        estimator: Option<&'static str>,
+    },
 }
 
 impl Notice {
@@ -143,6 +154,7 @@ impl Notice {
             Notice::Isolation(_) => "isolation",
             Notice::Control { .. } => "control",
             Notice::Suppressed { .. } => "suppressed",
+            Notice::Overload { .. } => "overload",
         }
     }
 }

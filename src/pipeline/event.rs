@@ -106,6 +106,7 @@ impl Event<'_> {
             Event::Notice { notice, .. } => match notice {
                 Notice::Decode(e) => tracing::debug!(%e, "resync"),
                 Notice::Board => {}
+                n @ Notice::Overload { .. } => tracing::warn!("{}", super::notice_text(n)),
                 n => tracing::info!("{}", super::notice_text(n)),
             },
             Event::Stats { stats, last, .. } => tracing::debug!(

@@ -238,6 +238,20 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::NoAnswer(what) => format!("board did not answer {what} after every retry"),
         Notice::Board => "board info received".into(),
         Notice::Control { request, answer } => format!("request {request}: {answer}"),
+        Notice::Overload {
+            busy,
+            samples_per_s,
+            estimator,
+        } => format!(
+            "warning: handling the board's data took {:.0} % of the last second ({samples_per_s:.0} samples/s): the bridge is falling behind and the link will lose data; {}",
+            busy * 100.0,
+            match estimator {
+                Some(e) => format!(
+                    "the {e} estimator may be too heavy for this array at this rate (README, Speed: a noise model whose gyros differ, or with bias_instability_tau_s, runs the joint filters); try --estimator optimal, or a lower rate"
+                ),
+                None => "fewer outputs, or a lower rate".into(),
+            }
+        ),
         Notice::Suppressed { kind, count } => {
             format!("{count} more {kind} notices in the last second (counted, not logged)")
         }

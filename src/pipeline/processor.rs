@@ -215,6 +215,11 @@ impl Processor {
         Ok(until_s)
     }
 
+    /// The live estimator's name, if one runs.
+    pub fn estimator_name(&self) -> Option<&'static str> {
+        self.live.estimator.as_ref().map(|e| e.name())
+    }
+
     /// The live estimator built afresh for the board (its drifts and isolations forgotten):
     /// the next sample is its first.
     pub fn reset_estimator(&mut self) -> Result<(), String> {

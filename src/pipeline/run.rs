@@ -91,7 +91,17 @@ pub struct Run<'o> {
     control: Option<Calls>,
     /// Requests waiting for the board's answer.
     waiting: Vec<Waiting>,
+    /// Time spent handling reads since the last statistics tick.
+    busy: Duration,
+    /// When the last [`bridge::Notice::Overload`] was told.
+    overload_told: Option<Instant>,
 }
+
+/// Share of a second spent handling the board's reads above which a live run warns that
+/// it falls behind ([`bridge::Notice::Overload`]; dimensionless).
+pub const OVERLOAD_BUSY: f64 = 0.8;
+/// Seconds between two overload warnings, s.
+pub const OVERLOAD_REPEAT_S: u64 = 60;
 
 /// A request waiting for the board's answer.
 struct Waiting {
@@ -180,6 +190,8 @@ impl<'o> Run<'o> {
             tx: Vec::new(),
             control: None,
             waiting: Vec::new(),
+            busy: Duration::ZERO,
+            overload_told: None,
         }
     }
 
@@ -293,7 +305,9 @@ impl<'o> Run<'o> {
             bytes,
         });
         self.processor.live.tx_backlog = self.tx.len();
+        let start = std::time::Instant::now();
         self.processor.receive(bytes, rx_ns, now_s, self.out);
+        self.busy += start.elapsed();
         if let Some(e) = self.processor.live.output_error.take() {
             // The reader of our stdout went away (`| head`): the run ends as if stopped,
             // the session finished, no error; any other output failure is one.
@@ -592,8 +606,25 @@ impl<'o> Run<'o> {
     fn stats_tick(&mut self, now_i: Instant) {
         let (t, n) = self.last_stats;
         let samples = self.processor.bridge.samples();
-        let rate = (samples - n) as f64 / now_i.duration_since(t).as_secs_f64().max(1e-9);
+        let span_s = now_i.duration_since(t).as_secs_f64().max(1e-9);
+        let rate = (samples - n) as f64 / span_s;
         self.last_stats = (now_i, samples);
+        let busy = std::mem::take(&mut self.busy).as_secs_f64() / span_s;
+        let quiet = self
+            .overload_told
+            .is_none_or(|at| now_i.duration_since(at) >= Duration::from_secs(OVERLOAD_REPEAT_S));
+        if busy > OVERLOAD_BUSY && quiet {
+            self.overload_told = Some(now_i);
+            let estimator = self.processor.estimator_name();
+            self.emit(&Event::Notice {
+                t_ns: host_now_ns(),
+                notice: &bridge::Notice::Overload {
+                    busy,
+                    samples_per_s: rate,
+                    estimator,
+                },
+            });
+        }
         self.next_stats = now_i + Duration::from_secs(1);
         let st = self.stats(rate);
         self.emit(&Event::Stats {
