@@ -126,7 +126,7 @@ pub enum Notice {
         /// Notices of that kind left out over the second.
         count: u64,
     },
-    /// The bridge spent more than [`crate::pipeline::run::OVERLOAD_BUSY`] of the last
+    /// The bridge spent more than [`crate::pipeline::OVERLOAD_BUSY`] of the last
     /// second handling what the board sent (decode, estimator, outputs): it cannot keep up,
     /// and the link's buffers will overflow.
     Overload {

@@ -17,7 +17,9 @@ pub use bridge::{Bridge, CalibratedSample, Delivery, Notice, Phase};
 pub use event::{Discard, Event, Fanout, OnEvent, Output};
 pub use processor::Processor;
 pub use record::RawRead;
-pub use run::{REOPEN_MAX_WAIT_S, Reopen, Replayer, Run, STALL_S, run};
+pub use run::{
+    OVERLOAD_BUSY, OVERLOAD_REPEAT_S, REOPEN_MAX_WAIT_S, Reopen, Replayer, Run, STALL_S, run,
+};
 
 use crate::board::BoardFile;
 use crate::protocol::LinkCounters;
