@@ -110,7 +110,38 @@ fn a_rate_table_in_a_ramping_chamber_recovers_the_scale_and_bias_coefficients() 
         covered[..2].iter().all(|&c| c >= 18),
         "covered {covered:?} of {seeds}"
     );
-    // The scale term's interval is too narrow (16 of 20 seen; the errors spread about 1.4x
-    // its sigma): not yet the 90 % the bias terms reach. This guards against worse.
-    assert!(covered[2] >= 15, "covered {covered:?} of {seeds}");
+    // The scale term: 18 of 20 seen (over 300 seeds 92 %, `scale_interval_coverage`).
+    assert!(covered[2] >= 18, "covered {covered:?} of {seeds}");
+}
+
+/// The scale term's interval over many seeds (`SEEDS`, default 60): its coverage and the
+/// errors over their sigma. Measured: 300 seeds, 277 inside (92 %), rms 1.10, mean 0.10 (the
+/// Newey-West intervals used before: 259, rms 1.28). A measurement, not a gate:
+/// `SEEDS=300 cargo test --release --test thermal scale_interval -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn scale_interval_coverage() {
+    let mut z = vec![];
+    let n: u64 = std::env::var("SEEDS").map_or(60, |v| v.parse().unwrap());
+    for seed in 0..n {
+        let truth = Thermal {
+            bias_dph_per_c: 200.0 - 20.0 * (seed % 20) as f64,
+            bias_dph_per_c2: 0.5,
+            scale_ppm_per_c: 150.0 - 15.0 * (seed % 20) as f64,
+            ..Thermal::default()
+        };
+        let rec = table_record(&truth, seed);
+        let bl = blocks(&rec, 10.0);
+        let f = fit(&bl, 25.0).unwrap();
+        let s1 = f.scale_ppm_per_c.unwrap();
+        let sd = (s1.hi - s1.lo) / 3.92;
+        z.push((s1.value - truth.scale_ppm_per_c) / sd);
+    }
+    let rms = (z.iter().map(|v| v * v).sum::<f64>() / z.len() as f64).sqrt();
+    let inside = z.iter().filter(|v| v.abs() <= 1.96).count();
+    let mean = z.iter().sum::<f64>() / z.len() as f64;
+    eprintln!(
+        "scale z rms {rms:.3}, mean {mean:.3}, inside {inside}/{}",
+        z.len()
+    );
 }

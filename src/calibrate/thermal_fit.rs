@@ -7,13 +7,16 @@
 //! is averaged in blocks (the white noise shrinks, a block never spans two segments), and
 //! the coefficients are fitted to the differences of consecutive blocks: the gyro's rate
 //! random walk becomes white there, so the intervals hold for drifting gyros too. Their
-//! covariance is Newey-West's (Bartlett weights over `ceil(1.5 B^(1/3))` lags of the `B`
-//! differences) for what correlation remains (bias instability, the differenced white
-//! noise). The quadratic terms are fitted when the record spans at least
-//! [`QUADRATIC_SPAN_C`]; the scale terms when some segment has a nonzero rate. Measured on
-//! simulated records (tests/thermal.rs): the bias terms' intervals hold the truth in 20 of 20
-//! ramps, at rest and on a rate table; the scale term's only in 16 of 20 (too narrow by
-//! about 1.4x: not yet honest).
+//! covariance allows for what correlation remains (bias instability, the differenced white
+//! noise): the residuals' autocovariance pooled over the record, Bartlett-weighted over
+//! `ceil(1.5 B^(1/3))` lags of the `B` differences, applied to the regressors' lagged
+//! products (a HAC estimate for noise that does not depend on the regressors; Newey-West's,
+//! used before, made the scale terms' intervals 1.3x too narrow). The quadratic terms are
+//! fitted when the record spans at least [`QUADRATIC_SPAN_C`]; the scale terms when some
+//! segment has a nonzero rate. Measured on simulated records (tests/thermal.rs): the bias
+//! terms' intervals hold the truth in 20 of 20 ramps, at rest and on a rate table; the
+//! scale term's in 18 of 20, and in 277 of 300 seeds (92 %; errors over their sigma: rms
+//! 1.10, so still about 10 % narrow; Newey-West's: 259 of 300, rms 1.28).
 
 /// Smallest temperature span for the quadratic terms, deg C.
 pub const QUADRATIC_SPAN_C: f64 = 10.0;
@@ -175,19 +178,22 @@ pub fn fit(blocks: &[Block], t_ref_c: f64) -> Result<ThermalFit, String> {
         .ok_or("the temperatures and rates do not separate the coefficients (a flat record?)")?;
     let beta = &xtx_inv * (x.transpose() * &y);
     let e = &y - &x * &beta;
-    // Newey-West: S = sum_l w_l sum_t (x_t e_t)(x_{t-l} e_{t-l})^T, both orders.
+    // The residuals' autocovariance, pooled over the whole record (the differenced noise is
+    // stationary and does not depend on the regressors), Bartlett-weighted over `lags`:
+    // S = sum_l w_l g_l sum_t x_t x_{t-l}^T, both orders. (Newey-West's products
+    // `x_t e_t e_{t-l} x_{t-l}` estimate the noise only where a regressor is large: for the
+    // scale terms, the few blocks where the table's rate changes, and their intervals came
+    // out 1.3x too narrow.)
     let lags = (1.5 * (m as f64).cbrt()).ceil() as usize;
-    let g: Vec<nalgebra::DVector<f64>> = (0..m).map(|t| x.row(t).transpose() * e[t]).collect();
-    let mut s = nalgebra::DMatrix::zeros(p, p);
-    for gt in &g {
-        s += gt * gt.transpose();
-    }
+    let gamma = |l: usize| (l..m).map(|t| e[t] * e[t - l]).sum::<f64>() / m as f64;
+    let mut s = x.transpose() * &x * gamma(0);
     for l in 1..=lags.min(m - 1) {
         let w = 1.0 - l as f64 / (lags + 1) as f64;
+        let mut c = nalgebra::DMatrix::zeros(p, p);
         for t in l..m {
-            let c = &g[t] * g[t - l].transpose();
-            s += (&c + c.transpose()) * w;
+            c += x.row(t).transpose() * x.row(t - l);
         }
+        s += (&c + c.transpose()) * (w * gamma(l));
     }
     let cov = &xtx_inv * s * &xtx_inv * (m as f64 / (m - p) as f64);
     let coef = |j: usize, scale: f64| {
