@@ -9,8 +9,9 @@
 //! IMMEstimator beside it.
 //!
 //! With `gm` after either: each gyro's bias instability (the preset's B) also as a
-//! Gauss-Markov state of correlation time 100 s, as a model file from `allan --model` has it
-//! (the joint filters then run joint: 3 + 2N states).
+//! Gauss-Markov state of correlation time 100 s (a uniform array: the split with five-state
+//! motion filters); with `gm differ`, the gyros' ARWs 1 % apart, as in a model file from
+//! `allan --model` (the joint filters then run joint: 3 + 2N states).
 
 use gyrobridge::estimate::{
     Adaptive, AdaptiveConfig, ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning,
@@ -34,6 +35,7 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let adaptive = args.iter().any(|a| a == "adaptive");
     let gm = args.iter().any(|a| a == "gm");
+    let differ = args.iter().any(|a| a == "differ");
     let (steps, presets, sizes): (usize, &[_], &[usize]) = if adaptive {
         (50_000, &presets[..1], &[3, 8, 16, 32])
     } else {
@@ -43,13 +45,10 @@ fn main() {
         for &n in sizes {
             let g = preset.noise(1000.0);
             let eye = DMatrix::identity(n, n);
-            let noise = ArrayNoise::from_ieee952(
-                &vec![g.arw_dpsh; n],
-                &vec![g.rrw_dphsh; n],
-                &eye,
-                &eye,
-                1000.0,
-            );
+            let arw: Vec<f64> = (0..n)
+                .map(|i| g.arw_dpsh * if differ { 1.0 + 0.01 * i as f64 } else { 1.0 })
+                .collect();
+            let noise = ArrayNoise::from_ieee952(&arw, &vec![g.rrw_dphsh; n], &eye, &eye, 1000.0);
             let noise = if gm {
                 noise.with_bias_instability(
                     &vec![g.bias_instability_dph; n],

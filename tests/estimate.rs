@@ -445,13 +445,17 @@ fn the_paper_filters_frozen_give_what_the_time_varying_filters_give() {
 fn a_uniform_array_runs_the_joint_filter_split_exactly_from_the_first_sample() {
     // The default model (MPU-6000 preset: ARW 0.3 deg/sqrt(h), RRW 10 deg/h/sqrt(h)) with
     // independent gyros, and an equicorrelated one; a zero-rate update at the start in one.
+    // The last cases with the bias instability as Gauss-Markov states (B deg/h, tau s).
     let cases = [
-        (3, 0.0, 0.0, None, 40_000),
-        (3, 0.3, 0.2, Some(0.5), 40_000),
-        (8, -0.1, 0.4, None, 10_000),
-        (32, 0.1, 0.0, Some(0.2), 1_500),
+        (3, 0.0, 0.0, None, 40_000, None),
+        (3, 0.3, 0.2, Some(0.5), 40_000, None),
+        (8, -0.1, 0.4, None, 10_000, None),
+        (32, 0.1, 0.0, Some(0.2), 1_500, None),
+        (3, 0.0, 0.0, None, 40_000, Some((4.6, 2.0))),
+        (3, 0.3, 0.2, Some(0.5), 40_000, Some((30.0, 0.5))),
+        (16, 0.1, 0.3, Some(0.2), 3_000, Some((30.0, 1.0))),
     ];
-    for (n, rho_white, rho_drift, zupt, steps) in cases {
+    for (n, rho_white, rho_drift, zupt, steps, gm) in cases {
         let noise = ArrayNoise::from_ieee952(
             &vec![0.3; n],
             &vec![10.0; n],
@@ -459,6 +463,12 @@ fn a_uniform_array_runs_the_joint_filter_split_exactly_from_the_first_sample() {
             &equi(n, rho_drift),
             1000.0,
         );
+        let noise = match gm {
+            Some((b, tau)) => {
+                noise.with_bias_instability(&vec![b; n], &vec![Some(tau); n], &equi(n, rho_drift))
+            }
+            None => noise,
+        };
         let tuning = Tuning {
             static_until_s: zupt,
             ..Tuning::default()
@@ -495,8 +505,10 @@ fn a_uniform_array_runs_the_joint_filter_split_exactly_from_the_first_sample() {
         assert!(worst_nis < 1e-6, "n = {n}: nis differs by {worst_nis}");
         // The covariance and state the split reports are the joint filter's.
         let (pa, pb) = (fast.covariance(), exact.covariance());
-        for i in 1..n + 3 {
-            for j in 1..n + 3 {
+        let dim = pb.nrows();
+        assert_eq!(pa.nrows(), dim);
+        for i in 1..dim {
+            for j in 1..dim {
                 let scale = (pb[(i, i)] * pb[(j, j)]).sqrt();
                 assert!(
                     (pa[(i, j)] - pb[(i, j)]).abs() < 1e-6 * scale,
@@ -507,7 +519,8 @@ fn a_uniform_array_runs_the_joint_filter_split_exactly_from_the_first_sample() {
             }
         }
         let (xa, xb) = (fast.state(), exact.state());
-        for i in 1..n + 3 {
+        assert_eq!(xa.len(), dim);
+        for i in 1..dim {
             assert!((xa[i] - xb[i]).abs() < 1e-9, "n = {n}: x[{i}]");
         }
     }

@@ -22,7 +22,7 @@
 //! There is no steady-state gain: the mixing makes every model's covariance depend on the
 //! data through the mode probabilities, so no gain converges. The shortcut that exists is
 //! the structure: for a uniform array (every preset; `split.rs`) the joint filter splits
-//! exactly into a four-state motion filter and the differential drift modes, and those modes
+//! exactly into a four-state (five with a Gauss-Markov term) motion filter and the differential drift modes, and those modes
 //! do not see the motion, so they are the same in every model and mixing leaves them alone:
 //! the bank is M four-state filters and one copy of the modes, `O(M^2 + M N)` per sample
 //! (tested equal to the joint bank to 1e-9). Otherwise M time-varying joint filters plus the
@@ -32,7 +32,7 @@
 
 use super::kalman::Kf;
 use super::optimal::{DRIFT_Q_FLOOR_DPS2, joint_dim, joint_drift, joint_filter};
-use super::split::{Modes, Motion4, Priors, Uniform, array_mean};
+use super::split::{Modes, Motion, Priors, Uniform, array_mean};
 use super::{ArrayNoise, Estimate, EstimateError, Estimator, Tuning};
 use nalgebra::{DMatrix, DVector};
 
@@ -111,11 +111,88 @@ enum Bank {
         y_zupt: Vec<f64>,
     },
     Split {
-        motions: Vec<Motion4>,
-        /// The models' states before mixing (workspace).
-        before: Vec<Motion4>,
+        /// Each model's motion filter, and their states before mixing (workspace).
+        motions: Motions,
         modes: Modes,
     },
+}
+
+/// The split bank's motion filters: four states each, or five with a Gauss-Markov term.
+enum Motions {
+    Four(Vec<Motion<4>>, Vec<Motion<4>>),
+    Five(Vec<Motion<5>>, Vec<Motion<5>>),
+}
+
+impl Motions {
+    /// Model j's `(omega, P_omega, c, P_c)`: the rate and the common-mode drift (with its
+    /// Gauss-Markov part) with their variances.
+    fn rate_and_common(&self, j: usize) -> (f64, f64, f64, f64) {
+        fn get<const D: usize>(m: &Motion<D>) -> (f64, f64, f64, f64) {
+            let (c, var) = if D == 5 {
+                (m.x[3] + m.x[4], m.p[3][3] + m.p[4][4] + 2.0 * m.p[3][4])
+            } else {
+                (m.x[3], m.p[3][3])
+            };
+            (m.x[1], m.p[1][1], c, var)
+        }
+        match self {
+            Motions::Four(m, _) => get(&m[j]),
+            Motions::Five(m, _) => get(&m[j]),
+        }
+    }
+}
+
+/// Mixing of the split bank's motion filters (step 1 of the module doc): `rows[j]` the
+/// weights of model j's start (`None`: left alone).
+fn mix_motions<'a, const D: usize>(
+    motions: &mut [Motion<D>],
+    before: &mut [Motion<D>],
+    rows: impl Iterator<Item = Option<&'a [f64]>>,
+) {
+    before.clone_from_slice(motions);
+    for (f, w) in motions.iter_mut().zip(rows) {
+        let Some(w) = w else { continue };
+        let mut x = [0.0; D];
+        for (b, &wi) in before.iter().zip(w) {
+            for (xa, ba) in x.iter_mut().zip(&b.x) {
+                *xa += wi * ba;
+            }
+        }
+        let mut p = [[0.0; D]; D];
+        for (b, &wi) in before.iter().zip(w) {
+            if wi > 0.0 {
+                let d: [f64; D] = std::array::from_fn(|k| b.x[k] - x[k]);
+                for r in 0..D {
+                    for c in 0..D {
+                        p[r][c] += wi * (b.p[r][c] + d[r] * d[c]);
+                    }
+                }
+            }
+        }
+        f.x = x;
+        f.p = p;
+    }
+}
+
+/// Step 2 for the split bank's motion filters: `(nis, ln det S)` of each live model.
+fn update_motions<const D: usize>(
+    motions: &mut [Motion<D>],
+    live: &[bool],
+    z: f64,
+    zupt: bool,
+) -> Vec<Option<(f64, f64)>> {
+    motions
+        .iter_mut()
+        .zip(live)
+        .map(|(f, &live)| {
+            if !live {
+                return None;
+            }
+            f.predict();
+            let (nis, log_det) = f.update_mean(z, zupt);
+            (nis.is_finite() && log_det.is_finite()).then_some((nis, log_det))
+        })
+        .collect()
 }
 
 /// The IMM filter.
@@ -160,12 +237,20 @@ impl Adaptive {
             .collect::<Result<Vec<Kf>, _>>()?;
         let bank = match Uniform::of(noise, DRIFT_Q_FLOOR_DPS2) {
             Some(u) if cfg.split_uniform => {
-                let motions = filters
-                    .iter()
-                    .map(|f| Motion4::new(n, &u, &f.f, &f.q, &pr))
-                    .collect::<Result<Vec<_>, _>>()?;
+                let motions = if u.gm.is_some() {
+                    let m = filters
+                        .iter()
+                        .map(|f| Motion::<5>::new(n, &u, &f.f, &f.q, &pr))
+                        .collect::<Result<Vec<_>, _>>()?;
+                    Motions::Five(m.clone(), m)
+                } else {
+                    let m = filters
+                        .iter()
+                        .map(|f| Motion::<4>::new(n, &u, &f.f, &f.q, &pr))
+                        .collect::<Result<Vec<_>, _>>()?;
+                    Motions::Four(m.clone(), m)
+                };
                 Bank::Split {
-                    before: motions.clone(),
                     motions,
                     modes: Modes::new(n, u, &pr),
                 }
@@ -287,33 +372,10 @@ impl Adaptive {
                     }
                 }
             }
-            Bank::Split {
-                motions, before, ..
-            } => {
-                before.clone_from_slice(motions);
-                for (f, w) in motions.iter_mut().zip(rows) {
-                    let Some(w) = w else { continue };
-                    let mut x = [0.0; 4];
-                    for (b, &wi) in before.iter().zip(w) {
-                        for (xa, ba) in x.iter_mut().zip(&b.x) {
-                            *xa += wi * ba;
-                        }
-                    }
-                    let mut p = [[0.0; 4]; 4];
-                    for (b, &wi) in before.iter().zip(w) {
-                        if wi > 0.0 {
-                            let d: [f64; 4] = std::array::from_fn(|k| b.x[k] - x[k]);
-                            for r in 0..4 {
-                                for c in 0..4 {
-                                    p[r][c] += wi * (b.p[r][c] + d[r] * d[c]);
-                                }
-                            }
-                        }
-                    }
-                    f.x = x;
-                    f.p = p;
-                }
-            }
+            Bank::Split { motions, .. } => match motions {
+                Motions::Four(m, before) => mix_motions(m, before, rows),
+                Motions::Five(m, before) => mix_motions(m, before, rows),
+            },
         }
         self.weights = weights;
     }
@@ -359,18 +421,10 @@ impl Adaptive {
             }
             Bank::Split { motions, modes, .. } => {
                 let z = array_mean(rates_dps);
-                let res = motions
-                    .iter_mut()
-                    .zip(live)
-                    .map(|(f, &live)| {
-                        if !live {
-                            return None;
-                        }
-                        f.predict();
-                        let (nis, log_det) = f.update_mean(z, zupt);
-                        (nis.is_finite() && log_det.is_finite()).then_some((nis, log_det))
-                    })
-                    .collect();
+                let res = match motions {
+                    Motions::Four(m, _) => update_motions(m, live, z, zupt),
+                    Motions::Five(m, _) => update_motions(m, live, z, zupt),
+                };
                 (res, modes.update(rates_dps, z))
             }
         }
@@ -385,10 +439,10 @@ impl Adaptive {
             }
             Bank::Joint { filters, .. } => (filters[j].x[k], filters[j].p[(k, k)]),
             Bank::Split { motions, modes, .. } => {
-                let f = &motions[j];
+                let (w, p_w, c, p_c) = motions.rate_and_common(j);
                 match k {
-                    1 => (f.x[1], f.p[1][1]),
-                    _ => (f.x[3] + modes.d[k - 3], f.p[3][3] + modes.var_dps2()),
+                    1 => (w, p_w),
+                    _ => (c + modes.diff(k - 3), p_c + modes.var_dps2()),
                 }
             }
         }
@@ -446,8 +500,10 @@ impl Estimator for Adaptive {
             // b_i = c + d_i with d shared by every model: the mixture of c, shifted.
             Bank::Split { modes, .. } => {
                 let (c, sigma_c) = mixture(3);
-                let d0 = modes.d[0];
-                modes.d.iter().map(|d| (c - d0 + d, sigma_c)).collect()
+                let d0 = modes.diff(0);
+                (0..self.n)
+                    .map(|i| (c - d0 + modes.diff(i), sigma_c))
+                    .collect()
             }
             Bank::Joint { .. } => (0..self.n).map(|i| mixture(3 + i)).collect(),
         };
@@ -542,12 +598,23 @@ mod tests {
     }
 
     /// On a uniform array the split bank is the joint bank: the same rate, drifts, sigmas,
-    /// NIS and mode probabilities, through a zero-rate start, rest, a step and a sinusoid.
+    /// NIS and mode probabilities, through a zero-rate start, rest, a step and a sinusoid;
+    /// also with the bias instability as Gauss-Markov states (five-state motion filters).
     #[test]
     fn the_split_bank_is_the_joint_bank_on_a_uniform_array() {
         let corr = DMatrix::from_fn(4, 4, |i, j| if i == j { 1.0 } else { 0.2 });
         let drift = DMatrix::from_fn(4, 4, |i, j| if i == j { 1.0 } else { 0.5 });
-        let n = ArrayNoise::from_ieee952(&[0.3; 4], &[20.0; 4], &corr, &drift, 1000.0);
+        let plain = ArrayNoise::from_ieee952(&[0.3; 4], &[20.0; 4], &corr, &drift, 1000.0);
+        let gm = plain
+            .clone()
+            .with_bias_instability(&[30.0; 4], &[Some(1.0); 4], &drift);
+        for n in [plain, gm] {
+            split_equals_joint(&n);
+        }
+    }
+
+    fn split_equals_joint(n: &ArrayNoise) {
+        let n = n.clone();
         let t = Tuning {
             static_until_s: Some(0.5),
             ..Tuning::default()

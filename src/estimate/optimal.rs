@@ -14,8 +14,9 @@
 //! Bias instability: when the noise carries [`super::GaussMarkov`] terms (a model file's
 //! `bias_instability_tau_s`), the state gains `g_1 .. g_N` after the drifts, each decaying by
 //! `exp(-T / tau_i)` per step, started and driven at its stationary covariance; the
-//! measurement is `omega + b_i + g_i + n_i` and the drift reported is `b_i + g_i`. Such a
-//! model does not split (3 + 2N states, the gain frozen once converged).
+//! measurement is `omega + b_i + g_i + n_i` and the drift reported is `b_i + g_i`. A uniform
+//! array with one correlation time still splits (`split.rs`, a five-state motion filter);
+//! otherwise 3 + 2N states, the gain frozen once converged.
 //!
 //! Zero-rate update: while `t < static_until_s` a pseudo-measurement `omega = 0` with
 //! standard deviation `zupt_sigma_dps` joins every update (bias calibration at rest; it makes

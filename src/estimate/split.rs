@@ -17,6 +17,11 @@
 //! from the first sample, with no convergence to wait for: each sample costs a 4 x 4 update
 //! and O(N). `b_i = c + d_i`, `var b_i = P_cc + P_d (1 - 1/N)`, and the NIS is the sum of
 //! the parts' (the innovation covariance is block diagonal in the split coordinates).
+//!
+//! With a Gauss-Markov bias instability of one correlation time and the uniform form (every
+//! preset's), each part gains its Gauss-Markov state: the motion filter
+//! `[phi, omega, alpha, c, c_g]` (five states, `z = omega + c + c_g + n_z`) and every mode a
+//! pair `[d, d_g]` (one 2 x 2 recursion for all of them); `b_i + g_i = c + c_g + d_i + d_g,i`.
 
 use super::{ArrayNoise, Estimate};
 use nalgebra::DMatrix;
@@ -32,6 +37,19 @@ pub(crate) struct Uniform {
     q_mean_dps2: f64,
     /// Drift increment variance of one differential mode per step, (deg/s)^2.
     q_mode_dps2: f64,
+    /// The Gauss-Markov part, when the noise has one.
+    pub(crate) gm: Option<UniformGm>,
+}
+
+/// The Gauss-Markov bias instability of a uniform array in the split's parts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct UniformGm {
+    /// Decay per step, `exp(-T / tau)` (dimensionless).
+    phi: f64,
+    /// Stationary variance of the array mean's term, (deg/s)^2 (its prior).
+    p0_mean_dps2: f64,
+    /// Stationary variance of one differential mode's term, (deg/s)^2.
+    p0_mode_dps2: f64,
 }
 
 impl Uniform {
@@ -39,12 +57,25 @@ impl Uniform {
     /// and it has no Gauss-Markov bias instability.
     /// `q_floor_dps2` is the joint filter's floor on each drift's increment variance.
     pub(crate) fn of(noise: &ArrayNoise, q_floor_dps2: f64) -> Option<Uniform> {
-        // The split's parts carry one drift state each (the Gauss-Markov terms would need a
-        // second): such a model runs joint.
-        if noise.gauss_markov.is_some() {
-            return None;
-        }
         let n = noise.n();
+        // A Gauss-Markov part splits when every gyro has the same correlation time and its
+        // covariance has the uniform form.
+        let gm = match &noise.gauss_markov {
+            None => None,
+            Some(g) => {
+                let tau = g.tau_s[0];
+                if g.tau_s.iter().any(|t| (t - tau).abs() > 1e-12 * tau) {
+                    return None;
+                }
+                let (s_diag, s_off) = uniform_form(&g.cov_dps2)?;
+                let nf = n as f64;
+                Some(UniformGm {
+                    phi: (-noise.dt_s / tau).exp(),
+                    p0_mean_dps2: (s_diag + (nf - 1.0) * s_off) / nf,
+                    p0_mode_dps2: s_diag - s_off,
+                })
+            }
+        };
         let (r_diag, r_off) = uniform_form(&noise.white_cov_dps2)?;
         let (k_diag, k_off) = uniform_form(&noise.drift_rw_dps2_per_s)?;
         let (q_diag, q_off) = (k_diag * noise.dt_s + q_floor_dps2, k_off * noise.dt_s);
@@ -54,8 +85,10 @@ impl Uniform {
             r_mode_dps2: r_diag - r_off,
             q_mean_dps2: (q_diag + (nf - 1.0) * q_off) / nf,
             q_mode_dps2: q_diag - q_off,
+            gm,
         };
-        let positive = u.r_mean_dps2 > 0.0 && u.q_mean_dps2 >= 0.0 && u.q_mode_dps2 >= 0.0;
+        let gm_ok = gm.is_none_or(|g| g.p0_mean_dps2 >= 0.0 && g.p0_mode_dps2 >= 0.0);
+        let positive = u.r_mean_dps2 > 0.0 && u.q_mean_dps2 >= 0.0 && u.q_mode_dps2 >= 0.0 && gm_ok;
         (positive && (n == 1 || u.r_mode_dps2 > 0.0)).then_some(u)
     }
 }
@@ -74,9 +107,9 @@ fn uniform_form(m: &DMatrix<f64>) -> Option<(f64, f64)> {
 /// The split filter (see the module doc).
 pub(crate) struct Split {
     n: usize,
-    /// `[phi, omega, alpha, c]`, measuring the array mean (and omega = 0 in a zero-rate
-    /// update).
-    motion: Motion4,
+    /// `[phi, omega, alpha, c]` (and `c_g`), measuring the array mean (and omega = 0 in a
+    /// zero-rate update).
+    motion: AnyMotion,
     /// The differential drifts.
     modes: Modes,
 }
@@ -93,7 +126,7 @@ impl Split {
     ) -> Result<Split, super::EstimateError> {
         Ok(Split {
             n,
-            motion: Motion4::new(n, &u, f, q, pr)?,
+            motion: AnyMotion::new(n, &u, f, q, pr)?,
             modes: Modes::new(n, u, pr),
         })
     }
@@ -109,36 +142,50 @@ impl Split {
             return;
         }
         let nis_modes = self.modes.update(rates_dps, z);
-        let x = &self.motion.x;
-        let sigma_b = (self.motion.p[3][3].max(0.0) + self.modes.var_dps2()).sqrt();
-        for (i, d) in self.modes.d.iter().enumerate() {
-            out.drift_dps[i] = x[3] + d;
+        let (c, var_c) = self.motion.common_drift();
+        let sigma_b = (var_c.max(0.0) + self.modes.var_dps2()).sqrt();
+        for i in 0..self.n {
+            out.drift_dps[i] = c + self.modes.diff(i);
             out.drift_sigma_dps[i] = sigma_b;
         }
-        out.rate_dps = x[1];
-        out.rate_sigma_dps = self.motion.p[1][1].max(0.0).sqrt();
+        out.rate_dps = self.motion.x(1);
+        out.rate_sigma_dps = self.motion.p(1, 1).max(0.0).sqrt();
         out.nis = Some(nis_mean + nis_modes);
     }
 
-    /// The joint state `[phi, omega, alpha, b_1 .. b_N]`.
+    /// The joint state `[phi, omega, alpha, b_1 .. b_N]` (then `g_1 .. g_N` with the
+    /// Gauss-Markov terms).
     pub(crate) fn state(&self) -> Vec<f64> {
-        let x = &self.motion.x;
-        let mut s = vec![x[0], x[1], x[2]];
-        s.extend(self.modes.d.iter().map(|d| x[3] + d));
+        let m = &self.motion;
+        let mut s = vec![m.x(0), m.x(1), m.x(2)];
+        s.extend(self.modes.d.iter().map(|d| m.x(3) + d));
+        if m.dim() == 5 {
+            s.extend(self.modes.g.iter().map(|g| m.x(4) + g));
+        }
         s
     }
 
-    /// The joint covariance, state order `[phi, omega, alpha, b_1 .. b_N]`.
+    /// The joint covariance, in the order of [`Split::state`].
     pub(crate) fn covariance(&self) -> DMatrix<f64> {
         let n = self.n;
-        let p = &self.motion.p;
-        // Motion and c: the four-state filter's; b_i = c + d_i with d independent of both.
-        let part = |a: usize| if a < 3 { a } else { 3 };
-        DMatrix::from_fn(n + 3, n + 3, |a, b| {
-            let mut v = p[part(a)][part(b)];
-            if a >= 3 && b >= 3 {
-                let delta = if a == b { 1.0 } else { 0.0 };
-                v += self.modes.p_mode_dps2 * (delta - 1.0 / n as f64);
+        let m = &self.motion;
+        let gm = m.dim() == 5;
+        // Motion, c and c_g: the motion filter's; b_i = c + d_i and g_i = c_g + d_g,i with
+        // the modes independent of it. `part`: the motion state and the mode state (0: d,
+        // 1: d_g) of a joint index.
+        let part = |a: usize| match a {
+            0..3 => (a, None),
+            _ if a < 3 + n => (3, Some(0)),
+            _ => (4, Some(1)),
+        };
+        let dim = if gm { 3 + 2 * n } else { 3 + n };
+        let gyro = |a: usize| if a < 3 + n { a - 3 } else { a - 3 - n };
+        DMatrix::from_fn(dim, dim, |a, b| {
+            let ((ma, ka), (mb, kb)) = (part(a), part(b));
+            let mut v = m.p(ma, mb);
+            if let (Some(ka), Some(kb)) = (ka, kb) {
+                let delta = if gyro(a) == gyro(b) { 1.0 } else { 0.0 };
+                v += self.modes.p[ka][kb] * (delta - 1.0 / n as f64);
             }
             v
         })
@@ -163,102 +210,247 @@ pub(crate) struct Priors {
     pub zupt_sigma_dps: f64,
 }
 
-/// The differential drift modes of a uniform array: N - 1 independent random walks with
-/// the same variances, so one scalar Riccati recursion serves them all. They do not see the
-/// motion: every motion model of `adaptive` shares them.
+/// The differential drift modes of a uniform array: N - 1 independent random walks (each
+/// with its Gauss-Markov term, when the noise has one) with the same variances, so one
+/// Riccati recursion (scalar, or 2 x 2) serves them all. They do not see the motion: every
+/// motion model of `adaptive` shares them.
 #[derive(Debug, Clone)]
 pub(crate) struct Modes {
-    /// Differential drift estimate, deg/s (sums to zero).
+    /// Differential random-walk drift estimate, deg/s (sums to zero).
     pub d: Vec<f64>,
-    /// Posterior variance of one differential mode, (deg/s)^2.
-    pub p_mode_dps2: f64,
+    /// Differential Gauss-Markov estimate, deg/s (sums to zero; empty without the term).
+    pub g: Vec<f64>,
+    /// Posterior covariance of one mode's `[d, d_g]`, (deg/s)^2 (only `[0][0]` without the
+    /// Gauss-Markov term).
+    pub p: [[f64; 2]; 2],
     u: Uniform,
 }
 
 impl Modes {
     pub(crate) fn new(n: usize, u: Uniform, pr: &Priors) -> Modes {
+        let p_gm = u.gm.map_or(0.0, |g| g.p0_mode_dps2);
         Modes {
             d: vec![0.0; n],
-            p_mode_dps2: pr.drift_prior_dps.powi(2),
+            g: if u.gm.is_some() {
+                vec![0.0; n]
+            } else {
+                Vec::new()
+            },
+            p: [[pr.drift_prior_dps.powi(2), 0.0], [0.0, p_gm]],
             u,
         }
     }
 
     /// One sample with array mean `z`; returns the modes' part of the NIS (0 for one gyro).
     pub(crate) fn update(&mut self, rates_dps: &[f64], z: f64) -> f64 {
-        let p_pred = self.p_mode_dps2 + self.u.q_mode_dps2;
-        let s = p_pred + self.u.r_mode_dps2;
-        let gain = p_pred / s;
-        self.p_mode_dps2 = p_pred * self.u.r_mode_dps2 / s;
+        let r = self.u.r_mode_dps2;
+        let Some(gm) = self.u.gm else {
+            let p_pred = self.p[0][0] + self.u.q_mode_dps2;
+            let s = p_pred + r;
+            let gain = p_pred / s;
+            self.p[0][0] = p_pred * r / s;
+            let mut sum = 0.0;
+            for (di, &y) in self.d.iter_mut().zip(rates_dps) {
+                let innov = (y - z) - *di;
+                sum += innov * innov;
+                *di += gain * innov;
+            }
+            return if self.d.len() > 1 { sum / s } else { 0.0 };
+        };
+        // Predict: d a random walk, d_g decaying by phi (its increment keeps it stationary).
+        let phi = gm.phi;
+        let p = &mut self.p;
+        p[0][0] += self.u.q_mode_dps2;
+        p[0][1] *= phi;
+        p[1][0] = p[0][1];
+        p[1][1] = phi * phi * p[1][1] + gm.p0_mode_dps2 * (1.0 - phi * phi);
+        // Update by the deviation, H = [1, 1].
+        let ph = [p[0][0] + p[0][1], p[1][0] + p[1][1]];
+        let s = ph[0] + ph[1] + r;
+        let k = [ph[0] / s, ph[1] / s];
+        // Joseph form, P = (I - k h) P (I - k h)' + k r k', for symmetry and sign.
+        let a = [[1.0 - k[0], -k[0]], [-k[1], 1.0 - k[1]]];
+        let mut np = [[0.0; 2]; 2];
+        for i in 0..2 {
+            for j in 0..2 {
+                let mut v = k[i] * r * k[j];
+                for l in 0..2 {
+                    for m in 0..2 {
+                        v += a[i][l] * p[l][m] * a[j][m];
+                    }
+                }
+                np[i][j] = v;
+            }
+        }
+        np[0][1] = 0.5 * (np[0][1] + np[1][0]);
+        np[1][0] = np[0][1];
+        *p = np;
         let mut sum = 0.0;
-        for (di, &y) in self.d.iter_mut().zip(rates_dps) {
-            let innov = (y - z) - *di;
+        for ((di, gi), &y) in self.d.iter_mut().zip(self.g.iter_mut()).zip(rates_dps) {
+            *gi *= phi;
+            let innov = (y - z) - *di - *gi;
             sum += innov * innov;
-            *di += gain * innov;
+            *di += k[0] * innov;
+            *gi += k[1] * innov;
         }
         if self.d.len() > 1 { sum / s } else { 0.0 }
     }
 
-    /// The modes' share of each drift's variance, `P_d (1 - 1/N)`, (deg/s)^2.
+    /// Gyro `i`'s differential drift (with its Gauss-Markov part), deg/s.
+    #[inline]
+    pub(crate) fn diff(&self, i: usize) -> f64 {
+        self.d[i] + self.g.get(i).copied().unwrap_or(0.0)
+    }
+
+    /// The modes' share of each drift's variance, `P_d (1 - 1/N)` (`P_d` the variance of
+    /// `d + d_g`), (deg/s)^2.
     pub(crate) fn var_dps2(&self) -> f64 {
-        self.p_mode_dps2 * (1.0 - 1.0 / self.d.len() as f64)
+        let p = &self.p;
+        let v = if self.g.is_empty() {
+            p[0][0]
+        } else {
+            p[0][0] + p[1][1] + 2.0 * p[0][1]
+        };
+        v * (1.0 - 1.0 / self.d.len() as f64)
     }
 }
 
-/// The four-state filter `[phi, omega, alpha, c]` on fixed-size arrays: the same sequential
-/// Joseph-form updates as `kalman::Kf`, at a size where its loops cost more than the
-/// arithmetic.
+/// The motion filter of the split: four states, or five with the Gauss-Markov term.
 #[derive(Debug, Clone)]
-pub(crate) struct Motion4 {
-    f: [[f64; 4]; 4],
-    q: [[f64; 4]; 4],
-    /// State `[phi deg, omega deg/s, alpha deg/s^2, c deg/s]`.
-    pub x: [f64; 4],
-    /// Its covariance.
-    pub p: [[f64; 4]; 4],
-    /// 1 / sd of the array mean's noise, 1 / (deg/s).
-    inv_sd_mean: f64,
-    /// 1 / sd of the zero-rate pseudo-measurement, 1 / (deg/s).
-    inv_sd_zupt: f64,
+pub(crate) enum AnyMotion {
+    /// `[phi, omega, alpha, c]`.
+    Four(Box<Motion<4>>),
+    /// `[phi, omega, alpha, c, c_g]`.
+    Five(Box<Motion<5>>),
 }
 
-impl Motion4 {
-    /// The motion part of the joint filter with transition `f` and process noise `q` (their
-    /// first three states), for a uniform array of `n` gyros, at its prior.
+impl AnyMotion {
+    /// The motion part of the joint filter for a uniform array (see [`Motion::new`]): five
+    /// states when `u` has a Gauss-Markov term.
     pub(crate) fn new(
         n: usize,
         u: &Uniform,
         f: &DMatrix<f64>,
         q: &DMatrix<f64>,
         pr: &Priors,
-    ) -> Result<Motion4, super::EstimateError> {
-        let mut f4 = [[0.0; 4]; 4];
-        let mut q4 = [[0.0; 4]; 4];
+    ) -> Result<AnyMotion, super::EstimateError> {
+        Ok(if u.gm.is_some() {
+            AnyMotion::Five(Box::new(Motion::new(n, u, f, q, pr)?))
+        } else {
+            AnyMotion::Four(Box::new(Motion::new(n, u, f, q, pr)?))
+        })
+    }
+
+    /// The number of states.
+    pub(crate) fn dim(&self) -> usize {
+        match self {
+            AnyMotion::Four(_) => 4,
+            AnyMotion::Five(_) => 5,
+        }
+    }
+
+    /// State `i`.
+    #[inline]
+    pub(crate) fn x(&self, i: usize) -> f64 {
+        match self {
+            AnyMotion::Four(m) => m.x[i],
+            AnyMotion::Five(m) => m.x[i],
+        }
+    }
+
+    /// Covariance `(i, j)`.
+    #[inline]
+    pub(crate) fn p(&self, i: usize, j: usize) -> f64 {
+        match self {
+            AnyMotion::Four(m) => m.p[i][j],
+            AnyMotion::Five(m) => m.p[i][j],
+        }
+    }
+
+    /// The common-mode drift `c (+ c_g)` and its variance, deg/s and (deg/s)^2.
+    #[inline]
+    pub(crate) fn common_drift(&self) -> (f64, f64) {
+        match self {
+            AnyMotion::Four(m) => (m.x[3], m.p[3][3]),
+            AnyMotion::Five(m) => (m.x[3] + m.x[4], m.p[3][3] + m.p[4][4] + 2.0 * m.p[3][4]),
+        }
+    }
+
+    #[inline]
+    pub(crate) fn predict(&mut self) {
+        match self {
+            AnyMotion::Four(m) => m.predict(),
+            AnyMotion::Five(m) => m.predict(),
+        }
+    }
+
+    #[inline]
+    pub(crate) fn update_mean(&mut self, z: f64, zupt: bool) -> (f64, f64) {
+        match self {
+            AnyMotion::Four(m) => m.update_mean(z, zupt),
+            AnyMotion::Five(m) => m.update_mean(z, zupt),
+        }
+    }
+}
+
+/// The `D`-state motion filter `[phi, omega, alpha, c]` (`D` = 4) or
+/// `[phi, omega, alpha, c, c_g]` (`D` = 5) on fixed-size arrays: the same sequential
+/// Joseph-form updates as `kalman::Kf`, at a size where its loops cost more than the
+/// arithmetic.
+#[derive(Debug, Clone)]
+pub(crate) struct Motion<const D: usize> {
+    f: [[f64; D]; D],
+    q: [[f64; D]; D],
+    /// State `[phi deg, omega deg/s, alpha deg/s^2, c deg/s (, c_g deg/s)]`.
+    pub x: [f64; D],
+    /// Its covariance.
+    pub p: [[f64; D]; D],
+    /// 1 / sd of the array mean's noise, 1 / (deg/s).
+    inv_sd_mean: f64,
+    /// 1 / sd of the zero-rate pseudo-measurement, 1 / (deg/s).
+    inv_sd_zupt: f64,
+}
+
+impl<const D: usize> Motion<D> {
+    /// The motion part of the joint filter with transition `f` and process noise `q` (their
+    /// first three states), for a uniform array of `n` gyros, at its prior; `D` = 5 carries
+    /// `u`'s Gauss-Markov term.
+    pub(crate) fn new(
+        n: usize,
+        u: &Uniform,
+        f: &DMatrix<f64>,
+        q: &DMatrix<f64>,
+        pr: &Priors,
+    ) -> Result<Motion<D>, super::EstimateError> {
+        let mut fd = [[0.0; D]; D];
+        let mut qd = [[0.0; D]; D];
         for i in 0..3 {
             for j in 0..3 {
-                f4[i][j] = f[(i, j)];
-                q4[i][j] = q[(i, j)];
+                fd[i][j] = f[(i, j)];
+                qd[i][j] = q[(i, j)];
             }
         }
-        f4[3][3] = 1.0;
-        q4[3][3] = u.q_mean_dps2;
-        let prior = [
-            1.0,
-            pr.rate_prior_dps.powi(2),
-            (pr.rate_prior_dps * 10.0).powi(2),
-            pr.drift_prior_dps.powi(2) / n as f64,
-        ];
-        let mut p = [[0.0; 4]; 4];
-        for (i, v) in prior.into_iter().enumerate() {
-            p[i][i] = v;
+        fd[3][3] = 1.0;
+        qd[3][3] = u.q_mean_dps2;
+        let mut p = [[0.0; D]; D];
+        p[0][0] = 1.0;
+        p[1][1] = pr.rate_prior_dps.powi(2);
+        p[2][2] = (pr.rate_prior_dps * 10.0).powi(2);
+        p[3][3] = pr.drift_prior_dps.powi(2) / n as f64;
+        if D == 5 {
+            let gm =
+                u.gm.ok_or("a five-state motion filter needs the Gauss-Markov term")?;
+            fd[4][4] = gm.phi;
+            qd[4][4] = gm.p0_mean_dps2 * (1.0 - gm.phi * gm.phi);
+            p[4][4] = gm.p0_mean_dps2;
         }
         if !(u.r_mean_dps2 > 0.0 && pr.zupt_sigma_dps > 0.0) {
             return Err("measurement noise covariance is not positive definite".into());
         }
-        Ok(Motion4 {
-            f: f4,
-            q: q4,
-            x: [0.0; 4],
+        Ok(Motion {
+            f: fd,
+            q: qd,
+            x: [0.0; D],
             p,
             inv_sd_mean: 1.0 / u.r_mean_dps2.sqrt(),
             inv_sd_zupt: 1.0 / pr.zupt_sigma_dps,
@@ -270,10 +462,14 @@ impl Motion4 {
     /// over the sequential updates; both not finite when the covariance is indefinite).
     #[inline]
     pub(crate) fn update_mean(&mut self, z: f64, zupt: bool) -> (f64, f64) {
-        let (mut nis, s) = self.update([0.0, 1.0, 0.0, 1.0], z, self.inv_sd_mean);
+        // The mean sees omega, c and c_g; the zero-rate pseudo-measurement omega alone.
+        let h_mean: [f64; D] =
+            std::array::from_fn(|i| if i % 2 == 1 || i == 4 { 1.0 } else { 0.0 });
+        let (mut nis, s) = self.update(h_mean, z, self.inv_sd_mean);
         let mut log_det = s.ln();
         if zupt {
-            let (nis_z, s_z) = self.update([0.0, 1.0, 0.0, 0.0], 0.0, self.inv_sd_zupt);
+            let h_zupt: [f64; D] = std::array::from_fn(|i| if i == 1 { 1.0 } else { 0.0 });
+            let (nis_z, s_z) = self.update(h_zupt, 0.0, self.inv_sd_zupt);
             nis += nis_z;
             log_det += s_z.ln();
         }
@@ -284,20 +480,20 @@ impl Motion4 {
     #[inline]
     pub(crate) fn predict(&mut self) {
         let (f, p) = (&self.f, &self.p);
-        let mut x = [0.0; 4];
-        let mut fp = [[0.0; 4]; 4];
-        for i in 0..4 {
-            for l in 0..4 {
+        let mut x = [0.0; D];
+        let mut fp = [[0.0; D]; D];
+        for i in 0..D {
+            for l in 0..D {
                 x[i] += f[i][l] * self.x[l];
-                for j in 0..4 {
+                for j in 0..D {
                     fp[i][j] += f[i][l] * p[l][j];
                 }
             }
         }
         let mut np = self.q;
-        for i in 0..4 {
-            for j in 0..4 {
-                for l in 0..4 {
+        for i in 0..D {
+            for j in 0..D {
+                for l in 0..D {
                     np[i][j] += fp[i][l] * f[j][l];
                 }
             }
@@ -310,19 +506,19 @@ impl Motion4 {
     /// (whitened, as `Kf` does); returns its NIS and whitened innovation variance (both
     /// NaN when the covariance is indefinite).
     #[inline]
-    fn update(&mut self, h: [f64; 4], y: f64, inv_sd: f64) -> (f64, f64) {
+    fn update(&mut self, h: [f64; D], y: f64, inv_sd: f64) -> (f64, f64) {
         let h = h.map(|v| v * inv_sd);
         let p = &mut self.p;
-        let mat_vec = |p: &[[f64; 4]; 4]| {
-            let mut out = [0.0; 4];
-            for i in 0..4 {
-                for j in 0..4 {
+        let mat_vec = |p: &[[f64; D]; D]| {
+            let mut out = [0.0; D];
+            for i in 0..D {
+                for j in 0..D {
                     out[i] += p[i][j] * h[j];
                 }
             }
             out
         };
-        let dot = |a: &[f64; 4], b: &[f64; 4]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+        let dot = |a: &[f64; D], b: &[f64; D]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
         let ph = mat_vec(p);
         let s = dot(&h, &ph) + 1.0;
         if !(s > 0.0 && s.is_finite()) {
@@ -330,16 +526,16 @@ impl Motion4 {
         }
         let innov = y * inv_sd - dot(&h, &self.x);
         let k = ph.map(|v| v / s);
-        for i in 0..4 {
+        for i in 0..D {
             self.x[i] += innov * k[i];
-            for j in 0..4 {
+            for j in 0..D {
                 p[i][j] -= k[i] * ph[j];
             }
         }
         // Joseph form (see `kalman.rs`): P = M - (M h') k' + k k' with M = P - k ph'.
         let mh = mat_vec(p);
-        for i in 0..4 {
-            for j in 0..4 {
+        for i in 0..D {
+            for j in 0..D {
                 p[i][j] += (k[i] - mh[i]) * k[j];
             }
         }
@@ -347,7 +543,7 @@ impl Motion4 {
     }
 
     fn symmetrize(&mut self) {
-        for i in 0..4 {
+        for i in 0..D {
             for j in 0..i {
                 let v = 0.5 * (self.p[i][j] + self.p[j][i]);
                 self.p[i][j] = v;
