@@ -8,10 +8,11 @@
 //! mpu6000 noise, N = 3, 8, 16 and 32, 50 000 samples), for the same script's filterpy
 //! IMMEstimator beside it.
 //!
-//! With `gm` after either: each gyro's bias instability (the preset's B) also as a
-//! Gauss-Markov state of correlation time 100 s (a uniform array: the split with five-state
-//! motion filters); with `gm differ`, the gyros' ARWs 1 % apart, as in a model file from
-//! `allan --model` (the joint filters then run joint: 3 + 2N states).
+//! As `run` does, each gyro's bias instability (the preset's B) is a Gauss-Markov state at
+//! the preset's correlation time (a uniform array: the split with five-state motion
+//! filters). With `plain` after either: without it (white noise and RRW only); with
+//! `differ`: the gyros' ARWs 1 % apart, as in a model file from `allan --model` (the joint
+//! filters then run joint: 3 + 2N states).
 
 use gyrobridge::estimate::{
     Adaptive, AdaptiveConfig, ArrayNoise, Estimator, EstimatorKind, Isolating, Tuning,
@@ -34,7 +35,7 @@ fn main() {
     ];
     let args: Vec<String> = std::env::args().skip(1).collect();
     let adaptive = args.iter().any(|a| a == "adaptive");
-    let gm = args.iter().any(|a| a == "gm");
+    let gm = !args.iter().any(|a| a == "plain");
     let differ = args.iter().any(|a| a == "differ");
     let (steps, presets, sizes): (usize, &[_], &[usize]) = if adaptive {
         (50_000, &presets[..1], &[3, 8, 16, 32])
@@ -52,7 +53,7 @@ fn main() {
             let noise = if gm {
                 noise.with_bias_instability(
                     &vec![g.bias_instability_dph; n],
-                    &vec![Some(100.0); n],
+                    &vec![g.bias_instability_tau_s; n],
                     &eye,
                 )
             } else {

@@ -231,7 +231,8 @@ pub struct EstimatorArgs {
     /// Array estimator (`none`: calibrated samples only, no results back).
     #[arg(long, value_enum, default_value_t = EstimatorArg::Adaptive)]
     pub estimator: EstimatorArg,
-    /// Gyro grade whose noise the estimator assumes (see `sim --preset`).
+    /// Gyro grade whose noise the estimator assumes (see `sim --preset`), its bias
+    /// instability as a Gauss-Markov state per gyro.
     #[arg(long, value_enum, default_value_t = crate::sim::Preset::Mpu6000)]
     pub noise_preset: crate::sim::Preset,
     /// Noise-model file (as `allan --model` writes it): overrides --noise-preset.

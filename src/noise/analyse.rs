@@ -553,31 +553,20 @@ fn mean_sd(v: &[f64]) -> (f64, f64) {
 
 impl Analysis {
     /// The correlation time, s, of the one Gauss-Markov term with which the filters model
-    /// gyro `g`'s bias instability: its Allan deviation peaks
-    /// ([`crate::stats::GM_ADEV_PEAK_TAU_RATIO`] `Tc`) in the middle (log scale) of the
-    /// fitted curve's flat region, `sqrt(tau_1 tau_2)`: from where the white noise falls to
-    /// the floor, `tau_1 = (N / 0.664 B)^2`, to where the rate random walk rises above it,
-    /// `tau_2 = 3 (0.664 B / K)^2`, or the record's reliable end (a tenth of its length)
-    /// if that comes first. (A flicker floor has no one time; a single term sized at the
+    /// gyro `g`'s bias instability: [`super::model::gm_tau_rule_s`] of the fit, over the
+    /// record's taus from its first point to its reliable end (a tenth of its length). (A flicker floor has no one time; a single term sized at the
     /// floor and placed at its middle is the compromise, tested in tests/estimate.rs on
     /// the simulator's flicker.) `None` when the fit has no B.
     pub fn gm_tau_s(&self, g: &GyroAnalysis) -> Option<f64> {
-        let (n, b, k) = (g.fit.n_dpss.value, g.fit.b_dps.value, g.fit.k_dpss.value);
-        if b.is_nan() || b <= 0.0 {
-            return None;
-        }
         let length_s = self.samples as f64 / self.rate_hz;
         let first_s = g.curve.first().map_or(1.0 / self.rate_hz, |p| p.tau_s);
-        let last_s = (length_s / super::allan::READOFF_MIN_CLUSTERS).max(first_s);
-        let floor = 0.664 * b;
-        let tau_2 = if k > 0.0 {
-            3.0 * (floor / k).powi(2)
-        } else {
-            f64::INFINITY
-        }
-        .clamp(first_s, last_s);
-        let tau_1 = (n / floor).powi(2).clamp(first_s, tau_2);
-        Some((tau_1 * tau_2).sqrt() / crate::stats::GM_ADEV_PEAK_TAU_RATIO)
+        super::model::gm_tau_rule_s(
+            g.fit.n_dpss.value,
+            g.fit.b_dps.value,
+            g.fit.k_dpss.value,
+            first_s,
+            length_s / super::allan::READOFF_MIN_CLUSTERS,
+        )
     }
 
     /// The noise model this analysis gives (fitted N, B, K; both correlations), as

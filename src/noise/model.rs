@@ -52,6 +52,36 @@ pub struct GyroNoise {
     pub bias_instability_tau_s: Option<f64>,
 }
 
+/// The correlation time, s, at which the one Gauss-Markov term of a bias instability is
+/// placed (docs/estimation.md section 2): its Allan deviation peaks
+/// ([`crate::stats::GM_ADEV_PEAK_TAU_RATIO`] `Tc`) in the middle, in log scale, of the flat
+/// region, `sqrt(tau_1 tau_2)`, from where the white noise falls to the floor,
+/// `tau_1 = (N / 0.664 B)^2`, to where the rate random walk rises above it,
+/// `tau_2 = 3 (0.664 B / K)^2`, both held to `[first_s, last_s]` (the taus a record shows:
+/// without K the floor reaches its end). N in deg/sqrt(s), B in deg/s, K in deg/s/sqrt(s);
+/// `None` without B.
+pub fn gm_tau_rule_s(
+    n_dpss: f64,
+    b_dps: f64,
+    k_dpss: f64,
+    first_s: f64,
+    last_s: f64,
+) -> Option<f64> {
+    if b_dps.is_nan() || b_dps <= 0.0 {
+        return None;
+    }
+    let last_s = last_s.max(first_s);
+    let floor = 0.664 * b_dps;
+    let tau_2 = if k_dpss > 0.0 {
+        3.0 * (floor / k_dpss).powi(2)
+    } else {
+        f64::INFINITY
+    }
+    .clamp(first_s, last_s);
+    let tau_1 = (n_dpss / floor).powi(2).clamp(first_s, tau_2);
+    Some((tau_1 * tau_2).sqrt() / crate::stats::GM_ADEV_PEAK_TAU_RATIO)
+}
+
 fn is_zero(v: &f64) -> bool {
     *v == 0.0
 }
