@@ -575,6 +575,21 @@ fn simulate_gm(
     (ys, drifts)
 }
 
+/// The time-varying joint filter with a zero-rate update for the first 10 s, a slow motion
+/// model (jerk PSD 0.01), and the drift prior the stationary sigma of a bias instability
+/// of `b_dph` deg/h.
+fn calibrated_at_rest(b_dph: f64) -> OptimalConfig {
+    OptimalConfig {
+        static_until_s: Some(10.0),
+        drift_prior_dps: gm_sigma_dps(b_dph),
+        steady_state: false,
+        ..OptimalConfig::from_tuning(&Tuning {
+            jerk_psd: 1e-2,
+            ..Tuning::default()
+        })
+    }
+}
+
 /// Issue 19, item 2: with the bias instability as Gauss-Markov states the joint filter's
 /// sigma tells the truth where the drift wanders and comes back; the same filter without
 /// them (white noise and RRW only) believes the calibrated drift stays put.
@@ -586,17 +601,8 @@ fn gauss_markov_states_keep_the_sigma_honest_after_a_zero_rate_calibration() {
         gauss_markov: None,
         ..with.clone()
     };
-    // A zero-rate update for 10 s, then 50 s at rest that the filter does not know of;
-    // the drift prior the stationary sigma.
-    let cfg = OptimalConfig {
-        static_until_s: Some(10.0),
-        drift_prior_dps: gm_sigma_dps(b_dph),
-        steady_state: false,
-        ..OptimalConfig::from_tuning(&Tuning {
-            jerk_psd: 1e-2,
-            ..Tuning::default()
-        })
-    };
+    // A zero-rate update for 10 s, then 50 s at rest that the filter does not know of.
+    let cfg = calibrated_at_rest(b_dph);
     let seeds = 24;
     let mut stats = vec![];
     for noise in [&with, &without] {
@@ -698,15 +704,7 @@ fn one_gauss_markov_term_stands_for_the_simulators_flicker() {
         let noise = base
             .clone()
             .with_bias_instability(&[b_dph; 3], &[tau_s; 3], &equi(3, 0.0));
-        let cfg = OptimalConfig {
-            static_until_s: Some(10.0),
-            drift_prior_dps: gm_sigma_dps(b_dph),
-            steady_state: false,
-            ..OptimalConfig::from_tuning(&Tuning {
-                jerk_psd: 1e-2,
-                ..Tuning::default()
-            })
-        };
+        let cfg = calibrated_at_rest(b_dph);
         let (mut se, mut nees, mut dnees, mut count) = (0.0, 0.0, 0.0, 0.0);
         for seed in 0..16 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(500 + seed);
