@@ -370,6 +370,107 @@ fn inputs(a: &AllanArgs) -> anyhow::Result<Vec<PathBuf>> {
         .collect())
 }
 
+/// The table `allan` prints without `--json`: the fitted parameters with their intervals
+/// and the classic read-offs per gyro, the Gauss-Markov times, both correlation matrices,
+/// the pairs' intervals and how the intervals were made.
+fn text_report(an: &Analysis, input: &std::path::Path) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{}: {} samples of {} gyros at {:.3} Hz",
+        input.display(),
+        an.samples,
+        an.gyros.len(),
+        an.rate_hz
+    );
+    let _ = writeln!(
+        s,
+        "\n{:<10} {:>22} {:>22} {:>22} {:>14}",
+        "gyro", "ARW deg/sqrt(h)", "BI deg/h", "RRW deg/h/sqrt(h)", "Q deg"
+    );
+    for g in &an.gyros {
+        let f = &g.fit;
+        let pm =
+            |p: Param, k: f64| format!("{:.4} [{:.4}, {:.4}]", p.value * k, p.lo * k, p.hi * k);
+        let _ = writeln!(
+            s,
+            "{:<10} {:>22} {:>22} {:>22} {:>14.3e}",
+            g.name,
+            pm(f.n_dpss, 60.0),
+            pm(f.b_dps, 3600.0),
+            pm(f.k_dpss, 216_000.0),
+            f.q_deg.value
+        );
+        let r = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.4}"));
+        let _ = writeln!(
+            s,
+            "{:<10} {:>22} {:>22} {:>22}   (classic read-offs)",
+            "",
+            r(g.readoff_arw_dpsh),
+            r(g.readoff_bias_instability_dph),
+            r(g.readoff_rrw_dphsh)
+        );
+    }
+    let taus: Vec<String> = an
+        .gyros
+        .iter()
+        .filter_map(|g| an.gm_tau_s(g).map(|t| format!("{} {t:.3} s", g.name)))
+        .collect();
+    if !taus.is_empty() {
+        let _ = writeln!(
+            s,
+            "\nbias instability as the filters model it (one Gauss-Markov term per gyro, in \
+             --model's file): correlation time {}",
+            taus.join(", ")
+        );
+    }
+    for (title, m) in [
+        ("white-noise correlation", &an.white_correlation),
+        ("drift correlation", &an.drift_correlation),
+    ] {
+        let _ = writeln!(s, "\n{title}:");
+        for row in m {
+            let _ = writeln!(
+                s,
+                "  {}",
+                row.iter()
+                    .map(|v| format!("{v:+.3}"))
+                    .collect::<Vec<_>>()
+                    .join("  ")
+            );
+        }
+    }
+    let _ = writeln!(s, "\npairs (95 % intervals):");
+    for p in &an.pairs {
+        let _ = writeln!(
+            s,
+            "  {} - {}: white {:+.3} [{:+.3}, {:+.3}], drift {:+.3} [{:+.3}, {:+.3}]",
+            an.gyros[p.i].name,
+            an.gyros[p.j].name,
+            p.white.value,
+            p.white.lo,
+            p.white.hi,
+            p.drift.value,
+            p.drift.lo,
+            p.drift.hi
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nintervals: {}",
+        if an.bootstrap > 0 {
+            format!(
+                "parametric bootstrap, {} simulated copies of the fitted model",
+                an.bootstrap
+            )
+        } else {
+            "the fit's own covariance (--bootstrap 0; understates the uncertainty)".into()
+        }
+    );
+    s
+}
+
 /// Runs the analysis.
 pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     let outputs = super::files::given(&[
@@ -436,94 +537,7 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
         super::outln!("{}", serde_json::to_string_pretty(&json(&an))?);
         return super::replay::damaged(&a.input, &skipped);
     }
-    super::outln!(
-        "{}: {} samples of {} gyros at {:.3} Hz",
-        a.input.display(),
-        an.samples,
-        an.gyros.len(),
-        an.rate_hz
-    );
-    super::outln!(
-        "\n{:<10} {:>22} {:>22} {:>22} {:>14}",
-        "gyro",
-        "ARW deg/sqrt(h)",
-        "BI deg/h",
-        "RRW deg/h/sqrt(h)",
-        "Q deg"
-    );
-    for g in &an.gyros {
-        let f = &g.fit;
-        let pm =
-            |p: Param, k: f64| format!("{:.4} [{:.4}, {:.4}]", p.value * k, p.lo * k, p.hi * k);
-        super::outln!(
-            "{:<10} {:>22} {:>22} {:>22} {:>14.3e}",
-            g.name,
-            pm(f.n_dpss, 60.0),
-            pm(f.b_dps, 3600.0),
-            pm(f.k_dpss, 216_000.0),
-            f.q_deg.value
-        );
-        let r = |v: Option<f64>| v.map_or("-".into(), |x| format!("{x:.4}"));
-        super::outln!(
-            "{:<10} {:>22} {:>22} {:>22}   (classic read-offs)",
-            "",
-            r(g.readoff_arw_dpsh),
-            r(g.readoff_bias_instability_dph),
-            r(g.readoff_rrw_dphsh)
-        );
-    }
-    let taus: Vec<String> = an
-        .gyros
-        .iter()
-        .filter_map(|g| an.gm_tau_s(g).map(|t| format!("{} {t:.3} s", g.name)))
-        .collect();
-    if !taus.is_empty() {
-        super::outln!(
-            "\nbias instability as the filters model it (one Gauss-Markov term per gyro, in \
-             --model's file): correlation time {}",
-            taus.join(", ")
-        );
-    }
-    for (title, m) in [
-        ("white-noise correlation", &an.white_correlation),
-        ("drift correlation", &an.drift_correlation),
-    ] {
-        super::outln!("\n{title}:");
-        for row in m {
-            super::outln!(
-                "  {}",
-                row.iter()
-                    .map(|v| format!("{v:+.3}"))
-                    .collect::<Vec<_>>()
-                    .join("  ")
-            );
-        }
-    }
-    super::outln!("\npairs (95 % intervals):");
-    for p in &an.pairs {
-        super::outln!(
-            "  {} - {}: white {:+.3} [{:+.3}, {:+.3}], drift {:+.3} [{:+.3}, {:+.3}]",
-            an.gyros[p.i].name,
-            an.gyros[p.j].name,
-            p.white.value,
-            p.white.lo,
-            p.white.hi,
-            p.drift.value,
-            p.drift.lo,
-            p.drift.hi
-        );
-    }
-    super::outln!(
-        "\nintervals: {}",
-        if an.bootstrap > 0 {
-            format!(
-                "parametric bootstrap, {} simulated copies of the fitted model",
-                an.bootstrap
-            )
-        } else {
-            "the fit's own covariance (--bootstrap 0; understates the uncertainty)".into()
-        }
-    );
+    super::out!("{}", text_report(&an, &a.input));
     super::replay::damaged(&a.input, &skipped)
 }
 

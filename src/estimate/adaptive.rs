@@ -128,11 +128,7 @@ impl Motions {
     /// Gauss-Markov part) with their variances.
     fn rate_and_common(&self, j: usize) -> (f64, f64, f64, f64) {
         fn get<const D: usize>(m: &Motion<D>) -> (f64, f64, f64, f64) {
-            let (c, var) = if D == 5 {
-                (m.x[3] + m.x[4], m.p[3][3] + m.p[4][4] + 2.0 * m.p[3][4])
-            } else {
-                (m.x[3], m.p[3][3])
-            };
+            let (c, var) = m.common_drift();
             (m.x[1], m.p[1][1], c, var)
         }
         match self {

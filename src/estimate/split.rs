@@ -54,7 +54,7 @@ pub(crate) struct UniformGm {
 
 impl Uniform {
     /// The split of `noise`, if its covariances have the uniform form (to 1e-12 relative)
-    /// and it has no Gauss-Markov bias instability.
+    /// and its Gauss-Markov part, if any, has one correlation time and the uniform form.
     /// `q_floor_dps2` is the joint filter's floor on each drift's increment variance.
     pub(crate) fn of(noise: &ArrayNoise, q_floor_dps2: f64) -> Option<Uniform> {
         let n = noise.n();
@@ -367,12 +367,12 @@ impl AnyMotion {
         }
     }
 
-    /// The common-mode drift `c (+ c_g)` and its variance, deg/s and (deg/s)^2.
+    /// The common-mode drift and its variance ([`Motion::common_drift`]).
     #[inline]
     pub(crate) fn common_drift(&self) -> (f64, f64) {
         match self {
-            AnyMotion::Four(m) => (m.x[3], m.p[3][3]),
-            AnyMotion::Five(m) => (m.x[3] + m.x[4], m.p[3][3] + m.p[4][4] + 2.0 * m.p[3][4]),
+            AnyMotion::Four(m) => m.common_drift(),
+            AnyMotion::Five(m) => m.common_drift(),
         }
     }
 
@@ -455,6 +455,20 @@ impl<const D: usize> Motion<D> {
             inv_sd_mean: 1.0 / u.r_mean_dps2.sqrt(),
             inv_sd_zupt: 1.0 / pr.zupt_sigma_dps,
         })
+    }
+
+    /// The common-mode drift `c` (plus `c_g` with five states) and its variance, deg/s and
+    /// (deg/s)^2.
+    #[inline]
+    pub(crate) fn common_drift(&self) -> (f64, f64) {
+        if D == 5 {
+            (
+                self.x[3] + self.x[4],
+                self.p[3][3] + self.p[4][4] + 2.0 * self.p[3][4],
+            )
+        } else {
+            (self.x[3], self.p[3][3])
+        }
     }
 
     /// The update by the array mean `z` (and the zero-rate pseudo-measurement with
