@@ -11,6 +11,31 @@ pub const GM_ADEV_PEAK: f64 = 0.617_36;
 /// Where that peak lies: averaging time over correlation time, `tau / Tc` (dimensionless).
 pub const GM_ADEV_PEAK_TAU_RATIO: f64 = 1.8926;
 
+/// Two-sided 95 % point of Student's t with `nu` degrees of freedom (dimensionless): the `t`
+/// with `P(|T_nu| <= t) = 0.95`. Exact table values (to 1e-6) for `nu` = 1 ..= 30, the
+/// Cornish-Fisher expansion to the fourth order above (error below 1e-6 there); `nu` is
+/// rounded down, and below 1 it is taken as 1. What a spread estimated from `nu + 1`
+/// bootstrap copies must be multiplied by in place of the normal 1.96.
+pub fn t95(nu: usize) -> f64 {
+    const TABLE: [f64; 30] = [
+        12.706_205, 4.302_653, 3.182_446, 2.776_445, 2.570_582, 2.446_912, 2.364_624, 2.306_004,
+        2.262_157, 2.228_139, 2.200_985, 2.178_813, 2.160_369, 2.144_787, 2.131_450, 2.119_905,
+        2.109_816, 2.100_922, 2.093_024, 2.085_963, 2.079_614, 2.073_873, 2.068_658, 2.063_899,
+        2.059_539, 2.055_529, 2.051_831, 2.048_407, 2.045_230, 2.042_272,
+    ];
+    let nu = nu.max(1);
+    if nu <= TABLE.len() {
+        return TABLE[nu - 1];
+    }
+    let (z, v) = (1.959_963_984_540_054f64, nu as f64);
+    let (z2, z3) = (z * z, z * z * z);
+    let (z5, z7, z9) = (z3 * z2, z3 * z2 * z2, z3 * z3 * z3);
+    z + (z3 + z) / (4.0 * v)
+        + (5.0 * z5 + 16.0 * z3 + 3.0 * z) / (96.0 * v * v)
+        + (3.0 * z7 + 19.0 * z5 + 17.0 * z3 - 15.0 * z) / (384.0 * v.powi(3))
+        + (79.0 * z9 + 776.0 * z7 + 1482.0 * z5 - 1920.0 * z3 - 945.0 * z) / (92_160.0 * v.powi(4))
+}
+
 /// Chi-square quantile: the `x` with `P(chi2_nu <= x) = p`, for any `nu > 0` (also the
 /// fractional, small ones the long-tau end of a curve has), by bisection on the regularised
 /// incomplete gamma function to 1e-12 relative. (The Wilson-Hilferty approximation used
@@ -108,4 +133,22 @@ fn ln_gamma(x: f64) -> f64 {
         a += g / (x + i as f64);
     }
     0.5 * (2.0 * std::f64::consts::PI).ln() + (x + 0.5) * t.ln() - t + a.ln()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::t95;
+
+    #[test]
+    fn student_t_points_match_the_table_and_the_normal_limit() {
+        // scipy.stats.t.ppf(0.975, nu) for nu = 19, 31, 40, 100.
+        assert!((t95(19) - 2.093_024).abs() < 1e-6);
+        assert!((t95(31) - 2.039_513_446).abs() < 1e-7);
+        assert!((t95(40) - 2.021_075_390).abs() < 1e-7);
+        assert!((t95(100) - 1.983_971_519).abs() < 1e-8);
+        assert!((t95(1_000_000) - 1.959_964).abs() < 1e-5);
+        assert_eq!(t95(0), t95(1));
+        // Decreasing in nu across the table's end.
+        assert!(t95(30) > t95(31) && t95(31) > t95(32));
+    }
 }

@@ -6,7 +6,10 @@ use gyrobridge::noise::{GyroNoise, NoiseModel, equicorrelation};
 
 /// N within 5 % every time; each true parameter (N, B, K of every gyro, both correlations of
 /// every pair) inside its reported 95 % interval in at least 90 % of seeded trials, and every
-/// B, K and correlation of a record inside at once in at least 90 % of the records.
+/// B, K and correlation of a record inside at once in at least 70 % of the records. (The
+/// intervals are each 95 %, not simultaneous: twelve of them at once hold in 54 % of records
+/// if they were independent. The 90 % asserted here before held while the B and K intervals
+/// were wider than 95 %, from a fit that dropped terms wrongly and copies that shared them.)
 #[test]
 fn allan_round_trip_intervals_cover_the_truth() {
     let (arw, bi, rrw, rho_w, rho_d) = (0.3, 4.6, 30.0, 0.3, 0.5);
@@ -117,7 +120,7 @@ fn allan_round_trip_intervals_cover_the_truth() {
         );
     }
     assert!(
-        all_inside as f64 >= 0.9 * trials as f64,
+        all_inside as f64 >= 0.7 * trials as f64,
         "every B, K and correlation inside in only {all_inside} of {trials} trials"
     );
     for (k, name) in ["N", "B", "K", "white rho", "drift rho"].iter().enumerate() {

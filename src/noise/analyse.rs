@@ -14,9 +14,12 @@
 //! record's length and rate (`noise::process`, the same generator `sim` uses: bias instability as a
 //! sum of Gauss-Markov terms), each copy is analysed the same way, and every parameter gets
 //! the spread of its copies as sigma and the fit minus the bias as its value (bias = mean of
-//! the copies - the simulated value). The interval is `value +- 1.96 sigma` for the
+//! the copies - the simulated value). The interval is `value +- t sigma` for the
 //! correlations and the same in the logarithm for N, B and K (scale parameters: their spread
-//! grows with them). A term that the fit or any copy drops (value 0) cannot be told from 0:
+//! grows with them), where sigma is the copies' spread times `sqrt(1 + 1 / copies)` (the
+//! bias subtracted is itself a mean of the copies) and `t` Student's 95 % point for
+//! `copies - 1` degrees of freedom (the spread is estimated from the copies): a prediction
+//! interval, 2.145 spreads with the default 20 copies. A term that the fit or any copy drops (value 0) cannot be told from 0:
 //! its interval runs from 0 to its detection limit, the largest coefficient the upper 95 %
 //! bound of the curve allows at every tau. On real flicker noise the Gauss-Markov stand-in makes the
 //! B interval approximate.
@@ -313,9 +316,13 @@ fn reported_curve(
 /// Fits `(rho_w, rho_d)` to the cross Allan variance `cross` (tau s, (deg/s)^2) at `sizes`.
 fn fit_pair(cross: &[(f64, f64)], sizes: &[usize], fi: &Fit, fj: &Fit, n: usize) -> (Param, Param) {
     let white = |tau: f64| fi.n_dpss.value * fj.n_dpss.value / tau;
+    // The drift correlation is shared by every drift term, the rate ramp too: a fit that
+    // gives part of a rate random walk's rise to R would otherwise leave that part of the
+    // pair's cross variance to be explained by the others (it biased rho_d high).
     let drift = |tau: f64| {
         0.664 * 0.664 * fi.b_dps.value * fj.b_dps.value
             + fi.k_dpss.value * fj.k_dpss.value * tau / 3.0
+            + fi.r_dps2.value * fj.r_dps2.value * tau * tau / 2.0
     };
     let (mut aa, mut ad, mut dd, mut ac, mut dc) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let mut rows = Vec::with_capacity(cross.len());
@@ -453,20 +460,63 @@ pub fn simulate_model(model: &NoiseModel, samples: usize, dt_s: f64, seed: u64) 
 }
 
 /// The parameters the bootstrap gives intervals, flattened: N, B, K per gyro, then the two
-/// correlations per pair.
+/// correlations per pair (NaN where undetermined).
 fn flat(a: &Analysis) -> Vec<f64> {
     let mut v = Vec::new();
     for g in &a.gyros {
         v.extend([g.fit.n_dpss.value, g.fit.b_dps.value, g.fit.k_dpss.value]);
     }
+    // A correlation the fit could not determine (a gyro without drift) is NaN here.
+    let determined = |p: &Param| {
+        if p.sigma.is_finite() {
+            p.value
+        } else {
+            f64::NAN
+        }
+    };
     for p in &a.pairs {
-        v.extend([p.white.value, p.drift.value]);
+        v.extend([determined(&p.white), determined(&p.drift)]);
     }
     v
 }
 
+/// Adds to every channel of a bootstrap copy a rate ramp of random slope: normal, of
+/// standard deviation `ramps[i]` (deg/s^2; a ramp's Allan variance is `R^2 tau^2 / 2`, so
+/// on average the copy's is the fit's), correlated across the gyros as the drift is. The
+/// fit often gives part of a rate random walk's rise to R; copies without it would show a
+/// different curve than the record. Seeded by `seed` (a stream of its own).
+fn add_ramps(rec: &mut RateRecord, ramps: &[f64], model: &NoiseModel, seed: u64) {
+    if ramps.iter().all(|r| *r == 0.0) {
+        return;
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(RAMP_STREAM);
+    let lower = model
+        .drift_correlation
+        .clone()
+        .cholesky()
+        .map_or_else(|| DMatrix::identity(ramps.len(), ramps.len()), |c| c.l());
+    let z = nalgebra::DVector::from_fn(ramps.len(), |_, _| {
+        rand::Rng::sample::<f64, _>(&mut rng, rand_distr::StandardNormal)
+    });
+    let unit = lower * z;
+    for (i, channel) in rec.channels.iter_mut().enumerate() {
+        let slope = ramps[i] * unit[i];
+        for (k, v) in channel.iter_mut().enumerate() {
+            *v += slope * k as f64 * rec.dt_s;
+        }
+    }
+}
+
+/// The largest correlation magnitude taken into Fisher's z (atanh(0.999) = 3.8).
+const Z_LIMIT: f64 = 0.999;
+
+/// The random stream of a copy's ramps (the noise takes stream 0).
+const RAMP_STREAM: u64 = 7;
+
 fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() + Sync)) {
     let model = fitted_model(a);
+    let ramps: Vec<f64> = a.gyros.iter().map(|g| g.fit.r_dps2.value).collect();
     let samples = a.samples;
     let reps = opts.bootstrap;
     // Copy r always uses seed + r, whichever thread runs it: the result does not depend on
@@ -474,7 +524,8 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     let copies: Vec<(usize, Vec<f64>)> = (0..reps)
         .into_par_iter()
         .map(|r| {
-            let rec = simulate_model(&model, samples, dt_s, opts.seed + r as u64);
+            let mut rec = simulate_model(&model, samples, dt_s, opts.seed + r as u64);
+            add_ramps(&mut rec, &ramps, &model, opts.seed + r as u64);
             let v = flat(&estimate(&rec, None));
             progress();
             (r, v)
@@ -496,6 +547,12 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
         ]);
     }
     let column = |idx: usize| -> Vec<f64> { copies.iter().map(|c| c.1[idx]).collect() };
+    // The copies' spread is itself estimated from `reps` values, and the bias subtracted
+    // from the fit is their mean: the interval of the corrected value is a prediction
+    // interval, Student's t with reps - 1 degrees of freedom times the spread times
+    // sqrt(1 + 1 / reps) (with 20 copies 2.145 spreads where 1.96 would cover about 93 %).
+    let inflate = (1.0 + 1.0 / reps as f64).sqrt();
+    let half = crate::stats::t95(reps - 1) * inflate;
     let mut idx = 0;
     for g in &mut a.gyros {
         let curve = g.fit_curve.clone();
@@ -512,11 +569,21 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
                 // symmetric in the logarithm (bias-corrected there too).
                 let (m, s) = mean_sd(&positive);
                 let centre = p.value.ln() - (m - t.ln());
+                // Where the same interval in the linear scale reaches 0, the data cannot
+                // tell the term from 0 either (a bias instability fitted where there is
+                // none): the interval starts at 0.
+                let (mean, _) = mean_sd(&v);
+                // So can a term the fit itself finds unsupported (`fit::fit`).
+                let excludes_zero = p.lo > 0.0 && p.value - (mean - t) - half * sd > 0.0;
                 Param {
                     value: centre.exp(),
-                    sigma: sd,
-                    lo: (centre - 1.96 * s).exp(),
-                    hi: (centre + 1.96 * s).exp(),
+                    sigma: sd * inflate,
+                    lo: if excludes_zero {
+                        (centre - half * s).exp()
+                    } else {
+                        0.0
+                    },
+                    hi: (centre + half * s).exp(),
                 }
             } else {
                 // Dropped by the fit, or by some copies of it: the data cannot tell it from 0.
@@ -531,10 +598,38 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     }
     for pc in &mut a.pairs {
         for p in [&mut pc.white, &mut pc.drift] {
-            let (mean, sd) = mean_sd(&column(idx));
-            let centre = p.value - (mean - truth[idx]);
+            let copies: Vec<f64> = column(idx).into_iter().filter(|v| !v.is_nan()).collect();
+            let t = truth[idx];
             idx += 1;
-            *p = Param::correlation(centre.clamp(-1.0, 1.0), sd);
+            if !p.sigma.is_finite() || copies.len() < 2 {
+                // Undetermined in the record itself (or in all but one copy): -1 to 1.
+                *p = Param {
+                    sigma: f64::INFINITY,
+                    lo: -1.0,
+                    hi: 1.0,
+                    ..*p
+                };
+                continue;
+            }
+            // The copies that could not determine it say nothing of its spread where it is
+            // determined, as it is in the record: they are left out.
+            // In Fisher's z = atanh(rho), where a correlation's spread does not shrink
+            // toward +-1 as it does in rho (copies of a fit of 0.98 scatter little below
+            // 1 in rho, and their interval missed a truth of 0.5).
+            let z = |r: f64| r.clamp(-Z_LIMIT, Z_LIMIT).atanh();
+            let zs: Vec<f64> = copies.iter().map(|&r| z(r)).collect();
+            let (_, sd) = mean_sd(&copies);
+            let (mean_z, sd_z) = mean_sd(&zs);
+            let reps = copies.len();
+            let inflate = (1.0 + 1.0 / reps as f64).sqrt();
+            let half = crate::stats::t95(reps - 1) * inflate;
+            let centre_z = z(p.value) - (mean_z - z(t));
+            *p = Param {
+                value: centre_z.tanh(),
+                sigma: sd * inflate,
+                lo: (centre_z - half * sd_z).tanh(),
+                hi: (centre_z + half * sd_z).tanh(),
+            };
         }
         a.white_correlation[pc.i][pc.j] = pc.white.value;
         a.white_correlation[pc.j][pc.i] = pc.white.value;

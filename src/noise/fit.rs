@@ -1,9 +1,11 @@
 //! IEEE 952 fit of the Allan variance: weighted least squares over the basis curves
 //! `AVAR(tau) = 3 Q^2 / tau^2 + N^2 / tau + (0.664 B)^2 + K^2 tau / 3 + R^2 tau^2 / 2`
 //! (Q quantisation, N angle random walk, B bias instability, K rate random walk, R rate
-//! ramp; data in deg/s). Weights are `1 / var(AVAR_i)` with `var = 2 AVAR_i^2 / edf_i`;
-//! coefficients are kept non-negative by dropping negative ones and refitting. The
-//! parameter uncertainties come from the covariance `(X' W X)^-1` of the coefficients,
+//! ramp; data in deg/s). Weights are `1 / var(AVAR_i)` with `var = 2 AVAR_i^2 / edf_i`,
+//! `AVAR_i` the fitted curve's (iteratively reweighted from the observed one); the
+//! coefficients are the exact non-negative least-squares solution (every subset of terms
+//! tried); a term the data do not support keeps its value but an interval from 0 ([`fit`]).
+//! The parameter uncertainties come from the covariance `(X' W X)^-1` of the coefficients,
 //! scaled by the fit's reduced chi-square when it exceeds 1.
 
 use super::allan::{AdevPoint, edf_white};
@@ -104,60 +106,55 @@ impl Fit {
 }
 
 /// Fits the curve of `n` samples.
+///
+/// - Exact non-negative least squares: every subset of the five terms is fitted and, of
+///   the fits whose coefficients are all non-negative, the one of the smallest chi-square is
+///   kept (the constrained optimum is the unconstrained one on its own terms, so it is among
+///   them). Dropping the negative coefficients and refitting, as before, need not reach it
+///   (it can drop two terms where leaving out one was enough).
+/// - Weights `sqrt(edf / 2) / AVAR`, first from the observed curve and then, iteratively
+///   reweighted, from the fitted one ([`REWEIGHT_ROUNDS`]): weighting each point by its own
+///   value favours the points that fall low, as the long-tau end of a rate random walk often
+///   does (one-hour records of white noise and a rate random walk lost K altogether in one
+///   gyro of five, and K came out 0.57 of the truth on average; reweighted, one in twelve
+///   and 0.74).
+/// - Whether the data support a term: the rise in chi-square when it is left out (the
+///   others refitted, same weights), over the reduced chi-square and over the points per
+///   octave of the curve (the dense curve's points are correlated; about one per octave is
+///   independent), at least [`ENTRY_CHI2`] (chi-square with one degree of freedom at 5 %).
+///   A term fitted but not supported keeps its value, and its interval starts at 0: a
+///   bias instability fitted on white noise and rate random walk alone (where the fit gives
+///   it a share of their crossing) is not claimed to be there.
 pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
-    let mut active = [true; 5];
-    let mut coef = [0.0; 5];
-    let mut cov = DMatrix::zeros(5, 5);
-    for _ in 0..6 {
-        let idx: Vec<usize> = (0..5).filter(|&k| active[k]).collect();
-        if idx.is_empty() {
-            break;
-        }
-        let rows = curve.len();
-        let mut x = DMatrix::zeros(rows, idx.len());
-        let mut y = DVector::zeros(rows);
-        for (r, p) in curve.iter().enumerate() {
-            let avar = p.adev * p.adev;
-            let w = (edf_white(n, p.m) / 2.0).sqrt() / avar.max(1e-300);
-            for (c, &k) in idx.iter().enumerate() {
-                x[(r, c)] = w * FACTORS[k] * p.tau_s.powi(POWERS[k]);
-            }
-            y[r] = w * avar;
-        }
-        let xtx = x.transpose() * &x;
-        let Some(inv) = xtx.clone().try_inverse() else {
-            break;
-        };
-        let a = &inv * x.transpose() * &y;
-        // The edf weights are only right for white noise and the dense curve's points are
-        // correlated: scale the covariance by the reduced chi-square of the fit (at least 1),
-        // so that the uncertainty follows the scatter actually seen.
-        let resid = &y - &x * &a;
-        let dof = rows.saturating_sub(idx.len()).max(1) as f64;
-        let chi2_red = (resid.norm_squared() / dof).max(1.0);
-        let negative: Vec<usize> = (0..idx.len()).filter(|&c| a[c] < 0.0).collect();
-        coef = [0.0; 5];
-        cov = DMatrix::zeros(5, 5);
-        for (c, &k) in idx.iter().enumerate() {
-            coef[k] = a[c];
-            for (d, &l) in idx.iter().enumerate() {
-                cov[(k, l)] = inv[(c, d)] * chi2_red;
-            }
-        }
-        if negative.is_empty() {
-            break;
-        }
-        for c in negative {
-            active[idx[c]] = false;
-        }
-    }
+    let (coef, cov, scale) = irls(curve, n);
+    let octaves = match (curve.first(), curve.last()) {
+        (Some(a), Some(b)) if b.tau_s > a.tau_s => (b.tau_s / a.tau_s).log2(),
+        _ => 1.0,
+    };
+    let per_octave = (curve.len() as f64 / octaves).max(1.0);
+    let here = nnls(curve, n, &scale, ALL_TERMS);
+    let dof = curve
+        .len()
+        .saturating_sub(here.coef.iter().filter(|c| **c > 0.0).count());
+    let inflation = (here.chi2 / dof.max(1) as f64).max(1.0) * per_octave;
+    let supported = |k: usize| {
+        coef[k] > 0.0
+            && (k == ARW_TERM
+                || (nnls(curve, n, &scale, ALL_TERMS & !(1 << k)).chi2 - here.chi2) / inflation
+                    >= ENTRY_CHI2)
+    };
     let param = |k: usize| {
         let a = coef[k].max(0.0);
         let v = a.sqrt();
         let sa = cov[(k, k)].max(0.0).sqrt();
         // sigma of sqrt(a) = sigma_a / (2 sqrt(a)); at a = 0, sqrt(sigma_a) bounds it.
         let sigma = if v > 0.0 { sa / (2.0 * v) } else { sa.sqrt() };
-        Param::normal(v, sigma)
+        let p = Param::normal(v, sigma);
+        if supported(k) {
+            p
+        } else {
+            Param { lo: 0.0, ..p }
+        }
     };
     Fit {
         q_deg: param(0),
@@ -166,6 +163,105 @@ pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
         k_dpss: param(3),
         r_dps2: param(4),
     }
+}
+
+/// Rounds of reweighting from the fitted curve after the first fit.
+pub const REWEIGHT_ROUNDS: usize = 4;
+
+/// Chi-square with one degree of freedom at 5 %: a term whose leaving out raises the
+/// scaled chi-square less than this is not supported by the data.
+pub const ENTRY_CHI2: f64 = 3.841_458_820_694_124;
+
+/// Every term (bit k for term k: Q, N, B, K, R).
+const ALL_TERMS: u32 = 0b11111;
+
+/// The angle random walk's index: always supported when fitted.
+const ARW_TERM: usize = 1;
+
+/// The Allan variance of squared coefficients `coef` (Q, N, B, K, R) at `tau_s`.
+fn avar_of(coef: &[f64; 5], tau_s: f64) -> f64 {
+    (0..5)
+        .map(|k| coef[k] * FACTORS[k] * tau_s.powi(POWERS[k]))
+        .sum()
+}
+
+/// The fit, its weights reweighted from the fitted curve: the squared coefficients, their
+/// covariance and the curve the last weights came from.
+fn irls(curve: &[AdevPoint], n: usize) -> ([f64; 5], DMatrix<f64>, Vec<f64>) {
+    let mut scale: Vec<f64> = curve.iter().map(|p| p.adev * p.adev).collect();
+    let mut fit = nnls(curve, n, &scale, ALL_TERMS);
+    for _ in 0..REWEIGHT_ROUNDS {
+        let fitted: Vec<f64> = curve.iter().map(|p| avar_of(&fit.coef, p.tau_s)).collect();
+        if fitted.iter().any(|v| v.is_nan() || *v <= 0.0) {
+            break;
+        }
+        scale = fitted;
+        fit = nnls(curve, n, &scale, ALL_TERMS);
+    }
+    (fit.coef, fit.cov, scale)
+}
+
+/// One constrained least-squares fit.
+struct Nnls {
+    /// Weighted chi-square (infinite when no subset could be fitted).
+    chi2: f64,
+    /// Squared coefficients of Q, N, B, K, R (0 for a term left out).
+    coef: [f64; 5],
+    /// Their covariance, scaled by the reduced chi-square when above 1.
+    cov: DMatrix<f64>,
+}
+
+/// The exact non-negative weighted least-squares fit of the squared coefficients of the
+/// terms in `allowed` (bit k for term k), each point weighted by `sqrt(edf / 2) / scale`
+/// (`scale`: the point's Allan variance as observed or as fitted).
+fn nnls(curve: &[AdevPoint], n: usize, scale: &[f64], allowed: u32) -> Nnls {
+    let rows = curve.len();
+    // The weighted design of all five terms and the weighted data.
+    let mut x_all = DMatrix::zeros(rows, 5);
+    let mut y = DVector::zeros(rows);
+    for (r, p) in curve.iter().enumerate() {
+        let avar = p.adev * p.adev;
+        let w = (edf_white(n, p.m) / 2.0).sqrt() / scale[r].max(1e-300);
+        for k in 0..5 {
+            x_all[(r, k)] = w * FACTORS[k] * p.tau_s.powi(POWERS[k]);
+        }
+        y[r] = w * avar;
+    }
+    let mut best = Nnls {
+        chi2: f64::INFINITY,
+        coef: [0.0; 5],
+        cov: DMatrix::zeros(5, 5),
+    };
+    for set in (1u32..32).filter(|set| set & !allowed == 0) {
+        let idx: Vec<usize> = (0..5).filter(|&k| set & (1 << k) != 0).collect();
+        let x = x_all.select_columns(&idx);
+        let Some(inv) = (x.transpose() * &x).try_inverse() else {
+            continue;
+        };
+        let a = &inv * x.transpose() * &y;
+        if a.iter().any(|&v| v < 0.0 || !v.is_finite()) {
+            continue;
+        }
+        let chi2 = (&y - &x * &a).norm_squared();
+        if chi2 >= best.chi2 {
+            continue;
+        }
+        // The edf weights are only right for white noise and the dense curve's points are
+        // correlated: scale the covariance by the reduced chi-square of the fit (at least
+        // 1), so that the uncertainty follows the scatter actually seen.
+        let dof = rows.saturating_sub(idx.len()).max(1) as f64;
+        let chi2_red = (chi2 / dof).max(1.0);
+        best.chi2 = chi2;
+        best.coef = [0.0; 5];
+        best.cov = DMatrix::zeros(5, 5);
+        for (c, &k) in idx.iter().enumerate() {
+            best.coef[k] = a[c];
+            for (d, &l) in idx.iter().enumerate() {
+                best.cov[(k, l)] = inv[(c, d)] * chi2_red;
+            }
+        }
+    }
+    best
 }
 
 #[cfg(test)]
