@@ -4,8 +4,9 @@
 //!
 //! Correlations: for gyros i and j the cross Allan variance `c(tau) = (AVAR(x_i + x_j) -
 //! AVAR(x_i - x_j)) / 4` is fitted over the dense curve as `rho_w N_i N_j / tau + rho_d
-//! (0.664^2 B_i B_j + K_i K_j tau / 3)`: the white-noise correlation `rho_w` and the drift
-//! correlation `rho_d` (bias instability and rate random walk share it, as in the simulator),
+//! sqrt(D_i D_j)`, `D_i(tau) = 0.664^2 B_i^2 + K_i^2 tau / 3 + R_i^2 tau^2 / 2` the drift's
+//! share of gyro i's fitted curve: the white-noise correlation `rho_w` and the drift
+//! correlation `rho_d` (bias instability, rate random walk and ramp share it, as in the simulator),
 //! by weighted least squares with `var(c) ~ AVAR_i AVAR_j / edf`.
 //!
 //! Intervals: the dense curve's points are strongly correlated and the edf formulas hold for
@@ -23,6 +24,12 @@
 //! its interval runs from 0 to its detection limit, the largest coefficient the upper 95 %
 //! bound of the curve allows at every tau. On real flicker noise the Gauss-Markov stand-in makes the
 //! B interval approximate.
+//!
+//! Near 0 a bootstrap around the fit cannot tell whether a term is there: copies made with
+//! the fitted term find it again. So before the bootstrap every bias instability not beyond
+//! doubt is tested against a null model, the record's curve refitted without B and
+//! simulated for that gyro alone: where one copy in twenty (5 %) fits a B as large as the
+//! record's, B is dropped and the gyro refitted without it (`drop_unsupported_floors`).
 
 use super::allan::{self, AdevPoint};
 use super::csv::RateRecord;
@@ -104,6 +111,9 @@ pub struct Analysis {
     pub pairs: Vec<PairCorrelation>,
     /// Bootstrap copies behind the intervals (0: the fit's own covariance, which understates).
     pub bootstrap: usize,
+    /// Every pair's cross Allan variance on the dense grid, (tau s, (deg/s)^2).
+    #[serde(skip)]
+    crosses: Vec<Vec<(f64, f64)>>,
 }
 
 /// How to analyse.
@@ -159,6 +169,7 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
 pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
     let mut a = estimate(rec, Some(opts.taus));
     if opts.bootstrap >= 2 {
+        drop_unsupported_floors(&mut a, rec.dt_s, opts);
         bootstrap(&mut a, rec.dt_s, opts, progress);
     }
     a
@@ -183,7 +194,6 @@ fn estimate_from_sums(
 ) -> Analysis {
     let n = sums[0].len() - 1;
     let sizes = Taus::Dense.sizes(n);
-    let c = sums.len();
     // The fit's curves of every gyro and pair in one pass, then each gyro's reported curve,
     // as tasks on every core.
     let (fit_curves, crosses) = curves::curves(sums, dt_s, &sizes);
@@ -193,36 +203,52 @@ fn estimate_from_sums(
         .zip(fit_curves)
         .map(|((cs, name), pts)| gyro(cs, name, dt_s, pts, report))
         .collect();
-    let ij: Vec<(usize, usize)> = (0..c)
-        .flat_map(|i| (i + 1..c).map(move |j| (i, j)))
-        .collect();
-    let pairs: Vec<PairCorrelation> = ij
-        .iter()
-        .zip(&crosses)
-        .map(|(&(i, j), cross)| {
-            let (white, drift) = fit_pair(cross, &sizes, &gyros[i].fit, &gyros[j].fit, n);
-            PairCorrelation { i, j, white, drift }
-        })
-        .collect();
-    let matrix = |f: &dyn Fn(&PairCorrelation) -> f64| {
-        let mut m = vec![vec![0.0; c]; c];
-        for (i, row) in m.iter_mut().enumerate() {
-            row[i] = 1.0;
-        }
-        for p in &pairs {
-            m[p.i][p.j] = f(p);
-            m[p.j][p.i] = f(p);
-        }
-        m
-    };
-    Analysis {
+    let mut a = Analysis {
         rate_hz: 1.0 / dt_s,
         samples: n,
-        white_correlation: matrix(&|p| p.white.value),
-        drift_correlation: matrix(&|p| p.drift.value),
+        white_correlation: Vec::new(),
+        drift_correlation: Vec::new(),
         gyros,
-        pairs,
+        pairs: Vec::new(),
         bootstrap: 0,
+        crosses,
+    };
+    a.correlate();
+    a
+}
+
+impl Analysis {
+    /// The pairs' correlations from their cross curves and the gyros' fits, and the two
+    /// matrices of them.
+    fn correlate(&mut self) {
+        let c = self.gyros.len();
+        let n = self.samples;
+        let sizes = Taus::Dense.sizes(n);
+        let ij: Vec<(usize, usize)> = (0..c)
+            .flat_map(|i| (i + 1..c).map(move |j| (i, j)))
+            .collect();
+        self.pairs = ij
+            .iter()
+            .zip(&self.crosses)
+            .map(|(&(i, j), cross)| {
+                let (fi, fj) = (&self.gyros[i].fit, &self.gyros[j].fit);
+                let (white, drift) = fit_pair(cross, &sizes, fi, fj, n);
+                PairCorrelation { i, j, white, drift }
+            })
+            .collect();
+        let matrix = |f: &dyn Fn(&PairCorrelation) -> f64| {
+            let mut m = vec![vec![0.0; c]; c];
+            for (i, row) in m.iter_mut().enumerate() {
+                row[i] = 1.0;
+            }
+            for p in &self.pairs {
+                m[p.i][p.j] = f(p);
+                m[p.j][p.i] = f(p);
+            }
+            m
+        };
+        self.white_correlation = matrix(&|p| p.white.value);
+        self.drift_correlation = matrix(&|p| p.drift.value);
     }
 }
 
@@ -316,14 +342,16 @@ fn reported_curve(
 /// Fits `(rho_w, rho_d)` to the cross Allan variance `cross` (tau s, (deg/s)^2) at `sizes`.
 fn fit_pair(cross: &[(f64, f64)], sizes: &[usize], fi: &Fit, fj: &Fit, n: usize) -> (Param, Param) {
     let white = |tau: f64| fi.n_dpss.value * fj.n_dpss.value / tau;
-    // The drift correlation is shared by every drift term, the rate ramp too: a fit that
-    // gives part of a rate random walk's rise to R would otherwise leave that part of the
-    // pair's cross variance to be explained by the others (it biased rho_d high).
-    let drift = |tau: f64| {
-        0.664 * 0.664 * fi.b_dps.value * fj.b_dps.value
-            + fi.k_dpss.value * fj.k_dpss.value * tau / 3.0
-            + fi.r_dps2.value * fj.r_dps2.value * tau * tau / 2.0
+    // The drift's share of each gyro's fitted curve (B, K and the rate ramp together), and
+    // of the pair's the geometric mean: one drift process may be fitted as mostly K in one
+    // gyro and as B and R in the other, where term-by-term products (B_i B_j + K_i K_j
+    // ...) come out near 0 and the correlation read 1. For gyros alike it is the same.
+    let drift_of = |f: &Fit, tau: f64| {
+        0.664 * 0.664 * f.b_dps.value.powi(2)
+            + f.k_dpss.value.powi(2) * tau / 3.0
+            + f.r_dps2.value.powi(2) * tau * tau / 2.0
     };
+    let drift = |tau: f64| (drift_of(fi, tau) * drift_of(fj, tau)).sqrt();
     let (mut aa, mut ad, mut dd, mut ac, mut dc) = (0.0, 0.0, 0.0, 0.0, 0.0);
     let mut rows = Vec::with_capacity(cross.len());
     for (&(tau, c), &m) in cross.iter().zip(sizes) {
@@ -638,6 +666,79 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     }
     a.bootstrap = reps;
 }
+
+/// Whether a record without term `term` (2 B; 3 K works the same way) could show the value its fit found for
+/// gyro `g` (`value`, in the term's unit): the record's curve is refitted without the term, that null model is simulated
+/// `bootstrap` times for this gyro alone (a ramp of random slope where the null fit has
+/// one), and each copy fitted as the record was. True when at least [`NULL_TEST_SHARE`] of
+/// the copies fit the term as large as the record's: the data cannot exclude 0.
+fn null_shows(a: &Analysis, g: usize, term: usize, value: f64, dt_s: f64, opts: &Options) -> bool {
+    let null = fit::fit_without(&a.gyros[g].fit_curve, a.samples, term);
+    let gyro = GyroNoise {
+        arw_dpsh: null.n_dpss.value * 60.0,
+        bias_instability_dph: null.b_dps.value * 3600.0,
+        rrw_dphsh: null.k_dpss.value * 216_000.0,
+        ..Default::default()
+    };
+    let model = NoiseModel::uniform(1, gyro);
+    let reps = opts.bootstrap;
+    let needed = (NULL_TEST_SHARE * reps as f64).ceil().max(1.0) as usize;
+    let shows = |r: usize| {
+        let seed = opts.seed + NULL_SEED + (g * 8 + term) as u64 * 10_000 + r as u64;
+        let mut rec = simulate_model(&model, a.samples, dt_s, seed);
+        add_ramps(&mut rec, &[null.r_dps2.value], &model, seed);
+        estimate(&rec, None).gyros[0].fit.params()[term].value >= value
+    };
+    if needed == 1 {
+        // One copy decides: the first that shows it ends the test (the usual case where
+        // the term is not there).
+        (0..reps).into_par_iter().any(shows)
+    } else {
+        (0..reps).into_par_iter().filter(|&r| shows(r)).count() >= needed
+    }
+}
+
+/// Whether the null test is worth running on a fitted term: it is there (value above 0)
+/// and not beyond doubt (under [`NULL_TEST_SKIP_Z`] of the fit's own sigmas).
+fn doubtful(p: &Param) -> bool {
+    p.value > 0.0 && p.value < NULL_TEST_SKIP_Z * p.sigma
+}
+
+/// Drops every bias instability that a record without one shows often enough
+/// ([`null_shows`]): that gyro is refitted without B (its other terms take B's share) and
+/// the pairs' correlations recomputed. White noise and a rate random walk alone, crossing,
+/// fitted a floor of about 2 deg/h in one gyro of twelve whose interval excluded 0 (a
+/// parametric bootstrap around the fit cannot see it: copies made with that floor find it
+/// again); and a floor fitted where none is takes the drift's shape away from its pairs'
+/// correlation.
+fn drop_unsupported_floors(a: &mut Analysis, dt_s: f64, opts: &Options) {
+    let tested: Vec<usize> = (0..a.gyros.len())
+        .filter(|&g| doubtful(&a.gyros[g].fit.b_dps))
+        .collect();
+    let drop: Vec<bool> = tested
+        .par_iter()
+        .map(|&g| null_shows(a, g, 2, a.gyros[g].fit.b_dps.value, dt_s, opts))
+        .collect();
+    if !drop.contains(&true) {
+        return;
+    }
+    for (&g, _) in tested.iter().zip(&drop).filter(|(_, d)| **d) {
+        let ga = &mut a.gyros[g];
+        ga.fit = fit::fit_without(&ga.fit_curve, a.samples, 2);
+    }
+    a.correlate();
+}
+
+/// The share of null copies fitting a term as large as the record's at which 0 stays in its
+/// interval (5 %: one copy of the default twenty).
+const NULL_TEST_SHARE: f64 = 0.05;
+
+/// A term fitted beyond this many of the fit's own sigmas (which understate about 3x) is
+/// taken as there without the null test (it costs a bootstrap per gyro and term).
+const NULL_TEST_SKIP_Z: f64 = 20.0;
+
+/// Seed offset of the null test's copies.
+const NULL_SEED: u64 = 1 << 40;
 
 /// Mean and sample standard deviation.
 fn mean_sd(v: &[f64]) -> (f64, f64) {

@@ -126,13 +126,18 @@ impl Fit {
 ///   bias instability fitted on white noise and rate random walk alone (where the fit gives
 ///   it a share of their crossing) is not claimed to be there.
 pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
-    let (coef, cov, scale) = irls(curve, n);
+    fit_masked(curve, n, ALL_TERMS)
+}
+
+/// [`fit`] within the terms `allowed` (bit k for term k: Q, N, B, K, R).
+fn fit_masked(curve: &[AdevPoint], n: usize, allowed: u32) -> Fit {
+    let (coef, cov, scale) = irls(curve, n, allowed);
     let octaves = match (curve.first(), curve.last()) {
         (Some(a), Some(b)) if b.tau_s > a.tau_s => (b.tau_s / a.tau_s).log2(),
         _ => 1.0,
     };
     let per_octave = (curve.len() as f64 / octaves).max(1.0);
-    let here = nnls(curve, n, &scale, ALL_TERMS);
+    let here = nnls(curve, n, &scale, allowed);
     let dof = curve
         .len()
         .saturating_sub(here.coef.iter().filter(|c| **c > 0.0).count());
@@ -140,7 +145,7 @@ pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
     let supported = |k: usize| {
         coef[k] > 0.0
             && (k == ARW_TERM
-                || (nnls(curve, n, &scale, ALL_TERMS & !(1 << k)).chi2 - here.chi2) / inflation
+                || (nnls(curve, n, &scale, allowed & !(1 << k)).chi2 - here.chi2) / inflation
                     >= ENTRY_CHI2)
     };
     let param = |k: usize| {
@@ -165,6 +170,13 @@ pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
     }
 }
 
+/// The fit with term `k` (0 Q, 1 N, 2 B, 3 K, 4 R) held at 0, the others as [`fit`] fits
+/// them (reweighted, exact non-negative): the null model against which the bootstrap tests
+/// whether a record could show its fitted term without having it.
+pub fn fit_without(curve: &[AdevPoint], n: usize, k: usize) -> Fit {
+    fit_masked(curve, n, ALL_TERMS & !(1 << k))
+}
+
 /// Rounds of reweighting from the fitted curve after the first fit.
 pub const REWEIGHT_ROUNDS: usize = 4;
 
@@ -185,18 +197,19 @@ fn avar_of(coef: &[f64; 5], tau_s: f64) -> f64 {
         .sum()
 }
 
-/// The fit, its weights reweighted from the fitted curve: the squared coefficients, their
-/// covariance and the curve the last weights came from.
-fn irls(curve: &[AdevPoint], n: usize) -> ([f64; 5], DMatrix<f64>, Vec<f64>) {
+/// The fit within the terms `allowed` (bit k for term k), its weights reweighted from the
+/// fitted curve: the squared coefficients, their covariance and the curve the last weights
+/// came from.
+fn irls(curve: &[AdevPoint], n: usize, allowed: u32) -> ([f64; 5], DMatrix<f64>, Vec<f64>) {
     let mut scale: Vec<f64> = curve.iter().map(|p| p.adev * p.adev).collect();
-    let mut fit = nnls(curve, n, &scale, ALL_TERMS);
+    let mut fit = nnls(curve, n, &scale, allowed);
     for _ in 0..REWEIGHT_ROUNDS {
         let fitted: Vec<f64> = curve.iter().map(|p| avar_of(&fit.coef, p.tau_s)).collect();
         if fitted.iter().any(|v| v.is_nan() || *v <= 0.0) {
             break;
         }
         scale = fitted;
-        fit = nnls(curve, n, &scale, ALL_TERMS);
+        fit = nnls(curve, n, &scale, allowed);
     }
     (fit.coef, fit.cov, scale)
 }
