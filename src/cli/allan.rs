@@ -283,19 +283,24 @@ fn yaml_float(v: f64) -> String {
 /// own example imu.yaml (an ADIS16448), m/s^2/sqrt(Hz) and m/s^3/sqrt(Hz), to be replaced.
 const KALIBR_ACCEL_PLACEHOLDER: (f64, f64) = (1.86e-3, 4.33e-4);
 
-/// One gyroscope term for Kalibr over the array, rad-based: the largest identified value over
-/// the gyros (Kalibr wants the noisiest), or, where no gyro's fit identified it, the largest
+/// One gyroscope term for Kalibr over the array, rad-based: the largest identified value
+/// (fitted, its 95 % interval excluding 0) over the gyros (Kalibr wants the noisiest), or,
+/// where no gyro's fit identified it, the largest
 /// detection limit (an upper bound), flagged. `k`: the term's index (1 = N, 3 = K).
 fn kalibr_term(a: &Analysis, k: usize) -> (f64, bool) {
     let param = |g: &crate::noise::analyse::GyroAnalysis| match k {
         1 => g.fit.n_dpss,
         _ => g.fit.k_dpss,
     };
+    // Identified: fitted and its interval excludes 0 (a rate random walk fitted on pure
+    // white noise, where the null test has dropped the floor that took its share before,
+    // is small and its interval starts at 0).
     let identified = a
         .gyros
         .iter()
-        .map(|g| param(g).value)
-        .filter(|v| *v > 0.0)
+        .map(param)
+        .filter(|p| p.value > 0.0 && p.lo > 0.0)
+        .map(|p| p.value)
         .fold(0.0, f64::max);
     if identified > 0.0 {
         return (identified * DEG, true);
