@@ -131,3 +131,59 @@ fn allan_round_trip_intervals_cover_the_truth() {
         );
     }
 }
+
+/// A rate ramp enters only where the data support it (the null test of
+/// `noise::analyse`): on white noise and a rate random walk alone, the five-term fit gives
+/// part of the random walk's last octaves to a ramp in some gyros, and `analyse` drops it
+/// there (its K takes the share back); a real ramp is kept, near its value.
+#[test]
+fn a_rate_ramp_enters_only_where_the_data_support_it() {
+    let model = NoiseModel::uniform(
+        3,
+        GyroNoise {
+            arw_dpsh: 0.3,
+            rrw_dphsh: 30.0,
+            ..Default::default()
+        },
+    );
+    let (samples, dt_s) = (72_000, 0.05);
+    let (mut fitted, mut kept) = (0, 0);
+    for seed in 1..=8u64 {
+        let rec = gyrobridge::noise::analyse::simulate_model(&model, samples, dt_s, 500 + seed);
+        let a = analyse(&rec);
+        for g in &a.gyros {
+            let five = gyrobridge::noise::fit::fit(&g.fit_curve, samples);
+            fitted += usize::from(five.r_dps2.value > 0.0);
+            kept += usize::from(g.fit.r_dps2.value > 0.0);
+        }
+    }
+    eprintln!("no ramp: the five-term fit has one in {fitted} of 24 gyros, the analysis in {kept}");
+    assert!(
+        fitted >= 3,
+        "the five-term fit found a ramp in only {fitted} gyros"
+    );
+    assert!(
+        kept * 4 <= fitted,
+        "{kept} of the {fitted} unsupported ramps kept"
+    );
+    // A ramp of 3e-5 deg/s^2 (0.11 deg/s over the hour): above the random walk from about
+    // 20 s on.
+    let ramp_dps2 = 3e-5;
+    for seed in 1..=3u64 {
+        let mut rec = gyrobridge::noise::analyse::simulate_model(&model, samples, dt_s, 600 + seed);
+        for c in &mut rec.channels {
+            for (k, v) in c.iter_mut().enumerate() {
+                *v += ramp_dps2 * k as f64 * dt_s;
+            }
+        }
+        let a = analyse(&rec);
+        for g in &a.gyros {
+            let r = g.fit.r_dps2.value;
+            eprintln!("seed {seed}: ramp {r:.3e} deg/s^2");
+            assert!(
+                (r / ramp_dps2 - 1.0).abs() < 0.3,
+                "seed {seed}: ramp {r} deg/s^2 for {ramp_dps2}"
+            );
+        }
+    }
+}

@@ -26,10 +26,13 @@
 //! B interval approximate.
 //!
 //! Near 0 a bootstrap around the fit cannot tell whether a term is there: copies made with
-//! the fitted term find it again. So before the bootstrap every bias instability not beyond
-//! doubt is tested against a null model, the record's curve refitted without B and
-//! simulated for that gyro alone: where one copy in twenty (5 %) fits a B as large as the
-//! record's, B is dropped and the gyro refitted without it (`drop_unsupported_floors`).
+//! the fitted term find it again. So before the bootstrap every bias instability and every
+//! rate ramp not beyond doubt is tested against a null model, the record's curve refitted
+//! without it and simulated for that gyro alone: where one copy in twenty (5 %) fits the
+//! term as large as the record's five-term fit did, it is dropped and the gyro refitted
+//! without it (`drop_unsupported_terms`). That is the criterion by which B and R enter the
+//! model; N and K enter where the fit finds them, Q where the fit finds it (its interval
+//! starting at 0 where the chi-square test does not support it).
 
 use super::allan::{self, AdevPoint};
 use super::csv::RateRecord;
@@ -169,7 +172,7 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
 pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
     let mut a = estimate(rec, Some(opts.taus));
     if opts.bootstrap >= 2 {
-        drop_unsupported_floors(&mut a, rec.dt_s, opts);
+        drop_unsupported_terms(&mut a, rec.dt_s, opts);
         bootstrap(&mut a, rec.dt_s, opts, progress);
     }
     a
@@ -667,13 +670,22 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
     a.bootstrap = reps;
 }
 
-/// Whether a record without term `term` (2 B; 3 K works the same way) could show the value its fit found for
-/// gyro `g` (`value`, in the term's unit): the record's curve is refitted without the term, that null model is simulated
-/// `bootstrap` times for this gyro alone (a ramp of random slope where the null fit has
-/// one), and each copy fitted as the record was. True when at least [`NULL_TEST_SHARE`] of
-/// the copies fit the term as large as the record's: the data cannot exclude 0.
-fn null_shows(a: &Analysis, g: usize, term: usize, value: f64, dt_s: f64, opts: &Options) -> bool {
-    let null = fit::fit_without(&a.gyros[g].fit_curve, a.samples, term);
+/// Whether a record without term `term` (0 Q, 2 B, 4 R) could show the value its five-term
+/// fit found for gyro `g` (`value`, in the term's unit): the record's curve is refitted
+/// within the terms `null_terms` (bit k for term k; `term` left out), that null model is
+/// simulated `bootstrap` times for this gyro alone (a ramp of random slope where the null fit
+/// has one), and each copy fitted with all five terms, as the record was. True when at least
+/// [`NULL_TEST_SHARE`] of the copies fit the term as large as the record's: the data cannot
+/// exclude 0.
+fn null_shows(
+    a: &Analysis,
+    g: usize,
+    (term, null_terms): (usize, u32),
+    value: f64,
+    dt_s: f64,
+    opts: &Options,
+) -> bool {
+    let null = fit::fit_within(&a.gyros[g].fit_curve, a.samples, null_terms);
     let gyro = GyroNoise {
         arw_dpsh: null.n_dpss.value * 60.0,
         bias_instability_dph: null.b_dps.value * 3600.0,
@@ -704,29 +716,50 @@ fn doubtful(p: &Param) -> bool {
     p.value > 0.0 && p.value < NULL_TEST_SKIP_Z * p.sigma
 }
 
-/// Drops every bias instability that a record without one shows often enough
-/// ([`null_shows`]): that gyro is refitted without B (its other terms take B's share) and
-/// the pairs' correlations recomputed. White noise and a rate random walk alone, crossing,
-/// fitted a floor of about 2 deg/h in one gyro of twelve whose interval excluded 0 (a
-/// parametric bootstrap around the fit cannot see it: copies made with that floor find it
-/// again); and a floor fitted where none is takes the drift's shape away from its pairs'
-/// correlation.
-fn drop_unsupported_floors(a: &mut Analysis, dt_s: f64, opts: &Options) {
-    let tested: Vec<usize> = (0..a.gyros.len())
-        .filter(|&g| doubtful(&a.gyros[g].fit.b_dps))
-        .collect();
-    let drop: Vec<bool> = tested
-        .par_iter()
-        .map(|&g| null_shows(a, g, 2, a.gyros[g].fit.b_dps.value, dt_s, opts))
-        .collect();
-    if !drop.contains(&true) {
-        return;
+/// The terms tested against a null model, in this order: bias instability, rate ramp,
+/// quantisation (indices of [`Fit::params`]). N is always there; K is what the others'
+/// shares go to.
+const NULL_TESTED: [usize; 2] = [2, 4];
+
+/// Drops every term of [`NULL_TESTED`] that a record without it shows often enough
+/// ([`null_shows`]), one term at a time: that gyro is refitted without it (its other terms
+/// take its share) and the pairs' correlations recomputed. The criterion by which a term
+/// enters the model is the same for each: the five-term fit finds it, and a record of the
+/// fitted model without it fits it as large less often than one time in twenty. White noise
+/// and a rate random walk alone, crossing, fitted a floor of about 2 deg/h in one gyro of
+/// twelve whose interval excluded 0 (a parametric bootstrap around the fit cannot see it:
+/// copies made with that floor find it again); a floor fitted where none is takes the
+/// drift's shape away from its pairs' correlation; and a rate ramp fitted to the scatter of
+/// a rate random walk's last octaves takes K's share (K came out 8 % low on allantools'
+/// records with the ramp in).
+fn drop_unsupported_terms(a: &mut Analysis, dt_s: f64, opts: &Options) {
+    // The test statistic is the five-term fit's value, in the record as in the copies.
+    let full: Vec<Fit> = a.gyros.iter().map(|g| g.fit).collect();
+    let mut terms = vec![fit::ALL_TERMS; a.gyros.len()];
+    let mut changed = false;
+    for term in NULL_TESTED {
+        let tested: Vec<usize> = (0..a.gyros.len())
+            .filter(|&g| {
+                doubtful(&full[g].params()[term]) && a.gyros[g].fit.params()[term].value > 0.0
+            })
+            .collect();
+        let drop: Vec<bool> = tested
+            .par_iter()
+            .map(|&g| {
+                let null = (term, terms[g] & !(1 << term));
+                null_shows(a, g, null, full[g].params()[term].value, dt_s, opts)
+            })
+            .collect();
+        for (&g, _) in tested.iter().zip(&drop).filter(|(_, d)| **d) {
+            terms[g] &= !(1 << term);
+            let ga = &mut a.gyros[g];
+            ga.fit = fit::fit_within(&ga.fit_curve, a.samples, terms[g]);
+            changed = true;
+        }
     }
-    for (&g, _) in tested.iter().zip(&drop).filter(|(_, d)| **d) {
-        let ga = &mut a.gyros[g];
-        ga.fit = fit::fit_without(&ga.fit_curve, a.samples, 2);
+    if changed {
+        a.correlate();
     }
-    a.correlate();
 }
 
 /// The share of null copies fitting a term as large as the record's at which 0 stays in its

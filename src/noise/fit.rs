@@ -126,11 +126,14 @@ impl Fit {
 ///   bias instability fitted on white noise and rate random walk alone (where the fit gives
 ///   it a share of their crossing) is not claimed to be there.
 pub fn fit(curve: &[AdevPoint], n: usize) -> Fit {
-    fit_masked(curve, n, ALL_TERMS)
+    fit_within(curve, n, ALL_TERMS)
 }
 
-/// [`fit`] within the terms `allowed` (bit k for term k: Q, N, B, K, R).
-fn fit_masked(curve: &[AdevPoint], n: usize, allowed: u32) -> Fit {
+/// The fit within the terms `allowed` (bit k for term k: 0 Q, 1 N, 2 B, 3 K, 4 R), the
+/// others held at 0 and the allowed ones fitted as [`fit`] fits them (reweighted, exact
+/// non-negative): the null model against which the bootstrap tests whether a record could
+/// show a fitted term without having it, and the fit that stands once a term is dropped.
+pub fn fit_within(curve: &[AdevPoint], n: usize, allowed: u32) -> Fit {
     let (coef, cov, scale) = irls(curve, n, allowed);
     let octaves = match (curve.first(), curve.last()) {
         (Some(a), Some(b)) if b.tau_s > a.tau_s => (b.tau_s / a.tau_s).log2(),
@@ -170,13 +173,6 @@ fn fit_masked(curve: &[AdevPoint], n: usize, allowed: u32) -> Fit {
     }
 }
 
-/// The fit with term `k` (0 Q, 1 N, 2 B, 3 K, 4 R) held at 0, the others as [`fit`] fits
-/// them (reweighted, exact non-negative): the null model against which the bootstrap tests
-/// whether a record could show its fitted term without having it.
-pub fn fit_without(curve: &[AdevPoint], n: usize, k: usize) -> Fit {
-    fit_masked(curve, n, ALL_TERMS & !(1 << k))
-}
-
 /// Rounds of reweighting from the fitted curve after the first fit.
 pub const REWEIGHT_ROUNDS: usize = 4;
 
@@ -185,7 +181,7 @@ pub const REWEIGHT_ROUNDS: usize = 4;
 pub const ENTRY_CHI2: f64 = 3.841_458_820_694_124;
 
 /// Every term (bit k for term k: Q, N, B, K, R).
-const ALL_TERMS: u32 = 0b11111;
+pub const ALL_TERMS: u32 = 0b11111;
 
 /// The angle random walk's index: always supported when fitted.
 const ARW_TERM: usize = 1;
