@@ -13,7 +13,8 @@
 //! one noise type at a time, so the fit's own covariance understates the uncertainty (by a
 //! factor of 3 or more for B). Instead the fitted model is simulated `bootstrap` times with the
 //! record's length and rate (`noise::process`, the same generator `sim` uses: bias instability as a
-//! sum of Gauss-Markov terms), each copy is analysed the same way, and every parameter gets
+//! sum of Gauss-Markov terms), each copy is analysed the same way (fitted within the terms
+//! the record kept after the null tests below), and every parameter gets
 //! the spread of its copies as sigma and the fit minus the bias as its value (bias = mean of
 //! the copies - the simulated value). The interval is `value +- t sigma` for the
 //! correlations and the same in the logarithm for N, B and K (scale parameters: their spread
@@ -117,6 +118,10 @@ pub struct Analysis {
     /// Every pair's cross Allan variance on the dense grid, (tau s, (deg/s)^2).
     #[serde(skip)]
     crosses: Vec<Vec<(f64, f64)>>,
+    /// Each gyro's terms left in by the null tests (bit k for term k of [`Fit::params`]):
+    /// the bootstrap copies are fitted within them, as the record was.
+    #[serde(skip)]
+    terms: Vec<u32>,
 }
 
 /// How to analyse.
@@ -215,12 +220,29 @@ fn estimate_from_sums(
         pairs: Vec::new(),
         bootstrap: 0,
         crosses,
+        terms: vec![fit::ALL_TERMS; names.len()],
     };
     a.correlate();
     a
 }
 
 impl Analysis {
+    /// Refits every gyro within its `terms` (bit k for term k) where they differ from the
+    /// terms it was fitted with, and the pairs' correlations after any change.
+    fn refit_within(&mut self, terms: &[u32]) {
+        let mut changed = false;
+        for ((g, &t), had) in self.gyros.iter_mut().zip(terms).zip(&mut self.terms) {
+            if t != *had {
+                g.fit = fit::fit_within(&g.fit_curve, self.samples, t);
+                *had = t;
+                changed = true;
+            }
+        }
+        if changed {
+            self.correlate();
+        }
+    }
+
     /// The pairs' correlations from their cross curves and the gyros' fits, and the two
     /// matrices of them.
     fn correlate(&mut self) {
@@ -548,6 +570,7 @@ const RAMP_STREAM: u64 = 7;
 fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() + Sync)) {
     let model = fitted_model(a);
     let ramps: Vec<f64> = a.gyros.iter().map(|g| g.fit.r_dps2.value).collect();
+    let terms = a.terms.clone();
     let samples = a.samples;
     let reps = opts.bootstrap;
     // Copy r always uses seed + r, whichever thread runs it: the result does not depend on
@@ -557,7 +580,9 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
         .map(|r| {
             let mut rec = simulate_model(&model, samples, dt_s, opts.seed + r as u64);
             add_ramps(&mut rec, &ramps, &model, opts.seed + r as u64);
-            let v = flat(&estimate(&rec, None));
+            let mut copy = estimate(&rec, None);
+            copy.refit_within(&terms);
+            let v = flat(&copy);
             progress();
             (r, v)
         })
@@ -735,8 +760,7 @@ const NULL_TESTED: [usize; 2] = [2, 4];
 fn drop_unsupported_terms(a: &mut Analysis, dt_s: f64, opts: &Options) {
     // The test statistic is the five-term fit's value, in the record as in the copies.
     let full: Vec<Fit> = a.gyros.iter().map(|g| g.fit).collect();
-    let mut terms = vec![fit::ALL_TERMS; a.gyros.len()];
-    let mut changed = false;
+    let mut terms = a.terms.clone();
     for term in NULL_TESTED {
         let tested: Vec<usize> = (0..a.gyros.len())
             .filter(|&g| {
@@ -752,13 +776,8 @@ fn drop_unsupported_terms(a: &mut Analysis, dt_s: f64, opts: &Options) {
             .collect();
         for (&g, _) in tested.iter().zip(&drop).filter(|(_, d)| **d) {
             terms[g] &= !(1 << term);
-            let ga = &mut a.gyros[g];
-            ga.fit = fit::fit_within(&ga.fit_curve, a.samples, terms[g]);
-            changed = true;
         }
-    }
-    if changed {
-        a.correlate();
+        a.refit_within(&terms);
     }
 }
 
