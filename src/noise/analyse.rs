@@ -32,8 +32,8 @@
 //! without it and simulated for that gyro alone: where one copy in twenty (5 %) fits the
 //! term as large as the record's five-term fit did, it is dropped and the gyro refitted
 //! without it (`drop_unsupported_terms`). That is the criterion by which B and R enter the
-//! model; N and K enter where the fit finds them, Q where the fit finds it (its interval
-//! starting at 0 where the chi-square test does not support it).
+//! model; Q enters where the fit's own 95 % interval excludes 0 (the copies carry no
+//! quantisation, so a null test could not tell), N and K where the fit finds them.
 
 use super::allan::{self, AdevPoint};
 use super::csv::RateRecord;
@@ -741,9 +741,9 @@ fn doubtful(p: &Param) -> bool {
     p.value > 0.0 && p.value < NULL_TEST_SKIP_Z * p.sigma
 }
 
-/// The terms tested against a null model, in this order: bias instability, rate ramp,
-/// quantisation (indices of [`Fit::params`]). N is always there; K is what the others'
-/// shares go to.
+/// The terms tested against a null model, in this order: bias instability, then rate ramp
+/// (indices of [`Fit::params`]). N is always there; K is what the others' shares go to;
+/// quantisation has a test of its own ([`drop_unsupported_terms`]).
 const NULL_TESTED: [usize; 2] = [2, 4];
 
 /// Drops every term of [`NULL_TESTED`] that a record without it shows often enough
@@ -756,7 +756,7 @@ const NULL_TESTED: [usize; 2] = [2, 4];
 /// copies made with that floor find it again); a floor fitted where none is takes the
 /// drift's shape away from its pairs' correlation; and a rate ramp fitted to the scatter of
 /// a rate random walk's last octaves takes K's share (K came out 8 % low on allantools'
-/// records with the ramp in).
+/// records with the ramp in). Then quantisation where its interval reaches 0.
 fn drop_unsupported_terms(a: &mut Analysis, dt_s: f64, opts: &Options) {
     // The test statistic is the five-term fit's value, in the record as in the copies.
     let full: Vec<Fit> = a.gyros.iter().map(|g| g.fit).collect();
@@ -779,7 +779,22 @@ fn drop_unsupported_terms(a: &mut Analysis, dt_s: f64, opts: &Options) {
         }
         a.refit_within(&terms);
     }
+    // Quantisation: kept where the fit's own 95 % interval excludes 0 (its chi-square test
+    // supports it and it stands 1.96 sigmas clear). A null test as for B and R gave the same
+    // coverage on allantools' records, one record fewer with every interval inside in
+    // tests/noise.rs, and costs a bootstrap per gyro (small-tau terms are well determined
+    // by the fit: thousands of clusters per point).
+    for (g, t) in a.gyros.iter().zip(&mut terms) {
+        let q = g.fit.q_deg;
+        if q.value > 0.0 && q.lo == 0.0 {
+            *t &= !(1 << Q_TERM);
+        }
+    }
+    a.refit_within(&terms);
 }
+
+/// Quantisation's index in [`Fit::params`].
+const Q_TERM: usize = 0;
 
 /// The share of null copies fitting a term as large as the record's at which 0 stays in its
 /// interval (5 %: one copy of the default twenty).
