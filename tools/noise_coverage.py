@@ -135,7 +135,8 @@ print(f"{a.records} records of {a.seconds:g} s at {a.rate:g} Hz, {g} gyros: N {a
       f"B {a.flicker} deg/h, K {a.rrw} deg/h/sqrt(h), white rho {a.white_rho}, drift rho {a.drift_rho}")
 for k in hits:
     cov = hits[k] / counts[k]
-    mean = f", estimate / truth {np.mean(ratio[k]):.3f}" if ratio.get(k) else ""
+    mean = (f", estimate / truth {np.mean(ratio[k]):.3f}, fitted 0 in "
+            f"{sum(r == 0 for r in ratio[k])} of {len(ratio[k])}") if ratio.get(k) else ""
     est = np.array([e for e, _ in spread[k]])
     width = np.mean([w for _, w in spread[k]])
     print(f"  {k}: {hits[k]}/{counts[k]} covered ({100 * cov:.1f} %){mean}; estimates' spread "
