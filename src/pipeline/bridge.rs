@@ -127,11 +127,14 @@ pub enum Notice {
         count: u64,
     },
     /// The bridge spent more than [`crate::pipeline::OVERLOAD_BUSY`] of the last
-    /// second handling what the board sent (decode, estimator, outputs): it cannot keep up,
-    /// and the link's buffers will overflow.
+    /// second handling what the board sent (decode, estimator, outputs), or more than
+    /// [`crate::pipeline::OVERLOAD_LOSS_BUSY`] of it while the link lost frames: it cannot
+    /// keep up, and the link's buffers overflow.
     Overload {
         /// Share of the second spent handling reads (dimensionless, 0..1 and above).
         busy: f64,
+        /// Frames the link lost over the second (sequence gaps).
+        lost: u64,
         /// Samples per second received over it, 1/s.
         samples_per_s: f64,
         /// The live estimator's name, if one runs.

@@ -18,7 +18,8 @@ pub use event::{Discard, Event, Fanout, OnEvent, Output};
 pub use processor::Processor;
 pub use record::RawRead;
 pub use run::{
-    OVERLOAD_BUSY, OVERLOAD_REPEAT_S, REOPEN_MAX_WAIT_S, Reopen, Replayer, Run, STALL_S, run,
+    OVERLOAD_BUSY, OVERLOAD_LOSS_BUSY, OVERLOAD_REPEAT_S, REOPEN_MAX_WAIT_S, Reopen, Replayer, Run,
+    STALL_S, run,
 };
 
 use crate::board::BoardFile;
@@ -242,11 +243,22 @@ pub fn notice_text(n: &Notice) -> String {
         Notice::Control { request, answer } => format!("request {request}: {answer}"),
         Notice::Overload {
             busy,
+            lost,
             samples_per_s,
             estimator,
         } => format!(
-            "warning: handling the board's data took {:.0} % of the last second ({samples_per_s:.0} samples/s): the bridge is falling behind and the link will lose data; {}",
+            "warning: handling the board's data took {:.0} % of the last second ({samples_per_s:.0} samples/s){}: the bridge is falling behind and the link {}; {}",
             busy * 100.0,
+            if *lost > 0 {
+                format!(" and the link lost {lost} frames in it")
+            } else {
+                String::new()
+            },
+            if *lost > 0 && *busy <= OVERLOAD_BUSY {
+                "loses data in bursts (its buffer fills while the bridge works on a read)"
+            } else {
+                "will lose data"
+            },
             match estimator {
                 Some(e) => format!(
                     "the {e} estimator may be too heavy for this array at this rate (README, Speed: a noise model whose gyros differ, or with bias_instability_tau_s, runs the joint filters); try --estimator optimal, or a lower rate"

@@ -76,7 +76,8 @@ pub struct Run<'o> {
     t0: Instant,
     stream_start: Option<Instant>,
     next_stats: Instant,
-    last_stats: (Instant, u64),
+    /// When the last statistics were taken, the samples and the frames lost by then.
+    last_stats: (Instant, u64, u64),
     last_rx: Instant,
     reconnects: u64,
     error: Option<String>,
@@ -100,6 +101,11 @@ pub struct Run<'o> {
 /// Share of a second spent handling the board's reads above which a live run warns that
 /// it falls behind ([`bridge::Notice::Overload`]; dimensionless).
 pub const OVERLOAD_BUSY: f64 = 0.8;
+/// Share of a second spent handling the board's reads above which frames lost in that
+/// second are taken as the bridge's doing (dimensionless): a run that handles a read for
+/// longer than the link's buffer lasts loses frames in bursts while its average load is
+/// well under 1 (32 gyros at 1 kHz through a 4 KiB buffer lost 19 % at 72 %).
+pub const OVERLOAD_LOSS_BUSY: f64 = 0.5;
 /// Seconds between two overload warnings, s.
 pub const OVERLOAD_REPEAT_S: u64 = 60;
 
@@ -180,7 +186,7 @@ impl<'o> Run<'o> {
             t0,
             stream_start: None,
             next_stats: t0 + Duration::from_secs(1),
-            last_stats: (t0, 0),
+            last_stats: (t0, 0, 0),
             last_rx: t0,
             reconnects: 0,
             error: None,
@@ -604,22 +610,26 @@ impl<'o> Run<'o> {
     }
 
     fn stats_tick(&mut self, now_i: Instant) {
-        let (t, n) = self.last_stats;
+        let (t, n, lost_before) = self.last_stats;
         let samples = self.processor.bridge.samples();
+        let lost_by_now = self.processor.bridge.counters().frames_lost;
         let span_s = now_i.duration_since(t).as_secs_f64().max(1e-9);
         let rate = (samples - n) as f64 / span_s;
-        self.last_stats = (now_i, samples);
+        let lost = lost_by_now.saturating_sub(lost_before);
+        self.last_stats = (now_i, samples, lost_by_now);
         let busy = std::mem::take(&mut self.busy).as_secs_f64() / span_s;
         let quiet = self
             .overload_told
             .is_none_or(|at| now_i.duration_since(at) >= Duration::from_secs(OVERLOAD_REPEAT_S));
-        if busy > OVERLOAD_BUSY && quiet {
+        let behind = busy > OVERLOAD_BUSY || (lost > 0 && busy > OVERLOAD_LOSS_BUSY);
+        if behind && quiet {
             self.overload_told = Some(now_i);
             let estimator = self.processor.estimator_name();
             self.emit(&Event::Notice {
                 t_ns: host_now_ns(),
                 notice: &bridge::Notice::Overload {
                     busy,
+                    lost,
                     samples_per_s: rate,
                     estimator,
                 },
