@@ -68,6 +68,22 @@ fn cholesky(c: &DMatrix<f64>, what: &str) -> Result<DMatrix<f64>, super::NoiseEr
     Ok(&e.eigenvectors * DMatrix::from_diagonal(&root))
 }
 
+/// `w = l z`, summed column by column as nalgebra's `mul_to` does (the same sums in the same
+/// order, so the same bits), without its per-call overhead: this runs ten times per sample
+/// in every bootstrap copy.
+fn mul_to(l: &DMatrix<f64>, z: &DVector<f64>, w: &mut DVector<f64>) {
+    let n = z.len();
+    for i in 0..n {
+        w[i] = l[(i, 0)] * z[0];
+    }
+    for j in 1..n {
+        let zj = z[j];
+        for i in 0..n {
+            w[i] += l[(i, j)] * zj;
+        }
+    }
+}
+
 /// Running state of the array's noise.
 pub struct NoiseState {
     model: NoiseModel,
@@ -138,7 +154,7 @@ impl NoiseState {
         for v in self.z.iter_mut() {
             *v = rng.sample(StandardNormal);
         }
-        self.drift_l.mul_to(&self.z, &mut self.w);
+        mul_to(&self.drift_l, &self.z, &mut self.w);
     }
 
     /// Advances by `dt_s` seconds; writes each gyro's drift (bias) in deg/s into `bias` and
@@ -153,7 +169,17 @@ impl NoiseState {
             });
             self.gm_step = (dt_s, terms.collect());
         }
+        // Without a bias instability the GM states stay exactly 0: their draws are still
+        // made (the random stream, and so every record a seed gives, stays the same), the
+        // products are not.
+        let any_gm = self.gm_sigma.iter().any(|s| *s != 0.0);
         for t in 0..self.model.gm_tau_s.len() {
+            if !any_gm {
+                for _ in 0..n {
+                    let _: f64 = rng.sample(StandardNormal);
+                }
+                continue;
+            }
             let (phi, drive) = self.gm_step.1[t];
             self.correlated_drift(rng);
             for i in 0..n {
@@ -170,16 +196,20 @@ impl NoiseState {
             }
         }
         for (i, b) in bias.iter_mut().enumerate().take(n) {
-            let gm: f64 = (0..self.model.gm_tau_s.len())
-                .map(|t| self.gm[t * n + i])
-                .sum();
+            let gm: f64 = if any_gm {
+                (0..self.model.gm_tau_s.len())
+                    .map(|t| self.gm[t * n + i])
+                    .sum()
+            } else {
+                0.0
+            };
             *b = self.model.gyros[i].turn_on_bias_dps + gm + self.rrw[i];
         }
         // White noise.
         for v in self.z.iter_mut() {
             *v = rng.sample(StandardNormal);
         }
-        self.white_l.mul_to(&self.z, &mut self.w);
+        mul_to(&self.white_l, &self.z, &mut self.w);
         for (i, o) in white.iter_mut().enumerate().take(n) {
             let n_dps_per_sqrts = self.model.gyros[i].arw_dpsh / 60.0;
             *o = n_dps_per_sqrts / dt_s.sqrt() * self.w[i];
