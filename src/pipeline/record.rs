@@ -29,6 +29,26 @@ impl JsonSchema for Num {
     }
 }
 
+/// A number the link carries as an f32 (a result frame's), written as the shortest decimal
+/// that reads back to that f32 (`0.23893528`, where widened to f64 it would print as
+/// `0.23893527686595917`): the same value in half the characters. `null` where not finite;
+/// in the unit of the field that holds it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(transparent)]
+pub struct Num32(pub f32);
+
+impl JsonSchema for Num32 {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "NumberOrNull".into()
+    }
+    fn inline_schema() -> bool {
+        true
+    }
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({ "type": ["number", "null"] })
+    }
+}
+
 /// One value per gyro, keyed by the gyro's name (`g0`, `g1`, ... where the board gave none):
 /// `{"x": 0.12, "y": -0.03}`.
 #[derive(Debug, Clone, Copy)]
@@ -332,14 +352,14 @@ pub struct LogRecord<'a> {
 pub struct ResultRecord {
     /// Sequence number of the sample it answers.
     pub sample_seq: u32,
-    /// Fused rate, deg/s.
-    pub fused_rate_dps: Num,
-    /// One-sigma of the fused rate, deg/s.
-    pub fused_sigma_dps: Num,
-    /// Drift of each gyro, deg/s, in channel order.
-    pub drift_dps: Vec<Num>,
-    /// One-sigma of each drift, deg/s, in channel order.
-    pub drift_sigma_dps: Vec<Num>,
+    /// Fused rate, deg/s (the frame's f32).
+    pub fused_rate_dps: Num32,
+    /// One-sigma of the fused rate, deg/s (the frame's f32).
+    pub fused_sigma_dps: Num32,
+    /// Drift of each gyro, deg/s, in channel order (the frame's f32).
+    pub drift_dps: Vec<Num32>,
+    /// One-sigma of each drift, deg/s, in channel order (the frame's f32).
+    pub drift_sigma_dps: Vec<Num32>,
 }
 
 impl<'a, G> SampleRecord<G> {
@@ -393,18 +413,10 @@ impl ResultRecord {
     pub fn of(r: &crate::protocol::ResultMsg) -> ResultRecord {
         ResultRecord {
             sample_seq: r.sample_seq,
-            fused_rate_dps: Num(f64::from(r.fused_rate_dps)),
-            fused_sigma_dps: Num(f64::from(r.fused_sigma_dps)),
-            drift_dps: r
-                .gyros
-                .iter()
-                .map(|g| Num(f64::from(g.drift_dps)))
-                .collect(),
-            drift_sigma_dps: r
-                .gyros
-                .iter()
-                .map(|g| Num(f64::from(g.drift_sigma_dps)))
-                .collect(),
+            fused_rate_dps: Num32(r.fused_rate_dps),
+            fused_sigma_dps: Num32(r.fused_sigma_dps),
+            drift_dps: r.gyros.iter().map(|g| Num32(g.drift_dps)).collect(),
+            drift_sigma_dps: r.gyros.iter().map(|g| Num32(g.drift_sigma_dps)).collect(),
         }
     }
 }
@@ -533,5 +545,41 @@ mod tests {
                 .unwrap()
                 .contains("ns")
         );
+    }
+
+    /// A result frame's f32 values are written as the shortest decimals of those f32s and
+    /// read back (as any JSON reader does, to f64, then to f32) to the same bits; a value
+    /// that is not finite is `null`.
+    #[test]
+    fn result_values_are_the_frames_f32s_in_their_shortest_form() {
+        let mut gyros = heapless::Vec::new();
+        for (d, s) in [(0.238_935_28f32, 1e-3f32), (-8.716_402e-6, f32::NAN)] {
+            gyros
+                .push(crate::protocol::GyroEstimate {
+                    drift_dps: d,
+                    drift_sigma_dps: s,
+                })
+                .unwrap();
+        }
+        let r = crate::protocol::ResultMsg {
+            sample_seq: 3,
+            fused_rate_dps: 0.1,
+            fused_sigma_dps: 0.182_328_55,
+            gyros,
+        };
+        let text = serde_json::to_string(&ResultRecord::of(&r)).unwrap();
+        assert!(text.contains("\"fused_rate_dps\":0.1,"), "{text}");
+        assert!(text.contains("0.23893528,"), "{text}");
+        let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let back = |x: &serde_json::Value| x.as_f64().map(|f| f as f32);
+        assert_eq!(back(&v["fused_rate_dps"]), Some(0.1f32));
+        assert_eq!(back(&v["fused_sigma_dps"]), Some(r.fused_sigma_dps));
+        for (i, g) in r.gyros.iter().enumerate() {
+            assert_eq!(
+                back(&v["drift_dps"][i]).unwrap().to_bits(),
+                g.drift_dps.to_bits()
+            );
+        }
+        assert!(v["drift_sigma_dps"][1].is_null(), "{text}");
     }
 }
