@@ -175,7 +175,7 @@ pub fn analyse(rec: &RateRecord) -> Analysis {
 
 /// Analyses `rec`; `progress` is called once per finished bootstrap copy (from any thread).
 pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Sync)) -> Analysis {
-    let mut a = estimate(rec, Some(opts.taus));
+    let mut a = estimate(rec, Some(opts.taus), None);
     if opts.bootstrap >= 2 {
         drop_unsupported_terms(&mut a, rec.dt_s, opts);
         bootstrap(&mut a, rec.dt_s, opts, progress);
@@ -187,10 +187,13 @@ pub fn analyse_with(rec: &RateRecord, opts: &Options, progress: &(dyn Fn() + Syn
 /// cluster sizes per decade) of every gyro and every pair, in one pass ([`curves`]); `report` adds the curve a user
 /// sees at its sizes (fully overlapping, with the modified, time and total deviations except
 /// for [`Taus::All`]) and the read-offs; without it (a bootstrap copy) they are left out.
-fn estimate(rec: &RateRecord, report: Option<Taus>) -> Analysis {
+/// Each gyro is fitted within its `terms` (bit k for term k of [`Fit::params`]; `None`:
+/// all five).
+fn estimate(rec: &RateRecord, report: Option<Taus>, terms: Option<&[u32]>) -> Analysis {
     let sums: Vec<allan::Cumsum> = rec.channels.par_iter().map(|y| allan::cumsum(y)).collect();
     let refs: Vec<&[f64]> = sums.iter().map(|s| &s[..]).collect();
-    estimate_from_sums(&refs, &rec.names, rec.dt_s, report)
+    let terms = terms.map_or_else(|| vec![fit::ALL_TERMS; sums.len()], <[u32]>::to_vec);
+    estimate_from_sums(&refs, &rec.names, rec.dt_s, report, terms)
 }
 
 /// [`estimate`] from the channels' cumulative sums (each `n + 1` long, starting at 0).
@@ -199,6 +202,7 @@ fn estimate_from_sums(
     names: &[String],
     dt_s: f64,
     report: Option<Taus>,
+    terms: Vec<u32>,
 ) -> Analysis {
     let n = sums[0].len() - 1;
     let sizes = Taus::Dense.sizes(n);
@@ -209,7 +213,8 @@ fn estimate_from_sums(
         .par_iter()
         .zip(names)
         .zip(fit_curves)
-        .map(|((cs, name), pts)| gyro(cs, name, dt_s, pts, report))
+        .zip(&terms)
+        .map(|(((cs, name), pts), &t)| gyro(cs, name, dt_s, pts, t, report))
         .collect();
     let mut a = Analysis {
         rate_hz: 1.0 / dt_s,
@@ -220,7 +225,7 @@ fn estimate_from_sums(
         pairs: Vec::new(),
         bootstrap: 0,
         crosses,
-        terms: vec![fit::ALL_TERMS; names.len()],
+        terms,
     };
     a.correlate();
     a
@@ -277,13 +282,14 @@ impl Analysis {
     }
 }
 
-/// One gyro from its cumulative sums `cs` and its dense curve `pts`: the fit, the classic
+/// One gyro from its cumulative sums `cs` and its dense curve `pts`: the fit (within `terms`, bit k for term k), the classic
 /// read-offs, and with `report` the reported curve at its sizes.
 fn gyro(
     cs: &[f64],
     name: &str,
     dt_s: f64,
     pts: Vec<AdevPoint>,
+    terms: u32,
     report: Option<Taus>,
 ) -> GyroAnalysis {
     let n = cs.len() - 1;
@@ -304,7 +310,7 @@ fn gyro(
     let (a, b, k) = allan::readoffs_dph(&dph);
     GyroAnalysis {
         name: name.to_string(),
-        fit: fit::fit(&pts, n),
+        fit: fit::fit_within(&pts, n, terms),
         fit_curve: pts,
         readoff_arw_dpsh: a,
         readoff_bias_instability_dph: b,
@@ -580,9 +586,7 @@ fn bootstrap(a: &mut Analysis, dt_s: f64, opts: &Options, progress: &(dyn Fn() +
         .map(|r| {
             let mut rec = simulate_model(&model, samples, dt_s, opts.seed + r as u64);
             add_ramps(&mut rec, &ramps, &model, opts.seed + r as u64);
-            let mut copy = estimate(&rec, None);
-            copy.refit_within(&terms);
-            let v = flat(&copy);
+            let v = flat(&estimate(&rec, None, Some(&terms)));
             progress();
             (r, v)
         })
@@ -724,7 +728,7 @@ fn null_shows(
         let seed = opts.seed + NULL_SEED + (g * 8 + term) as u64 * 10_000 + r as u64;
         let mut rec = simulate_model(&model, a.samples, dt_s, seed);
         add_ramps(&mut rec, &[null.r_dps2.value], &model, seed);
-        estimate(&rec, None).gyros[0].fit.params()[term].value >= value
+        estimate(&rec, None, None).gyros[0].fit.params()[term].value >= value
     };
     if needed == 1 {
         // One copy decides: the first that shows it ends the test (the usual case where

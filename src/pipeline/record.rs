@@ -12,32 +12,14 @@ use schemars::JsonSchema;
 use serde::Serialize;
 
 /// A number that may be `null` in the output (NaN and infinities cannot be JSON numbers),
-/// in the unit of the field that holds it.
+/// in the unit of the field that holds it. `Num<f32>` holds a number the link carries as an
+/// f32 (a result frame's): written as the shortest decimal that reads back to that f32
+/// (`0.23893528`, where widened to f64 it would print as `0.23893527686595917`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 #[serde(transparent)]
-pub struct Num(pub f64);
+pub struct Num<T = f64>(pub T);
 
-impl JsonSchema for Num {
-    fn schema_name() -> std::borrow::Cow<'static, str> {
-        "NumberOrNull".into()
-    }
-    fn inline_schema() -> bool {
-        true
-    }
-    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
-        schemars::json_schema!({ "type": ["number", "null"] })
-    }
-}
-
-/// A number the link carries as an f32 (a result frame's), written as the shortest decimal
-/// that reads back to that f32 (`0.23893528`, where widened to f64 it would print as
-/// `0.23893527686595917`): the same value in half the characters. `null` where not finite;
-/// in the unit of the field that holds it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-#[serde(transparent)]
-pub struct Num32(pub f32);
-
-impl JsonSchema for Num32 {
+impl<T> JsonSchema for Num<T> {
     fn schema_name() -> std::borrow::Cow<'static, str> {
         "NumberOrNull".into()
     }
@@ -83,7 +65,7 @@ impl<T: JsonSchema> JsonSchema for Named<'_, T> {
     fn json_schema(g: &mut schemars::SchemaGenerator) -> schemars::Schema {
         let item = if T::schema_name() == "double" {
             // A per-gyro number may be null (a diverged filter, an isolated gyro).
-            Num::json_schema(g)
+            Num::<f64>::json_schema(g)
         } else {
             g.subschema_for::<T>()
         };
@@ -353,13 +335,13 @@ pub struct ResultRecord {
     /// Sequence number of the sample it answers.
     pub sample_seq: u32,
     /// Fused rate, deg/s (the frame's f32).
-    pub fused_rate_dps: Num32,
+    pub fused_rate_dps: Num<f32>,
     /// One-sigma of the fused rate, deg/s (the frame's f32).
-    pub fused_sigma_dps: Num32,
+    pub fused_sigma_dps: Num<f32>,
     /// Drift of each gyro, deg/s, in channel order (the frame's f32).
-    pub drift_dps: Vec<Num32>,
+    pub drift_dps: Vec<Num<f32>>,
     /// One-sigma of each drift, deg/s, in channel order (the frame's f32).
-    pub drift_sigma_dps: Vec<Num32>,
+    pub drift_sigma_dps: Vec<Num<f32>>,
 }
 
 impl<'a, G> SampleRecord<G> {
@@ -413,10 +395,10 @@ impl ResultRecord {
     pub fn of(r: &crate::protocol::ResultMsg) -> ResultRecord {
         ResultRecord {
             sample_seq: r.sample_seq,
-            fused_rate_dps: Num32(r.fused_rate_dps),
-            fused_sigma_dps: Num32(r.fused_sigma_dps),
-            drift_dps: r.gyros.iter().map(|g| Num32(g.drift_dps)).collect(),
-            drift_sigma_dps: r.gyros.iter().map(|g| Num32(g.drift_sigma_dps)).collect(),
+            fused_rate_dps: Num(r.fused_rate_dps),
+            fused_sigma_dps: Num(r.fused_sigma_dps),
+            drift_dps: r.gyros.iter().map(|g| Num(g.drift_dps)).collect(),
+            drift_sigma_dps: r.gyros.iter().map(|g| Num(g.drift_sigma_dps)).collect(),
         }
     }
 }
