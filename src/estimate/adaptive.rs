@@ -117,11 +117,15 @@ enum Bank {
     },
 }
 
-/// The split bank's motion filters: four states each, or five with a Gauss-Markov term.
+/// The split bank's motion filters, four states each or five with a Gauss-Markov term, and
+/// their means and covariances before mixing (workspace).
 enum Motions {
-    Four(Vec<Motion<4>>, Vec<Motion<4>>),
-    Five(Vec<Motion<5>>, Vec<Motion<5>>),
+    Four(Vec<Motion<4>>, Vec<Moments<4>>),
+    Five(Vec<Motion<5>>, Vec<Moments<5>>),
 }
+
+/// A motion filter's mean and covariance.
+type Moments<const D: usize> = ([f64; D], [[f64; D]; D]);
 
 impl Motions {
     /// Model j's `(omega, P_omega, c, P_c)`: the rate and the common-mode drift (with its
@@ -142,25 +146,27 @@ impl Motions {
 /// weights of model j's start (`None`: left alone).
 fn mix_motions<'a, const D: usize>(
     motions: &mut [Motion<D>],
-    before: &mut [Motion<D>],
+    before: &mut [Moments<D>],
     rows: impl Iterator<Item = Option<&'a [f64]>>,
 ) {
-    before.clone_from_slice(motions);
+    for (b, f) in before.iter_mut().zip(motions.iter()) {
+        *b = (f.x, f.p);
+    }
     for (f, w) in motions.iter_mut().zip(rows) {
         let Some(w) = w else { continue };
         let mut x = [0.0; D];
-        for (b, &wi) in before.iter().zip(w) {
-            for (xa, ba) in x.iter_mut().zip(&b.x) {
+        for ((bx, _), &wi) in before.iter().zip(w) {
+            for (xa, ba) in x.iter_mut().zip(bx) {
                 *xa += wi * ba;
             }
         }
         let mut p = [[0.0; D]; D];
-        for (b, &wi) in before.iter().zip(w) {
+        for ((bx, bp), &wi) in before.iter().zip(w) {
             if wi > 0.0 {
-                let d: [f64; D] = std::array::from_fn(|k| b.x[k] - x[k]);
+                let d: [f64; D] = std::array::from_fn(|k| bx[k] - x[k]);
                 for r in 0..D {
                     for c in 0..D {
-                        p[r][c] += wi * (b.p[r][c] + d[r] * d[c]);
+                        p[r][c] += wi * (bp[r][c] + d[r] * d[c]);
                     }
                 }
             }
@@ -170,25 +176,23 @@ fn mix_motions<'a, const D: usize>(
     }
 }
 
-/// Step 2 for the split bank's motion filters: `(nis, ln det S)` of each live model.
+/// Step 2 for the split bank's motion filters: `(nis, ln det S)` of each live model (one
+/// with `c_j > 0`), written to `res`.
 fn update_motions<const D: usize>(
     motions: &mut [Motion<D>],
-    live: &[bool],
+    c: &[f64],
     z: f64,
     zupt: bool,
-) -> Vec<Option<(f64, f64)>> {
-    motions
-        .iter_mut()
-        .zip(live)
-        .map(|(f, &live)| {
-            if !live {
-                return None;
-            }
-            f.predict();
-            let (nis, log_det) = f.update_mean(z, zupt);
-            (nis.is_finite() && log_det.is_finite()).then_some((nis, log_det))
-        })
-        .collect()
+    res: &mut [Option<(f64, f64)>],
+) {
+    for ((f, &cj), r) in motions.iter_mut().zip(c).zip(res) {
+        *r = (cj > 0.0)
+            .then(|| {
+                f.predict();
+                f.update_mean(z, zupt)
+            })
+            .filter(|(nis, log_det)| nis.is_finite() && log_det.is_finite());
+    }
 }
 
 /// The IMM filter.
@@ -201,6 +205,11 @@ pub struct Adaptive {
     switch: f64,
     /// Workspace: the mixing weights, row j for model j.
     weights: Vec<f64>,
+    /// Workspace: the predicted mode probabilities `c_j`, each model's `(nis, ln det S)`,
+    /// and the probabilities before the last update.
+    c: Vec<f64>,
+    res: Vec<Option<(f64, f64)>>,
+    mu_before: Vec<f64>,
     n: usize,
     cfg: AdaptiveConfig,
     out: Estimate,
@@ -238,13 +247,13 @@ impl Adaptive {
                         .iter()
                         .map(|f| Motion::<5>::new(n, &u, &f.f, &f.q, &pr))
                         .collect::<Result<Vec<_>, _>>()?;
-                    Motions::Five(m.clone(), m)
+                    Motions::Five(m, vec![([0.0; 5], [[0.0; 5]; 5]); cfg.jerk_psds.len()])
                 } else {
                     let m = filters
                         .iter()
                         .map(|f| Motion::<4>::new(n, &u, &f.f, &f.q, &pr))
                         .collect::<Result<Vec<_>, _>>()?;
-                    Motions::Four(m.clone(), m)
+                    Motions::Four(m, vec![([0.0; 4], [[0.0; 4]; 4]); cfg.jerk_psds.len()])
                 };
                 Bank::Split {
                     motions,
@@ -274,6 +283,9 @@ impl Adaptive {
             stay,
             switch,
             weights: vec![0.0; m * m],
+            c: vec![0.0; m],
+            res: vec![None; m],
+            mu_before: vec![0.0; m],
             n,
             cfg: cfg.clone(),
             out: Estimate {
@@ -376,17 +388,13 @@ impl Adaptive {
         self.weights = weights;
     }
 
-    /// Each model's predict and update: `(nis, ln det S)` of the models that updated
-    /// (`None` for a model no other reaches, or one whose covariance went indefinite), and
-    /// the part of every model's NIS that the models share (the differential drift
-    /// modes' of a split bank).
-    fn update_models(
-        &mut self,
-        rates_dps: &[f64],
-        zupt: bool,
-        live: &[bool],
-    ) -> (Vec<Option<(f64, f64)>>, f64) {
+    /// Each model's predict and update: `(nis, ln det S)` of the models that updated, in
+    /// `self.res` (`None` for a model no other reaches, or one whose covariance went
+    /// indefinite); returns the part of every model's NIS that the models share (the
+    /// differential drift modes' of a split bank).
+    fn update_models(&mut self, rates_dps: &[f64], zupt: bool) -> f64 {
         let n = self.n;
+        let (c, res) = (&self.c, &mut self.res);
         match &mut self.bank {
             Bank::Joint {
                 filters, y_zupt, ..
@@ -395,13 +403,8 @@ impl Adaptive {
                     y_zupt[..n].copy_from_slice(rates_dps);
                     y_zupt[n] = 0.0;
                 }
-                let res = filters
-                    .iter_mut()
-                    .zip(live)
-                    .map(|(f, &live)| {
-                        if !live {
-                            return None;
-                        }
+                for ((f, &cj), r) in filters.iter_mut().zip(c).zip(res.iter_mut()) {
+                    *r = if cj > 0.0 {
                         f.predict();
                         let r = if zupt {
                             f.update_alt(y_zupt)
@@ -411,17 +414,19 @@ impl Adaptive {
                         r.ok()
                             .filter(|nis| nis.is_finite())
                             .map(|nis| (nis, f.last_log_det))
-                    })
-                    .collect();
-                (res, 0.0)
+                    } else {
+                        None
+                    };
+                }
+                0.0
             }
             Bank::Split { motions, modes, .. } => {
                 let z = array_mean(rates_dps);
-                let res = match motions {
-                    Motions::Four(m, _) => update_motions(m, live, z, zupt),
-                    Motions::Five(m, _) => update_motions(m, live, z, zupt),
+                match motions {
+                    Motions::Four(m, _) => update_motions(m, c, z, zupt, res),
+                    Motions::Five(m, _) => update_motions(m, c, z, zupt, res),
                 };
-                (res, modes.update(rates_dps, z))
+                modes.update(rates_dps, z)
             }
         }
     }
@@ -453,34 +458,37 @@ impl Estimator for Adaptive {
     fn update(&mut self, t_s: f64, rates_dps: &[f64]) -> &Estimate {
         let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
         let m = self.mu.len();
-        let mu = std::mem::take(&mut self.mu);
         // The predicted mode probabilities `c_j` (before this step's likelihoods).
-        let mut c = vec![0.0; m];
-        self.predicted(&mu, &mut c);
+        let mut c = std::mem::take(&mut self.c);
+        self.predicted(&self.mu, &mut c);
+        let mu = std::mem::take(&mut self.mu);
         self.mix(&mu, &c);
-        let live: Vec<bool> = c.iter().map(|&v| v > 0.0).collect();
-        let (res, nis_shared) = self.update_models(rates_dps, zupt, &live);
+        self.mu = mu;
+        self.c = c;
+        let nis_shared = self.update_models(rates_dps, zupt);
         // Log-likelihoods `l_j = -(NIS_j + ln det S_j) / 2`; then `mu_j ~ c_j exp(l_j - max l)`:
         // the largest factor is `c_j` itself, so nothing overflows, and a model thousands of
         // sigma off gets a probability of 0 (harmless: `c_j` is at least the switch
         // probability, so it can come back in the next step).
-        let l: Vec<f64> = res
-            .iter()
-            .map(|r| r.map_or(f64::NEG_INFINITY, |(nis, log_det)| -0.5 * (nis + log_det)))
-            .collect();
-        let top = l.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        let post: Vec<f64> = l.iter().zip(&c).map(|(l, c)| c * (l - top).exp()).collect();
-        let total: f64 = post.iter().sum();
+        let l = |r: &Option<(f64, f64)>| r.map_or(f64::NEG_INFINITY, |(nis, ld)| -0.5 * (nis + ld));
+        let top = self.res.iter().map(l).fold(f64::NEG_INFINITY, f64::max);
+        self.mu_before.copy_from_slice(&self.mu);
+        let mut total = 0.0;
+        for ((mj, r), cj) in self.mu.iter_mut().zip(&self.res).zip(&self.c) {
+            *mj = cj * (l(r) - top).exp();
+            total += *mj;
+        }
         if !(top.is_finite() && total > 0.0 && total.is_finite()) {
-            self.mu = mu;
+            self.mu.copy_from_slice(&self.mu_before);
             self.out.rate_dps = f64::NAN;
             self.out.nis = None;
             return &self.out;
         }
-        self.mu = post.iter().map(|p| p / total).collect();
+        self.mu.iter_mut().for_each(|p| *p /= total);
         // The mixture's mean and the diagonal of its covariance (the models without a
         // likelihood have probability 0).
-        let w = self.mu.clone();
+        let mut out = std::mem::take(&mut self.out);
+        let w = &self.mu;
         let mixture = |k: usize| -> (f64, f64) {
             let mean: f64 = (0..m).map(|j| w[j] * self.moment(j, k).0).sum();
             let var: f64 = (0..m)
@@ -491,28 +499,30 @@ impl Estimator for Adaptive {
                 .sum();
             (mean, var.max(0.0).sqrt())
         };
-        let rate = mixture(1);
-        let drifts: Vec<(f64, f64)> = match &self.bank {
+        (out.rate_dps, out.rate_sigma_dps) = mixture(1);
+        match &self.bank {
             // b_i = c + d_i with d shared by every model: the mixture of c, shifted.
             Bank::Split { modes, .. } => {
                 let (c, sigma_c) = mixture(3);
                 let d0 = modes.diff(0);
-                (0..self.n)
-                    .map(|i| (c - d0 + modes.diff(i), sigma_c))
-                    .collect()
+                for i in 0..self.n {
+                    (out.drift_dps[i], out.drift_sigma_dps[i]) = (c - d0 + modes.diff(i), sigma_c);
+                }
             }
-            Bank::Joint { .. } => (0..self.n).map(|i| mixture(3 + i)).collect(),
-        };
-        (self.out.rate_dps, self.out.rate_sigma_dps) = rate;
-        for (i, (b, sigma)) in drifts.into_iter().enumerate() {
-            (self.out.drift_dps[i], self.out.drift_sigma_dps[i]) = (b, sigma);
+            Bank::Joint { .. } => {
+                for i in 0..self.n {
+                    (out.drift_dps[i], out.drift_sigma_dps[i]) = mixture(3 + i);
+                }
+            }
         }
-        self.out.nis = Some(
-            res.iter()
-                .zip(&w)
+        out.nis = Some(
+            self.res
+                .iter()
+                .zip(&self.mu)
                 .filter_map(|(r, wj)| r.map(|(nis, _)| wj * (nis + nis_shared)))
                 .sum(),
         );
+        self.out = out;
         &self.out
     }
 

@@ -400,6 +400,12 @@ impl AnyMotion {
 #[derive(Debug, Clone)]
 pub(crate) struct Motion<const D: usize> {
     f: [[f64; D]; D],
+    /// The nonzero entries of `f`: row `i`'s columns are `f_cols[i][..f_len[i]]`, in
+    /// increasing order (the kinematic block is upper triangular, the drift states
+    /// diagonal: 8 of 25 with five states), so the predict's sums skip only exact zeros and
+    /// are the dense sums bit for bit.
+    f_cols: [[usize; D]; D],
+    f_len: [usize; D],
     q: [[f64; D]; D],
     /// State `[phi deg, omega deg/s, alpha deg/s^2, c deg/s (, c_g deg/s)]`.
     pub x: [f64; D],
@@ -447,8 +453,18 @@ impl<const D: usize> Motion<D> {
         if !(u.r_mean_dps2 > 0.0 && pr.zupt_sigma_dps > 0.0) {
             return Err("measurement noise covariance is not positive definite".into());
         }
+        let mut f_cols = [[0; D]; D];
+        let mut f_len = [0; D];
+        for ((row, cols), len) in fd.iter().zip(&mut f_cols).zip(&mut f_len) {
+            for (j, _) in row.iter().enumerate().filter(|(_, v)| **v != 0.0) {
+                cols[*len] = j;
+                *len += 1;
+            }
+        }
         Ok(Motion {
             f: fd,
+            f_cols,
+            f_len,
             q: qd,
             x: [0.0; D],
             p,
@@ -477,13 +493,14 @@ impl<const D: usize> Motion<D> {
     #[inline]
     pub(crate) fn update_mean(&mut self, z: f64, zupt: bool) -> (f64, f64) {
         // The mean sees omega, c and c_g; the zero-rate pseudo-measurement omega alone.
-        let h_mean: [f64; D] =
-            std::array::from_fn(|i| if i % 2 == 1 || i == 4 { 1.0 } else { 0.0 });
-        let (mut nis, s) = self.update(h_mean, z, self.inv_sd_mean);
+        let (mut nis, s) = self.update(
+            if D == 5 { &[1, 3, 4] } else { &[1, 3] },
+            z,
+            self.inv_sd_mean,
+        );
         let mut log_det = s.ln();
         if zupt {
-            let h_zupt: [f64; D] = std::array::from_fn(|i| if i == 1 { 1.0 } else { 0.0 });
-            let (nis_z, s_z) = self.update(h_zupt, 0.0, self.inv_sd_zupt);
+            let (nis_z, s_z) = self.update(&[1], 0.0, self.inv_sd_zupt);
             nis += nis_z;
             log_det += s_z.ln();
         }
@@ -491,54 +508,60 @@ impl<const D: usize> Motion<D> {
         (nis, log_det)
     }
 
+    /// `x = F x`, `P = F P F' + Q`, over the nonzero entries of `F` only.
     #[inline]
     pub(crate) fn predict(&mut self) {
         let (f, p) = (&self.f, &self.p);
         let mut x = [0.0; D];
         let mut fp = [[0.0; D]; D];
         for i in 0..D {
-            for l in 0..D {
-                x[i] += f[i][l] * self.x[l];
+            for &l in &self.f_cols[i][..self.f_len[i]] {
+                let fil = f[i][l];
+                x[i] += fil * self.x[l];
                 for j in 0..D {
-                    fp[i][j] += f[i][l] * p[l][j];
+                    fp[i][j] += fil * p[l][j];
                 }
             }
         }
         let mut np = self.q;
-        for i in 0..D {
-            for j in 0..D {
-                for l in 0..D {
-                    np[i][j] += fp[i][l] * f[j][l];
+        for j in 0..D {
+            let cols = &self.f_cols[j][..self.f_len[j]];
+            for (npi, fpi) in np.iter_mut().zip(&fp) {
+                let mut acc = npi[j];
+                for &l in cols {
+                    acc += fpi[l] * f[j][l];
                 }
+                npi[j] = acc;
             }
         }
         self.x = x;
         self.p = np;
     }
 
-    /// One scalar measurement `y = h x + v`, `v` with standard deviation `1 / inv_sd`
-    /// (whitened, as `Kf` does); returns its NIS and whitened innovation variance (both
-    /// NaN when the covariance is indefinite).
+    /// One scalar measurement `y = h x + v` with `h` 1 at the states `h_ones` (increasing)
+    /// and 0 elsewhere, `v` with standard deviation `1 / inv_sd` (whitened, as `Kf` does);
+    /// returns its NIS and whitened innovation variance (both NaN when the covariance is
+    /// indefinite).
     #[inline]
-    fn update(&mut self, h: [f64; D], y: f64, inv_sd: f64) -> (f64, f64) {
-        let h = h.map(|v| v * inv_sd);
+    fn update(&mut self, h_ones: &[usize], y: f64, inv_sd: f64) -> (f64, f64) {
         let p = &mut self.p;
+        // P h' and h v, h whitened (each 1 of h times inv_sd).
         let mat_vec = |p: &[[f64; D]; D]| {
             let mut out = [0.0; D];
             for i in 0..D {
-                for j in 0..D {
-                    out[i] += p[i][j] * h[j];
+                for &j in h_ones {
+                    out[i] += p[i][j] * inv_sd;
                 }
             }
             out
         };
-        let dot = |a: &[f64; D], b: &[f64; D]| a.iter().zip(b).map(|(a, b)| a * b).sum::<f64>();
+        let dot = |v: &[f64; D]| h_ones.iter().map(|&j| inv_sd * v[j]).sum::<f64>();
         let ph = mat_vec(p);
-        let s = dot(&h, &ph) + 1.0;
+        let s = dot(&ph) + 1.0;
         if !(s > 0.0 && s.is_finite()) {
             return (f64::NAN, f64::NAN);
         }
-        let innov = y * inv_sd - dot(&h, &self.x);
+        let innov = y * inv_sd - dot(&self.x);
         let k = ph.map(|v| v / s);
         for i in 0..D {
             self.x[i] += innov * k[i];
