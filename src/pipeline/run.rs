@@ -88,6 +88,8 @@ pub struct Run<'o> {
     stdout_closed: bool,
     /// Bytes for the link not yet written.
     tx: Vec<u8>,
+    /// When `tx` last went from empty to not empty.
+    tx_since: Instant,
     /// Requests from outside the loop ([`Run::with_control`]).
     control: Option<Calls>,
     /// Requests waiting for the board's answer.
@@ -106,6 +108,14 @@ pub const OVERLOAD_BUSY: f64 = 0.8;
 /// longer than the link's buffer lasts loses frames in bursts while its average load is
 /// well under 1 (32 gyros at 1 kHz through a 4 KiB buffer lost 19 % at 72 %).
 pub const OVERLOAD_LOSS_BUSY: f64 = 0.5;
+/// While the board streams, bytes for it (result frames) wait at most this long for more
+/// to join them in one write, s: each write to a tty costs the kernel a wake-up of its
+/// reader. Measured (`tools/soak.py --bench --gyros 32`, 2552 samples/s over a 3 Mbaud
+/// pty): the bridge's CPU 37 ms per 1000 samples with a write after every read, 31 with
+/// writes batched; a result reaches the board at most this much later.
+pub const RESULT_BATCH_S: f64 = 0.002;
+/// ... or until this many are queued, bytes.
+pub const RESULT_BATCH_BYTES: usize = 4096;
 /// Seconds between two overload warnings, s.
 pub const OVERLOAD_REPEAT_S: u64 = 60;
 
@@ -122,6 +132,8 @@ struct Waiting {
 /// When the loop must next wake, and why.
 struct Wake {
     at: Instant,
+    /// The bytes queued for the link are due ([`RESULT_BATCH_S`]).
+    write: bool,
     deadline: Option<Instant>,
     stall: Option<(Instant, f64)>,
 }
@@ -194,6 +206,7 @@ impl<'o> Run<'o> {
             deaf: false,
             stdout_closed: false,
             tx: Vec::new(),
+            tx_since: t0,
             control: None,
             waiting: Vec::new(),
             busy: Duration::ZERO,
@@ -247,7 +260,7 @@ impl<'o> Run<'o> {
             let wake = self.wake(can_reopen);
             let flow = tokio::select! {
                 res = r.read(&mut buf) => self.on_read(res, &buf, can_reopen),
-                res = w.write(&self.tx), if !self.tx.is_empty() => self.on_write(res, can_reopen),
+                res = w.write(&self.tx), if wake.write => self.on_write(res, can_reopen),
                 _ = tokio::time::sleep_until(wake.at) => self.on_timer(&wake),
                 _ = shutdown.changed(), if !self.shutdown_seen => self.on_shutdown(),
                 Some(call) = next_call(&mut control) => self.on_call(call),
@@ -446,6 +459,9 @@ impl<'o> Run<'o> {
     fn after_step(&mut self) -> Flow {
         self.answer_acks();
         let out = self.processor.bridge.output();
+        if self.tx.is_empty() && !out.is_empty() {
+            self.tx_since = Instant::now();
+        }
         self.tx.extend_from_slice(out);
         out.clear();
         self.processor.can_frames(host_now_ns(), self.out);
@@ -521,7 +537,16 @@ impl<'o> Run<'o> {
         let stall = (can_reopen && bridge.phase() == Phase::Stream)
             .then(|| (self.last_rx + Duration::from_secs_f64(stall_s), stall_s));
         let answer = self.waiting.iter().map(|w| w.until).min();
+        // While the board streams, what goes back to it (the result frames) waits up to
+        // RESULT_BATCH_S or RESULT_BATCH_BYTES: one write for several reads.
+        let batch_until = self.tx_since + Duration::from_secs_f64(RESULT_BATCH_S);
+        let write = !self.tx.is_empty()
+            && (bridge.phase() != Phase::Stream
+                || self.tx.len() >= RESULT_BATCH_BYTES
+                || Instant::now() >= batch_until);
+        let batch = (!self.tx.is_empty() && !write).then_some(batch_until);
         let at = [
+            batch,
             Some(self.next_stats),
             deadline,
             timer,
@@ -534,6 +559,7 @@ impl<'o> Run<'o> {
         .unwrap_or(self.next_stats);
         Wake {
             at,
+            write,
             deadline,
             stall,
         }
