@@ -152,12 +152,19 @@ fn mix_motions<'a, const D: usize>(
     for (b, f) in before.iter_mut().zip(motions.iter()) {
         *b = (f.x, f.p);
     }
-    for (f, w) in motions.iter_mut().zip(rows) {
+    for (j, (f, w)) in motions.iter_mut().zip(rows).enumerate() {
         let Some(w) = w else { continue };
+        // A model that starts from itself alone (its weight 1, every other 0) is left as
+        // it is: the sums below would give it back bit for bit.
+        if w.iter().enumerate().all(|(i, &wi)| (wi > 0.0) == (i == j)) {
+            continue;
+        }
         let mut x = [0.0; D];
         for ((bx, _), &wi) in before.iter().zip(w) {
-            for (xa, ba) in x.iter_mut().zip(bx) {
-                *xa += wi * ba;
+            if wi > 0.0 {
+                for (xa, ba) in x.iter_mut().zip(bx) {
+                    *xa += wi * ba;
+                }
             }
         }
         let mut p = [[0.0; D]; D];
