@@ -27,7 +27,7 @@
 //! the bank is M four-state filters and one copy of the modes, `O(M^2 + M N)` per sample
 //! (tested equal to the joint bank to 1e-9). Otherwise M time-varying joint filters plus the
 //! mixing, `O(M^2 (N + 3)^2 + M N (N + 3)^2)`. Measured (README, Speed): with the default 12
-//! models about 3 us per sample at every N split, 20 us at N = 3 and 0.9 ms at N = 32
+//! models about 2 us per sample at every N split, 20 us at N = 3 and 0.9 ms at N = 32
 //! joint.
 
 use super::kalman::Kf;
