@@ -10,13 +10,19 @@ For every gyro: is the true N, B and K inside the interval `allan --json` gives 
 defaults: 20 bootstrap copies; each record's copies seeded on their own), and for every pair
 the true white and drift correlations?
 Prints the coverage of each parameter and the mean of each estimate over the truth; exits
-non-zero when a parameter's coverage is below --min (default 0.93).
+non-zero when a parameter's coverage is below what 95 % intervals give but with probability
+--alpha (default 0.01, one-sided, the exact binomial law of the count of covered intervals),
+for any parameter: with the default 80 records (240 intervals) a count below 220 (91.7 %).
+A fixed bar near 95 % fails good intervals often: at 93 % of 120 (the bar until 2026-12-24)
+a calibrated method fails a parameter with probability 0.15, one of five about half the
+time; the three gyros of a record share it, so the counts spread a little wider still.
 
-Usage: python3 tools/noise_coverage.py target/release/gyrobridge [--records 40]
-       [--seconds 3600] [--rate 100] [--flicker] [--min 0.93] [--seed 1]
+Usage: python3 tools/noise_coverage.py target/release/gyrobridge [--records 80]
+       [--seconds 3600] [--rate 100] [--flicker] [--alpha 0.01] [--seed 1]
 """
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -28,7 +34,7 @@ import numpy as np
 
 ap = argparse.ArgumentParser()
 ap.add_argument("exe", nargs="?", default="target/release/gyrobridge")
-ap.add_argument("--records", type=int, default=40)
+ap.add_argument("--records", type=int, default=80)
 ap.add_argument("--seconds", type=float, default=3600.0)
 ap.add_argument("--rate", type=float, default=100.0)
 ap.add_argument("--gyros", type=int, default=3)
@@ -37,7 +43,8 @@ ap.add_argument("--rrw", type=float, default=15.0, help="K, deg/h/sqrt(h)")
 ap.add_argument("--flicker", type=float, default=0.0, help="B, deg/h (0: none)")
 ap.add_argument("--white-rho", type=float, default=0.3)
 ap.add_argument("--drift-rho", type=float, default=0.5)
-ap.add_argument("--min", type=float, default=0.93)
+ap.add_argument("--alpha", type=float, default=0.01,
+                help="fail a count of covered intervals less likely than this for 95 %% intervals")
 ap.add_argument("--seed", type=int, default=1)
 ap.add_argument("--extra", default="", help="more allan arguments, space separated")
 a = ap.parse_args()
@@ -130,6 +137,13 @@ with tempfile.TemporaryDirectory() as d:
         print(f"record {r + 1}/{a.records}: " + ", ".join(
             f"{k} {hits[k]}/{counts[k]}" for k in hits), file=sys.stderr, flush=True)
 
+
+
+def below(covered, total, p=0.95):
+    """P(X <= covered) for X ~ Binomial(total, p)."""
+    return sum(math.comb(total, k) * p ** k * (1 - p) ** (total - k) for k in range(covered + 1))
+
+
 bad = []
 print(f"{a.records} records of {a.seconds:g} s at {a.rate:g} Hz, {g} gyros: N {a.arw} deg/sqrt(h), "
       f"B {a.flicker} deg/h, K {a.rrw} deg/h/sqrt(h), white rho {a.white_rho}, drift rho {a.drift_rho}")
@@ -141,7 +155,7 @@ for k in hits:
     width = np.mean([w for _, w in spread[k]])
     print(f"  {k}: {hits[k]}/{counts[k]} covered ({100 * cov:.1f} %){mean}; estimates' spread "
           f"{np.std(est, ddof=1):.4g}, the intervals' half-width / 1.96 {width:.4g}")
-    if cov < a.min:
-        bad.append(f"{k} {100 * cov:.1f} %")
+    if below(hits[k], counts[k]) < a.alpha:
+        bad.append(f"{k} {hits[k]}/{counts[k]} (P = {below(hits[k], counts[k]):.2g})")
 if bad:
-    sys.exit(f"coverage below {100 * a.min:g} %: " + ", ".join(bad))
+    sys.exit(f"coverage less likely than {a.alpha:g} for 95 % intervals: " + ", ".join(bad))

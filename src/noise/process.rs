@@ -169,16 +169,11 @@ impl NoiseState {
             });
             self.gm_step = (dt_s, terms.collect());
         }
-        // Without a bias instability the GM states stay exactly 0: their draws are still
-        // made (the random stream, and so every record a seed gives, stays the same), the
-        // products are not.
+        // Without a bias instability the GM states stay exactly 0: no draws, no products.
         let any_gm = self.gm_sigma.iter().any(|s| *s != 0.0);
         for t in 0..self.model.gm_tau_s.len() {
             if !any_gm {
-                for _ in 0..n {
-                    let _: f64 = rng.sample(StandardNormal);
-                }
-                continue;
+                break;
             }
             let (phi, drive) = self.gm_step.1[t];
             self.correlated_drift(rng);
