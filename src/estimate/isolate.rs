@@ -163,24 +163,34 @@ impl FaultDetector {
                 m += 1;
             }
         }
-        for i in 0..n {
-            let y = rates_dps[i];
-            let c = y - self.offset_dps[i];
-            let others = if self.healthy[i] {
-                (m > 1).then(|| (sum - c) / (m - 1) as f64)
+        let (m_less, m_all) = ((m.max(2) - 1) as f64, m.max(1) as f64);
+        let has_prev = self.has_prev;
+        for ((((((&y, &off), &healthy), sum_r), sum_r2), sum_d2), prev) in rates_dps[..n]
+            .iter()
+            .zip(&self.offset_dps)
+            .zip(&self.healthy)
+            .zip(&mut self.sum_r)
+            .zip(&mut self.sum_r2)
+            .zip(&mut self.sum_d2)
+            .zip(&mut self.prev)
+        {
+            let c = y - off;
+            // The mean of the other healthy gyros (of all healthy ones for an isolated gyro).
+            let others = if healthy {
+                (m > 1).then(|| (sum - c) / m_less)
             } else {
-                (m > 0).then(|| sum / m as f64)
+                (m > 0).then(|| sum / m_all)
             };
             if let Some(o) = others {
                 let r = c - o;
-                self.sum_r[i] += r;
-                self.sum_r2[i] += r * r;
+                *sum_r += r;
+                *sum_r2 += r * r;
             }
-            if self.has_prev {
-                let d = y - self.prev[i];
-                self.sum_d2[i] += d * d;
+            if has_prev {
+                let d = y - *prev;
+                *sum_d2 += d * d;
             }
-            self.prev[i] = y;
+            *prev = y;
         }
         self.has_prev = true;
         self.k += 1;
