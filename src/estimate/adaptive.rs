@@ -212,11 +212,10 @@ pub struct Adaptive {
     switch: f64,
     /// Workspace: the mixing weights, row j for model j.
     weights: Vec<f64>,
-    /// Workspace: the predicted mode probabilities `c_j`, each model's `(nis, ln det S)`,
-    /// and the probabilities before the last update.
+    /// Workspace: the predicted mode probabilities `c_j` (then `c_j exp(l_j - max l)`),
+    /// and each model's `(nis, ln det S)`.
     c: Vec<f64>,
     res: Vec<Option<(f64, f64)>>,
-    mu_before: Vec<f64>,
     n: usize,
     cfg: AdaptiveConfig,
     out: Estimate,
@@ -254,13 +253,13 @@ impl Adaptive {
                         .iter()
                         .map(|f| Motion::<5>::new(n, &u, &f.f, &f.q, &pr))
                         .collect::<Result<Vec<_>, _>>()?;
-                    Motions::Five(m, vec![([0.0; 5], [[0.0; 5]; 5]); cfg.jerk_psds.len()])
+                    Motions::Five(m, vec![Default::default(); cfg.jerk_psds.len()])
                 } else {
                     let m = filters
                         .iter()
                         .map(|f| Motion::<4>::new(n, &u, &f.f, &f.q, &pr))
                         .collect::<Result<Vec<_>, _>>()?;
-                    Motions::Four(m, vec![([0.0; 4], [[0.0; 4]; 4]); cfg.jerk_psds.len()])
+                    Motions::Four(m, vec![Default::default(); cfg.jerk_psds.len()])
                 };
                 Bank::Split {
                     motions,
@@ -292,7 +291,6 @@ impl Adaptive {
             weights: vec![0.0; m * m],
             c: vec![0.0; m],
             res: vec![None; m],
-            mu_before: vec![0.0; m],
             n,
             cfg: cfg.clone(),
             out: Estimate {
@@ -320,10 +318,10 @@ impl Adaptive {
 
     /// The predicted mode probabilities `c_j = sum_i pi_ij mu_i` (`pi_ij`: the probability
     /// that the motion goes from model i to model j in one step: `stay` for i = j, `switch`
-    /// otherwise), written to `c`.
-    fn predicted(&self, mu: &[f64], c: &mut [f64]) {
-        let total: f64 = mu.iter().sum();
-        for (cj, &mj) in c.iter_mut().zip(mu) {
+    /// otherwise), from `self.mu` into `self.c`.
+    fn predict_modes(&mut self) {
+        let total: f64 = self.mu.iter().sum();
+        for (cj, &mj) in self.c.iter_mut().zip(&self.mu) {
             *cj = self.switch * (total - mj) + self.stay * mj;
         }
     }
@@ -351,13 +349,13 @@ impl Adaptive {
     }
 
     /// Mixing: every model's starting point for this step.
-    fn mix(&mut self, mu: &[f64], c: &[f64]) {
-        let m = mu.len();
+    fn mix(&mut self) {
+        let m = self.mu.len();
         let mut weights = std::mem::take(&mut self.weights);
-        self.mixing_weights(mu, c, &mut weights);
+        self.mixing_weights(&self.mu, &self.c, &mut weights);
         let rows = weights
             .chunks_exact(m)
-            .zip(c)
+            .zip(&self.c)
             .map(|(w, &cj)| (cj > 0.0).then_some(w));
         match &mut self.bank {
             Bank::Joint {
@@ -466,12 +464,8 @@ impl Estimator for Adaptive {
         let zupt = self.cfg.static_until_s.is_some_and(|until| t_s < until);
         let m = self.mu.len();
         // The predicted mode probabilities `c_j` (before this step's likelihoods).
-        let mut c = std::mem::take(&mut self.c);
-        self.predicted(&self.mu, &mut c);
-        let mu = std::mem::take(&mut self.mu);
-        self.mix(&mu, &c);
-        self.mu = mu;
-        self.c = c;
+        self.predict_modes();
+        self.mix();
         let nis_shared = self.update_models(rates_dps, zupt);
         // Log-likelihoods `l_j = -(NIS_j + ln det S_j) / 2`; then `mu_j ~ c_j exp(l_j - max l)`:
         // the largest factor is `c_j` itself, so nothing overflows, and a model thousands of
@@ -479,19 +473,19 @@ impl Estimator for Adaptive {
         // probability, so it can come back in the next step).
         let l = |r: &Option<(f64, f64)>| r.map_or(f64::NEG_INFINITY, |(nis, ld)| -0.5 * (nis + ld));
         let top = self.res.iter().map(l).fold(f64::NEG_INFINITY, f64::max);
-        self.mu_before.copy_from_slice(&self.mu);
         let mut total = 0.0;
-        for ((mj, r), cj) in self.mu.iter_mut().zip(&self.res).zip(&self.c) {
-            *mj = cj * (l(r) - top).exp();
-            total += *mj;
+        for (cj, r) in self.c.iter_mut().zip(&self.res) {
+            *cj *= (l(r) - top).exp();
+            total += *cj;
         }
         if !(top.is_finite() && total > 0.0 && total.is_finite()) {
-            self.mu.copy_from_slice(&self.mu_before);
             self.out.rate_dps = f64::NAN;
             self.out.nis = None;
             return &self.out;
         }
-        self.mu.iter_mut().for_each(|p| *p /= total);
+        for (mj, post) in self.mu.iter_mut().zip(&self.c) {
+            *mj = post / total;
+        }
         // The mixture's mean and the diagonal of its covariance (the models without a
         // likelihood have probability 0).
         let mut out = std::mem::take(&mut self.out);
