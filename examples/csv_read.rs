@@ -1,5 +1,5 @@
-//! Times `allan`'s CSV reader (`noise::csv::read`: the file read whole, blocks of rows parsed
-//! on every core) on a rate CSV, best of 3, and prints MB/s of the file.
+//! Times `allan`'s CSV reader (`noise::csv::read`: blocks of rows parsed on every core as a
+//! thread reads them) on a rate CSV, best of 3, and prints MB/s of the file.
 //! Usage: csv_read FILE.csv   (tools/bench_cli.py --only allan writes one of 1e7 rows)
 
 use std::time::Instant;

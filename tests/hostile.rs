@@ -142,10 +142,17 @@ proptest! {
     #[test]
     fn rate_csv_errors_name_the_file(e in edits()) {
         let text = mangle(&csv(), &e);
-        match gyrobridge::noise::csv::parse(Path::new("r.csv"), &text) {
+        let parsed = gyrobridge::noise::csv::parse(Path::new("r.csv"), &text);
+        match &parsed {
             Ok(r) => prop_assert!(r.dt_s > 0.0 && r.dt_s.is_finite()),
             Err(err) => prop_assert!(err.starts_with("r.csv"), "{}", err),
         }
+        // Read from a file as it streams: the same record or the same error.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.csv");
+        std::fs::write(&path, &text).unwrap();
+        let read = gyrobridge::noise::csv::read(&path).map_err(|e| e.replace(&*path.to_string_lossy(), "r.csv"));
+        prop_assert_eq!(read, parsed.map_err(|e| e.to_string()));
     }
 }
 

@@ -493,17 +493,17 @@ pub fn main(a: AllanArgs) -> anyhow::Result<()> {
     let (rec, skipped) = if is_mcap(&a.input) {
         super::replay::rate_record(&parts)?
     } else {
-        let text = crate::input::data_text(&a.input)
-            .with_context(|| format!("cannot read {}", a.input.display()))?;
-        bar.set_length(text.len() as u64);
+        let size = std::fs::metadata(&a.input)
+            .with_context(|| format!("cannot read {}", a.input.display()))?
+            .len();
+        bar.set_length(size);
         bar.set_style(
             indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {bytes}/{total_bytes} {eta}")
                 .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
         bar.set_message("reading");
-        let rec =
-            crate::noise::csv::parse_with_progress(&a.input, &text, &mut |b| bar.set_position(b))
-                .map_err(anyhow::Error::msg)?;
+        let rec = crate::noise::csv::read_with_progress(&a.input, &mut |b| bar.set_position(b))
+            .map_err(anyhow::Error::msg)?;
         (rec, Vec::new())
     };
     bar.set_message("bootstrap");

@@ -1,5 +1,6 @@
 //! Rate records in CSV: header `time_s,<name>,...`, one row per sample, rates in deg/s.
 
+use std::io::Read;
 use std::path::Path;
 
 /// A rate record.
@@ -22,9 +23,7 @@ pub const MIN_ROWS: usize = 16;
 
 /// Reads a rate CSV; errors name the file, line and column.
 pub fn read(path: &Path) -> Result<RateRecord, super::NoiseError> {
-    let text = crate::input::data_text(path)
-        .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-    parse(path, &text)
+    read_with_progress(path, &mut |_| {})
 }
 
 /// Parses rate-CSV text (`path` only names the place in errors).
@@ -204,83 +203,229 @@ impl<'t> Table<'t> {
     }
 }
 
-/// As [`parse`], calling `progress(bytes_done)` every 65 536 rows; the text as [`Table`]
+/// The header a rate CSV starts with, as errors name it.
+const HEADER: &str = "`time_s,<name>,...`";
+
+/// As [`parse`], calling `progress(bytes_done)` as the rows are read; the text as [`Table`]
 /// reads it.
 pub fn parse_with_progress(
     path: &Path,
     text: &str,
     progress: &mut dyn FnMut(u64),
 ) -> Result<RateRecord, super::NoiseError> {
-    let p = path.display();
-    let mut t = Table::new(path, text, "`time_s,<name>,...`")?;
-    if t.columns.first().map(String::as_str) == Some("seq") {
-        return parse_run_csv(t, progress);
+    let t = Table::new(path, text, HEADER)?;
+    let layout = Layout::of(&t)?;
+    let fast = super::fastcsv::columns(t.body(), layout.columns, &layout.want, progress);
+    if let Some(rec) = fast.and_then(|cols| layout.record(cols)) {
+        return Ok(rec);
     }
-    if t.columns.first().map(String::as_str) != Some("time_s") {
-        return Err(format!(
-            "{p}:1: column 1: header starts with {:?}, want `time_s` (or `seq`, as `run --out csv` writes)",
-            t.columns.first().map_or("", String::as_str)
-        )
-        .into());
-    }
-    if t.columns.len() < 2 {
-        return Err(format!("{p}:1: no rate columns after `time_s`").into());
-    }
-    let names = t.columns[1..].to_vec();
-    let every: Vec<usize> = (0..t.columns.len()).collect();
-    if let Some(mut cols) = super::fastcsv::columns(t.body(), every.len(), &every, progress) {
-        let times = cols.remove(0);
-        if times.len() >= MIN_ROWS && increasing(&times) && cols.iter().all(|c| rates_ok(c)) {
-            return Ok(RateRecord {
-                names,
-                dt_s: (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64,
-                channels: cols,
-            });
+    layout.careful(t, progress)
+}
+
+/// As [`read`], calling `progress(bytes_done)` as the rows are read. A plain file (see
+/// `fastcsv`) is parsed as it is read, block by block on every core, never held whole; any
+/// other file, or one whose rows fail a check, is read again whole by the careful reader,
+/// which names the place of the first problem.
+pub fn read_with_progress(
+    path: &Path,
+    progress: &mut dyn FnMut(u64),
+) -> Result<RateRecord, super::NoiseError> {
+    let cannot = |e: std::io::Error| format!("{}: cannot read: {e}", path.display());
+    let size = crate::input::check(path, None).map_err(cannot)?;
+    let mut file = std::fs::File::open(path).map_err(cannot)?;
+    // The header line, and the first bytes of the rows read with it.
+    let mut head = Vec::new();
+    let line_end = loop {
+        let from = head.len();
+        let n = Read::take(&mut file, 64 << 10)
+            .read_to_end(&mut head)
+            .map_err(cannot)?;
+        if let Some(i) = memchr::memchr(b'\n', &head[from..]) {
+            break Some(from + i + 1);
         }
-    }
-    // The careful reader, which names the place of the first problem.
-    let mut times: Vec<f64> = Vec::new();
-    let mut channels = vec![Vec::new(); names.len()];
-    let mut row = Vec::with_capacity(t.columns.len());
-    while t.next_row(&mut row)? {
-        if t.rows.is_multiple_of(65_536) {
-            progress(t.bytes_read());
+        if n == 0 {
+            break None;
         }
-        if let Some(&t0) = times.last()
-            && row[0] <= t0
-        {
-            return Err(format!(
-                "{}: {} does not increase (previous {t0})",
-                t.cell_place(0),
-                row[0]
+    };
+    // Streamed only when the header line is read alone as the csv crate reads it (no
+    // quote open at its end).
+    let line = line_end
+        .and_then(|end| std::str::from_utf8(&head[..end]).ok())
+        .filter(|l| l.bytes().filter(|&c| c == b'"').count() % 2 == 0);
+    if let Some(line) = line {
+        let t = Table::new(path, line, HEADER)?;
+        if t.bytes_read() == line.len() as u64 {
+            let layout = Layout::of(&t)?;
+            let done = line.len() as u64;
+            let mut rows = (&head[line.len()..]).chain(&mut file);
+            let fast = super::fastcsv::columns_from(
+                &mut rows,
+                size.saturating_sub(done),
+                layout.columns,
+                &layout.want,
+                &mut |b| progress(done + b),
             )
-            .into());
+            .map_err(cannot)?;
+            if let Some(rec) = fast.and_then(|cols| layout.record(cols)) {
+                return Ok(rec);
+            }
         }
-        times.push(row[0]);
-        for (c, (ch, v)) in channels.iter_mut().zip(&row[1..]).enumerate() {
-            if v.abs() > MAX_RATE_DPS {
+    }
+    let text = crate::input::data_text(path).map_err(cannot)?;
+    let t = Table::new(path, &text, HEADER)?;
+    let layout = Layout::of(&t)?;
+    layout.careful(t, progress)
+}
+
+/// What a rate CSV's header says to read: a `time_s` column then rates, or the CSV that
+/// `run --out csv` writes (`seq,board_time_ns,host_time_ns,rx_time_ns,<name>_dps...`, then
+/// temperature, estimates and counts, which are not read: the time from the board's, the
+/// rates from the `_dps` columns before any other).
+struct Layout {
+    /// The rate channels' names.
+    names: Vec<String>,
+    /// Cells per row.
+    columns: usize,
+    /// The columns read (from 0): every one, or for a run's CSV `seq`, `board_time_ns` and
+    /// the rates.
+    want: Vec<usize>,
+    /// A run's CSV.
+    run: bool,
+}
+
+impl Layout {
+    /// The layout of the header `t` read; an error names what is wrong with it.
+    fn of(t: &Table<'_>) -> Result<Layout, super::NoiseError> {
+        let p = t.path.display();
+        let columns = t.columns.len();
+        if t.columns.first().map(String::as_str) == Some("seq") {
+            const HEAD: [&str; 4] = ["seq", "board_time_ns", "host_time_ns", "rx_time_ns"];
+            if columns < 5 || t.columns[..4] != HEAD {
                 return Err(format!(
-                    "{}: {v} deg/s is not a rate a gyro measures (|rate| <= {MAX_RATE_DPS:e})",
-                    t.cell_place(c + 1)
+                    "{p}:1: a header starting `seq` is read as `run --out csv` writes it: {}, <name>_dps, ...",
+                    HEAD.join(",")
                 )
                 .into());
             }
-            ch.push(*v);
+            let rate_cols: Vec<usize> = (4..columns)
+                .take_while(|&c| t.columns[c].ends_with("_dps") && t.columns[c] != "fused_dps")
+                .collect();
+            if rate_cols.is_empty() {
+                return Err(
+                    format!("{p}:1: no `<name>_dps` rate columns after `rx_time_ns`").into(),
+                );
+            }
+            let names = rate_cols
+                .iter()
+                .map(|&c| t.columns[c].trim_end_matches("_dps").to_string())
+                .collect();
+            let want = [0, 1].into_iter().chain(rate_cols).collect();
+            return Ok(Layout {
+                names,
+                columns,
+                want,
+                run: true,
+            });
+        }
+        if t.columns.first().map(String::as_str) != Some("time_s") {
+            return Err(format!(
+                "{p}:1: column 1: header starts with {:?}, want `time_s` (or `seq`, as `run --out csv` writes)",
+                t.columns.first().map_or("", String::as_str)
+            )
+            .into());
+        }
+        if columns < 2 {
+            return Err(format!("{p}:1: no rate columns after `time_s`").into());
+        }
+        Ok(Layout {
+            names: t.columns[1..].to_vec(),
+            columns,
+            want: (0..columns).collect(),
+            run: false,
+        })
+    }
+
+    /// The record of the fast reader's columns (`want`'s, in order), or `None` when a row
+    /// fails a check (the careful reader then names it).
+    fn record(&self, mut cols: Vec<Vec<f64>>) -> Option<RateRecord> {
+        let names = self.names.clone();
+        if self.run {
+            let channels = cols.split_off(2);
+            let (seq, ns) = (&cols[0], &cols[1]);
+            let rows = ns.len();
+            let ok = rows >= MIN_ROWS && increasing(ns) && channels.iter().all(|c| rates_ok(c));
+            ok.then(|| RateRecord {
+                names,
+                dt_s: sample_period_s((ns[rows - 1] - ns[0]) * 1e-9, rows, seq[rows - 1] - seq[0]),
+                channels,
+            })
+        } else {
+            let times = cols.remove(0);
+            let rows = times.len();
+            let ok = rows >= MIN_ROWS && increasing(&times) && cols.iter().all(|c| rates_ok(c));
+            ok.then(|| RateRecord {
+                names,
+                dt_s: (times[rows - 1] - times[0]) / (rows - 1) as f64,
+                channels: cols,
+            })
         }
     }
-    if times.len() < MIN_ROWS {
-        return Err(format!(
-            "{p}: {} data rows; at least {MIN_ROWS} are needed",
-            times.len()
-        )
-        .into());
+
+    /// The careful reader's record of the rows after the header `t` read: the first
+    /// problem is an error naming its place.
+    fn careful(
+        self,
+        mut t: Table<'_>,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<RateRecord, super::NoiseError> {
+        if self.run {
+            return parse_run_csv(t, self, progress);
+        }
+        let p = t.path.display().to_string();
+        let names = self.names;
+        let mut times: Vec<f64> = Vec::new();
+        let mut channels = vec![Vec::new(); names.len()];
+        let mut row = Vec::with_capacity(t.columns.len());
+        while t.next_row(&mut row)? {
+            if t.rows.is_multiple_of(65_536) {
+                progress(t.bytes_read());
+            }
+            if let Some(&t0) = times.last()
+                && row[0] <= t0
+            {
+                return Err(format!(
+                    "{}: {} does not increase (previous {t0})",
+                    t.cell_place(0),
+                    row[0]
+                )
+                .into());
+            }
+            times.push(row[0]);
+            for (c, (ch, v)) in channels.iter_mut().zip(&row[1..]).enumerate() {
+                if v.abs() > MAX_RATE_DPS {
+                    return Err(format!(
+                        "{}: {v} deg/s is not a rate a gyro measures (|rate| <= {MAX_RATE_DPS:e})",
+                        t.cell_place(c + 1)
+                    )
+                    .into());
+                }
+                ch.push(*v);
+            }
+        }
+        if times.len() < MIN_ROWS {
+            return Err(format!(
+                "{p}: {} data rows; at least {MIN_ROWS} are needed",
+                times.len()
+            )
+            .into());
+        }
+        let dt_s = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
+        Ok(RateRecord {
+            names,
+            dt_s,
+            channels,
+        })
     }
-    let dt_s = (times[times.len() - 1] - times[0]) / (times.len() - 1) as f64;
-    Ok(RateRecord {
-        names,
-        dt_s,
-        channels,
-    })
 }
 
 /// Every value larger than the one before.
@@ -307,51 +452,18 @@ pub fn sample_period_s(span_s: f64, rows: usize, seq_steps: f64) -> f64 {
     span_s / steps
 }
 
-/// The CSV that `run --out csv` writes (`seq,board_time_ns,host_time_ns,rx_time_ns,
-/// <name>_dps...`, then temperature, estimates and counts, which are not read): the time
-/// from the board's, the rates from the `_dps` columns before any other. A second block
-/// (the board changed under the run) ends the reading with an error naming its line.
+/// The careful reader of a run's CSV (see [`Layout`]). A second block (the board changed
+/// under the run) ends the reading with an error naming its line.
 fn parse_run_csv(
     mut t: Table<'_>,
+    layout: Layout,
     progress: &mut dyn FnMut(u64),
 ) -> Result<RateRecord, super::NoiseError> {
     let p = t.path.display().to_string();
-    const HEAD: [&str; 4] = ["seq", "board_time_ns", "host_time_ns", "rx_time_ns"];
-    if t.columns.len() < 5 || t.columns[..4] != HEAD {
-        return Err(format!(
-            "{p}:1: a header starting `seq` is read as `run --out csv` writes it: {}, <name>_dps, ...",
-            HEAD.join(",")
-        )
-        .into());
-    }
-    let rate_cols: Vec<usize> = (4..t.columns.len())
-        .take_while(|&c| t.columns[c].ends_with("_dps") && t.columns[c] != "fused_dps")
-        .collect();
-    if rate_cols.is_empty() {
-        return Err(format!("{p}:1: no `<name>_dps` rate columns after `rx_time_ns`").into());
-    }
-    let names: Vec<String> = rate_cols
-        .iter()
-        .map(|&c| t.columns[c].trim_end_matches("_dps").to_string())
-        .collect();
-    let cols: Vec<usize> = [0, 1]
-        .into_iter()
-        .chain(rate_cols.iter().copied())
-        .collect();
-    if let Some(mut v) = super::fastcsv::columns(t.body(), t.columns.len(), &cols, progress) {
-        let channels = v.split_off(2);
-        let (seq, ns) = (&v[0], &v[1]);
-        let rows = ns.len();
-        if rows >= MIN_ROWS && increasing(ns) && channels.iter().all(|c| rates_ok(c)) {
-            let dt_s = sample_period_s((ns[rows - 1] - ns[0]) * 1e-9, rows, seq[rows - 1] - seq[0]);
-            return Ok(RateRecord {
-                names,
-                dt_s,
-                channels,
-            });
-        }
-    }
-    // The careful reader, which names the place of the first problem.
+    let Layout {
+        names, want: cols, ..
+    } = layout;
+    let rate_cols = &cols[2..];
     let mut first = None;
     let mut last_ns = 0.0;
     let mut last_seq = 0.0;
@@ -388,7 +500,7 @@ fn parse_run_csv(
         last_ns = row[1];
         last_seq = row[0];
         rows += 1;
-        for ((ch, v), &c) in channels.iter_mut().zip(&row[2..]).zip(&rate_cols) {
+        for ((ch, v), &c) in channels.iter_mut().zip(&row[2..]).zip(rate_cols) {
             if v.abs() > MAX_RATE_DPS {
                 return Err(format!(
                     "{}: {v} deg/s is not a rate a gyro measures (|rate| <= {MAX_RATE_DPS:e})",
@@ -441,6 +553,57 @@ mod tests {
         assert!(e.starts_with("d.csv:300003: column 2 `a`"), "{e}");
         let e = parse(p, &text.replace("\n3000.01,", "\n2000,")).unwrap_err();
         assert!(e.starts_with("d.csv:300003: column 1 `time_s`"), "{e}");
+    }
+
+    #[test]
+    fn a_file_read_as_it_streams_reads_as_its_text_parses() {
+        // Every form the text parser takes, written to a file and read from it: the same
+        // record, or the same error naming the same place.
+        let dir = tempfile::tempdir().unwrap();
+        let text = rows(400_000);
+        let run = {
+            let mut s = String::from("seq,board_time_ns,host_time_ns,rx_time_ns,a_dps,t_c\n");
+            for k in 0..100 {
+                s.push_str(&format!("{k},{},0,0,{}.5,x y\n", k * 1000, k));
+            }
+            s
+        };
+        let cases = [
+            text.clone(),
+            format!("\u{feff}{}", text.replace('\n', "\r\n")),
+            text.replacen("time_s,a,b", "\"time_s\",\"a\", \"b\"", 1),
+            text.replacen("time_s,a,b", "\"time_s\n\",a,b", 1),
+            text.replace("\n3000.01,300001,", "\n3000.01,30x0001,"),
+            text.replace("\n3000.01,", "\n2000,"),
+            rows(5),
+            "time_s,a\n".into(),
+            "t,a\n".into(),
+            "time_s,a".into(),
+            String::new(),
+            run.clone(),
+            run.replace("\n7,7000,", "\n7,6000,"),
+        ];
+        for (k, case) in cases.iter().enumerate() {
+            let path = dir.path().join("d.csv");
+            std::fs::write(&path, case).unwrap();
+            let mut calls = 0;
+            let got = read_with_progress(&path, &mut |_| calls += 1);
+            let want = parse(&path, case);
+            assert_eq!(got, want, "case {k}");
+            if k == 0 {
+                assert!(calls > 0 && got.unwrap().channels[0].len() == 400_000);
+            }
+        }
+        // Not UTF-8, and not a file at all.
+        let path = dir.path().join("b.csv");
+        std::fs::write(&path, b"time_s,a\n0,1\n1,2\xff\n").unwrap();
+        let e = read(&path).unwrap_err();
+        assert!(
+            e.contains("b.csv: cannot read") && e.contains("UTF-8"),
+            "{e}"
+        );
+        let e = read(dir.path()).unwrap_err();
+        assert!(e.contains("cannot read") && e.contains("directory"), "{e}");
     }
 
     #[test]
