@@ -31,7 +31,9 @@ def pywt_denoise(x):
     k = np.arange(padded - len(x))
     s = np.concatenate([x, x[len(x) - 1 - (k % len(x))]])
     coeffs = pywt.wavedec(s, "db4", mode="periodization", level=LEVELS)
-    sigma = np.sort(np.abs(coeffs[-1]))[len(coeffs[-1]) // 2] / 0.6745
+    # The upper median in O(n), as ours finds it (a full sort would slow the peer down).
+    mid = len(coeffs[-1]) // 2
+    sigma = np.partition(np.abs(coeffs[-1]), mid)[mid] / 0.6745
     lam = sigma * np.sqrt(2.0 * np.log(padded))
     coeffs = [coeffs[0]] + [pywt.threshold(d, lam, mode="soft") for d in coeffs[1:]]
     return pywt.waverec(coeffs, "db4", mode="periodization")[: len(x)]
