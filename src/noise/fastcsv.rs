@@ -249,13 +249,25 @@ const POW10: [f64; 23] = [
     1e17, 1e18, 1e19, 1e20, 1e21, 1e22,
 ];
 
-/// Whether the eight bytes of `v` (little-endian) are all ASCII digits.
-fn eight_digits(v: u64) -> bool {
-    // A byte below '0' sets its top bit in the difference, one above '9' in the sum; the
-    // lowest such byte is never masked by a carry or borrow from the bytes below it.
+/// 10^k for k = 0..8.
+const TEN_TO: [u64; 9] = [
+    1,
+    10,
+    100,
+    1_000,
+    10_000,
+    100_000,
+    1_000_000,
+    10_000_000,
+    100_000_000,
+];
+
+/// The bytes of `v` (little-endian) that are not ASCII digits, as their top bits: a byte
+/// below '0' sets its top bit in the difference, one above '9' in the sum. Exact up to the
+/// first such byte (the bytes above it may be marked by its carry or borrow).
+fn non_digits(v: u64) -> u64 {
     (v.wrapping_add(0x4646_4646_4646_4646) | v.wrapping_sub(0x3030_3030_3030_3030))
         & 0x8080_8080_8080_8080
-        == 0
 }
 
 /// The value of eight ASCII digits (little-endian: the first digit in the low byte).
@@ -294,19 +306,32 @@ fn plain_decimal(b: &[u8]) -> Option<(f64, usize)> {
     if b.get(i) == Some(&b'.') {
         i += 1;
         let from = i;
-        if let Some(c) = b.get(i..i + 8) {
+        // Eight bytes at a time: all digits, or the digits before the first byte that is not
+        // one, read at once (behind '0's, shifted into place), without a branch on their
+        // count; the last bytes of a block a byte at a time.
+        while let Some(c) = b.get(i..i + 8) {
             let v = u64::from_le_bytes(c.try_into().ok()?);
-            // Eight digits at once (most cells have at least that many after the point).
-            if eight_digits(v) {
+            let k = (non_digits(v).trailing_zeros() / 8) as usize;
+            if k == 8 {
                 m = m
-                    .checked_mul(100_000_000)?
-                    .checked_add(eight_digit_value(v))?;
+                    .wrapping_mul(100_000_000)
+                    .wrapping_add(eight_digit_value(v));
                 i += 8;
+                continue;
             }
+            let digits =
+                v.checked_shl(8 * (8 - k) as u32).unwrap_or(0) | (0x3030_3030_3030_3030 >> (8 * k));
+            m = m
+                .wrapping_mul(TEN_TO[k])
+                .wrapping_add(eight_digit_value(digits));
+            i += k;
+            break;
         }
-        while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
-            m = m.wrapping_mul(10).wrapping_add(u64::from(d));
-            i += 1;
+        if b.get(i..i + 8).is_none() {
+            while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+                m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+                i += 1;
+            }
         }
         frac = i - from;
     }
