@@ -95,9 +95,25 @@ pub struct NoiseState {
     rrw: Vec<f64>,
     z: DVector<f64>,
     w: DVector<f64>,
-    /// The GM terms' `(phi, drive)` for the last step's `dt_s` (s): the same every step at
-    /// a fixed rate, so computed once.
-    gm_step: (f64, Vec<(f64, f64)>),
+    /// What a step of the last `dt_s` (s) multiplies by: the same every step at a fixed
+    /// rate, so computed once.
+    step: StepScales,
+    /// Any gyro with a bias instability (else the GM states stay exactly 0: no draws).
+    any_gm: bool,
+    /// Any gyro with a rate random walk.
+    any_rrw: bool,
+}
+
+/// A step's factors for one `dt_s`.
+struct StepScales {
+    /// The step, s (NaN before the first).
+    dt_s: f64,
+    /// Per GM term, `(phi, drive)`: its decay and the drive of its stationary variance.
+    gm: Vec<(f64, f64)>,
+    /// Per gyro, the random walk's increment per unit draw, deg/s: `K sqrt(dt)`.
+    rrw_dps: Vec<f64>,
+    /// Per gyro, the white noise per unit draw, deg/s: `N / sqrt(dt)`.
+    white_dps: Vec<f64>,
 }
 
 impl NoiseState {
@@ -128,9 +144,17 @@ impl NoiseState {
             rrw: vec![0.0; n],
             z: DVector::zeros(n),
             w: DVector::zeros(n),
-            gm_step: (f64::NAN, Vec::new()),
+            step: StepScales {
+                dt_s: f64::NAN,
+                gm: Vec::new(),
+                rrw_dps: Vec::new(),
+                white_dps: Vec::new(),
+            },
+            any_gm: false,
+            any_rrw: model.gyros.iter().any(|g| g.rrw_dphsh != 0.0),
             model,
         };
+        state.any_gm = state.gm_sigma.iter().any(|s| *s != 0.0);
         for t in 0..terms {
             state.correlated_drift(rng);
             for i in 0..n {
@@ -161,37 +185,45 @@ impl NoiseState {
     /// its white noise in deg/s into `white`.
     pub fn step<R: Rng>(&mut self, dt_s: f64, rng: &mut R, bias: &mut [f64], white: &mut [f64]) {
         let n = self.len();
-        // Drift: Gauss-Markov terms.
-        if self.gm_step.0 != dt_s {
-            let terms = self.model.gm_tau_s.iter().map(|tc| {
-                let phi = (-dt_s / tc).exp();
-                (phi, (1.0 - phi * phi).sqrt())
-            });
-            self.gm_step = (dt_s, terms.collect());
+        if self.step.dt_s != dt_s {
+            let gyros = &self.model.gyros;
+            self.step = StepScales {
+                dt_s,
+                gm: (self.model.gm_tau_s.iter())
+                    .map(|tc| {
+                        let phi = (-dt_s / tc).exp();
+                        (phi, (1.0 - phi * phi).sqrt())
+                    })
+                    .collect(),
+                rrw_dps: (gyros.iter())
+                    .map(|g| g.rrw_dphsh / 216_000.0 * dt_s.sqrt())
+                    .collect(),
+                white_dps: gyros
+                    .iter()
+                    .map(|g| g.arw_dpsh / 60.0 / dt_s.sqrt())
+                    .collect(),
+            };
         }
-        // Without a bias instability the GM states stay exactly 0: no draws, no products.
-        let any_gm = self.gm_sigma.iter().any(|s| *s != 0.0);
-        for t in 0..self.model.gm_tau_s.len() {
-            if !any_gm {
-                break;
-            }
-            let (phi, drive) = self.gm_step.1[t];
-            self.correlated_drift(rng);
-            for i in 0..n {
-                let x = &mut self.gm[t * n + i];
-                *x = phi * *x + self.gm_sigma[i] * drive * self.w[i];
+        // Drift: Gauss-Markov terms.
+        if self.any_gm {
+            for t in 0..self.model.gm_tau_s.len() {
+                let (phi, drive) = self.step.gm[t];
+                self.correlated_drift(rng);
+                for i in 0..n {
+                    let x = &mut self.gm[t * n + i];
+                    *x = phi * *x + self.gm_sigma[i] * drive * self.w[i];
+                }
             }
         }
         // Drift: rate random walk.
-        if self.model.gyros.iter().any(|g| g.rrw_dphsh != 0.0) {
+        if self.any_rrw {
             self.correlated_drift(rng);
             for i in 0..n {
-                let k_dps_per_sqrts = self.model.gyros[i].rrw_dphsh / 216_000.0;
-                self.rrw[i] += k_dps_per_sqrts * dt_s.sqrt() * self.w[i];
+                self.rrw[i] += self.step.rrw_dps[i] * self.w[i];
             }
         }
         for (i, b) in bias.iter_mut().enumerate().take(n) {
-            let gm: f64 = if any_gm {
+            let gm: f64 = if self.any_gm {
                 (0..self.model.gm_tau_s.len())
                     .map(|t| self.gm[t * n + i])
                     .sum()
@@ -206,8 +238,7 @@ impl NoiseState {
         }
         mul_to(&self.white_l, &self.z, &mut self.w);
         for (i, o) in white.iter_mut().enumerate().take(n) {
-            let n_dps_per_sqrts = self.model.gyros[i].arw_dpsh / 60.0;
-            *o = n_dps_per_sqrts / dt_s.sqrt() * self.w[i];
+            *o = self.step.white_dps[i] * self.w[i];
         }
     }
 }
