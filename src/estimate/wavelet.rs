@@ -85,20 +85,9 @@ fn inverse(a: &[f64], d: &[f64], x: &mut [f64]) {
     if half > 4 {
         // Inside: m in 2 .. half - 2, every run cut to the same length.
         let k = half - 4;
-        let (am2, am1, a0, ap1, ap2) = (
-            &a[..k],
-            &a[1..1 + k],
-            &a[2..2 + k],
-            &a[3..3 + k],
-            &a[4..4 + k],
-        );
-        let (dm2, dm1, d0, dp1, dp2) = (
-            &d[..k],
-            &d[1..1 + k],
-            &d[2..2 + k],
-            &d[3..3 + k],
-            &d[4..4 + k],
-        );
+        // Coefficients m - 2 .. m + 2 of each.
+        let [am2, am1, a0, ap1, ap2] = runs(a, k);
+        let [dm2, dm1, d0, dp1, dp2] = runs(d, k);
         for (j, pair) in x[4..4 + 2 * k].chunks_exact_mut(2).enumerate() {
             let t = |h: usize, a: &[f64], d: &[f64]| H[h] * a[j] + G[h] * d[j];
             pair[0] = t(1, ap1, dp1) + t(3, a0, d0) + t(5, am1, dm1) + t(7, am2, dm2);
@@ -110,6 +99,12 @@ fn inverse(a: &[f64], d: &[f64], x: &mut [f64]) {
         x[2 * m] = tap(1, at(1)) + tap(3, at(0)) + tap(5, at(-1)) + tap(7, at(-2));
         x[2 * m + 1] = tap(0, at(2)) + tap(2, at(1)) + tap(4, at(0)) + tap(6, at(-1));
     }
+}
+
+/// The five runs of `k` values of `v` from 0, 1, 2, 3 and 4 on.
+#[inline(always)]
+fn runs(v: &[f64], k: usize) -> [&[f64]; 5] {
+    std::array::from_fn(|s| &v[s..s + k])
 }
 
 /// Denoises one channel (`levels` levels; the signal is extended symmetrically to a
