@@ -348,14 +348,14 @@ impl Layout {
     /// The record of the fast reader's columns (`want`'s, in order), or `None` when a row
     /// fails a check (the careful reader then names it).
     fn record(&self, mut cols: Vec<Vec<f64>>) -> Option<RateRecord> {
-        let names = self.names.clone();
+        let names = || self.names.clone();
         if self.run {
             let channels = cols.split_off(2);
             let (seq, ns) = (&cols[0], &cols[1]);
             let rows = ns.len();
             let ok = rows >= MIN_ROWS && increasing(ns) && channels.iter().all(|c| rates_ok(c));
             ok.then(|| RateRecord {
-                names,
+                names: names(),
                 dt_s: sample_period_s((ns[rows - 1] - ns[0]) * 1e-9, rows, seq[rows - 1] - seq[0]),
                 channels,
             })
@@ -364,7 +364,7 @@ impl Layout {
             let rows = times.len();
             let ok = rows >= MIN_ROWS && increasing(&times) && cols.iter().all(|c| rates_ok(c));
             ok.then(|| RateRecord {
-                names,
+                names: names(),
                 dt_s: (times[rows - 1] - times[0]) / (rows - 1) as f64,
                 channels: cols,
             })

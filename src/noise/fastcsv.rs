@@ -1,6 +1,7 @@
 //! The fast path of the rate-CSV reader: plain CSV of numbers (no quotes, no blank lines,
-//! every row as long as the header), split at line ends into blocks parsed on every core
-//! (rayon), each cell with `fast-float2` (correctly rounded, as `str::parse`).
+//! every row as long as the header), read by a thread in blocks that end at line ends and
+//! parsed on every core (rayon) as they come; each cell a plain decimal on the exact path
+//! ([`plain_decimal`]) or else with `fast-float2` (both correctly rounded, as `str::parse`).
 //!
 //! It decides nothing about errors: anything it does not expect (a quote anywhere, a row
 //! of another length, a cell that is not a finite number, an empty line) makes it give up,
@@ -282,6 +283,15 @@ fn eight_digit_value(v: u64) -> u64 {
     u64::from(((hi.wrapping_add(lo)) >> 32) as u32)
 }
 
+/// The digits of `b` from `i` on, a byte at a time, onto `m` (`i` left after them). Wrapping:
+/// more than 19 digits (which may wrap) are refused by the caller.
+fn digits_bytewise(b: &[u8], i: &mut usize, m: &mut u64) {
+    while let Some(d) = b.get(*i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
+        *m = m.wrapping_mul(10).wrapping_add(u64::from(d));
+        *i += 1;
+    }
+}
+
 /// A number at the start of `b` written as `[+-]digits[.digits]` whose digits, as an
 /// integer, are at most 2^53 with at most 22 after the point: its value (the integer over
 /// the power of ten: both exact, so the division rounds once, correctly, as `str::parse`
@@ -296,43 +306,31 @@ fn plain_decimal(b: &[u8]) -> Option<(f64, usize)> {
     };
     let start = i;
     let mut m: u64 = 0;
-    // Wrapping: more than 19 digits (which may wrap) are refused below.
-    while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
-        m = m.wrapping_mul(10).wrapping_add(u64::from(d));
-        i += 1;
-    }
+    digits_bytewise(b, &mut i, &mut m);
     let whole = i - start;
     let mut frac = 0;
     if b.get(i) == Some(&b'.') {
         i += 1;
         let from = i;
-        // Eight bytes at a time: all digits, or the digits before the first byte that is not
-        // one, read at once (behind '0's, shifted into place), without a branch on their
-        // count; the last bytes of a block a byte at a time.
+        // Eight bytes at a time: the digits before the first byte that is not one (all
+        // eight, or fewer shifted into place behind '0's), without a branch on their count;
+        // the last bytes of a block a byte at a time.
         while let Some(c) = b.get(i..i + 8) {
             let v = u64::from_le_bytes(c.try_into().ok()?);
             let k = (non_digits(v).trailing_zeros() / 8) as usize;
-            if k == 8 {
-                m = m
-                    .wrapping_mul(100_000_000)
-                    .wrapping_add(eight_digit_value(v));
-                i += 8;
-                continue;
-            }
-            let digits =
-                v.checked_shl(8 * (8 - k) as u32).unwrap_or(0) | (0x3030_3030_3030_3030 >> (8 * k));
+            let digits = v.checked_shl(8 * (8 - k) as u32).unwrap_or(0)
+                | 0x3030_3030_3030_3030u64
+                    .checked_shr(8 * k as u32)
+                    .unwrap_or(0);
             m = m
                 .wrapping_mul(TEN_TO[k])
                 .wrapping_add(eight_digit_value(digits));
             i += k;
-            break;
-        }
-        if b.get(i..i + 8).is_none() {
-            while let Some(d) = b.get(i).map(|c| c.wrapping_sub(b'0')).filter(|&d| d <= 9) {
-                m = m.wrapping_mul(10).wrapping_add(u64::from(d));
-                i += 1;
+            if k < 8 {
+                break;
             }
         }
+        digits_bytewise(b, &mut i, &mut m);
         frac = i - from;
     }
     let digits = whole + frac;

@@ -97,7 +97,7 @@ pub struct NoiseState {
     w: DVector<f64>,
     /// What a step of the last `dt_s` (s) multiplies by: the same every step at a fixed
     /// rate, so computed once.
-    step: StepScales,
+    scales: StepScales,
     /// Any gyro with a bias instability (else the GM states stay exactly 0: no draws).
     any_gm: bool,
     /// Any gyro with a rate random walk.
@@ -140,21 +140,20 @@ impl NoiseState {
             white_l,
             drift_l,
             gm: vec![0.0; terms * n],
-            gm_sigma,
             rrw: vec![0.0; n],
             z: DVector::zeros(n),
             w: DVector::zeros(n),
-            step: StepScales {
+            scales: StepScales {
                 dt_s: f64::NAN,
                 gm: Vec::new(),
                 rrw_dps: Vec::new(),
                 white_dps: Vec::new(),
             },
-            any_gm: false,
+            any_gm: gm_sigma.iter().any(|s| *s != 0.0),
             any_rrw: model.gyros.iter().any(|g| g.rrw_dphsh != 0.0),
+            gm_sigma,
             model,
         };
-        state.any_gm = state.gm_sigma.iter().any(|s| *s != 0.0);
         for t in 0..terms {
             state.correlated_drift(rng);
             for i in 0..n {
@@ -185,9 +184,9 @@ impl NoiseState {
     /// its white noise in deg/s into `white`.
     pub fn step<R: Rng>(&mut self, dt_s: f64, rng: &mut R, bias: &mut [f64], white: &mut [f64]) {
         let n = self.len();
-        if self.step.dt_s != dt_s {
+        if self.scales.dt_s != dt_s {
             let gyros = &self.model.gyros;
-            self.step = StepScales {
+            self.scales = StepScales {
                 dt_s,
                 gm: (self.model.gm_tau_s.iter())
                     .map(|tc| {
@@ -207,7 +206,7 @@ impl NoiseState {
         // Drift: Gauss-Markov terms.
         if self.any_gm {
             for t in 0..self.model.gm_tau_s.len() {
-                let (phi, drive) = self.step.gm[t];
+                let (phi, drive) = self.scales.gm[t];
                 self.correlated_drift(rng);
                 for i in 0..n {
                     let x = &mut self.gm[t * n + i];
@@ -219,7 +218,7 @@ impl NoiseState {
         if self.any_rrw {
             self.correlated_drift(rng);
             for i in 0..n {
-                self.rrw[i] += self.step.rrw_dps[i] * self.w[i];
+                self.rrw[i] += self.scales.rrw_dps[i] * self.w[i];
             }
         }
         for (i, b) in bias.iter_mut().enumerate().take(n) {
@@ -238,7 +237,7 @@ impl NoiseState {
         }
         mul_to(&self.white_l, &self.z, &mut self.w);
         for (i, o) in white.iter_mut().enumerate().take(n) {
-            *o = self.step.white_dps[i] * self.w[i];
+            *o = self.scales.white_dps[i] * self.w[i];
         }
     }
 }
