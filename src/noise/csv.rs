@@ -247,28 +247,30 @@ pub fn read_with_progress(
             break None;
         }
     };
-    // Streamed only when the header line is read alone as the csv crate reads it (no
-    // quote open at its end).
+    // Streamed only when the first line, read alone as the csv crate reads it (no quote
+    // open at its end), is a good header; anything else (a blank first line, which the csv
+    // crate skips; a bad header) goes to the careful reader of the whole text, which gives
+    // the error of the file as a whole.
     let line = line_end
         .and_then(|end| std::str::from_utf8(&head[..end]).ok())
         .filter(|l| l.bytes().filter(|&c| c == b'"').count() % 2 == 0);
-    if let Some(line) = line {
-        let t = Table::new(path, line, HEADER)?;
-        if t.bytes_read() == line.len() as u64 {
-            let layout = Layout::of(&t)?;
-            let done = line.len() as u64;
-            let mut rows = (&head[line.len()..]).chain(&mut file);
-            let fast = super::fastcsv::columns_from(
-                &mut rows,
-                size.saturating_sub(done),
-                layout.columns,
-                &layout.want,
-                &mut |b| progress(done + b),
-            )
-            .map_err(cannot)?;
-            if let Some(rec) = fast.and_then(|cols| layout.record(cols)) {
-                return Ok(rec);
-            }
+    if let Some(line) = line
+        && let Ok(t) = Table::new(path, line, HEADER)
+        && t.bytes_read() == line.len() as u64
+        && let Ok(layout) = Layout::of(&t)
+    {
+        let done = line.len() as u64;
+        let mut rows = (&head[line.len()..]).chain(&mut file);
+        let fast = super::fastcsv::columns_from(
+            &mut rows,
+            size.saturating_sub(done),
+            layout.columns,
+            &layout.want,
+            &mut |b| progress(done + b),
+        )
+        .map_err(cannot)?;
+        if let Some(rec) = fast.and_then(|cols| layout.record(cols)) {
+            return Ok(rec);
         }
     }
     let text = crate::input::data_text(path).map_err(cannot)?;
@@ -573,6 +575,7 @@ mod tests {
             format!("\u{feff}{}", text.replace('\n', "\r\n")),
             text.replacen("time_s,a,b", "\"time_s\",\"a\", \"b\"", 1),
             text.replacen("time_s,a,b", "\"time_s\n\",a,b", 1),
+            format!("\n{text}"),
             text.replace("\n3000.01,300001,", "\n3000.01,30x0001,"),
             text.replace("\n3000.01,", "\n2000,"),
             rows(5),
