@@ -425,21 +425,23 @@ fn socketcan_link(iface: &str, _tx_dropped: &mut TxDropped) -> anyhow::Result<Bo
 trait Link: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send {}
 impl<T: tokio::io::AsyncRead + tokio::io::AsyncWrite + Unpin + Send> Link for T {}
 
-/// Runs the bridge.
-pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
-    refuse_overwrites(&a)?;
-    apply_line_options(&mut a)?;
-    let board_file = a
-        .board
-        .as_deref()
-        .map(BoardFile::load)
-        .transpose()
-        .map_err(anyhow::Error::msg)?;
-    let mut can_tx_dropped: TxDropped = None;
+/// The link `run` reads (one of `--uart`, `--slcan`, `--can`), how its frames are carried,
+/// its name for messages (the port's path or the CAN interface) and the interface name a
+/// candump log gives its frames.
+struct OpenLink {
+    link: Box<dyn Link>,
+    framing: crate::pipeline::LinkFraming,
+    place: String,
+    iface: String,
+}
+
+/// Opens the link the arguments name (a SocketCAN socket's count of frames the kernel would
+/// not queue into `can_tx_dropped`).
+fn open_link(a: &RunArgs, can_tx_dropped: &mut TxDropped) -> anyhow::Result<OpenLink> {
     let (link, framing, place, iface): (Box<dyn Link>, _, String, &str) =
         match (&a.uart, &a.slcan, &a.can) {
             (_, _, Some(iface)) => (
-                socketcan_link(iface, &mut can_tx_dropped)?,
+                socketcan_link(iface, can_tx_dropped)?,
                 crate::pipeline::LinkFraming::SocketCan { base: a.can_base },
                 iface.clone(),
                 iface,
@@ -474,6 +476,31 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
             }
             (None, None, None) => anyhow::bail!("give --uart, --slcan or --can"),
         };
+    Ok(OpenLink {
+        link,
+        framing,
+        place,
+        iface: iface.to_string(),
+    })
+}
+
+/// Runs the bridge.
+pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
+    refuse_overwrites(&a)?;
+    apply_line_options(&mut a)?;
+    let board_file = a
+        .board
+        .as_deref()
+        .map(BoardFile::load)
+        .transpose()
+        .map_err(anyhow::Error::msg)?;
+    let mut can_tx_dropped: TxDropped = None;
+    let OpenLink {
+        link,
+        framing,
+        place,
+        iface,
+    } = open_link(&a, &mut can_tx_dropped)?;
     if let Some(j) = a.jsonl.take() {
         a.out = Format::Jsonl;
         a.output = (j.as_os_str() != "-").then_some(j);
@@ -514,7 +541,7 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
                 std::fs::File::create(p)
                     .with_context(|| format!("cannot create {}", p.display()))?,
             ),
-            iface,
+            &iface,
         )),
         None => None,
     };
