@@ -15,7 +15,7 @@ use anyhow::Context;
 use base64::Engine as _;
 use clap::Args;
 use rumqttc::v5::mqttbytes::QoS;
-use rumqttc::v5::mqttbytes::v5::Packet;
+use rumqttc::v5::mqttbytes::v5::{Packet, Publish};
 use rumqttc::v5::{AsyncClient, Event as MqttEvent};
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -245,8 +245,89 @@ fn table(benches: &BTreeMap<String, Bench>) -> String {
     s
 }
 
-/// Runs `collect`.
-pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
+/// One message from the broker: the bench it is from updated (its status, session, stats;
+/// its raw batches recorded); `true` when `--until-offline` is met.
+fn on_publish(
+    a: &CollectArgs,
+    benches: &mut BTreeMap<String, Bench>,
+    p: &Publish,
+) -> anyhow::Result<bool> {
+    let topic = String::from_utf8_lossy(&p.topic).to_string();
+    let Some(rest) = topic.strip_prefix(&format!("{ROOT}/")) else {
+        return Ok(false);
+    };
+    let Some((name, kind)) = rest.split_once('/') else {
+        return Ok(false);
+    };
+    if name == "schema" || !matches(&a.bench, name) {
+        return Ok(false);
+    }
+    let b = benches.entry(name.to_string()).or_default();
+    b.last_seen = Some(Instant::now());
+    match kind {
+        "status" => {
+            b.status = String::from_utf8_lossy(&p.payload).to_string();
+            if a.until_offline
+                && benches
+                    .values()
+                    .all(|b| b.status == "offline" && b.meta.is_some())
+            {
+                return Ok(true);
+            }
+        }
+        "session" => {
+            let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
+                Ok(v) => v,
+                Err(e) => {
+                    eprintln!("gyrobridge collect: {name}: session: not JSON: {e}");
+                    return Ok(false);
+                }
+            };
+            let run = v["run"].as_u64().unwrap_or(0);
+            match serde_json::from_value::<SessionMeta>(v) {
+                Ok(m) => {
+                    b.meta = Some((run, m));
+                    for (r, n, v) in std::mem::take(&mut b.waiting) {
+                        b.raw(name, &a.record, r, n, v)?;
+                    }
+                }
+                Err(e) => eprintln!("gyrobridge collect: {name}: session: {e}"),
+            }
+        }
+        "raw" => {
+            let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
+                Ok(v) => v,
+                Err(e) => {
+                    eprintln!("gyrobridge collect: {name}: raw: not JSON: {e}");
+                    return Ok(false);
+                }
+            };
+            let run = v["run"].as_u64().unwrap_or(0);
+            let batch = v["batch"].as_u64().unwrap_or(0);
+            b.raw(name, &a.record, run, batch, v)?;
+        }
+        "stats" => {
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&p.payload) {
+                b.rate_hz = v["rate_hz"].as_f64().unwrap_or(0.0);
+                b.isolated = v["gyros_isolated"]
+                    .as_array()
+                    .map(|x| {
+                        x.iter()
+                            .filter_map(|i| i.as_u64())
+                            .map(|i| i as usize)
+                            .collect()
+                    })
+                    .unwrap_or_default();
+            }
+        }
+        _ => {}
+    }
+    Ok(false)
+}
+
+/// The broker connection `collect` asks for: a session the broker keeps (and queues for)
+/// for a day while the collector is away, TLS and credentials as given.
+fn broker_options(a: &CollectArgs) -> anyhow::Result<rumqttc::v5::MqttOptions> {
     let tls = crate::sink::mqtt::Tls {
         ca: a.mqtt_ca.clone(),
         cert: a.mqtt_cert.clone(),
@@ -254,8 +335,6 @@ pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
     };
     let mut opts = crate::sink::mqtt::options(&a.mqtt, a.client_id.clone(), &tls)
         .map_err(anyhow::Error::msg)?;
-    std::fs::create_dir_all(&a.record)
-        .with_context(|| format!("--record {}", a.record.display()))?;
     opts.set_clean_start(false);
     // The broker keeps the subscription and queues messages for a day while we are away.
     opts.set_session_expiry_interval(Some(24 * 3600));
@@ -265,6 +344,14 @@ pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
         })?;
         opts.set_credentials(u.clone(), p);
     }
+    Ok(opts)
+}
+
+/// Runs `collect`.
+pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
+    let opts = broker_options(&a)?;
+    std::fs::create_dir_all(&a.record)
+        .with_context(|| format!("--record {}", a.record.display()))?;
     let (client, mut eventloop) = AsyncClient::new(opts, 64);
     let mut shutdown = super::shutdown_on_signals();
     let deadline = a
@@ -297,75 +384,8 @@ pub async fn main(a: CollectArgs) -> anyhow::Result<()> {
                 );
             }
             Ok(MqttEvent::Incoming(Packet::Publish(p))) => {
-                let topic = String::from_utf8_lossy(&p.topic).to_string();
-                let Some(rest) = topic.strip_prefix(&format!("{ROOT}/")) else {
-                    continue;
-                };
-                let Some((name, kind)) = rest.split_once('/') else {
-                    continue;
-                };
-                if name == "schema" || !matches(&a.bench, name) {
-                    continue;
-                }
-                let b = benches.entry(name.to_string()).or_default();
-                b.last_seen = Some(Instant::now());
-                match kind {
-                    "status" => {
-                        b.status = String::from_utf8_lossy(&p.payload).to_string();
-                        if a.until_offline
-                            && benches
-                                .values()
-                                .all(|b| b.status == "offline" && b.meta.is_some())
-                        {
-                            break;
-                        }
-                    }
-                    "session" => {
-                        let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
-                            Ok(v) => v,
-                            Err(e) => {
-                                eprintln!("gyrobridge collect: {name}: session: not JSON: {e}");
-                                continue;
-                            }
-                        };
-                        let run = v["run"].as_u64().unwrap_or(0);
-                        match serde_json::from_value::<SessionMeta>(v) {
-                            Ok(m) => {
-                                b.meta = Some((run, m));
-                                for (r, n, v) in std::mem::take(&mut b.waiting) {
-                                    b.raw(name, &a.record, r, n, v)?;
-                                }
-                            }
-                            Err(e) => eprintln!("gyrobridge collect: {name}: session: {e}"),
-                        }
-                    }
-                    "raw" => {
-                        let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
-                            Ok(v) => v,
-                            Err(e) => {
-                                eprintln!("gyrobridge collect: {name}: raw: not JSON: {e}");
-                                continue;
-                            }
-                        };
-                        let run = v["run"].as_u64().unwrap_or(0);
-                        let batch = v["batch"].as_u64().unwrap_or(0);
-                        b.raw(name, &a.record, run, batch, v)?;
-                    }
-                    "stats" => {
-                        if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&p.payload) {
-                            b.rate_hz = v["rate_hz"].as_f64().unwrap_or(0.0);
-                            b.isolated = v["gyros_isolated"]
-                                .as_array()
-                                .map(|x| {
-                                    x.iter()
-                                        .filter_map(|i| i.as_u64())
-                                        .map(|i| i as usize)
-                                        .collect()
-                                })
-                                .unwrap_or_default();
-                        }
-                    }
-                    _ => {}
+                if on_publish(&a, &mut benches, &p)? {
+                    break;
                 }
             }
             Ok(_) => {}
