@@ -137,15 +137,9 @@ fn quadratic_left_out(rates: &[f64]) -> Option<String> {
     })
 }
 
-/// Runs the calibration.
-pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
-    if let Some(out) = &a.output {
-        let mut inputs = vec![("INPUT", a.input.as_path())];
-        if let Some(f) = &a.segments_file {
-            inputs.push(("--segments-file", f));
-        }
-        super::files::distinct(&inputs, &[("--output", out)])?;
-    }
+/// The segments of known rate: `--segment`s, then `--segments-file`'s (its errors named by
+/// file and line), checked.
+fn segments(a: &CalibrateArgs) -> anyhow::Result<Vec<Segment>> {
     let mut segs: Vec<Segment> = a
         .segments
         .iter()
@@ -164,13 +158,13 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         segs.extend(f.segment);
     }
     check_segments(&segs)?;
-    if a.temperature {
-        return temperature(&a, &segs);
-    }
-    anyhow::ensure!(
-        segs.len() >= 2,
-        "need at least two segments of known rate (--segment or --segments-file)"
-    );
+    Ok(segs)
+}
+
+/// Each `<name>_counts` channel of the input (a `run --out csv --raw` file) with its mean
+/// output in each segment, V (counts times the ADC's LSB); an error naming the file for a
+/// missing column, and for a segment that holds no samples.
+fn segment_volts(a: &CalibrateArgs, segs: &[Segment]) -> anyhow::Result<Vec<(String, Vec<f64>)>> {
     let text = crate::input::data_text(&a.input)
         .with_context(|| format!("cannot read {}", a.input.display()))?;
     let mut table = crate::noise::csv::Table::new(
@@ -233,6 +227,34 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
             seg.end_s
         );
     }
+    Ok(count_cols
+        .into_iter()
+        .enumerate()
+        .map(|(k, (_, name))| {
+            let volts = sums.iter().map(|s| s[k].0 / s[k].1 as f64).collect();
+            (name, volts)
+        })
+        .collect())
+}
+
+/// Runs the calibration.
+pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
+    if let Some(out) = &a.output {
+        let mut inputs = vec![("INPUT", a.input.as_path())];
+        if let Some(f) = &a.segments_file {
+            inputs.push(("--segments-file", f));
+        }
+        super::files::distinct(&inputs, &[("--output", out)])?;
+    }
+    let segs = segments(&a)?;
+    if a.temperature {
+        return temperature(&a, &segs);
+    }
+    anyhow::ensure!(
+        segs.len() >= 2,
+        "need at least two segments of known rate (--segment or --segments-file)"
+    );
+    let channels = segment_volts(&a, &segs)?;
     let rates: Vec<f64> = segs.iter().map(|s| s.rate_dps).collect();
     anyhow::ensure!(
         rates.iter().any(|r| *r != rates[0]),
@@ -251,10 +273,7 @@ pub fn main(a: CalibrateArgs) -> anyhow::Result<()> {
         "# from gyrobridge calibrate: scale factor and null voltage by least squares\n",
     );
     let mut json = Vec::new();
-    for (k, (_, name)) in count_cols.iter().enumerate() {
-        let volts: Vec<f64> = (0..segs.len())
-            .map(|s| sums[s][k].0 / sums[s][k].1 as f64)
-            .collect();
+    for (name, volts) in channels {
         let lin =
             polyfit(&rates, &volts, 1).ok_or_else(|| anyhow::anyhow!("{name}: the fit failed"))?;
         let (null_v, sf_v_per_dps) = (lin[0], lin[1]);
