@@ -1,7 +1,8 @@
 //! A bounded MCAP reader: every length in the file is checked against the bytes it can
 //! stand for before anything is allocated, a chunk whose bytes do not check (its CRC, its
 //! compression, a record inside it) is skipped and counted, and the walk reads on at the
-//! next record. It reads the file as a stream (one record in memory at a time).
+//! next record. It reads the file as a stream (a few chunks in memory at a time: a thread
+//! reads and uncompresses them ahead of the one whose records are being delivered).
 //!
 //! Why not the `mcap` crate's reader: in 0.26 a single flipped bit in a length field makes it
 //! allocate exabytes (an abort, not an error), and it stops at the first bad chunk, so one
@@ -102,46 +103,131 @@ pub struct WalkEnd {
 
 type Visit<'f> = dyn FnMut(Rec<'_>) -> Result<(), String> + 'f;
 
+/// Chunks read and uncompressed ahead of the one being delivered.
+const CHUNKS_AHEAD: usize = 2;
+
 /// Walks every record of the MCAP stream `file` of `total` bytes in order, the contents of
 /// its chunks in place of the chunks, and the summary's schemas and channels first.
+/// A thread reads the file and uncompresses its chunks a few ahead while this one parses
+/// and delivers the records of the chunk before (zstd was a third of reading a session).
 /// Errors: not MCAP at all, an I/O error, or `visit`'s own error (which ends the walk).
-pub fn walk<R: Read + Seek>(file: R, total: u64, visit: &mut Visit<'_>) -> Result<WalkEnd, String> {
+pub fn walk<R: Read + Seek + Send>(
+    file: R,
+    total: u64,
+    visit: &mut Visit<'_>,
+) -> Result<WalkEnd, String> {
     let mut r = BufReader::with_capacity(1 << 16, file);
     let mut magic = [0u8; 8];
     if total < 8 || r.read_exact(&mut magic).is_err() || &magic != MAGIC {
         return Err("not an MCAP file (it does not start with the MCAP magic bytes)".into());
     }
-    let mut w = Walker {
-        r,
-        total,
-        end: WalkEnd::default(),
+    let mut d = Deliverer {
         schemas: BTreeSet::new(),
         channels: BTreeSet::new(),
-        body: Vec::new(),
-        chunk: Vec::new(),
+        skipped: Vec::new(),
     };
-    w.summary(visit)?;
-    w.r.seek(SeekFrom::Start(8)).map_err(|e| e.to_string())?;
-    w.records(8, visit)?;
-    Ok(w.end)
+    let mut reader = Reader {
+        r,
+        total,
+        body: Vec::new(),
+        finished: false,
+        stopped_at: None,
+    };
+    reader.summary(&mut d, visit)?;
+    reader
+        .r
+        .seek(SeekFrom::Start(8))
+        .map_err(|e| e.to_string())?;
+    std::thread::scope(|s| {
+        let (tx, items) = std::sync::mpsc::sync_channel(CHUNKS_AHEAD);
+        let (free, free_rx) = std::sync::mpsc::channel::<Vec<u8>>();
+        let reading = s.spawn(move || {
+            if let Err(e) = reader.records(8, &tx, &free_rx) {
+                // Unless the walk stopped listening (then it has its own reason).
+                let _ = tx.send(Err(e));
+            }
+            (reader.finished, reader.stopped_at)
+        });
+        // Returning early drops `items`, which ends the reading thread at its next send.
+        for item in &items {
+            match item? {
+                Item::Record { at, op, body } => match parse(op, &body) {
+                    Ok(Some(rec)) => d.deliver(rec, visit)?,
+                    Ok(None) => {}
+                    Err(e) => d.skipped.push(format!("record at byte {at}: {e}")),
+                },
+                Item::Chunk {
+                    at,
+                    end,
+                    opened,
+                    records,
+                } => {
+                    d.chunk(at, opened, &records, visit)?;
+                    visit(Rec::Progress { done: end, total })?;
+                    let _ = free.send(records);
+                }
+                Item::Skipped(why) => d.skipped.push(why),
+            }
+        }
+        let (finished, stopped_at) = reading
+            .join()
+            .map_err(|_| "the thread reading the file failed".to_string())?;
+        Ok(WalkEnd {
+            finished,
+            stopped_at,
+            skipped: d.skipped,
+        })
+    })
 }
 
-struct Walker<R> {
+/// What the reading thread hands over, in the file's order.
+enum Item {
+    /// A top-level record other than a chunk (schema, channel, metadata, message): its byte
+    /// offset, opcode and body.
+    Record { at: u64, op: u8, body: Vec<u8> },
+    /// A chunk record at byte `at`, ending at byte `end`: its records uncompressed (or why
+    /// they could not be: `Err`; or that their CRC does not match: `Ok(Some)`).
+    Chunk {
+        at: u64,
+        end: u64,
+        opened: Result<Option<String>, String>,
+        records: Vec<u8>,
+    },
+    /// A damaged part passed over.
+    Skipped(String),
+}
+
+/// Where the items go; a send that fails (the walk stopped listening) ends the reading.
+type Items = std::sync::mpsc::SyncSender<Result<Item, String>>;
+
+/// The reading side: the file's top-level records in order, damaged framing skipped.
+struct Reader<R> {
     r: BufReader<R>,
     total: u64,
-    end: WalkEnd,
-    schemas: BTreeSet<u16>,
-    channels: BTreeSet<u16>,
     /// The current top-level record's body.
     body: Vec<u8>,
-    /// The current chunk, uncompressed.
-    chunk: Vec<u8>,
+    /// Whether the footer was read.
+    finished: bool,
+    /// Why the reading stopped before the end of the file, if it did.
+    stopped_at: Option<String>,
 }
 
-impl<R: Read + Seek> Walker<R> {
+/// The delivering side: records parsed and passed on, each schema and channel id once.
+struct Deliverer {
+    schemas: BTreeSet<u16>,
+    channels: BTreeSet<u16>,
+    skipped: Vec<String>,
+}
+
+/// Sends `item` on; `Err` (empty) when the walk stopped listening.
+fn send(out: &Items, item: Item) -> Result<(), String> {
+    out.send(Ok(item)).map_err(|_| String::new())
+}
+
+impl<R: Read + Seek> Reader<R> {
     /// The schemas and channels of a finished file's summary, so a damaged chunk that held
     /// a channel's first record does not orphan its messages. Any fault: nothing from here.
-    fn summary(&mut self, visit: &mut Visit<'_>) -> Result<(), String> {
+    fn summary(&mut self, d: &mut Deliverer, visit: &mut Visit<'_>) -> Result<(), String> {
         let Some(footer_at) = self.total.checked_sub(8 + 9 + 20) else {
             return Ok(());
         };
@@ -169,8 +255,7 @@ impl<R: Read + Seek> Walker<R> {
             h.update(&summary);
             h.update(&tail[..25]);
             if h.finalize() != crc {
-                self.end
-                    .skipped
+                d.skipped
                     .push(format!("summary at byte {start}: its CRC does not match"));
                 return Ok(());
             }
@@ -186,13 +271,19 @@ impl<R: Read + Seek> Walker<R> {
             }
         }
         for rec in found {
-            self.deliver(rec, visit)?;
+            d.deliver(rec, visit)?;
         }
         Ok(())
     }
 
-    /// The top-level records from byte `at` (just past the magic) to the end.
-    fn records(&mut self, mut at: u64, visit: &mut Visit<'_>) -> Result<(), String> {
+    /// The top-level records from byte `at` (just past the magic) to the end, onto `out`
+    /// (chunks uncompressed into buffers from `free`, or new ones).
+    fn records(
+        &mut self,
+        mut at: u64,
+        out: &Items,
+        free: &std::sync::mpsc::Receiver<Vec<u8>>,
+    ) -> Result<(), String> {
         loop {
             let left = self.total - at;
             if left == 8 || left == 0 {
@@ -200,7 +291,7 @@ impl<R: Read + Seek> Walker<R> {
             }
             let mut head = [0u8; 9];
             if left < 9 || self.r.read_exact(&mut head).is_err() {
-                self.end.stopped_at = Some(format!("a record cut short at byte {at}"));
+                self.stopped_at = Some(format!("a record cut short at byte {at}"));
                 return Ok(());
             }
             let (op, len) = (head[0], u64_at(&head, 1));
@@ -215,28 +306,26 @@ impl<R: Read + Seek> Walker<R> {
                     left - 9
                 ))
             } else {
-                self.record(at, op, len, visit)?
+                self.record(at, op, len, out, free)?
             };
             at = match step {
                 Step::Next => at + 9 + len,
                 Step::Cut => {
-                    self.end.stopped_at = Some(format!("a record at byte {at} cut short"));
+                    self.stopped_at = Some(format!("a record at byte {at} cut short"));
                     return Ok(());
                 }
                 // Read on at the next chunk, if there is one; else the file ends here.
                 Step::Lost(why) => match self.next_chunk(at + 1)? {
                     Some(next) => {
-                        self.end.skipped.push(format!(
-                            "{why}; {} bytes skipped to the next chunk",
-                            next - at
-                        ));
+                        let why = format!("{why}; {} bytes skipped to the next chunk", next - at);
+                        send(out, Item::Skipped(why))?;
                         self.r
                             .seek(SeekFrom::Start(next))
                             .map_err(|e| e.to_string())?;
                         next
                     }
                     None => {
-                        self.end.stopped_at = Some(why);
+                        self.stopped_at = Some(why);
                         return Ok(());
                     }
                 },
@@ -246,7 +335,14 @@ impl<R: Read + Seek> Walker<R> {
 
     /// One top-level record (opcode `op`, `len` bytes of body, at byte `at`), its header
     /// read and its length within the file.
-    fn record(&mut self, at: u64, op: u8, len: u64, visit: &mut Visit<'_>) -> Result<Step, String> {
+    fn record(
+        &mut self,
+        at: u64,
+        op: u8,
+        len: u64,
+        out: &Items,
+        free: &std::sync::mpsc::Receiver<Vec<u8>>,
+    ) -> Result<Step, String> {
         let wanted = matches!(
             op,
             OP_CHUNK
@@ -269,7 +365,7 @@ impl<R: Read + Seek> Walker<R> {
             return Ok(Step::Cut);
         }
         match op {
-            OP_FOOTER => self.end.finished = true,
+            OP_FOOTER => self.finished = true,
             OP_CHUNK => {
                 if !chunk_framed(&self.body) {
                     // Its length disagrees with its own fields: the length is damaged, so
@@ -278,149 +374,33 @@ impl<R: Read + Seek> Walker<R> {
                         "chunk at byte {at}: its lengths disagree"
                     )));
                 }
-                self.chunk(at, visit)?;
-                visit(Rec::Progress {
-                    done: at + 9 + len,
-                    total: self.total,
-                })?;
+                let mut records = free.try_recv().unwrap_or_default();
+                let opened = open_chunk(&self.body, &mut records);
+                let end = at + 9 + len;
+                send(
+                    out,
+                    Item::Chunk {
+                        at,
+                        end,
+                        opened,
+                        records,
+                    },
+                )?;
             }
             OP_MESSAGE_INDEX => {
                 // One follows each chunk; a chunk whose opcode was damaged into this one
                 // would otherwise vanish without a count.
                 if !message_index_framed(&self.body) {
-                    self.end.skipped.push(format!(
-                        "record at byte {at}: not a message index ({len} bytes)"
-                    ));
+                    let why = format!("record at byte {at}: not a message index ({len} bytes)");
+                    send(out, Item::Skipped(why))?;
                 }
             }
             _ => {
                 let body = std::mem::take(&mut self.body);
-                match parse(op, &body) {
-                    Ok(Some(rec)) => self.deliver(rec, visit)?,
-                    Ok(None) => {}
-                    Err(e) => self.end.skipped.push(format!("record at byte {at}: {e}")),
-                }
-                self.body = body;
+                send(out, Item::Record { at, op, body })?;
             }
         }
         Ok(Step::Next)
-    }
-
-    /// The chunk in `self.body` (its record at byte `at`): checked, uncompressed, its
-    /// records delivered up to the first that does not parse.
-    fn chunk(&mut self, at: u64, visit: &mut Visit<'_>) -> Result<(), String> {
-        let body = std::mem::take(&mut self.body);
-        let res = self.open_chunk(&body);
-        self.body = body;
-        match res {
-            Err(e) => {
-                self.end.skipped.push(format!("chunk at byte {at}: {e}"));
-                return Ok(());
-            }
-            // Its bytes are damaged somewhere, but one flipped bit spoils one record, not
-            // 0.5 s of them: the records are read, each checked on its own (their lengths
-            // here, a link read's frames by the protocol's CRC when it is decoded again).
-            Ok(Some(crc)) => self.end.skipped.push(format!(
-                "chunk at byte {at}: {crc}; its records read, each checked on its own"
-            )),
-            Ok(None) => {}
-        }
-        let chunk = std::mem::take(&mut self.chunk);
-        let mut c = Cur::new(&chunk);
-        let mut fault = None;
-        loop {
-            let from = c.pos;
-            let Some((op, rbody)) = c.record() else {
-                if c.pos < chunk.len() {
-                    fault = Some(format!("a record at chunk byte {from} runs past the chunk"));
-                }
-                break;
-            };
-            match parse(op, rbody) {
-                Ok(Some(rec)) => {
-                    if let Err(e) = self.deliver(rec, visit) {
-                        self.chunk = chunk;
-                        return Err(e);
-                    }
-                }
-                Ok(None) => {}
-                Err(e) => {
-                    fault = Some(format!("record at chunk byte {from}: {e}"));
-                    break;
-                }
-            }
-        }
-        if let Some(f) = fault {
-            self.end.skipped.push(format!(
-                "chunk at byte {at}: {f}; the rest of the chunk skipped"
-            ));
-        }
-        self.chunk = chunk;
-        Ok(())
-    }
-
-    /// Checks the chunk record `body` and leaves its records, uncompressed, in `self.chunk`;
-    /// `Some` says that their CRC does not match (they are there but damaged).
-    fn open_chunk(&mut self, body: &[u8]) -> Result<Option<String>, String> {
-        let mut c = Cur::new(body);
-        c.skip(16, "message times")?;
-        let size = c.u64("uncompressed_size")?;
-        let crc = c.u32("uncompressed_crc")?;
-        let compression = c.string("compression")?;
-        let compressed = c.u64("records length")?;
-        if compressed != c.left() as u64 {
-            return Err(format!(
-                "its records claim {compressed} bytes where the record holds {}",
-                c.left()
-            ));
-        }
-        if size > MAX_CHUNK_BYTES {
-            return Err(format!(
-                "uncompressed size {size} bytes is over the {MAX_CHUNK_BYTES} read"
-            ));
-        }
-        let data = c.rest();
-        self.chunk.clear();
-        match compression.as_str() {
-            "" => {
-                if size != data.len() as u64 {
-                    return Err(format!(
-                        "uncompressed size {size} bytes, but {} bytes stored",
-                        data.len()
-                    ));
-                }
-                self.chunk.extend_from_slice(data);
-            }
-            "zstd" => {
-                self.chunk.reserve_exact(size as usize);
-                let n = zstd::bulk::Decompressor::new()
-                    .and_then(|mut d| d.decompress_to_buffer(data, &mut self.chunk))
-                    .map_err(|e| format!("zstd: {e}"))?;
-                if n as u64 != size {
-                    return Err(format!("uncompressed to {n} bytes where it claims {size}"));
-                }
-            }
-            other => return Err(format!("compression {other:?} is not read here")),
-        }
-        if crc != 0 {
-            let got = crc32fast::hash(&self.chunk);
-            if got != crc {
-                return Ok(Some(format!(
-                    "CRC {got:#010x} of its records, {crc:#010x} recorded"
-                )));
-            }
-        }
-        Ok(None)
-    }
-
-    /// Passes `rec` on, each schema and channel id once.
-    fn deliver(&mut self, rec: Rec<'_>, visit: &mut Visit<'_>) -> Result<(), String> {
-        let first = match &rec {
-            Rec::Schema { id, .. } => self.schemas.insert(*id),
-            Rec::Channel { id, .. } => self.channels.insert(*id),
-            _ => true,
-        };
-        if first { visit(rec) } else { Ok(()) }
     }
 
     /// The offset of the next plausible chunk record or data-end record at or after byte
@@ -448,6 +428,121 @@ impl<R: Read + Seek> Walker<R> {
         }
         Ok(None)
     }
+}
+
+impl Deliverer {
+    /// The chunk at byte `at`, as [`open_chunk`] left it in `records`: its records delivered
+    /// up to the first that does not parse.
+    fn chunk(
+        &mut self,
+        at: u64,
+        opened: Result<Option<String>, String>,
+        records: &[u8],
+        visit: &mut Visit<'_>,
+    ) -> Result<(), String> {
+        match opened {
+            Err(e) => {
+                self.skipped.push(format!("chunk at byte {at}: {e}"));
+                return Ok(());
+            }
+            // Its bytes are damaged somewhere, but one flipped bit spoils one record, not
+            // 0.5 s of them: the records are read, each checked on its own (their lengths
+            // here, a link read's frames by the protocol's CRC when it is decoded again).
+            Ok(Some(crc)) => self.skipped.push(format!(
+                "chunk at byte {at}: {crc}; its records read, each checked on its own"
+            )),
+            Ok(None) => {}
+        }
+        let mut c = Cur::new(records);
+        let mut fault = None;
+        loop {
+            let from = c.pos;
+            let Some((op, rbody)) = c.record() else {
+                if c.pos < records.len() {
+                    fault = Some(format!("a record at chunk byte {from} runs past the chunk"));
+                }
+                break;
+            };
+            match parse(op, rbody) {
+                Ok(Some(rec)) => self.deliver(rec, visit)?,
+                Ok(None) => {}
+                Err(e) => {
+                    fault = Some(format!("record at chunk byte {from}: {e}"));
+                    break;
+                }
+            }
+        }
+        if let Some(f) = fault {
+            self.skipped.push(format!(
+                "chunk at byte {at}: {f}; the rest of the chunk skipped"
+            ));
+        }
+        Ok(())
+    }
+
+    /// Passes `rec` on, each schema and channel id once.
+    fn deliver(&mut self, rec: Rec<'_>, visit: &mut Visit<'_>) -> Result<(), String> {
+        let first = match &rec {
+            Rec::Schema { id, .. } => self.schemas.insert(*id),
+            Rec::Channel { id, .. } => self.channels.insert(*id),
+            _ => true,
+        };
+        if first { visit(rec) } else { Ok(()) }
+    }
+}
+
+/// Checks the chunk record `body` and leaves its records, uncompressed, in `out`; `Some`
+/// says that their CRC does not match (they are there but damaged).
+fn open_chunk(body: &[u8], out: &mut Vec<u8>) -> Result<Option<String>, String> {
+    let mut c = Cur::new(body);
+    c.skip(16, "message times")?;
+    let size = c.u64("uncompressed_size")?;
+    let crc = c.u32("uncompressed_crc")?;
+    let compression = c.string("compression")?;
+    let compressed = c.u64("records length")?;
+    if compressed != c.left() as u64 {
+        return Err(format!(
+            "its records claim {compressed} bytes where the record holds {}",
+            c.left()
+        ));
+    }
+    if size > MAX_CHUNK_BYTES {
+        return Err(format!(
+            "uncompressed size {size} bytes is over the {MAX_CHUNK_BYTES} read"
+        ));
+    }
+    let data = c.rest();
+    out.clear();
+    match compression.as_str() {
+        "" => {
+            if size != data.len() as u64 {
+                return Err(format!(
+                    "uncompressed size {size} bytes, but {} bytes stored",
+                    data.len()
+                ));
+            }
+            out.extend_from_slice(data);
+        }
+        "zstd" => {
+            out.reserve_exact(size as usize);
+            let n = zstd::bulk::Decompressor::new()
+                .and_then(|mut d| d.decompress_to_buffer(data, out))
+                .map_err(|e| format!("zstd: {e}"))?;
+            if n as u64 != size {
+                return Err(format!("uncompressed to {n} bytes where it claims {size}"));
+            }
+        }
+        other => return Err(format!("compression {other:?} is not read here")),
+    }
+    if crc != 0 {
+        let got = crc32fast::hash(out);
+        if got != crc {
+            return Ok(Some(format!(
+                "CRC {got:#010x} of its records, {crc:#010x} recorded"
+            )));
+        }
+    }
+    Ok(None)
 }
 
 /// Whether `b` (the file from some byte on, `left` bytes to its end) starts a record a
