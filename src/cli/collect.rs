@@ -275,15 +275,20 @@ fn on_publish(
                 return Ok(true);
             }
         }
-        "session" => {
+        "session" | "raw" => {
             let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
                 Ok(v) => v,
                 Err(e) => {
-                    eprintln!("gyrobridge collect: {name}: session: not JSON: {e}");
+                    eprintln!("gyrobridge collect: {name}: {kind}: not JSON: {e}");
                     return Ok(false);
                 }
             };
             let run = v["run"].as_u64().unwrap_or(0);
+            if kind == "raw" {
+                let batch = v["batch"].as_u64().unwrap_or(0);
+                b.raw(name, &a.record, run, batch, v)?;
+                return Ok(false);
+            }
             match serde_json::from_value::<SessionMeta>(v) {
                 Ok(m) => {
                     b.meta = Some((run, m));
@@ -293,18 +298,6 @@ fn on_publish(
                 }
                 Err(e) => eprintln!("gyrobridge collect: {name}: session: {e}"),
             }
-        }
-        "raw" => {
-            let v: serde_json::Value = match serde_json::from_slice(&p.payload) {
-                Ok(v) => v,
-                Err(e) => {
-                    eprintln!("gyrobridge collect: {name}: raw: not JSON: {e}");
-                    return Ok(false);
-                }
-            };
-            let run = v["run"].as_u64().unwrap_or(0);
-            let batch = v["batch"].as_u64().unwrap_or(0);
-            b.raw(name, &a.record, run, batch, v)?;
         }
         "stats" => {
             if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&p.payload) {
