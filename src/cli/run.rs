@@ -601,27 +601,10 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
         f.shutdown().await;
     }
     if let Some(m) = mqtt.filter(|m| m.refused().is_none()) {
-        let dropped = m.mqtt_dropped();
-        let left = m.close(std::time::Duration::from_secs(5)).await;
-        if left > 0 || dropped > 0 {
-            eprintln!(
-                "gyrobridge run: mqtt: {dropped} messages dropped while the broker was away, {left} not delivered at the end"
-            );
-        }
+        close_mqtt(m).await;
     }
-    if let Some(r) = recorder.as_ref()
-        && r.files.len() > 1
-    {
-        eprintln!(
-            "gyrobridge run: recorded {} messages in {} files: {}",
-            r.messages(),
-            r.files.len(),
-            r.files
-                .iter()
-                .map(|f| f.display().to_string())
-                .collect::<Vec<_>>()
-                .join(" ")
-        );
+    if let Some(r) = &recorder {
+        report_files(r);
     }
     eprintln!("gyrobridge run: final: {}", super::stats_line(&stats));
     if let Some(u) = &udp {
@@ -637,6 +620,33 @@ pub async fn main(mut a: RunArgs) -> anyhow::Result<()> {
     match a.max_loss {
         Some(max) => check_loss(&place, max, &stats),
         None => Ok(()),
+    }
+}
+
+/// Gives `--mqtt`'s queue 5 s to reach the broker, and says what it lost or left.
+async fn close_mqtt(m: crate::sink::mqtt::MqttOutput) {
+    let dropped = m.mqtt_dropped();
+    let left = m.close(std::time::Duration::from_secs(5)).await;
+    if left > 0 || dropped > 0 {
+        eprintln!(
+            "gyrobridge run: mqtt: {dropped} messages dropped while the broker was away, {left} not delivered at the end"
+        );
+    }
+}
+
+/// A recording rotated into several files: their names, in order, on stderr.
+fn report_files(r: &crate::session::RotatingRecorder) {
+    if r.files.len() > 1 {
+        eprintln!(
+            "gyrobridge run: recorded {} messages in {} files: {}",
+            r.messages(),
+            r.files.len(),
+            r.files
+                .iter()
+                .map(|f| f.display().to_string())
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
     }
 }
 
